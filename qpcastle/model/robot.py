@@ -214,12 +214,11 @@ class RobotModel:
 
     def wrist_centre_jacobian(self, q: np.ndarray) -> np.ndarray:
         """Translational Jacobian (3, 6) of the wrist centre, world axes."""
-        J = pin.computeJointJacobian(
-            self.model, self.data, np.asarray(q, dtype=float), self.wrist_centre_joint
+        pin.computeJointJacobians(self.model, self.data, np.asarray(q, dtype=float))
+        J = pin.getJointJacobian(
+            self.model, self.data, self.wrist_centre_joint, pin.LOCAL_WORLD_ALIGNED
         )
-        # The joint Jacobian is in the joint's LOCAL frame: rotate its linear part to world.
-        R = self.data.oMi[self.wrist_centre_joint].rotation
-        return R @ J[:3]
+        return J[:3].copy()
 
     def shoulder_distance(self, q: np.ndarray) -> float:
         """Distance (m) of the wrist centre from the joint-1 axis (at least d4 = 0.10915 m)."""

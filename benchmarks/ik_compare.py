@@ -1,0 +1,375 @@
+"""IK benchmark: global solve rate and speed (TRAC-IK's protocol), and path tracking through the
+singular zones.
+
+    python benchmarks/ik_compare.py [--quick] --json PATH
+
+Global: random reachable configurations (fixed seed) -> FK -> solve from the mid-limits
+configuration, tolerance 1e-5 (position m, orientation rad, both checked with our Pinocchio FK
+for every row), 5 ms budget per query; failures count at their full time.
+Tracking: the paths of ``tracking_paths.py`` at the control rate; per sample violations of the
+keep-outs, the joint limits and arm-table/box contact, tracking errors, time per step.
+Writes JSON (atomically) and prints a table.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from tracking_paths import make_paths  # noqa: E402
+
+from qpcastle.ik import load_ik_settings, make_solver, pose_error  # noqa: E402
+from qpcastle.model import RobotModel  # noqa: E402
+
+TOL = 1e-5
+BUDGET_S = 0.005
+
+
+def machine_info() -> dict:
+    import importlib.metadata as md
+
+    cpu = ""
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    versions = {}
+    for pkg in ("numpy", "pin", "mink", "mujoco", "daqp", "pytracik", "ur-analytic-ik", "pin-pink"):
+        try:
+            versions[pkg] = md.version(pkg)
+        except md.PackageNotFoundError:
+            versions[pkg] = None
+    return {
+        "cpu": cpu,
+        "cores": os.cpu_count(),
+        "python": platform.python_version(),
+        "platform": platform.platform(),
+        "versions": versions,
+    }
+
+
+def _stats(times_s: list[float], ok: list[bool]) -> dict:
+    t = np.array(times_s) * 1e6
+    return {
+        "solve_rate": float(np.mean(ok)) if ok else 0.0,
+        "mean_us": float(t.mean()),
+        "median_us": float(np.median(t)),
+        "p99_us": float(np.percentile(t, 99)),
+        "n": len(ok),
+    }
+
+
+def _ok(robot, q, T) -> bool:
+    if q is None or not np.all(np.isfinite(q)):
+        return False
+    pe, re = pose_error(robot.fk(np.asarray(q, dtype=float)), T)
+    return pe <= TOL and re <= TOL
+
+
+def _progress(name: str, i: int, n: int) -> None:
+    if i % max(1, n // 10) == 0 or i == n:
+        print(f"  {name}: {i}/{n}", end="\r", flush=True, file=sys.stderr)
+
+
+# ----------------------------------------------------------------------------------------
+# Global solving
+# ----------------------------------------------------------------------------------------
+def bench_global(robot: RobotModel, n: int, seed: int) -> dict:
+    rng = np.random.default_rng(seed)
+    Q = robot.random_configurations(n, rng)
+    targets = [robot.fk(q) for q in Q]
+    q_mid = robot.limits.mid
+    out: dict = {}
+
+    # analytic: batched over all poses, time per pose
+    analytic = make_solver("analytic", robot)
+    H = np.stack([T.homogeneous for T in targets])
+    analytic.solve_batch(H[:10], q_mid)  # warm-up
+    t0 = time.perf_counter()
+    Qc, okc = analytic.solve_batch(H, q_mid)
+    dt = (time.perf_counter() - t0) / n
+    ok = [bool(o) and _ok(robot, q, T) for q, o, T in zip(Qc, okc, targets, strict=True)]
+    Qall, valid = analytic.solve_all(H)
+    worst = 0.0
+    for T, Qs, vs in zip(targets, Qall, valid, strict=True):
+        for q in Qs[vs]:
+            worst = max(worst, np.abs(robot.fk(q).homogeneous - T.homogeneous).max())
+    out["analytic"] = _stats([dt] * n, ok) | {
+        "batched": True,
+        "max_solution_err": float(worst),
+        "mean_solutions": float(valid.sum(axis=1).mean()),
+    }
+    print(f"  analytic: {dt * 1e6:.2f} us/pose, max error of any returned solution {worst:.1e}",
+          file=sys.stderr)
+
+    # iterative solvers of ours
+    for name in ("dls", "dls_restarts", "qp"):
+        solver = make_solver(name, robot)
+        times, oks = [], []
+        for i, T in enumerate(targets):
+            t0 = time.perf_counter()
+            res = solver.solve(T, q_mid, time_budget_s=BUDGET_S)
+            times.append(time.perf_counter() - t0)
+            oks.append(bool(res.success) and _ok(robot, res.q, T))
+            _progress(name, i + 1, n)
+        out[name] = _stats(times, oks)
+        print(f"  {name}: {out[name]['solve_rate'] * 100:.2f} %            ", file=sys.stderr)
+
+    # peers
+    out.update(_peers_global(robot, targets, q_mid))
+    return out
+
+
+def _peers_global(robot: RobotModel, targets: list, q_mid: np.ndarray) -> dict:
+    out = {}
+    n = len(targets)
+    # TRAC-IK on base_link -> tcp of the same URDF; targets in the base_link frame.
+    try:
+        from trac_ik import TracIK
+    except ImportError:
+        TracIK = None
+    if TracIK is not None:
+        tik = TracIK("base_link", "tcp", str(robot.urdf_path), timeout=BUDGET_S, epsilon=TOL,
+                     solver_type="Speed")
+        Tinv = robot.T_world_base.inverse()
+        times, oks = [], []
+        for i, T in enumerate(targets):
+            Tb = Tinv * T
+            t0 = time.perf_counter()
+            q = tik.ik(Tb.translation, Tb.rotation, q_mid)
+            times.append(time.perf_counter() - t0)
+            oks.append(_ok(robot, q, T))
+            _progress("trac_ik", i + 1, n)
+        out["trac_ik"] = _stats(times, oks)
+        print(f"  trac_ik: {out['trac_ik']['solve_rate'] * 100:.2f} %          ", file=sys.stderr)
+    # ur_analytic_ik (C++ closed form) on T_base_tool0, the closest solution to the seed.
+    try:
+        import ur_analytic_ik
+    except ImportError:
+        ur_analytic_ik = None
+    if ur_analytic_ik is not None:
+        T_b = robot.T_world_dhbase.inverse()
+        T_tcp_tool0 = robot.T_tool0_tcp.inverse()
+        flange = [np.ascontiguousarray((T_b * T * T_tcp_tool0).homogeneous) for T in targets]
+        ik = ur_analytic_ik.ur5
+        times, oks = [], []
+        for M, T in zip(flange, targets, strict=True):
+            t0 = time.perf_counter()
+            sols = ik.inverse_kinematics_closest(M, *q_mid)
+            times.append(time.perf_counter() - t0)
+            oks.append(bool(sols) and _ok(robot, sols[0], T))
+        out["ur_analytic_ik"] = _stats(times, oks)
+        t0 = time.perf_counter()
+        for M in flange:
+            ik.inverse_kinematics(M)
+        out["ur_analytic_ik"]["all_solutions_mean_us"] = (time.perf_counter() - t0) / n * 1e6
+    # pink: Pinocchio QP IK, FrameTask on the tcp, iterated until the tolerance or the budget.
+    try:
+        import pink
+        from pink.tasks import FrameTask
+    except ImportError:
+        pink = None
+    if pink is not None:
+        task = FrameTask("tcp", position_cost=1.0, orientation_cost=1.0)
+        times, oks = [], []
+        for i, T in enumerate(targets):
+            t0 = time.perf_counter()
+            deadline = t0 + BUDGET_S
+            conf = pink.Configuration(robot.model, robot.model.createData(), q_mid.copy())
+            task.set_target(T)
+            ok = False
+            while time.perf_counter() < deadline:
+                e = task.compute_error(conf)
+                if np.linalg.norm(e[:3]) <= TOL and np.linalg.norm(e[3:]) <= TOL:
+                    ok = True
+                    break
+                v = pink.solve_ik(conf, [task], 1.0, solver="daqp", damping=1e-9,
+                                  safety_break=False)
+                conf.integrate_inplace(v, 1.0)
+            times.append(time.perf_counter() - t0)
+            q = np.clip(conf.q, robot.limits.lower, robot.limits.upper)
+            oks.append(ok and _ok(robot, q, T))
+            _progress("pink", i + 1, n)
+        out["pink"] = _stats(times, oks)
+        print(f"  pink: {out['pink']['solve_rate'] * 100:.2f} %            ", file=sys.stderr)
+    return out
+
+
+# ----------------------------------------------------------------------------------------
+# Tracking
+# ----------------------------------------------------------------------------------------
+class ContactChecker:
+    """Arm-vs-table/box contact in the MuJoCo model (signed distance below 0 = contact)."""
+
+    def __init__(self, robot: RobotModel):
+        import mujoco
+
+        from qpcastle.model import mjcf
+
+        self.mujoco = mujoco
+        self.m = mjcf.build_arm_model(robot)
+        self.d = mujoco.MjData(self.m)
+        self.pairs = mjcf.arm_obstacle_pairs(self.m)
+        self.qadr = [self.m.jnt_qposadr[self.m.joint(n).id] for n in robot.model.names[1:]]
+        self.fromto = np.zeros(6)
+
+    def min_distance(self, q: np.ndarray) -> float:
+        self.d.qpos[self.qadr] = q
+        self.mujoco.mj_kinematics(self.m, self.d)
+        best = np.inf
+        for g1, g2 in self.pairs:
+            best = min(best, self.mujoco.mj_geomDistance(self.m, self.d, g1, g2, 0.05, self.fromto))
+        return best
+
+
+def _feasible(robot, analytic, path, ko) -> bool:
+    """The analytic branch through the path stays outside every keep-out (no branch jump)."""
+    q = path.q_start
+    for T in path.poses[::5]:
+        res = analytic.step(T, q, 0.0)
+        if not res.success or np.abs(res.q - q).max() > 0.2:
+            return False
+        q = res.q
+        m = robot.singularity_measures(q)
+        if (robot.shoulder_distance(q) < ko.r_shoulder or abs(m.wrist) < ko.eps_wrist
+                or abs(m.elbow) < ko.eps_elbow):
+            return False
+    return True
+
+
+def bench_tracking(robot: RobotModel, n_per_family: int, dt: float) -> dict:
+    settings = load_ik_settings()
+    ko = settings.keepout
+    analytic = make_solver("analytic", robot)
+    paths = make_paths(robot, analytic, n_per_family=n_per_family, dt=dt)
+    feasible = [_feasible(robot, analytic, p, ko) for p in paths]
+    contact = ContactChecker(robot)
+    out: dict = {}
+    for name in ("dls", "qp"):
+        solver = make_solver(name, robot, settings)
+        viol = {"shoulder": 0, "wrist": 0, "elbow": 0}
+        limit_v = 0
+        coll_v = 0
+        samples = 0
+        pos_f, rot_f, pos_all, rot_all = [0.0], [0.0], [0.0], [0.0]
+        step_times = []
+        for i, (path, feas) in enumerate(zip(paths, feasible, strict=True)):
+            q = path.q_start.copy()
+            for T in path.poses[1:]:
+                t0 = time.perf_counter()
+                res = solver.step(T, q, dt)
+                step_times.append(time.perf_counter() - t0)
+                q = res.q
+                samples += 1
+                m = robot.singularity_measures(q)
+                viol["shoulder"] += robot.shoulder_distance(q) < ko.r_shoulder
+                viol["wrist"] += abs(m.wrist) < ko.eps_wrist
+                viol["elbow"] += abs(m.elbow) < ko.eps_elbow
+                limit_v += not robot.within_limits(q)
+                coll_v += contact.min_distance(q) < 0.0
+                pe, re = pose_error(robot.fk(q), T)
+                pos_all.append(pe)
+                rot_all.append(re)
+                if feas:
+                    pos_f.append(pe)
+                    rot_f.append(re)
+            _progress(f"tracking {name}", i + 1, len(paths))
+        out[name] = {
+            "paths": len(paths),
+            "feasible_paths": int(sum(feasible)),
+            "samples": samples,
+            "keepout_violations": int(sum(viol.values())),
+            "keepout_violations_by_zone": {k: int(v) for k, v in viol.items()},
+            "limit_violations": int(limit_v),
+            "collision_violations": int(coll_v),
+            "max_pos_err_mm": float(max(pos_f) * 1e3),
+            "max_rot_err_deg": float(np.rad2deg(max(rot_f))),
+            "max_pos_err_mm_all_paths": float(max(pos_all) * 1e3),
+            "max_rot_err_deg_all_paths": float(np.rad2deg(max(rot_all))),
+            "mean_step_us": float(np.mean(step_times) * 1e6),
+            "p99_step_us": float(np.percentile(step_times, 99) * 1e6),
+        }
+        print(f"  tracking {name}: done                 ", file=sys.stderr)
+    out["families"] = {f: int(sum(p.family == f for p in paths)) for f in {p.family for p in paths}}
+    return out
+
+
+# ----------------------------------------------------------------------------------------
+def write_json_atomic(path: Path, data: dict) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    with os.fdopen(fd, "w") as f:
+        json.dump(data, f, indent=2)
+    os.replace(tmp, path)
+
+
+def print_tables(result: dict) -> None:
+    from rich.console import Console
+    from rich.table import Table
+
+    con = Console()
+    t = Table(title=f"Global IK: {next(iter(result['global'].values()))['n']} random poses, "
+                    "seed at mid-limits, tol 1e-5, 5 ms budget")
+    for c in ("solver", "solve rate %", "mean us", "median us", "p99 us"):
+        t.add_column(c, justify="right")
+    for name, r in result["global"].items():
+        t.add_row(name, f"{r['solve_rate'] * 100:.2f}", f"{r['mean_us']:.1f}",
+                  f"{r['median_us']:.1f}", f"{r['p99_us']:.1f}")
+    con.print(t)
+    t = Table(title="Tracking at the control rate (keep-outs: shoulder, wrist, elbow)")
+    for c in ("solver", "paths (feasible)", "keep-out viol.", "limit viol.", "collisions",
+              "max err mm / deg (feasible)", "max err mm (all)", "mean step us"):
+        t.add_column(c, justify="right")
+    for name in ("dls", "qp"):
+        r = result["tracking"][name]
+        t.add_row(name, f"{r['paths']} ({r['feasible_paths']})",
+                  f"{r['keepout_violations']} {r['keepout_violations_by_zone']}",
+                  str(r["limit_violations"]), str(r["collision_violations"]),
+                  f"{r['max_pos_err_mm']:.3f} / {r['max_rot_err_deg']:.3f}",
+                  f"{r['max_pos_err_mm_all_paths']:.1f}", f"{r['mean_step_us']:.0f}")
+    con.print(t)
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p.add_argument("--quick", action="store_true", help="small sizes (under 60 s)")
+    p.add_argument("--json", type=Path, required=True, help="where to write the JSON result")
+    p.add_argument("--n", type=int, help="global queries (default 10000, quick 300)")
+    p.add_argument("--paths-per-family", type=int, help="tracking paths per family (10, quick 2)")
+    p.add_argument("--seed", type=int, default=0)
+    args = p.parse_args(argv)
+    n = args.n or (300 if args.quick else 10_000)
+    per_family = args.paths_per_family or (2 if args.quick else 10)
+    robot = RobotModel()
+    t0 = time.perf_counter()
+    print(f"global: {n} queries", file=sys.stderr)
+    glob = bench_global(robot, n, args.seed)
+    print(f"tracking: {per_family * 5} paths", file=sys.stderr)
+    track = bench_tracking(robot, per_family, 1.0 / 500.0)
+    result = {
+        "global": glob,
+        "tracking": track,
+        "machine": machine_info() | {"wall_s": time.perf_counter() - t0, "quick": args.quick},
+    }
+    write_json_atomic(args.json, result)
+    print_tables(result)
+    print(f"wrote {args.json}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

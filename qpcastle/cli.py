@@ -1,0 +1,111 @@
+"""Command line: ``python -m qpcastle <command>``.
+
+Commands:
+  ik     solve one tcp pose with a chosen solver and print the configuration
+  demo   the motion-core demo: grasp poses across the table, solved by every IK solver
+
+Exit codes: 0 success, 1 a failed task (no IK solution), 2 invalid input.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+import numpy as np
+
+__all__ = ["main"]
+
+
+def _grasp_pose(x: float, y: float, z: float, yaw_deg: float):
+    """A vertical table-top grasp: tcp z pointing down (world -z), closing axis at ``yaw_deg``."""
+    import pinocchio as pin
+
+    yaw = np.deg2rad(yaw_deg)
+    R = pin.rpy.rpyToMatrix(np.pi, 0.0, 0.0) @ pin.rpy.rpyToMatrix(0.0, 0.0, -yaw)
+    return pin.SE3(R, np.array([x, y, z]))
+
+
+def _solvers(robot, names: list[str]):
+    from .ik import make_solver
+
+    return [make_solver(n, robot) for n in names]
+
+
+def _cmd_ik(args) -> int:
+    from .model import RobotModel, load_workcell
+
+    robot = RobotModel(workcell=load_workcell(args.workcell))
+    T = _grasp_pose(args.x, args.y, args.z, args.yaw)
+    (solver,) = _solvers(robot, [args.solver])
+    res = solver.solve(T, np.zeros(6) if args.q0 is None else np.array(args.q0))
+    print(
+        f"{solver.name}: success={res.success} iterations={res.iterations} "
+        f"pos_err={res.pos_err * 1e3:.4f} mm rot_err={np.rad2deg(res.rot_err):.4f} deg"
+    )
+    print("q [rad] =", np.array2string(res.q, precision=6, separator=", "))
+    return 0 if res.success else 1
+
+
+def _cmd_demo(args) -> int:
+    from rich.console import Console
+    from rich.table import Table
+
+    from .model import RobotModel, load_workcell
+
+    robot = RobotModel(workcell=load_workcell(args.workcell))
+    solvers = _solvers(robot, ["analytic", "dls", "dls_restarts", "qp"])
+    z = robot.workcell.table.top_z + 0.03
+    spots = [(0.15, 0.30), (0.85, 0.30), (0.20, 0.70), (0.80, 0.70), (0.9655, 0.774), (0.5, 0.62)]
+    q_home = np.array([0.0, -1.2, 1.6, -1.0, -1.5708, 0.0])  # over the table, tool down
+    table = Table(title="qpcastle motion core: vertical grasps across the table (tcp 30 mm above the top)")
+    for col in ("x, y [m]", "solver", "ok", "iter", "pos err [mm]", "rot err [deg]", "wrist-centre r [m]"):
+        table.add_column(col)
+    failures = 0
+    for x, y in spots:
+        T = _grasp_pose(x, y, z, 90.0)
+        for s in solvers:
+            res = s.solve(T, q_home)
+            failures += not res.success
+            table.add_row(
+                f"{x:.3f}, {y:.3f}", s.name, "yes" if res.success else "no", str(res.iterations),
+                f"{res.pos_err * 1e3:.2e}", f"{np.rad2deg(res.rot_err):.2e}",
+                f"{robot.shoulder_distance(res.q):.3f}",
+            )
+    Console().print(table)
+    return 0 if failures == 0 else 1
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="qpcastle",
+        description="qpcastle: a ceiling-mounted UR5 that builds block castles in MuJoCo.",
+    )
+    p.add_argument("--workcell", default="config/workcell.yaml", help="workcell YAML")
+    sub = p.add_subparsers(dest="command", required=True)
+    ik = sub.add_parser("ik", help="solve one vertical grasp pose (tcp in world, metres, degrees)")
+    ik.add_argument("x", type=float)
+    ik.add_argument("y", type=float)
+    ik.add_argument("z", type=float)
+    ik.add_argument("--yaw", type=float, default=0.0, help="closing-axis yaw about world z (deg)")
+    ik.add_argument("--solver", default="analytic", choices=["analytic", "dls", "dls_restarts", "qp"])
+    ik.add_argument("--q0", type=float, nargs=6, help="initial configuration (rad)")
+    ik.set_defaults(func=_cmd_ik)
+    demo = sub.add_parser("demo", help="solve grasp poses across the table with every solver")
+    demo.set_defaults(func=_cmd_demo)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    from .model.config_io import ConfigError
+
+    args = _parser().parse_args(argv)
+    try:
+        return int(args.func(args))
+    except (ConfigError, ValueError, FileNotFoundError) as exc:
+        print(f"qpcastle: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

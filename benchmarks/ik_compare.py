@@ -240,7 +240,7 @@ def _feasible(robot, analytic, path, ko) -> bool:
     """The analytic branch through the path stays outside every keep-out (no branch jump)."""
     q = path.q_start
     for T in path.poses[::5]:
-        res = analytic.step(T, q, 0.0)
+        res = analytic.step(T, q, 1e-3)
         if not res.success or np.abs(res.q - q).max() > 0.2:
             return False
         q = res.q

@@ -223,7 +223,8 @@ class ContactChecker:
         self.mujoco = mujoco
         self.m = mjcf.build_arm_model(robot)
         self.d = mujoco.MjData(self.m)
-        self.pairs = mjcf.arm_obstacle_pairs(self.m)
+        obstacles = [self.m.geom(name).id for name in mjcf.OBSTACLE_GEOMS]
+        self.pairs = [(int(a), b) for a in mjcf.arm_geom_ids(self.m) for b in obstacles]
         self.qadr = [self.m.jnt_qposadr[self.m.joint(n).id] for n in robot.model.names[1:]]
         self.fromto = np.zeros(6)
 

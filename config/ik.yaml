@@ -18,6 +18,12 @@ qp:
   velocity_scale: 1.0       # fraction of the URDF speed limits allowed per step
   collision_min_distance: 0.01
   collision_detection_distance: 0.10
+  collision_gain: 0.5       # the gap above collision_min_distance may shrink by half per step
+  tcp_probe_radius: 0.005   # sphere at the tcp kept off the table and the box; 0 disables it
+  tol_position: 1.0e-5      # success of solve (and of a step): position error below (m)
+  tol_orientation: 1.0e-5   # ... and orientation error below (rad)
+  max_iterations: 100       # QP steps per solve
+  solve_dt: 0.1             # virtual duration of a solve step (s): speed limit x 0.1 rad per step
 keepout:
   r_shoulder: 0.15          # wrist centre at least this far from the axis of joint 1
   eps_wrist: 0.10           # |sin q5| >= eps_wrist

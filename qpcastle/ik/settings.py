@@ -5,7 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Literal
 
-from pydantic import Field
+from pydantic import Field, model_validator
 
 from ..model.config_io import StrictModel, load_yaml_model
 
@@ -47,6 +47,24 @@ class QPSettings(StrictModel):
     velocity_scale: float = Field(1.0, gt=0, le=1)
     collision_min_distance: float = Field(0.01, ge=0)
     collision_detection_distance: float = Field(0.10, gt=0)
+    collision_gain: float = Field(
+        0.5, gt=0, le=1, description="gap d - d_min may shrink by this fraction per step"
+    )
+    tcp_probe_radius: float = Field(
+        0.005, ge=0, description="sphere at the tcp kept off table and box (m); 0: none"
+    )
+    tol_position: float = Field(1e-5, gt=0, description="success: |p error| below (m)")
+    tol_orientation: float = Field(1e-5, gt=0, description="success: rotation error below (rad)")
+    max_iterations: int = Field(100, gt=0, description="QP steps per solve")
+    solve_dt: float = Field(
+        0.1, gt=0, description="virtual step duration in solve (s): speed limit x solve_dt per step"
+    )
+
+    @model_validator(mode="after")
+    def _detection_beyond_min(self) -> QPSettings:
+        if self.collision_detection_distance <= self.collision_min_distance:
+            raise ValueError("collision_detection_distance must exceed collision_min_distance")
+        return self
 
 
 class IKSettings(StrictModel):

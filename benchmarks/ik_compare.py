@@ -4,8 +4,9 @@ singular zones.
     python benchmarks/ik_compare.py [--quick] --json PATH
 
 Global: random reachable configurations (fixed seed) -> FK -> solve from the mid-limits
-configuration, tolerance 1e-5 (position m, orientation rad, both checked with our Pinocchio FK
-for every row), 5 ms budget per query; failures count at their full time.
+configuration, 5 ms budget per query, failures counted at their full time.  A query is solved
+when every component of the position error (m) and of the world-axes rotation vector (rad) is
+within 1e-5 (TRAC-IK's per-component criterion), checked with our Pinocchio FK for every row.
 Tracking: the paths of ``tracking_paths.py`` at the control rate; per sample violations of the
 keep-outs, the joint limits and arm-table/box contact, tracking errors, time per step.
 Writes JSON (atomically) and prints a table.
@@ -73,11 +74,21 @@ def _stats(times_s: list[float], ok: list[bool]) -> dict:
     }
 
 
-def _ok(robot, q, T) -> bool:
+def _errors(robot, q, T) -> tuple[float, float]:
+    """(largest position component error m, largest rotation-vector component rad): TRAC-IK's
+    per-component criterion; inf for no answer."""
     if q is None or not np.all(np.isfinite(q)):
-        return False
-    pe, re = pose_error(robot.fk(np.asarray(q, dtype=float)), T)
-    return pe <= TOL and re <= TOL
+        return np.inf, np.inf
+    T_q = robot.fk(np.asarray(q, dtype=float))
+    dp = np.abs(T.translation - T_q.translation).max()
+    dw = np.abs(T_q.rotation @ pin.log3(T_q.rotation.T @ T.rotation)).max()
+    return float(dp), float(dw)
+
+
+def _ok(robot, q, T) -> bool:
+    """Solved under TRAC-IK's definition: every twist component within TOL."""
+    dp, dw = _errors(robot, q, T)
+    return dp <= TOL and dw <= TOL
 
 
 def _progress(name: str, i: int, n: int) -> None:
@@ -113,8 +124,10 @@ def bench_global(robot: RobotModel, n: int, seed: int) -> dict:
         "max_solution_err": float(worst),
         "mean_solutions": float(valid.sum(axis=1).mean()),
     }
-    print(f"  analytic: {dt * 1e6:.2f} us/pose, max error of any returned solution {worst:.1e}",
-          file=sys.stderr)
+    print(
+        f"  analytic: {dt * 1e6:.2f} us/pose, max error of any returned solution {worst:.1e}",
+        file=sys.stderr,
+    )
 
     # iterative solvers of ours
     for name in ("dls", "dls_restarts", "qp"):
@@ -143,8 +156,14 @@ def _peers_global(robot: RobotModel, targets: list, q_mid: np.ndarray) -> dict:
     except ImportError:
         TracIK = None
     if TracIK is not None:
-        tik = TracIK("base_link", "tcp", str(robot.urdf_path), timeout=BUDGET_S, epsilon=TOL,
-                     solver_type="Speed")
+        tik = TracIK(
+            "base_link",
+            "tcp",
+            str(robot.urdf_path),
+            timeout=BUDGET_S,
+            epsilon=TOL,
+            solver_type="Speed",
+        )
         Tinv = robot.T_world_base.inverse()
         times, oks = [], []
         for i, T in enumerate(targets):
@@ -197,8 +216,9 @@ def _peers_global(robot: RobotModel, targets: list, q_mid: np.ndarray) -> dict:
                 if np.linalg.norm(e[:3]) <= TOL and np.linalg.norm(e[3:]) <= TOL:
                     ok = True
                     break
-                v = pink.solve_ik(conf, [task], 1.0, solver="daqp", damping=1e-9,
-                                  safety_break=False)
+                v = pink.solve_ik(
+                    conf, [task], 1.0, solver="daqp", damping=1e-9, safety_break=False
+                )
                 conf.integrate_inplace(v, 1.0)
             times.append(time.perf_counter() - t0)
             q = np.clip(conf.q, robot.limits.lower, robot.limits.upper)
@@ -237,8 +257,9 @@ class ContactChecker:
         return best
 
 
-def _feasible(robot, analytic, path, ko) -> bool:
-    """The analytic branch through the path stays outside every keep-out (no branch jump)."""
+def _feasible(robot, analytic, path, ko, contact, min_distance) -> bool:
+    """The analytic branch through the path stays outside every keep-out and at least
+    ``min_distance`` from the table and the box (checked every 5th sample, no branch jump)."""
     q = path.q_start
     for T in path.poses[::5]:
         res = analytic.step(T, q, 1e-3)
@@ -246,8 +267,12 @@ def _feasible(robot, analytic, path, ko) -> bool:
             return False
         q = res.q
         m = robot.singularity_measures(q)
-        if (robot.shoulder_distance(q) < ko.r_shoulder or abs(m.wrist) < ko.eps_wrist
-                or abs(m.elbow) < ko.eps_elbow):
+        if (
+            robot.shoulder_distance(q) < ko.r_shoulder
+            or abs(m.wrist) < ko.eps_wrist
+            or abs(m.elbow) < ko.eps_elbow
+            or contact.min_distance(q) < min_distance
+        ):
             return False
     return True
 
@@ -257,8 +282,11 @@ def bench_tracking(robot: RobotModel, n_per_family: int, dt: float) -> dict:
     ko = settings.keepout
     analytic = make_solver("analytic", robot)
     paths = make_paths(robot, analytic, n_per_family=n_per_family, dt=dt)
-    feasible = [_feasible(robot, analytic, p, ko) for p in paths]
     contact = ContactChecker(robot)
+    feasible = [
+        _feasible(robot, analytic, p, ko, contact, settings.qp.collision_min_distance)
+        for p in paths
+    ]
     out: dict = {}
     for name in ("dls", "qp"):
         solver = make_solver(name, robot, settings)
@@ -305,8 +333,15 @@ def bench_tracking(robot: RobotModel, n_per_family: int, dt: float) -> dict:
             "p99_step_us": float(np.percentile(step_times, 99) * 1e6),
         }
         print(f"  tracking {name}: done                 ", file=sys.stderr)
-    out["families"] = {f: int(sum(p.family == f for p in paths)) for f in {p.family for p in paths}}
-    return out
+    families = sorted({p.family for p in paths})
+    paths_info = {
+        f: {
+            "paths": sum(p.family == f for p in paths),
+            "feasible": sum(p.family == f and ok for p, ok in zip(paths, feasible, strict=True)),
+        }
+        for f in families
+    }
+    return out, paths_info
 
 
 # ----------------------------------------------------------------------------------------
@@ -322,26 +357,48 @@ def print_tables(result: dict) -> None:
     from rich.console import Console
     from rich.table import Table
 
-    con = Console()
-    t = Table(title=f"Global IK: {next(iter(result['global'].values()))['n']} random poses, "
-                    "seed at mid-limits, tol 1e-5, 5 ms budget")
+    con = Console(width=150)
+    t = Table(
+        title=f"Global IK: {next(iter(result['global'].values()))['n']} random poses, "
+        "seed at mid-limits, tol 1e-5, 5 ms budget"
+    )
     for c in ("solver", "solve rate %", "mean us", "median us", "p99 us"):
         t.add_column(c, justify="right")
     for name, r in result["global"].items():
-        t.add_row(name, f"{r['solve_rate'] * 100:.2f}", f"{r['mean_us']:.1f}",
-                  f"{r['median_us']:.1f}", f"{r['p99_us']:.1f}")
+        t.add_row(
+            name,
+            f"{r['solve_rate'] * 100:.2f}",
+            f"{r['mean_us']:.1f}",
+            f"{r['median_us']:.1f}",
+            f"{r['p99_us']:.1f}",
+        )
     con.print(t)
     t = Table(title="Tracking at the control rate (keep-outs: shoulder, wrist, elbow)")
-    for c in ("solver", "paths (feasible)", "keep-out viol.", "limit viol.", "collisions",
-              "max err mm / deg (feasible)", "max err mm (all)", "mean step us"):
+    for c in (
+        "solver",
+        "paths (feasible)",
+        "keep-out viol.",
+        "limit viol.",
+        "collisions",
+        "max err mm / deg (feasible)",
+        "max err mm (all)",
+        "mean step us",
+    ):
         t.add_column(c, justify="right")
     for name in ("dls", "qp"):
         r = result["tracking"][name]
-        t.add_row(name, f"{r['paths']} ({r['feasible_paths']})",
-                  f"{r['keepout_violations']} {r['keepout_violations_by_zone']}",
-                  str(r["limit_violations"]), str(r["collision_violations"]),
-                  f"{r['max_pos_err_mm']:.3f} / {r['max_rot_err_deg']:.3f}",
-                  f"{r['max_pos_err_mm_all_paths']:.1f}", f"{r['mean_step_us']:.0f}")
+        t.add_row(
+            name,
+            f"{r['paths']} ({r['feasible_paths']})",
+            "{} (s {shoulder}, w {wrist}, e {elbow})".format(
+                r["keepout_violations"], **r["keepout_violations_by_zone"]
+            ),
+            str(r["limit_violations"]),
+            str(r["collision_violations"]),
+            f"{r['max_pos_err_mm']:.3f} / {r['max_rot_err_deg']:.3f}",
+            f"{r['max_pos_err_mm_all_paths']:.1f}",
+            f"{r['mean_step_us']:.0f}",
+        )
     con.print(t)
 
 
@@ -349,21 +406,22 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--quick", action="store_true", help="small sizes (under 60 s)")
     p.add_argument("--json", type=Path, required=True, help="where to write the JSON result")
-    p.add_argument("--n", type=int, help="global queries (default 10000, quick 300)")
-    p.add_argument("--paths-per-family", type=int, help="tracking paths per family (10, quick 2)")
+    p.add_argument("--n", type=int, help="global queries (default 10000, quick 1000)")
+    p.add_argument("--paths-per-family", type=int, help="tracking paths per family (10, quick 3)")
     p.add_argument("--seed", type=int, default=0)
     args = p.parse_args(argv)
-    n = args.n or (300 if args.quick else 10_000)
-    per_family = args.paths_per_family or (2 if args.quick else 10)
+    n = args.n or (1000 if args.quick else 10_000)
+    per_family = args.paths_per_family or (3 if args.quick else 10)
     robot = RobotModel()
     t0 = time.perf_counter()
     print(f"global: {n} queries", file=sys.stderr)
     glob = bench_global(robot, n, args.seed)
     print(f"tracking: {per_family * 5} paths", file=sys.stderr)
-    track = bench_tracking(robot, per_family, 1.0 / 500.0)
+    track, paths_info = bench_tracking(robot, per_family, 1.0 / 500.0)
     result = {
         "global": glob,
         "tracking": track,
+        "tracking_paths": paths_info,
         "machine": machine_info() | {"wall_s": time.perf_counter() - t0, "quick": args.quick},
     }
     write_json_atomic(args.json, result)

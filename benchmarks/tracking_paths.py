@@ -64,8 +64,15 @@ def polyline(waypoints: list, dt: float, speed: float, omega: float) -> list:
     return poses
 
 
-def make_paths(robot, analytic, n_per_family: int = 10, seed: int = 7, dt: float = 0.002,
-               speed: float = 0.25, omega: float = 1.0) -> list[TrackingPath]:
+def make_paths(
+    robot,
+    analytic,
+    n_per_family: int = 10,
+    seed: int = 7,
+    dt: float = 0.002,
+    speed: float = 0.25,
+    omega: float = 1.0,
+) -> list[TrackingPath]:
     """The benchmark's paths: ``n_per_family`` of each family (5 families)."""
     rng = np.random.default_rng(seed)
     top = robot.workcell.table.top_z
@@ -108,7 +115,10 @@ def make_paths(robot, analytic, n_per_family: int = 10, seed: int = 7, dt: float
             continue
         z = top + rng.uniform(0.03, 0.25, size=2)
         ya, yb = rng.uniform(-np.pi / 2, np.pi / 2, size=2)
-        wp = [pin.SE3(grasp_rotation(ya), np.r_[a, z[0]]), pin.SE3(grasp_rotation(yb), np.r_[b, z[1]])]
+        wp = [
+            pin.SE3(grasp_rotation(ya), np.r_[a, z[0]]),
+            pin.SE3(grasp_rotation(yb), np.r_[b, z[1]]),
+        ]
         k += add(f"transfer_{k}", "transfer", wp)
     # tilt: descend while tilting to 45 degrees, then back up
     k = 0
@@ -129,7 +139,9 @@ def make_paths(robot, analytic, n_per_family: int = 10, seed: int = 7, dt: float
         u = np.array([np.cos(ang), np.sin(ang)])
         off = rng.uniform(-0.12, 0.12) * np.array([-u[1], u[0]])
         a, b = axis + off - 0.35 * u, axis + off + 0.35 * u
-        if not (0.05 < a[1] < 0.78 and 0.05 < b[1] < 0.78 and 0.02 < a[0] < 0.98 and 0.02 < b[0] < 0.98):
+        if not (
+            0.05 < a[1] < 0.78 and 0.05 < b[1] < 0.78 and 0.02 < a[0] < 0.98 and 0.02 < b[0] < 0.98
+        ):
             continue
         if min(a[1], b[1]) < 0.2:  # keep clear of the electronics box
             continue
@@ -158,7 +170,10 @@ def make_paths(robot, analytic, n_per_family: int = 10, seed: int = 7, dt: float
                     ok = False
                 if T.translation[1] < 0.25 and T.translation[2] < 1.1:
                     ok = False
-                if robot.shoulder_distance(q) < 0.25 or abs(np.sin(q[2 if joint == 4 else 4])) < 0.3:
+                if (
+                    robot.shoulder_distance(q) < 0.25
+                    or abs(np.sin(q[2 if joint == 4 else 4])) < 0.3
+                ):
                     ok = False
             if not ok:
                 continue

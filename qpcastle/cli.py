@@ -58,8 +58,18 @@ def _cmd_demo(args) -> int:
     z = robot.workcell.table.top_z + 0.03
     spots = [(0.15, 0.30), (0.85, 0.30), (0.20, 0.70), (0.80, 0.70), (0.9655, 0.774), (0.5, 0.62)]
     q_home = np.array([0.0, -1.2, 1.6, -1.0, -1.5708, 0.0])  # over the table, tool down
-    table = Table(title="qpcastle motion core: vertical grasps across the table (tcp 30 mm above the top)")
-    for col in ("x, y [m]", "solver", "ok", "iter", "pos err [mm]", "rot err [deg]", "wrist-centre r [m]"):
+    table = Table(
+        title="qpcastle motion core: vertical grasps across the table (tcp 30 mm above the top)"
+    )
+    for col in (
+        "x, y [m]",
+        "solver",
+        "ok",
+        "iter",
+        "pos err [mm]",
+        "rot err [deg]",
+        "wrist-centre r [m]",
+    ):
         table.add_column(col)
     failures = 0
     for x, y in spots:
@@ -68,8 +78,12 @@ def _cmd_demo(args) -> int:
             res = s.solve(T, q_home)
             failures += not res.success
             table.add_row(
-                f"{x:.3f}, {y:.3f}", s.name, "yes" if res.success else "no", str(res.iterations),
-                f"{res.pos_err * 1e3:.2e}", f"{np.rad2deg(res.rot_err):.2e}",
+                f"{x:.3f}, {y:.3f}",
+                s.name,
+                "yes" if res.success else "no",
+                str(res.iterations),
+                f"{res.pos_err * 1e3:.2e}",
+                f"{np.rad2deg(res.rot_err):.2e}",
                 f"{robot.shoulder_distance(res.q):.3f}",
             )
     Console().print(table)
@@ -88,7 +102,9 @@ def _parser() -> argparse.ArgumentParser:
     ik.add_argument("y", type=float)
     ik.add_argument("z", type=float)
     ik.add_argument("--yaw", type=float, default=0.0, help="closing-axis yaw about world z (deg)")
-    ik.add_argument("--solver", default="analytic", choices=["analytic", "dls", "dls_restarts", "qp"])
+    ik.add_argument(
+        "--solver", default="analytic", choices=["analytic", "dls", "dls_restarts", "qp"]
+    )
     ik.add_argument("--q0", type=float, nargs=6, help="initial configuration (rad)")
     ik.set_defaults(func=_cmd_ik)
     demo = sub.add_parser("demo", help="solve grasp poses across the table with every solver")

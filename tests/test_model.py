@@ -28,7 +28,9 @@ def test_base_is_mounted_upside_down_at_the_ceiling(robot):
 def test_tcp_is_150_mm_beyond_the_flange_along_the_approach_axis(robot, rng):
     q = robot.random_configurations(1, rng)[0]
     T0, Tt = robot.fk(q, "tool0"), robot.fk(q)
-    np.testing.assert_allclose(Tt.translation - T0.translation, 0.150 * T0.rotation[:, 2], atol=1e-12)
+    np.testing.assert_allclose(
+        Tt.translation - T0.translation, 0.150 * T0.rotation[:, 2], atol=1e-12
+    )
 
 
 def test_jacobian_matches_finite_differences(robot, rng):

@@ -58,7 +58,9 @@ def as_target(T: pin.SE3 | np.ndarray) -> pin.SE3:
     else:
         M = np.asarray(T, dtype=float)
         if M.shape != (4, 4):
-            raise ValueError(f"target pose: expected a (4, 4) matrix or pin.SE3, got shape {M.shape}")
+            raise ValueError(
+                f"target pose: expected a (4, 4) matrix or pin.SE3, got shape {M.shape}"
+            )
     if not np.all(np.isfinite(M)):
         raise ValueError("target pose: contains NaN or infinite entries")
     if not np.allclose(M[3], [0.0, 0.0, 0.0, 1.0], atol=_ORTHO_TOL):
@@ -120,9 +122,12 @@ class IKSolver(ABC):
 
     @abstractmethod
     def step(self, T_target: pin.SE3 | np.ndarray, q_current: np.ndarray, dt: float) -> IKResult:
-        """Next configuration, one period ``dt`` (s) later, toward ``T_target`` from ``q_current``."""
+        """Next configuration, one period ``dt`` (s) later, toward ``T_target`` from
+        ``q_current``."""
 
-    def _result(self, q: np.ndarray, T_target: pin.SE3, iterations: int, tol: tuple[float, float]) -> IKResult:
+    def _result(
+        self, q: np.ndarray, T_target: pin.SE3, iterations: int, tol: tuple[float, float]
+    ) -> IKResult:
         """Build an IKResult with errors measured by the robot model; success within ``tol``
         (position m, orientation rad)."""
         pe, re = pose_error(self.robot.fk(q), T_target)

@@ -49,7 +49,9 @@ class DLSIK(IKSolver):
         self._eye6 = np.eye(6)
 
     # -- one iteration -----------------------------------------------------------------
-    def _iteration(self, q: np.ndarray, T_d: pin.SE3, max_step: float) -> tuple[np.ndarray, np.ndarray]:
+    def _iteration(
+        self, q: np.ndarray, T_d: pin.SE3, max_step: float
+    ) -> tuple[np.ndarray, np.ndarray]:
         """(dq, T_e homogeneous) at q: the scaled report step toward T_d."""
         s = self.settings
         T_e, J = self.robot.fk_and_jacobian(q)
@@ -118,8 +120,9 @@ class DLSIK(IKSolver):
         q, it = self._iterate(q0, T_d, s.tol_intermediate, s.max_step, s.max_iterations)
         pe, re = pose_error(self.robot.fk(q), T_d)
         # A path point counts as tracked within 1 mm and 0.5 degrees.
-        return IKResult(q=q, success=pe <= 1e-3 and re <= np.deg2rad(0.5), iterations=it,
-                        pos_err=pe, rot_err=re)
+        return IKResult(
+            q=q, success=pe <= 1e-3 and re <= np.deg2rad(0.5), iterations=it, pos_err=pe, rot_err=re
+        )
 
 
 class DLSRestartsIK(DLSIK):
@@ -152,7 +155,9 @@ class DLSRestartsIK(DLSIK):
         self.time_budget_s = time_budget_s
         self.rng = np.random.default_rng(seed)
 
-    def _attempt(self, q0: np.ndarray, T_d: pin.SE3, deadline: float) -> tuple[np.ndarray, int, bool]:
+    def _attempt(
+        self, q0: np.ndarray, T_d: pin.SE3, deadline: float
+    ) -> tuple[np.ndarray, int, bool]:
         q = q0.copy()
         ptol, rtol = self.success_tol
         for it in range(self.attempt_iterations):

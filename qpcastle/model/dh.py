@@ -25,8 +25,18 @@ def fk_base_tool0(q: np.ndarray) -> np.ndarray:
     for i in range(6):
         ct, st = np.cos(q[..., i]), np.sin(q[..., i])
         Ti = np.zeros(q.shape[:-1] + (4, 4))
-        Ti[..., 0, 0], Ti[..., 0, 1], Ti[..., 0, 2], Ti[..., 0, 3] = ct, -st * ca[i], st * sa[i], A[i] * ct
-        Ti[..., 1, 0], Ti[..., 1, 1], Ti[..., 1, 2], Ti[..., 1, 3] = st, ct * ca[i], -ct * sa[i], A[i] * st
+        Ti[..., 0, 0], Ti[..., 0, 1], Ti[..., 0, 2], Ti[..., 0, 3] = (
+            ct,
+            -st * ca[i],
+            st * sa[i],
+            A[i] * ct,
+        )
+        Ti[..., 1, 0], Ti[..., 1, 1], Ti[..., 1, 2], Ti[..., 1, 3] = (
+            st,
+            ct * ca[i],
+            -ct * sa[i],
+            A[i] * st,
+        )
         Ti[..., 2, 1], Ti[..., 2, 2], Ti[..., 2, 3] = sa[i], ca[i], D[i]
         Ti[..., 3, 3] = 1.0
         T = T @ Ti

@@ -5,7 +5,8 @@ world by the workcell mount, so every pose here is ``T_world_<frame>`` (world: t
 
 Frames of interest:
 - ``tcp``: tool centre point between the finger pads; z is the approach axis, x the closing axis.
-- ``tool0``: the flange (DH end frame); ``base``: the DH base frame (base_link turned by pi about z).
+- ``tool0``: the flange (DH end frame);
+- ``base``: the DH base frame (base_link turned by pi about z).
 - wrist centre: origin of ``wrist_3_link``, the intersection of the wrist-2 and wrist-3 axes
   (DH frame 5 origin).
 

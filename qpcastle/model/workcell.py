@@ -24,7 +24,8 @@ Vec3 = tuple[float, float, float]
 
 
 class Mount(StrictModel):
-    """Pose of the robot's base_link in the world: position (m) and roll-pitch-yaw (rad, XYZ fixed axes)."""
+    """Pose of the robot's base_link in the world: position (m) and roll-pitch-yaw
+    (rad, fixed axes X then Y then Z)."""
 
     position: Vec3
     rpy: Vec3 = (np.pi, 0.0, 0.0)

@@ -277,7 +277,9 @@ def _feasible(robot, analytic, path, ko, contact, min_distance) -> bool:
     return True
 
 
-def bench_tracking(robot: RobotModel, n_per_family: int, dt: float) -> dict:
+def bench_tracking(robot: RobotModel, n_per_family: int, dt: float) -> tuple[dict, dict, dict]:
+    """Returns (results by solver, paths by family, traces of the first shoulder, wrist and
+    elbow paths by solver for the plot)."""
     settings = load_ik_settings()
     ko = settings.keepout
     analytic = make_solver("analytic", robot)
@@ -288,6 +290,12 @@ def bench_tracking(robot: RobotModel, n_per_family: int, dt: float) -> dict:
         for p in paths
     ]
     out: dict = {}
+    traced = {}
+    for fam in ("shoulder", "wrist", "elbow"):
+        idx = [i for i, p in enumerate(paths) if p.family == fam]
+        if idx:
+            traced[idx[0]] = fam
+    traces: dict = {fam: {} for fam in traced.values()}
     for name in ("dls", "qp"):
         solver = make_solver(name, robot, settings)
         viol = {"shoulder": 0, "wrist": 0, "elbow": 0}
@@ -298,6 +306,7 @@ def bench_tracking(robot: RobotModel, n_per_family: int, dt: float) -> dict:
         step_times = []
         for i, (path, feas) in enumerate(zip(paths, feasible, strict=True)):
             q = path.q_start.copy()
+            trace = []
             for T in path.poses[1:]:
                 t0 = time.perf_counter()
                 res = solver.step(T, q, dt)
@@ -311,11 +320,15 @@ def bench_tracking(robot: RobotModel, n_per_family: int, dt: float) -> dict:
                 limit_v += not robot.within_limits(q)
                 coll_v += contact.min_distance(q) < 0.0
                 pe, re = pose_error(robot.fk(q), T)
+                if i in traced:
+                    trace.append((robot.shoulder_distance(q), abs(m.wrist), abs(m.elbow), pe))
                 pos_all.append(pe)
                 rot_all.append(re)
                 if feas:
                     pos_f.append(pe)
                     rot_f.append(re)
+            if i in traced:
+                traces[traced[i]][name] = np.array(trace)
             _progress(f"tracking {name}", i + 1, len(paths))
         out[name] = {
             "paths": len(paths),
@@ -341,7 +354,7 @@ def bench_tracking(robot: RobotModel, n_per_family: int, dt: float) -> dict:
         }
         for f in families
     }
-    return out, paths_info
+    return out, paths_info, traces
 
 
 # ----------------------------------------------------------------------------------------
@@ -402,6 +415,55 @@ def print_tables(result: dict) -> None:
     con.print(t)
 
 
+def plot(result: dict, traces: dict, ko, path: Path, dt: float) -> None:
+    """Solve rate and time per solver; the keep-out measure along one path of each zone."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(2, 2, figsize=(13, 8.5))
+    ax = axes[0, 0]
+    names = list(result["global"])
+    rates = [result["global"][n]["solve_rate"] * 100 for n in names]
+    times = [result["global"][n]["mean_us"] for n in names]
+    bars = ax.bar(names, rates, color="tab:blue")
+    ax.set_ylabel("solve rate (%)")
+    ax.set_ylim(0, 105)
+    ax.set_title(f"Global IK, {result['global'][names[0]]['n']} poses, 5 ms budget")
+    for b, t in zip(bars, times, strict=True):
+        ax.text(
+            b.get_x() + b.get_width() / 2,
+            2,
+            f"{t:.0f} us",
+            ha="center",
+            color="white",
+            rotation=90,
+            va="bottom",
+        )
+    ax.tick_params(axis="x", rotation=30)
+    panels = [
+        ("shoulder", 0, ko.r_shoulder, "wrist-centre distance from joint-1 axis (m)"),
+        ("wrist", 1, ko.eps_wrist, "|sin q5|"),
+        ("elbow", 2, ko.eps_elbow, "|sin q3|"),
+    ]
+    for ax, (fam, col, bound, label) in zip(axes.ravel()[1:], panels, strict=True):
+        for name, style in (("dls", "tab:red"), ("qp", "tab:green")):
+            tr = traces.get(fam, {}).get(name)
+            if tr is None:
+                continue
+            ax.plot(np.arange(len(tr)) * dt, tr[:, col], color=style, label=name)
+        ax.axhline(bound, color="k", ls="--", lw=1, label="keep-out boundary")
+        ax.set_xlabel("time along the path (s)")
+        ax.set_ylabel(label)
+        ax.set_title(f"Tracking a path through the {fam} zone")
+        ax.legend()
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--quick", action="store_true", help="small sizes (under 60 s)")
@@ -409,6 +471,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--n", type=int, help="global queries (default 10000, quick 1000)")
     p.add_argument("--paths-per-family", type=int, help="tracking paths per family (10, quick 3)")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--plot", type=Path, help="write a PNG: solve rates and zone traces")
     args = p.parse_args(argv)
     n = args.n or (1000 if args.quick else 10_000)
     per_family = args.paths_per_family or (3 if args.quick else 10)
@@ -417,7 +480,7 @@ def main(argv: list[str] | None = None) -> int:
     print(f"global: {n} queries", file=sys.stderr)
     glob = bench_global(robot, n, args.seed)
     print(f"tracking: {per_family * 5} paths", file=sys.stderr)
-    track, paths_info = bench_tracking(robot, per_family, 1.0 / 500.0)
+    track, paths_info, traces = bench_tracking(robot, per_family, 1.0 / 500.0)
     result = {
         "global": glob,
         "tracking": track,
@@ -426,6 +489,9 @@ def main(argv: list[str] | None = None) -> int:
     }
     write_json_atomic(args.json, result)
     print_tables(result)
+    if args.plot is not None:
+        plot(result, traces, load_ik_settings().keepout, args.plot, 1.0 / 500.0)
+        print(f"wrote {args.plot}")
     print(f"wrote {args.json}")
     return 0
 

@@ -190,3 +190,123 @@ def test_bad_input_is_rejected(robot):
     Q, valid = solve_all(robot, good)
     with pytest.raises(ValueError):
         select_closest(Q, valid[:, :4], np.zeros(6))
+
+
+# -- the batched closest-solution path (only the selected branch is FK-checked) ------------------
+def special_configurations(robot, rng, n: int) -> np.ndarray:
+    """Random configurations plus wrist-singular, stretched- and folded-elbow ones."""
+    Q = [robot.random_configurations(n, rng) for _ in range(5)]
+    Q[1][:, 4] = 0.0
+    Q[2][:, 4] = np.pi
+    Q[3][:, 2] = 0.0
+    Q[4][:, 2] = np.pi - 1e-9
+    return np.concatenate(Q)
+
+
+def test_solve_batch_matches_the_verified_path(robot, rng):
+    # solve_batch FK-checks only the branch it selects: the same result as select_closest on
+    # the verified branches of solve_all, up to exact ties (equally close equivalent solutions
+    # at the special configurations, e.g. q3 = pi or -pi): there the distances agree.
+    ik = AnalyticIK(robot)
+    Q0 = special_configurations(robot, rng, 200)
+    generic = np.arange(len(Q0)) < 200
+    T = world_tcp(robot, Q0)
+    lo, hi = robot.limits.lower, robot.limits.upper
+    shared = robot.random_configurations(1, rng)[0]
+    rows = robot.random_configurations(len(Q0), rng)
+    near_limits = np.array([2 * np.pi - 0.1, -5.0, 3.0, 6.0, -6.2, 1.0])
+    for q_ref in (np.zeros(6), shared, rows, near_limits):
+        q6_ref = q_ref[..., 5] * np.ones(len(Q0))
+        Q, valid = solve_all(robot, T, q6_ref)
+        q_expected, ok_expected = select_closest(Q, valid, q_ref, lo, hi)
+        q, ok = ik.solve_batch(T, q_ref)
+        assert ok.all() and ok_expected.all()
+        assert np.all(q >= lo) and np.all(q <= hi)
+        np.testing.assert_allclose(q[generic], q_expected[generic], rtol=0, atol=1e-12)
+        dist = np.linalg.norm(q - q_ref, axis=1)
+        dist_expected = np.linalg.norm(q_expected - q_ref, axis=1)
+        np.testing.assert_allclose(dist, dist_expected, rtol=0, atol=1e-12)
+
+
+def test_solve_batch_solutions_reproduce_the_pose(robot, rng):
+    ik = AnalyticIK(robot)
+    Q0 = special_configurations(robot, rng, 100)
+    T = pinocchio_tcp(robot, Q0)
+    q_ref = robot.random_configurations(1, rng)[0]
+    q, ok = ik.solve_batch(T, q_ref)
+    assert ok.all()
+    assert np.all(q >= robot.limits.lower) and np.all(q <= robot.limits.upper)
+    assert np.abs(pinocchio_tcp(robot, q) - T).max() < POSE_TOL
+
+
+def test_solve_batch_falls_back_to_the_verified_path(robot, rng, monkeypatch):
+    import qpcastle.ik.analytic as analytic
+
+    ik = AnalyticIK(robot)
+    T = world_tcp(robot, robot.random_configurations(300, rng))
+    q_ref = robot.random_configurations(1, rng)[0]
+    q_expected, ok_expected = ik.solve_batch(T, q_ref)
+    real = analytic._reproduces
+
+    def failing_check(q, E):  # the check of the selected branches fails for every third pose
+        good = real(q, E)
+        if np.ndim(q[1]) == 1:
+            good[::3] = False
+        return good
+
+    monkeypatch.setattr(analytic, "_reproduces", failing_check)
+    q, ok = ik.solve_batch(T, q_ref)
+    assert ok.all() and ok_expected.all()
+    np.testing.assert_allclose(q, q_expected, rtol=0, atol=1e-12)
+
+
+def test_solve_batch_unreachable_rows_and_empty_batch(robot, rng):
+    ik = AnalyticIK(robot)
+    T = world_tcp(robot, robot.random_configurations(20, rng))
+    T[::4, :3, 3] += 5.0  # out of reach
+    q, ok = ik.solve_batch(T, np.zeros(6))
+    assert not ok[::4].any() and np.all(q[::4] == 0.0)
+    assert np.delete(ok, np.s_[::4]).all()
+    q, ok = ik.solve_batch(np.zeros((0, 4, 4)), np.zeros(6))
+    assert q.shape == (0, 6) and ok.shape == (0,)
+
+
+def test_unverified_branches_contain_the_verified_ones(robot, rng):
+    from qpcastle.ik.analytic import _to_base_tool0, solve_all_base_tool0
+
+    T = _to_base_tool0(robot, world_tcp(robot, special_configurations(robot, rng, 100)))
+    Q, valid = solve_all_base_tool0(T, 0.3)
+    Qu, valid_u = solve_all_base_tool0(T, 0.3, verify=False)
+    assert np.all(valid_u[valid]) and np.all(Qu[~valid_u] == 0.0) and np.isfinite(Qu).all()
+    np.testing.assert_array_equal(Qu[valid], Q[valid])
+
+
+def test_select_closest_with_narrow_limits(robot, rng):
+    Q0 = robot.random_configurations(300, rng)
+    Q, valid = solve_all(robot, world_tcp(robot, Q0))
+    lower, upper = robot.limits.lower.copy(), robot.limits.upper.copy()
+    lower[0], upper[0] = -1.0, 1.0  # less than a turn: some branches have no equivalent inside
+    lower[3], upper[3] = 0.5, 0.5 + 2 * np.pi  # exactly a turn, not centred on the reference
+    q, ok = select_closest(Q, valid, np.zeros(6), lower, upper)
+    assert ok.any() and not ok.all()
+    assert np.all(q[ok] >= lower) and np.all(q[ok] <= upper) and np.all(q[~ok] == 0.0)
+
+
+def test_wrap_to_pi():
+    q = np.concatenate(
+        [
+            np.linspace(-50.0, 50.0, 10001),
+            np.pi * np.arange(-7, 8),
+            np.nextafter(np.pi * np.arange(-7, 8), np.inf),
+            np.nextafter(np.pi * np.arange(-7, 8), -np.inf),
+            [0.0, -0.0, 1e12, -1e15 + 0.5],
+        ]
+    )
+    w = wrap_to_pi(q)
+    assert np.all(w > -np.pi) and np.all(w <= np.pi)
+    exact = np.pi - np.mod(np.pi - q, 2 * np.pi)  # the remainder of the float 2 pi
+    gap = np.abs(w - exact)
+    assert np.all(np.minimum(gap, 2 * np.pi - gap) < 1e-12)
+    small = np.abs(q) < 100
+    np.testing.assert_allclose(np.cos(w[small]), np.cos(q[small]), rtol=0, atol=1e-13)
+    np.testing.assert_allclose(np.sin(w[small]), np.sin(q[small]), rtol=0, atol=1e-13)

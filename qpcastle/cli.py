@@ -19,11 +19,9 @@ __all__ = ["main"]
 
 def _grasp_pose(x: float, y: float, z: float, yaw_deg: float):
     """A vertical table-top grasp: tcp z pointing down (world -z), closing axis at ``yaw_deg``."""
-    import pinocchio as pin
+    from .traj.paths import grasp_pose
 
-    yaw = np.deg2rad(yaw_deg)
-    R = pin.rpy.rpyToMatrix(np.pi, 0.0, 0.0) @ pin.rpy.rpyToMatrix(0.0, 0.0, -yaw)
-    return pin.SE3(R, np.array([x, y, z]))
+    return grasp_pose(x, y, z, np.deg2rad(yaw_deg))
 
 
 def _solvers(robot, names: list[str]):

@@ -1,0 +1,1118 @@
+"""The 11 block classes (Mega Bloks-like bricks) and the geometry generated from them in code.
+
+Units and frames.  Lengths in metres, masses in kg, angles in radians.  The *block frame* has
+its origin at the centre of the bottom face of the body, z up in the natural (upright) posture,
+x along the short side X and y along the long side Y; for the shaped variants (CHAMFER and
+FILLET) the shaped end is -y (TWINFILLET is shaped at both ends).  Everything below is in the
+block frame unless a name says otherwise (``R_face`` maps block-frame vectors to the world).
+
+What a block is made of (measured on the seed's reference meshes, facts.md section 3):
+- a hollow body, open at the bottom: outer walls 1.2 mm thick, the top plate (or the shaped
+  shell of a variant) 1.2 mm thick measured along its normal, and 1.0 mm dividers across the
+  full height between the 32 mm cells (none in TWINFILLET);
+- studs: hollow tubes of outer diameter 26.48 mm and 1.2 mm wall, 19.5 mm tall above the body
+  top, with a 45-degree bevel over their top 4 mm that ends in a flat top of diameter 18.48 mm
+  closed by a 1.2 mm cap.  The plate is open under each stud (a hole of the tube's inner
+  diameter), so the stud of a block below nests inside the body above: a stacked block rests
+  with its body bottom on the lower body's top, and the stacking pitch is the body height
+  (37.5 mm for Z2, 18.5 mm for Z1: there the lower stud's bevel reaches into the hollow stud);
+- the body top z = f(y) of a variant (:class:`TopProfile`): CHAMFER a 30-degree plane from
+  z = 19.0 mm at y = -31.5 mm to the top at y = +0.5 mm; TWINFILLET two quarter circles of
+  radius 18 mm at both ends; X1-Y3-Z2-FILLET one convex arc of radius 115.6 mm from z = 18.5 mm
+  at y = -47.5 mm, tangent to the top at y = +16 mm; X2-Y2-Z2-FILLET a quarter circle of
+  radius 18.5 mm over y in [-31.5, -13] mm.
+
+Generated geometry (no mesh file is shipped or loaded):
+- :func:`render_mesh`: a closed, consistently oriented triangle mesh of the hollow solid;
+  its volume and bounding box match the reference meshes within about 1 %;
+- :func:`collision_pieces`: a few convex pieces for MuJoCo (boxes, convex meshes);
+- :func:`surface_points`: points on the outer visible surface, for registration templates;
+- :func:`add_block_to_spec`: the collision geoms, one render geom and the inertia of the
+  solid, added to a body of a ``mujoco.MjSpec``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from functools import cached_property
+from typing import Literal
+
+import mujoco
+import numpy as np
+import pinocchio as pin
+from scipy.spatial import ConvexHull
+
+__all__ = [
+    "ABS_DENSITY",
+    "BLOCK_CLASSES",
+    "BlockClass",
+    "COLLISION_GROUP",
+    "FACE_NAMES",
+    "Piece",
+    "ProfileShape",
+    "RENDER_GROUP",
+    "RestingFace",
+    "TopProfile",
+    "add_block_to_spec",
+    "collision_pieces",
+    "get_block_class",
+    "mass_properties",
+    "render_mesh",
+    "surface_points",
+]
+
+#: Density of ABS (kg/m^3); the mass of a block is this times the volume of its solid.
+ABS_DENSITY = 1050.0
+#: MuJoCo geom groups: collision pieces (hidden in the viewer by default) and the render mesh.
+COLLISION_GROUP = 3
+RENDER_GROUP = 2
+#: Names of the canonical resting postures, see :class:`RestingFace`.
+FACE_NAMES = ("upright", "upside_down", "side_x+", "side_x-", "end_y+", "end_y-")
+
+# Dimensions measured on the reference meshes (m).
+_PITCH = 0.032  # stud / cell pitch; a block is n * pitch - 1 mm long
+_CLEARANCE = 0.001
+_WALL = 0.0012  # outer walls
+_SHELL = 0.0012  # top plate and shaped shell, along the normal
+_DIVIDER = 0.001  # between cells, full height
+_STUD_R = 0.01324  # outer radius of the stud tube
+_STUD_WALL = 0.0012
+_STUD_H = 0.0195  # above the body top
+_STUD_BEVEL = 0.004  # 45-degree bevel at the top: flat top radius _STUD_R - _STUD_BEVEL
+_Z1, _Z2 = 0.0185, 0.0375  # body heights
+
+# Tessellation.
+_N_CIRCLE = 32  # render mesh: segments per stud circle (multiple of 4: 4-fold symmetric)
+_N_CIRCLE_COLLISION = 16
+_ARC_TOL = 5e-5  # render mesh: chord error of the fillet arcs (m)
+_ARC_TOL_COLLISION = 5e-4
+# Collision studs start this far above the body top: in a Z1 block the bevel of the stud
+# below reaches 1 mm above the body top, inside the (hollow) stud.
+_STUD_COLLISION_GAP = 0.0012
+# Collision bodies are solid above this height: the studs of a block below reach 19.5 mm in.
+_CORE_BOTTOM = _STUD_H + 0.0005
+
+_MIN_SUPPORT_MARGIN = 0.002  # a resting posture needs the CoM this far inside its support (m)
+
+_TAG_OUTER, _TAG_BOTTOM, _TAG_INNER = 0, 1, 2
+
+
+# ----------------------------------------------------------------------------------------------
+# Body-top profile
+
+
+@dataclass(frozen=True)
+class ProfileShape:
+    """A shaped end of the body top, a function of y only (extruded along x).
+
+    ``side`` -1: the shape spans y from -Y/2 to ``y_flat``; +1: from ``y_flat`` to +Y/2.
+    ``kind`` "slope": the plane z = H - slope * |y - y_flat|; "arc": the convex circular arc of
+    centre (``y_flat``, ``z_centre``) and ``radius``, tangent to the flat top z = H at
+    ``y_flat`` (so ``z_centre = H - radius``).  Lengths in m, block frame.
+    """
+
+    side: Literal[-1, 1]
+    kind: Literal["slope", "arc"]
+    y_flat: float
+    slope: float = 0.0
+    radius: float = 0.0
+    z_centre: float = 0.0
+
+
+@dataclass(frozen=True)
+class TopProfile:
+    """The body top z = f(y) (m, block frame) over y in [-Y/2, Y/2]: flat at the body height H
+    except for at most one :class:`ProfileShape` per end.  The shell under it is ``_SHELL``
+    thick along the normal, so the underside (the ceiling of the hollow) is g(y)."""
+
+    body_height: float
+    half_length: float
+    shapes: tuple[ProfileShape, ...] = ()
+
+    def __post_init__(self) -> None:
+        sides = [s.side for s in self.shapes]
+        if len(set(sides)) != len(sides):
+            raise ValueError("TopProfile: at most one shape per end")
+
+    @property
+    def flat_range(self) -> tuple[float, float]:
+        """Interval of y where the top is flat (z = H)."""
+        lo, hi = -self.half_length, self.half_length
+        for s in self.shapes:
+            if s.side < 0:
+                lo = max(lo, s.y_flat)
+            else:
+                hi = min(hi, s.y_flat)
+        return lo, hi
+
+    @property
+    def inner_flat_range(self) -> tuple[float, float]:
+        """Interval of y where the underside of the top is flat (z = H - shell)."""
+        lo, hi = -math.inf, math.inf
+        for s in self.shapes:
+            y = s.y_flat
+            if s.kind == "slope":
+                y += s.side * -_SHELL * (math.hypot(1.0, s.slope) - 1.0) / s.slope
+            if s.side < 0:
+                lo = max(lo, y)
+            else:
+                hi = min(hi, y)
+        return lo, hi
+
+    def z(self, y: np.ndarray | float) -> np.ndarray:
+        """Body top f(y) (m)."""
+        y = np.asarray(y, dtype=float)
+        z = np.full(y.shape, self.body_height)
+        for s in self.shapes:
+            d = s.side * (y - s.y_flat)  # distance into the shaped end, >= 0 there
+            on = d > 0
+            if s.kind == "slope":
+                zs = self.body_height - s.slope * d
+            else:
+                zs = s.z_centre + np.sqrt(np.maximum(s.radius**2 - d**2, 0.0))
+            z = np.where(on, np.minimum(z, zs), z)
+        return z
+
+    def inner_z(self, y: np.ndarray | float) -> np.ndarray:
+        """Underside of the top g(y) (m): the body top offset inward by the shell thickness."""
+        y = np.asarray(y, dtype=float)
+        z = np.full(y.shape, self.body_height - _SHELL)
+        for s in self.shapes:
+            d = s.side * (y - s.y_flat)
+            if s.kind == "slope":
+                zs = self.body_height - s.slope * d - _SHELL * math.hypot(1.0, s.slope)
+                z = np.minimum(z, zs)
+            else:
+                r = s.radius - _SHELL
+                zs = s.z_centre + np.sqrt(np.maximum(r**2 - d**2, 0.0))
+                z = np.where(d > 0, np.minimum(z, zs), z)
+        return z
+
+    def _arc_angles(self, s: ProfileShape, tol: float) -> np.ndarray:
+        reach = self.half_length - s.side * s.y_flat
+        theta_max = math.asin(min(1.0, reach / s.radius))
+        step = 2.0 * math.acos(1.0 - tol / s.radius)
+        n = max(2, math.ceil(theta_max / step))
+        return np.linspace(0.0, theta_max, n + 1)
+
+    def samples(self, tol: float = _ARC_TOL) -> np.ndarray:
+        """Breakpoints y (sorted, m) of the polyline approximating f within chord error tol."""
+        ys = [-self.half_length, self.half_length]
+        for s in self.shapes:
+            ys.append(s.y_flat)
+            if s.kind == "arc":
+                ys.extend(s.y_flat + s.side * s.radius * np.sin(self._arc_angles(s, tol)))
+        return _sorted_unique(np.clip(ys, -self.half_length, self.half_length))
+
+    def inner_samples(self, y_lo: float, y_hi: float, tol: float = _ARC_TOL) -> np.ndarray:
+        """Breakpoints y in [y_lo, y_hi] (sorted, m) of the polyline approximating g."""
+        ys = [y_lo, y_hi, *self.inner_flat_range]
+        for s in self.shapes:
+            if s.kind == "arc":
+                r = s.radius - _SHELL
+                ys.extend(s.y_flat + s.side * r * np.sin(self._arc_angles(s, tol)))
+        ys = np.asarray(ys)
+        return _sorted_unique(ys[(ys >= y_lo) & (ys <= y_hi)])
+
+
+def _sorted_unique(values, tol: float = 1e-9) -> np.ndarray:
+    v = np.sort(np.asarray(values, dtype=float))
+    keep = np.concatenate([[True], np.diff(v) > tol])
+    return v[keep]
+
+
+# ----------------------------------------------------------------------------------------------
+# Block classes
+
+
+@dataclass(frozen=True)
+class RestingFace:
+    """A stable resting posture of a block on a horizontal table.
+
+    ``R_face`` (3x3) maps block-frame vectors to the world with the block resting on the table
+    (any yaw about the world z axis, applied on the left, gives another valid pose);
+    ``height`` (m) is the height of the block-frame origin above the table in that posture;
+    ``down`` is the block-frame outward normal of the supporting face; ``margin`` (m) is the
+    distance from the projected centre of mass to the nearest edge of the support polygon.
+    """
+
+    name: str
+    R_face: np.ndarray
+    height: float
+    down: np.ndarray
+    margin: float
+
+
+@dataclass(frozen=True, eq=False)
+class BlockClass:
+    """One of the block classes: what the block is, in the block frame (m, kg, rad).
+
+    Fields:
+        name: class name, e.g. "X1-Y2-Z2".
+        size: (X, Y, body height) of the body without the studs.
+        studs: (N, 2) stud centres (x, y) on the body top.
+        variant: None, "CHAMFER", "TWINFILLET" or "FILLET".
+        symmetry_yaw: yaw angles (rad, in [0, 2 pi)) about the block z axis that map the block
+            onto itself in its natural posture.
+        profile: the body-top shape f(y).
+        dividers: whether 1 mm walls separate the cells of the hollow body.
+        cells: number of 32 mm cells along x and y (the "X" and "Y" of the name).
+
+    Derived (computed once, from the generated solid): ``height`` (with studs), ``volume``,
+    ``mass`` (ABS), ``com``, ``inertia`` (about the CoM, block axes) and ``resting_faces``.
+    Equality is identity: use the instances of :data:`BLOCK_CLASSES`.
+    """
+
+    name: str
+    size: tuple[float, float, float]
+    studs: np.ndarray
+    variant: str | None
+    symmetry_yaw: tuple[float, ...]
+    profile: TopProfile
+    dividers: bool = True
+    cells: tuple[int, int] = (1, 1)
+
+    def __post_init__(self) -> None:
+        if len(self.size) != 3 or min(self.size) <= 0:
+            raise ValueError(f"{self.name}: size must be three positive lengths, got {self.size}")
+        studs = np.array(self.studs, dtype=float).reshape(-1, 2)
+        studs.flags.writeable = False
+        object.__setattr__(self, "studs", studs)
+        if self.variant not in (None, "CHAMFER", "TWINFILLET", "FILLET"):
+            raise ValueError(f"{self.name}: unknown variant '{self.variant}'")
+        if any(not 0.0 <= a < 2 * math.pi for a in self.symmetry_yaw) or 0.0 not in (
+            self.symmetry_yaw
+        ):
+            raise ValueError(f"{self.name}: symmetry_yaw must contain 0 and lie in [0, 2 pi)")
+
+    @property
+    def height(self) -> float:
+        """Height with the studs (m)."""
+        return self.size[2] + (_STUD_H if len(self.studs) else 0.0)
+
+    @cached_property
+    def _mesh(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        vertices, faces, tags = _build_render_mesh(self)
+        for a in (vertices, faces, tags):
+            a.flags.writeable = False
+        return vertices, faces, tags
+
+    @cached_property
+    def _mass_props(self) -> tuple[float, np.ndarray, np.ndarray]:
+        return mass_properties(*self._mesh[:2])
+
+    @property
+    def volume(self) -> float:
+        """Volume of the solid (m^3)."""
+        return self._mass_props[0]
+
+    @property
+    def mass(self) -> float:
+        """Mass (kg): ABS density times the volume of the solid."""
+        return ABS_DENSITY * self.volume
+
+    @property
+    def com(self) -> np.ndarray:
+        """Centre of mass (m, block frame)."""
+        return self._mass_props[1].copy()
+
+    @property
+    def inertia(self) -> np.ndarray:
+        """Inertia tensor (kg m^2, 3x3) about the centre of mass, in block axes."""
+        return ABS_DENSITY * self._mass_props[2]
+
+    @cached_property
+    def resting_faces(self) -> tuple[RestingFace, ...]:
+        """The stable resting postures: the canonical ones of :data:`FACE_NAMES` that are
+        stable, then any other stable face of the convex hull ("tilted_<k>")."""
+        return _resting_faces(self)
+
+    def resting_face(self, name: str) -> RestingFace:
+        """The resting posture called ``name``; ValueError if the block has no such stable
+        posture."""
+        for face in self.resting_faces:
+            if face.name == name:
+                return face
+        names = ", ".join(f.name for f in self.resting_faces)
+        raise ValueError(f"{self.name}: no stable resting face '{name}': expected one of {names}")
+
+    def __repr__(self) -> str:
+        return f"BlockClass({self.name!r})"
+
+
+def _make_class(
+    nx: int,
+    ny: int,
+    body_height: float,
+    variant: str | None = None,
+    studs: list[tuple[float, float]] | None = None,
+    shapes: tuple[ProfileShape, ...] = (),
+    dividers: bool = True,
+) -> BlockClass:
+    z = "Z1" if body_height == _Z1 else "Z2"
+    name = f"X{nx}-Y{ny}-{z}" + (f"-{variant}" if variant else "")
+    X, Y = nx * _PITCH - _CLEARANCE, ny * _PITCH - _CLEARANCE
+    if studs is None:
+        xs = (np.arange(nx) - (nx - 1) / 2) * _PITCH
+        ys = (np.arange(ny) - (ny - 1) / 2) * _PITCH
+        studs = [(x, y) for y in ys for x in xs]
+    if variant is None or variant == "TWINFILLET":
+        n_sym = 4 if nx == ny else 2
+    else:
+        n_sym = 1
+    symmetry = tuple(2 * math.pi * k / n_sym for k in range(n_sym))
+    return BlockClass(
+        name=name,
+        size=(X, Y, body_height),
+        studs=np.array(studs, dtype=float),
+        variant=variant,
+        symmetry_yaw=symmetry,
+        profile=TopProfile(body_height, Y / 2, shapes),
+        dividers=dividers,
+        cells=(nx, ny),
+    )
+
+
+def _arc(side: int, y_flat: float, radius: float) -> ProfileShape:
+    return ProfileShape(side, "arc", y_flat, radius=radius, z_centre=_Z2 - radius)
+
+
+_U = _PITCH / 2  # 16 mm: stud offset from the centre line of a two-cell block
+BLOCK_CLASSES: dict[str, BlockClass] = {
+    c.name: c
+    for c in (
+        _make_class(1, 1, _Z2),
+        _make_class(1, 2, _Z1),
+        _make_class(1, 2, _Z2),
+        _make_class(
+            1,
+            2,
+            _Z2,
+            "CHAMFER",
+            studs=[(0.0, _U)],
+            shapes=(ProfileShape(-1, "slope", _DIVIDER / 2, slope=math.tan(math.radians(30))),),
+        ),
+        _make_class(
+            1,
+            2,
+            _Z2,
+            "TWINFILLET",
+            studs=[(0.0, 0.0)],
+            shapes=(_arc(-1, -0.0135, 0.018), _arc(1, 0.0135, 0.018)),
+            dividers=False,
+        ),
+        _make_class(1, 3, _Z2),
+        _make_class(1, 3, _Z2, "FILLET", studs=[(0.0, 2 * _U)], shapes=(_arc(-1, _U, 0.1156),)),
+        _make_class(1, 4, _Z1),
+        _make_class(1, 4, _Z2),
+        _make_class(2, 2, _Z2),
+        _make_class(
+            2, 2, _Z2, "FILLET", studs=[(-_U, _U), (_U, _U)], shapes=(_arc(-1, -0.013, 0.0185),)
+        ),
+    )
+}
+
+
+def get_block_class(name: str) -> BlockClass:
+    """The block class called ``name`` (e.g. "X1-Y2-Z2").
+
+    Raises:
+        ValueError: no such class; the message names it and lists the known ones.
+    """
+    try:
+        return BLOCK_CLASSES[name]
+    except KeyError:
+        known = ", ".join(BLOCK_CLASSES)
+        raise ValueError(f"unknown block class '{name}': expected one of {known}") from None
+
+
+# ----------------------------------------------------------------------------------------------
+# Cells of the hollow body
+
+
+def _cell_ranges(n: int, half: float, dividers: bool) -> list[tuple[float, float]]:
+    """Inner extents of the hollow cells along one axis (m)."""
+    if not dividers:
+        return [(-half + _WALL, half - _WALL)]
+    walls = [(k - n / 2) * _PITCH for k in range(1, n)]
+    lows = [-half + _WALL] + [w + _DIVIDER / 2 for w in walls]
+    highs = [w - _DIVIDER / 2 for w in walls] + [half - _WALL]
+    return list(zip(lows, highs, strict=True))
+
+
+def _top_cells_x(block: BlockClass) -> list[tuple[float, float]]:
+    """x extents of the top surface between the x dividers (m)."""
+    X = block.size[0]
+    nx = block.cells[0]
+    if nx == 1 or not block.dividers:
+        return [(-X / 2, X / 2)]
+    walls = [(k - nx / 2) * _PITCH for k in range(1, nx)]
+    lows = [-X / 2] + [w + _DIVIDER / 2 for w in walls]
+    highs = [w - _DIVIDER / 2 for w in walls] + [X / 2]
+    return list(zip(lows, highs, strict=True))
+
+
+def _stud_top_rect(block: BlockClass, stud: np.ndarray) -> tuple[float, float, float, float]:
+    """Rectangle (x0, x1, y0, y1) of the flat body top that carries one stud (m)."""
+    cx, cy = stud
+    x0, x1 = next((a, b) for a, b in _top_cells_x(block) if a <= cx <= b)
+    lo, hi = block.profile.flat_range
+    half = (_PITCH - _DIVIDER) / 2
+    y0, y1 = max(cy - half, lo), min(cy + half, hi)
+    if min(cx - x0, x1 - cx, cy - y0, y1 - cy) <= _STUD_R:
+        raise ValueError(f"{block.name}: stud at {stud} does not fit on the flat top")
+    return x0, x1, y0, y1
+
+
+def _cavities(block: BlockClass) -> list[tuple[float, float, float, float]]:
+    X, Y, _ = block.size
+    nx, ny = block.cells
+    xs = _cell_ranges(nx, X / 2, block.dividers)
+    ys = _cell_ranges(ny, Y / 2, block.dividers)
+    return [(xa, xb, ya, yb) for ya, yb in ys for xa, xb in xs]
+
+
+# ----------------------------------------------------------------------------------------------
+# Render mesh
+
+
+def _circle(cx: float, cy: float, r: float, n: int) -> np.ndarray:
+    t = 2 * np.pi * np.arange(n) / n
+    return np.stack([cx + r * np.cos(t), cy + r * np.sin(t)], axis=1)
+
+
+def _ccw_area(tris: np.ndarray) -> np.ndarray:
+    a, b, c = tris[:, 0], tris[:, 1], tris[:, 2]
+    return 0.5 * (
+        (b[:, 0] - a[:, 0]) * (c[:, 1] - a[:, 1]) - (b[:, 1] - a[:, 1]) * (c[:, 0] - a[:, 0])
+    )
+
+
+def _strip(bottom: np.ndarray, top: np.ndarray) -> np.ndarray:
+    """Triangles (T,3,2), counter-clockwise, of the region between two chains that both run
+    from the smallest u to the largest: ``bottom`` below ``top`` (u, v) = columns 0, 1."""
+    tris = []
+    i = j = 0
+    while i < len(bottom) - 1 or j < len(top) - 1:
+        advance_bottom = j == len(top) - 1 or (
+            i < len(bottom) - 1 and bottom[i + 1, 0] <= top[j + 1, 0]
+        )
+        if advance_bottom:
+            tris.append((bottom[i], bottom[i + 1], top[j]))
+            i += 1
+        else:
+            tris.append((bottom[i], top[j + 1], top[j]))
+            j += 1
+    return np.array(tris)
+
+
+def _quads(us: np.ndarray, vs: np.ndarray, skip: set[tuple[int, int]] = frozenset()) -> np.ndarray:
+    """Two counter-clockwise triangles per grid cell (i, j) of the breaks us x vs."""
+    tris = []
+    for i in range(len(us) - 1):
+        for j in range(len(vs) - 1):
+            if (i, j) in skip:
+                continue
+            p00, p10 = (us[i], vs[j]), (us[i + 1], vs[j])
+            p11, p01 = (us[i + 1], vs[j + 1]), (us[i], vs[j + 1])
+            tris.append((p00, p10, p11))
+            tris.append((p00, p11, p01))
+    return np.array(tris, dtype=float).reshape(-1, 3, 2)
+
+
+def _ring(rect: tuple[float, float, float, float], centre, r: float, n: int) -> np.ndarray:
+    """Counter-clockwise triangles (T,3,2) of a rectangle (x0, x1, y0, y1) minus the polygon
+    ``_circle(centre, r, n)``: each circle segment is fanned to its nearest corner."""
+    x0, x1, y0, y1 = rect
+    corners = np.array([(x1, y1), (x0, y1), (x0, y0), (x1, y0)])  # counter-clockwise
+    pts = _circle(centre[0], centre[1], r, n)
+    mids = 0.5 * (pts + np.roll(pts, -1, axis=0))
+    owner = np.argmin(np.linalg.norm(mids[:, None, :] - corners[None], axis=2), axis=1)
+    tris = [(pts[(k + 1) % n], pts[k], corners[owner[k]]) for k in range(n)]
+    for k in range(n):  # where the owner changes, close the gap to the next corner
+        a, b = owner[k - 1], owner[k]
+        if a != b:
+            if (a + 1) % 4 != b:
+                raise RuntimeError("ring triangulation: corners not visited in order")
+            tris.append((corners[a], corners[b], pts[k]))
+    return np.array(tris)
+
+
+class _MeshBuilder:
+    """Collects triangles (3D, outward) with a tag each."""
+
+    def __init__(self) -> None:
+        self.tris: list[np.ndarray] = []
+        self.tags: list[np.ndarray] = []
+
+    def add(self, tris2d: np.ndarray, lift, outward: np.ndarray, tag: int) -> None:
+        """Add counter-clockwise 2D triangles lifted to 3D by ``lift`` ((T,3,2) -> (T,3,3)),
+        flipped as a whole if their normals point against ``outward``."""
+        if len(tris2d) == 0:
+            return
+        if np.any(_ccw_area(tris2d) <= 1e-14):
+            raise RuntimeError("degenerate or inverted triangle in a planar face")
+        tris = lift(tris2d)
+        n = np.cross(tris[:, 1] - tris[:, 0], tris[:, 2] - tris[:, 0])
+        if np.sum(n @ outward) < 0:
+            tris = tris[:, ::-1]
+        self.tris.append(tris)
+        self.tags.append(np.full(len(tris), tag))
+
+    def add_radial(self, tris: np.ndarray, axis_xy, sign: float, tag: int) -> None:
+        """Add 3D triangles of a surface of revolution, oriented along +-(radial + axial)."""
+        c = tris.mean(axis=1)
+        ref = np.zeros_like(c)
+        ref[:, :2] = c[:, :2] - axis_xy
+        n = np.cross(tris[:, 1] - tris[:, 0], tris[:, 2] - tris[:, 0])
+        flip = np.einsum("ij,ij->i", n, ref) * sign < 0
+        tris = np.where(flip[:, None, None], tris[:, ::-1], tris)
+        self.tris.append(tris)
+        self.tags.append(np.full(len(tris), tag))
+
+    def finish(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        tris = np.concatenate(self.tris)
+        keys = np.round(tris.reshape(-1, 3) * 1e9).astype(np.int64)
+        unique, inverse = np.unique(keys, axis=0, return_inverse=True)
+        vertices = unique.astype(float) * 1e-9
+        faces = inverse.reshape(-1, 3)
+        return vertices, faces, np.concatenate(self.tags)
+
+
+def _lift_xy(z):
+    """(x, y) -> (x, y, z(y)) with z a constant or a callable of y."""
+
+    def lift(t):
+        zz = z(t[..., 1]) if callable(z) else np.full(t.shape[:-1], z)
+        return np.concatenate([t, zz[..., None]], axis=-1)
+
+    return lift
+
+
+def _lift_x(x: float):
+    """(y, z) -> (x, y, z)."""
+    return lambda t: np.stack([np.full(t.shape[:-1], x), t[..., 0], t[..., 1]], axis=-1)
+
+
+def _lift_y(y: float):
+    """(x, z) -> (x, y, z)."""
+    return lambda t: np.stack([t[..., 0], np.full(t.shape[:-1], y), t[..., 1]], axis=-1)
+
+
+def _revolve(cx, cy, loops: list[tuple[float, float]], n: int) -> np.ndarray:
+    """Triangles between consecutive circles (radius, z) about the vertical axis (cx, cy)."""
+    rings = [np.column_stack([_circle(cx, cy, r, n), np.full(n, z)]) for r, z in loops]
+    tris = []
+    for a, b in zip(rings[:-1], rings[1:], strict=True):
+        a1, b1 = np.roll(a, -1, axis=0), np.roll(b, -1, axis=0)
+        tris.append(np.stack([a, a1, b1], axis=1))
+        tris.append(np.stack([a, b1, b], axis=1))
+    return np.concatenate(tris)
+
+
+def _disk(cx: float, cy: float, r: float, n: int) -> np.ndarray:
+    """Counter-clockwise 2D triangles (T,3,2) fanning the polygon ``_circle`` from its centre."""
+    pts = _circle(cx, cy, r, n)
+    centre = np.broadcast_to(np.array([cx, cy]), pts.shape)
+    return np.stack([centre, pts, np.roll(pts, -1, axis=0)], axis=1)
+
+
+def _build_render_mesh(block: BlockClass) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    X, Y, H = block.size
+    prof = block.profile
+    ez = np.array([0.0, 0.0, 1.0])
+    ex = np.array([1.0, 0.0, 0.0])
+    ey = np.array([0.0, 1.0, 0.0])
+    n = _N_CIRCLE
+    r_in = _STUD_R - _STUD_WALL
+    mb = _MeshBuilder()
+
+    # Body top z = f(y): a grid whose stud cells are rectangles around a hole of the stud.
+    rects = [_stud_top_rect(block, s) for s in block.studs]
+    xt = _sorted_unique([v for a, b in _top_cells_x(block) for v in (a, b)])
+    yt = _sorted_unique([*prof.samples(), *(v for r in rects for v in r[2:])])
+    stud_cells = {}
+    for k, (x0, x1, y0, y1) in enumerate(rects):
+        i, j = int(np.searchsorted(xt, x0 - 1e-12)), int(np.searchsorted(yt, y0 - 1e-12))
+        if not (np.isclose(xt[i + 1], x1) and np.isclose(yt[j + 1], y1)):
+            raise RuntimeError(f"{block.name}: stud rectangle is not one cell of the top grid")
+        stud_cells[(i, j)] = k
+    mb.add(_quads(xt, yt, set(stud_cells)), _lift_xy(prof.z), ez, _TAG_OUTER)
+    for k in stud_cells.values():
+        mb.add(_ring(rects[k], block.studs[k], _STUD_R, n), _lift_xy(H), ez, _TAG_OUTER)
+
+    # Bottom: the footprint minus the hollow cells.
+    cav = _cavities(block)
+    xb = _sorted_unique([-X / 2, X / 2, *(v for c in cav for v in c[:2])])
+    yb = _sorted_unique([-Y / 2, Y / 2, *(v for c in cav for v in c[2:])])
+    holes = {
+        (int(np.searchsorted(xb, c[0] - 1e-12)), int(np.searchsorted(yb, c[2] - 1e-12)))
+        for c in cav
+    }
+    mb.add(_quads(xb, yb, holes), _lift_xy(0.0), -ez, _TAG_BOTTOM)
+
+    # Outer sides x = +-X/2 (profile on top) and ends y = +-Y/2.
+    zt = prof.z(yt)
+    for sx in (-1, 1):
+        bottom = np.column_stack([yb, np.zeros_like(yb)])
+        mb.add(_strip(bottom, np.column_stack([yt, zt])), _lift_x(sx * X / 2), sx * ex, _TAG_OUTER)
+    for sy in (-1, 1):
+        z_end = float(prof.z(sy * Y / 2))
+        bottom = np.column_stack([xb, np.zeros_like(xb)])
+        top = np.column_stack([xt, np.full_like(xt, z_end)])
+        mb.add(_strip(bottom, top), _lift_y(sy * Y / 2), sy * ey, _TAG_OUTER)
+
+    # Hollow cells: ceiling g(y) (with the hole under a stud) and four walls.
+    inner_lo, inner_hi = prof.inner_flat_range
+    for xa, xb_, ya, yb_ in cav:
+        studs = [s for s in block.studs if xa < s[0] < xb_ and ya < s[1] < yb_]
+        ys = list(prof.inner_samples(ya, yb_))
+        if studs:  # at most one stud per cell: the hole is one cell of the ceiling grid
+            hole = (xa, xb_, max(ya, inner_lo), min(yb_, inner_hi))
+            ys += [hole[2], hole[3]]
+        yc = _sorted_unique(ys)
+        xc = np.array([xa, xb_])
+        skip = set()
+        if studs:
+            (cx, cy), j = studs[0], int(np.searchsorted(yc, hole[2] - 1e-12))
+            if len(studs) > 1 or not np.isclose(yc[j + 1], hole[3]):
+                raise RuntimeError(f"{block.name}: ceiling hole is not one cell")
+            if min(cx - xa, xb_ - cx, cy - hole[2], hole[3] - cy) <= r_in:
+                raise RuntimeError(f"{block.name}: stud hole does not fit in its cell")
+            skip = {(0, j)}
+            mb.add(_ring(hole, (cx, cy), r_in, n), _lift_xy(H - _SHELL), -ez, _TAG_INNER)
+        mb.add(_quads(xc, yc, skip), _lift_xy(prof.inner_z), -ez, _TAG_INNER)
+        zc = prof.inner_z(yc)
+        bottom = np.array([[ya, 0.0], [yb_, 0.0]])
+        for x, out in ((xa, ex), (xb_, -ex)):
+            mb.add(_strip(bottom, np.column_stack([yc, zc])), _lift_x(x), out, _TAG_INNER)
+        for y, out in ((ya, ey), (yb_, -ey)):
+            z = float(prof.inner_z(y))
+            quad = np.array([[[xa, 0.0], [xb_, 0.0], [xb_, z]], [[xa, 0.0], [xb_, z], [xa, z]]])
+            mb.add(quad, _lift_y(y), out, _TAG_INNER)
+
+    # Studs: outer tube, 45-degree bevel, flat top; inside the same, 1.2 mm in along the normal.
+    z_bevel = H + _STUD_H - _STUD_BEVEL
+    z_top = H + _STUD_H
+    r_top = _STUD_R - _STUD_BEVEL
+    z_cap = z_top - _STUD_WALL
+    z_in_bevel = z_bevel - _STUD_WALL * (math.sqrt(2) - 1)
+    r_cap = r_in - (z_cap - z_in_bevel)
+    for cx, cy in block.studs:
+        axis = np.array([cx, cy])
+        outer = _revolve(cx, cy, [(_STUD_R, H), (_STUD_R, z_bevel), (r_top, z_top)], n)
+        mb.add_radial(outer, axis, +1.0, _TAG_OUTER)
+        mb.add(_disk(cx, cy, r_top, n), _lift_xy(z_top), ez, _TAG_OUTER)
+        inner = _revolve(cx, cy, [(r_in, H - _SHELL), (r_in, z_in_bevel), (r_cap, z_cap)], n)
+        mb.add_radial(inner, axis, -1.0, _TAG_INNER)
+        mb.add(_disk(cx, cy, r_cap, n), _lift_xy(z_cap), -ez, _TAG_INNER)
+
+    return mb.finish()
+
+
+def render_mesh(block: BlockClass) -> tuple[np.ndarray, np.ndarray]:
+    """Closed triangle mesh of the block's solid (hollow body, plate, dividers, hollow studs).
+
+    Returns:
+        vertices (V, 3) in m, block frame, and faces (F, 3) int indices, counter-clockwise seen
+        from outside (outward normals).  Every edge is shared by exactly two faces.  The
+        arrays are read-only (cached).
+    """
+    vertices, faces, _ = block._mesh
+    return vertices, faces
+
+
+def mass_properties(
+    vertices: np.ndarray, faces: np.ndarray
+) -> tuple[float, np.ndarray, np.ndarray]:
+    """Volume (m^3), centroid (3,) and inertia tensor (3x3, about the centroid, for unit
+    density) of the solid bounded by a closed, outward-oriented triangle mesh (Eberly's
+    polyhedral mass properties: divergence theorem on each triangle)."""
+    t = vertices[faces]
+    v0, v1, v2 = t[:, 0], t[:, 1], t[:, 2]
+    d = np.cross(v1 - v0, v2 - v0)
+    w0, w1, w2 = v0.T, v1.T, v2.T  # (3, F): rows x, y, z
+    temp0 = w0 + w1
+    f1 = temp0 + w2
+    temp1 = w0 * w0
+    temp2 = temp1 + w1 * temp0
+    f2 = temp2 + w2 * f1
+    f3 = w0 * temp1 + w1 * temp2 + w2 * f2
+    g0 = f2 + w0 * (f1 + w0)
+    g1 = f2 + w1 * (f1 + w1)
+    g2 = f2 + w2 * (f1 + w2)
+    dx, dy, dz = d.T
+    volume = np.sum(dx * f1[0]) / 6.0
+    first = np.array([np.sum(dx * f2[0]), np.sum(dy * f2[1]), np.sum(dz * f2[2])]) / 24.0
+    second = np.array([np.sum(dx * f3[0]), np.sum(dy * f3[1]), np.sum(dz * f3[2])]) / 60.0
+    xy = np.sum(dx * (w0[1] * g0[0] + w1[1] * g1[0] + w2[1] * g2[0])) / 120.0
+    yz = np.sum(dy * (w0[2] * g0[1] + w1[2] * g1[1] + w2[2] * g2[1])) / 120.0
+    zx = np.sum(dz * (w0[0] * g0[2] + w1[0] * g1[2] + w2[0] * g2[2])) / 120.0
+    c = first / volume
+    xx, yy, zz = second - volume * c**2  # second moments about the centroid
+    xy -= volume * c[0] * c[1]
+    yz -= volume * c[1] * c[2]
+    zx -= volume * c[2] * c[0]
+    inertia = np.array([[yy + zz, -xy, -zx], [-xy, zz + xx, -yz], [-zx, -yz, xx + yy]])
+    return float(volume), c, inertia
+
+
+def surface_points(
+    block: BlockClass,
+    spacing: float,
+    *,
+    include_bottom: bool = False,
+    with_normals: bool = False,
+    seed: int = 0,
+) -> np.ndarray | tuple[np.ndarray, np.ndarray]:
+    """Points on the outer visible surface of the block (m, block frame): body top and shaped
+    surfaces, outer sides and ends, stud tubes, bevels and tops; not the hidden inside.
+
+    Dense area-weighted samples (fixed ``seed``) thinned to one point per cube of edge
+    ``spacing`` (the sample nearest the cube's centre), so neighbours lie about ``spacing``
+    apart.
+
+    Args:
+        spacing: point spacing (m), > 0.
+        include_bottom: also the rim of the open bottom (z = 0), seen when the block lies on
+            a side or upside down.
+        with_normals: also return the outward unit normals (P, 3).
+
+    Returns:
+        (P, 3) points, or (points, normals) with ``with_normals``.
+    """
+    if not (np.isfinite(spacing) and spacing > 0):
+        raise ValueError(f"spacing: expected a positive length (m), got {spacing}")
+    vertices, faces, tags = block._mesh
+    keep = (tags == _TAG_OUTER) | ((tags == _TAG_BOTTOM) & include_bottom)
+    tris = vertices[faces[keep]]
+    cross = np.cross(tris[:, 1] - tris[:, 0], tris[:, 2] - tris[:, 0])
+    areas = 0.5 * np.linalg.norm(cross, axis=1)
+    normals = cross / (2 * areas[:, None])
+    rng = np.random.default_rng(seed)
+    count = max(1, math.ceil(8 * areas.sum() / spacing**2))
+    idx = rng.choice(len(tris), size=count, p=areas / areas.sum())
+    u, v = rng.random(count), rng.random(count)
+    flip = u + v > 1
+    u, v = np.where(flip, 1 - u, u), np.where(flip, 1 - v, v)
+    t = tris[idx]
+    pts = t[:, 0] + u[:, None] * (t[:, 1] - t[:, 0]) + v[:, None] * (t[:, 2] - t[:, 0])
+    cell = np.floor(pts / spacing).astype(np.int64)
+    dist = np.linalg.norm(pts - (cell + 0.5) * spacing, axis=1)
+    order = np.lexsort((dist, cell[:, 2], cell[:, 1], cell[:, 0]))
+    c_sorted = cell[order]
+    first = np.concatenate([[True], np.any(np.diff(c_sorted, axis=0) != 0, axis=1)])
+    chosen = order[first]
+    if with_normals:
+        return pts[chosen], normals[idx[chosen]]
+    return pts[chosen]
+
+
+# ----------------------------------------------------------------------------------------------
+# Resting postures
+
+
+def _canonical_rotations() -> dict[str, np.ndarray]:
+    rot = pin.utils.rotate
+    return {
+        "upright": np.eye(3),
+        "upside_down": rot("x", math.pi),
+        "side_x+": rot("y", math.pi / 2),  # +x face down
+        "side_x-": rot("y", -math.pi / 2),
+        "end_y+": rot("x", -math.pi / 2),  # +y end down
+        "end_y-": rot("x", math.pi / 2),
+    }
+
+
+def _support_margin(points_2d: np.ndarray, p: np.ndarray) -> float:
+    """Signed distance (m) from p to the boundary of the convex hull of points_2d, > 0 inside."""
+    if len(points_2d) < 3:
+        return -math.inf
+    try:
+        hull = ConvexHull(points_2d)
+    except Exception:  # collinear support: an edge, not a face
+        return -math.inf
+    return float(-np.max(hull.equations[:, :2] @ p + hull.equations[:, 2]))
+
+
+def _resting_faces(block: BlockClass) -> tuple[RestingFace, ...]:
+    """Stable postures: faces of the convex hull of the solid on which the block can lie with
+    its centre of mass at least _MIN_SUPPORT_MARGIN inside the support polygon."""
+    vertices = render_mesh(block)[0]
+    com = block.com
+    hull = ConvexHull(vertices)
+    normals = _distinct_directions(hull.equations[:, :3])
+    canonical = _canonical_rotations()
+    down_canonical = {name: R.T @ np.array([0.0, 0.0, -1.0]) for name, R in canonical.items()}
+    faces: list[RestingFace] = []
+    extra: list[RestingFace] = []
+    for normal in normals:
+        name = next((k for k, d in down_canonical.items() if float(d @ normal) > 1 - 1e-9), None)
+        if name is not None:
+            R = canonical[name]
+        else:
+            R = pin.Quaternion.FromTwoVectors(normal, np.array([0.0, 0.0, -1.0])).matrix()
+        world = vertices @ R.T
+        z_min = world[:, 2].min()
+        support = world[world[:, 2] < z_min + 1e-7, :2]
+        margin = _support_margin(support, (R @ com)[:2])
+        if margin < _MIN_SUPPORT_MARGIN:
+            continue
+        face = RestingFace(
+            name=name or "",
+            R_face=R,
+            height=float(-z_min),
+            down=np.asarray(normal, dtype=float),
+            margin=margin,
+        )
+        (faces if name else extra).append(face)
+    faces.sort(key=lambda f: FACE_NAMES.index(f.name))
+    extra.sort(key=lambda f: (-round(f.margin, 6), *np.round(f.down, 6)))
+    extra = [
+        RestingFace(f"tilted_{k}", f.R_face, f.height, f.down, f.margin)
+        for k, f in enumerate(extra)
+    ]
+    return tuple(faces + extra)
+
+
+def _distinct_directions(normals: np.ndarray, tol: float = 1e-9) -> np.ndarray:
+    """The distinct unit vectors of ``normals`` (in order of first appearance)."""
+    kept: list[np.ndarray] = []
+    for n in normals:
+        if not any(float(n @ k) > 1 - tol for k in kept):
+            kept.append(n)
+    return np.array(kept)
+
+
+# ----------------------------------------------------------------------------------------------
+# Collision pieces and MuJoCo
+
+
+@dataclass(frozen=True)
+class Piece:
+    """A convex collision piece in the block frame (m).
+
+    ``kind`` "box": ``size`` = half-sizes (3,); "cylinder": ``size`` = (radius, half-length, 0),
+    axis along the piece z; "mesh": ``vertices`` (K, 3) in the piece frame, of which MuJoCo
+    takes the convex hull (``size`` unused, zeros).  ``pos`` (3,) and ``quat`` (w, x, y, z) place
+    the piece frame in the block frame.
+    """
+
+    kind: Literal["box", "cylinder", "mesh"]
+    pos: np.ndarray
+    quat: np.ndarray
+    size: np.ndarray
+    vertices: np.ndarray | None = None
+
+
+_IDENTITY_QUAT = np.array([1.0, 0.0, 0.0, 0.0])
+
+
+def _box(x0, x1, y0, y1, z0, z1) -> Piece:
+    lo, hi = np.array([x0, y0, z0]), np.array([x1, y1, z1])
+    return Piece("box", 0.5 * (lo + hi), _IDENTITY_QUAT.copy(), 0.5 * (hi - lo))
+
+
+def _hull_piece(points: np.ndarray) -> Piece:
+    centre = 0.5 * (points.min(axis=0) + points.max(axis=0))
+    return Piece("mesh", centre, _IDENTITY_QUAT.copy(), np.zeros(3), points - centre)
+
+
+def _plate_pieces(block: BlockClass) -> list[Piece]:
+    """Boxes of the flat top plate of a low (Z1) body, leaving square holes under the studs,
+    through which the bevelled stud of a block below reaches into the hollow stud."""
+    X, _, H = block.size
+    y_lo, y_hi = block.profile.flat_range
+    z0 = H - _SHELL
+    a = _STUD_R - _STUD_WALL
+    holes = [(cx - a, cx + a, cy - a, cy + a) for cx, cy in block.studs]
+    xs = _sorted_unique([-X / 2, X / 2, *(v for h in holes for v in h[:2])])
+    pieces = []
+    for x0, x1 in zip(xs[:-1], xs[1:], strict=True):
+        cuts = sorted((h[2], h[3]) for h in holes if h[0] < 0.5 * (x0 + x1) < h[1])
+        y = y_lo
+        for c0, c1 in [*cuts, (y_hi, y_hi)]:
+            if c0 - y > 1e-9:
+                pieces.append(_box(x0, x1, y, c0, z0, H))
+            y = max(y, c1)
+    return pieces
+
+
+def _segments(ys: np.ndarray, zs: np.ndarray):
+    """Consecutive point pairs ((y_k, z_k), (y_k+1, z_k+1)) of a polyline."""
+    pts = np.column_stack([ys, zs])
+    return zip(pts[:-1], pts[1:], strict=True)
+
+
+def _chain_above(ys: np.ndarray, zs: np.ndarray, z_min: float) -> np.ndarray:
+    """The part of the polyline (ys, zs) at or above z_min, with its crossing points (K, 2)."""
+    out = []
+    for (ya, za), (yb, zb) in _segments(ys, zs):
+        if za >= z_min:
+            out.append((ya, za))
+        if (za - z_min) * (zb - z_min) < 0:
+            out.append((ya + (yb - ya) * (z_min - za) / (zb - za), z_min))
+    if zs[-1] >= z_min:
+        out.append((ys[-1], zs[-1]))
+    return np.array(out)
+
+
+def _prism(x0: float, x1: float, yz: np.ndarray) -> Piece:
+    """Convex mesh piece: the polygon yz (K, 2) in the (y, z) plane, extruded over [x0, x1]."""
+    return _hull_piece(np.array([(x, y, z) for x in (x0, x1) for y, z in yz]))
+
+
+def collision_pieces(block: BlockClass) -> list[Piece]:
+    """Convex collision pieces of the block (block frame, m), hollow and open at the bottom.
+
+    The hollow is kept only as tall as the studs of a block below reach into it (up to
+    ``_CORE_BOTTOM`` = 20 mm); above it a Z2 body is one solid core (a box, or a convex prism
+    under a shaped top) over the full footprint, so that a finger pad pressed hard against a
+    side cannot push through a 1.2 mm wall into the hollow.  A Z1 body (18.5 mm) is hollow up
+    to its 1.2 mm plate, which has square holes under the studs.  Below the core or plate:
+    boxes for the walls of a plain block; for a shaped block, convex prisms for the side walls
+    (their top follows the profile where it dips below the core) and one thin slab per chord
+    of the shaped shell below the core.  The pieces of the body top cover the whole footprint
+    and the walls stop under them, so that a block stacked slightly off-centre meets a single
+    top face (overlapping pieces there give MuJoCo sideways contact normals).  One convex mesh
+    per stud: the tube's outline with its 45-degree bevel, from 1.2 mm above the body top, so
+    that the stud tip of a Z1 block below fits under it.  Dividers are left out (no stud
+    reaches them).
+    """
+    X, Y, H = block.size
+    prof = block.profile
+    ys = prof.samples(_ARC_TOL_COLLISION)
+    zs = prof.z(ys)
+    has_core = H >= _CORE_BOTTOM + _SHELL
+    if has_core:
+        z_wall = _CORE_BOTTOM
+        if prof.shapes:
+            top = _chain_above(ys, zs, z_wall)
+            core = np.vstack([top, [(top[-1, 0], z_wall), (top[0, 0], z_wall)]])
+            pieces = [_prism(-X / 2, X / 2, core)]
+        else:
+            pieces = [_box(-X / 2, X / 2, -Y / 2, Y / 2, z_wall, H)]
+    else:
+        z_wall = H - _SHELL
+        pieces = _plate_pieces(block)
+    wall = np.vstack(
+        [[(-Y / 2, 0.0)], np.column_stack([ys, np.minimum(zs, z_wall)]), [(Y / 2, 0.0)]]
+    )
+    for sx in (-1, 1):
+        x0, x1 = sorted((sx * (X / 2 - _WALL), sx * X / 2))
+        pieces.append(
+            _prism(x0, x1, wall) if prof.shapes else _box(x0, x1, -Y / 2, Y / 2, 0, z_wall)
+        )
+    for sy in (-1, 1):
+        y0, y1 = sorted((sy * (Y / 2 - _WALL), sy * Y / 2))
+        z_end = min(float(prof.z(sy * Y / 2)), z_wall)
+        pieces.append(_box(-X / 2 + _WALL, X / 2 - _WALL, y0, y1, 0.0, z_end))
+    for s in prof.shapes:
+        inside = (ys - s.y_flat) * s.side >= -1e-12
+        for (ya, za), (yb, zb) in _segments(ys[inside], zs[inside]):
+            tangent = np.array([yb - ya, zb - za]) / math.hypot(yb - ya, zb - za)
+            normal = np.array([-tangent[1], tangent[0]])  # up and out of the body
+            yz = np.array([[ya, za], [yb, zb]])
+            yz = np.vstack([yz, yz - _SHELL * normal])
+            if has_core and yz[:, 1].min() >= _CORE_BOTTOM:
+                continue  # inside the core
+            pieces.append(_prism(-X / 2, X / 2, yz))
+    n = _N_CIRCLE_COLLISION
+    outline = [
+        (_STUD_R, _STUD_COLLISION_GAP),
+        (_STUD_R, _STUD_H - _STUD_BEVEL),
+        (_STUD_R - _STUD_BEVEL, _STUD_H),
+    ]
+    for cx, cy in block.studs:
+        pts = np.vstack([np.column_stack([_circle(0, 0, r, n), np.full(n, z)]) for r, z in outline])
+        pieces.append(Piece("mesh", np.array([cx, cy, H]), _IDENTITY_QUAT.copy(), np.zeros(3), pts))
+    return pieces
+
+
+def add_block_to_spec(
+    spec: mujoco.MjSpec,
+    body: mujoco.MjsBody,
+    block: BlockClass,
+    name_prefix: str,
+    rgba=(0.8, 0.2, 0.2, 1.0),
+    friction=(1.0, 0.005, 0.0001),
+    condim: int = 4,
+    solref=(0.005, 1.0),
+    solimp=None,
+) -> list[mujoco.MjsGeom]:
+    """Add a block's geoms and inertia to ``body`` of ``spec``; the body frame is the block frame.
+
+    - collision geoms ``<prefix>collision<k>`` (group :data:`COLLISION_GROUP`, drawn only when
+      that group is enabled) from :func:`collision_pieces`, with ``friction`` (sliding,
+      torsional, rolling), ``condim`` (4: torsional friction on, which keeps a block from
+      spinning in a grasp or on the table), ``solref`` and ``solimp`` (None: MuJoCo's
+      default).  The default solref (time constant 5 ms, critically damped) is stiffer than
+      MuJoCo's 20 ms: with 20 ms a 15 g block dropped 3 mm onto another sinks more than the
+      1.2 mm wall thickness into it, the wall-top contact turns sideways and the block ends
+      up tilted and low; with 5 ms (keep it >= 2 timesteps) stacks settle at the body height
+      even 3 mm off-centre (the stud bevel guides them in);
+    - one render geom ``<prefix>visual``: the :func:`render_mesh` (group :data:`RENDER_GROUP`,
+      contype = conaffinity = 0, colour ``rgba``);
+    - the body's inertia is set explicitly from the solid (mass = ABS density x volume, centre
+      of mass, full inertia tensor): geom masses and densities play no part.
+
+    Mesh assets ``qpcastle_<class>_render`` and ``qpcastle_<class>_hull<k>`` are added to the
+    spec once and shared by all blocks of a class.  Add a joint (e.g. ``body.add_freejoint()``)
+    yourself.
+
+    Returns:
+        The geoms added, collision geoms first, the render geom last.
+    """
+    prefix = f"qpcastle_{block.name}"
+    geoms = []
+    for k, piece in enumerate(collision_pieces(block)):
+        kwargs = {}
+        if piece.kind == "mesh":
+            mesh_name = f"{prefix}_hull{k}"
+            if spec.mesh(mesh_name) is None:
+                spec.add_mesh(name=mesh_name, uservert=piece.vertices.ravel().tolist())
+            kwargs = dict(type=mujoco.mjtGeom.mjGEOM_MESH, meshname=mesh_name)
+        elif piece.kind == "box":
+            kwargs = dict(type=mujoco.mjtGeom.mjGEOM_BOX, size=piece.size.tolist())
+        else:
+            kwargs = dict(type=mujoco.mjtGeom.mjGEOM_CYLINDER, size=piece.size.tolist())
+        if solref is not None:
+            kwargs["solref"] = list(solref)
+        if solimp is not None:
+            kwargs["solimp"] = list(solimp)
+        geoms.append(
+            body.add_geom(
+                name=f"{name_prefix}collision{k}",
+                pos=piece.pos.tolist(),
+                quat=piece.quat.tolist(),
+                group=COLLISION_GROUP,
+                friction=list(friction),
+                condim=condim,
+                rgba=[0.5, 0.5, 0.5, 0.5],
+                **kwargs,
+            )
+        )
+    render_name = f"{prefix}_render"
+    if spec.mesh(render_name) is None:
+        vertices, faces = render_mesh(block)
+        spec.add_mesh(
+            name=render_name, uservert=vertices.ravel().tolist(), userface=faces.ravel().tolist()
+        )
+    geoms.append(
+        body.add_geom(
+            name=f"{name_prefix}visual",
+            type=mujoco.mjtGeom.mjGEOM_MESH,
+            meshname=render_name,
+            group=RENDER_GROUP,
+            contype=0,
+            conaffinity=0,
+            rgba=list(rgba),
+        )
+    )
+    inertia = block.inertia
+    body.explicitinertial = True
+    body.mass = block.mass
+    body.ipos = block.com.tolist()
+    body.fullinertia = [inertia[i, j] for i, j in ((0, 0), (1, 1), (2, 2), (0, 1), (0, 2), (1, 2))]
+    return geoms

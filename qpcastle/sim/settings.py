@@ -157,9 +157,12 @@ class CameraSettings(StrictModel):
 
     @property
     def K(self) -> np.ndarray:
-        """(3, 3) intrinsic matrix in pixels (OpenCV convention: x right, y down, z forward)."""
+        """(3, 3) intrinsic matrix in pixels (OpenCV convention: x right, y down, z forward;
+        pixel centres on integers, so the principal point is at ((W-1)/2, (H-1)/2) as in
+        MuJoCo's projection)."""
         f = 0.5 * self.width / np.tan(0.5 * self.hfov)
-        return np.array([[f, 0.0, 0.5 * self.width], [0.0, f, 0.5 * self.height], [0, 0, 1.0]])
+        cx, cy = 0.5 * (self.width - 1), 0.5 * (self.height - 1)
+        return np.array([[f, 0.0, cx], [0.0, f, cy], [0, 0, 1.0]])
 
     @property
     def R_world_camera_gl(self) -> np.ndarray:

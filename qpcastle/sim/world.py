@@ -104,6 +104,8 @@ def build_world_spec(
     lights, physics options, then ``add_bodies(spec)`` if given.  Uncompiled."""
     spec = build_arm_spec(robot)
     spec.modelname = "qpcastle_world"
+    # The URDF asks its importer to drop visual geoms; the world keeps the blocks' render meshes.
+    spec.compiler.discardvisual = False
     opt = spec.option
     opt.timestep = settings.timestep
     opt.integrator = _INTEGRATORS[settings.integrator]

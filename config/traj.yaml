@@ -11,3 +11,12 @@ constant_speed:
   v_landing: 0.3
 ruckig:
   control_rate_hz: 500.0
+  # ruckig_path keeps the shortest verified of: TOPP (accelerations x each scale) smoothed by a
+  # moving average of the path speed over each width (s), and one constant-limit ruckig profile
+  method: best            # best | topp_smoothed | uniform
+  smoothing_widths_s: [0.1, 0.14, 0.2, 0.26]
+  topp_acceleration_scales: [1.0, 0.9]
+  # grid in s: points per path sample interval, clipped
+  grid_per_sample: 2
+  grid_min: 200
+  grid_max: 1000

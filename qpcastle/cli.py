@@ -2,6 +2,7 @@
 
 Commands:
   ik     solve one tcp pose with a chosen solver and print the configuration
+  traj   time a move between two grasp poses (ruckig or the report's law); .npz and PNG
   demo   the motion-core demo: grasp poses across the table, solved by every IK solver
 
 Exit codes: 0 success, 1 a failed task (no IK solution), 2 invalid input.
@@ -88,6 +89,42 @@ def _cmd_demo(args) -> int:
     return 0 if failures == 0 else 1
 
 
+def _cmd_traj(args) -> int:
+    from .ik import make_solver
+    from .model import RobotModel, load_robot_settings, load_workcell
+    from .traj import KinematicLimits, LinePath, to_joint_path, transfer_path
+    from .traj.plot import plot_trajectory
+    from .traj.settings import load_traj_settings
+    from .traj.timing import constant_speed, ruckig_path
+
+    robot = RobotModel(workcell=load_workcell(args.workcell))
+    settings = load_traj_settings(args.traj_config)
+    limits = KinematicLimits.from_robot(robot, load_robot_settings(args.robot_config))
+    T0 = _grasp_pose(*args.start)
+    T1 = _grasp_pose(*args.goal)
+    path = (
+        LinePath(T0, T1) if args.line else transfer_path(robot, T0, T1, settings.path.bezier_lift)
+    )
+    start = make_solver("analytic", robot).solve(T0, np.array([0.0, -1.2, 1.6, -1.0, -1.5708, 0.0]))
+    if not start.success:
+        raise ValueError(f"start pose {args.start}: no IK solution")
+    jp = to_joint_path(path, make_solver("qp", robot), start.q, settings.path)
+    rate = settings.ruckig.control_rate_hz
+    if args.law == "ruckig":
+        traj = ruckig_path(jp, limits, rate_hz=rate)
+    else:
+        traj = constant_speed(jp, settings.constant_speed.v_transfer, rate_hz=rate)
+    print(
+        f"{args.law}: {traj.duration:.3f} s, {len(traj.t)} samples at {rate:.0f} Hz, "
+        f"path {jp.kind} {path.length:.3f} m"
+    )
+    if args.out:
+        print(f"wrote {traj.save_npz(args.out)}")
+    if args.plot:
+        print(f"wrote {plot_trajectory(traj, args.plot, limits)}")
+    return 0
+
+
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="qpcastle",
@@ -105,6 +142,25 @@ def _parser() -> argparse.ArgumentParser:
     )
     ik.add_argument("--q0", type=float, nargs=6, help="initial configuration (rad)")
     ik.set_defaults(func=_cmd_ik)
+    tr = sub.add_parser("traj", help="time a move between two vertical grasp poses")
+    tr.add_argument(
+        "--from",
+        dest="start",
+        type=float,
+        nargs=4,
+        required=True,
+        metavar=("X", "Y", "Z", "YAW_DEG"),
+    )
+    tr.add_argument(
+        "--to", dest="goal", type=float, nargs=4, required=True, metavar=("X", "Y", "Z", "YAW_DEG")
+    )
+    tr.add_argument("--law", choices=["ruckig", "constant_speed"], default="ruckig")
+    tr.add_argument("--line", action="store_true", help="a straight line, not a Bézier transfer")
+    tr.add_argument("--out", help="write the trajectory (.npz)")
+    tr.add_argument("--plot", help="write a PNG of q, qd, qdd and jerk")
+    tr.add_argument("--traj-config", default="config/traj.yaml")
+    tr.add_argument("--robot-config", default="config/robot.yaml")
+    tr.set_defaults(func=_cmd_traj)
     demo = sub.add_parser("demo", help="solve grasp poses across the table with every solver")
     demo.set_defaults(func=_cmd_demo)
     return p

@@ -3,13 +3,19 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Annotated, Literal
 
 from pydantic import Field
 
 from ..model.config_io import StrictModel, load_yaml_model
 
-__all__ = ["PathSettings", "ConstantSpeedSettings", "RuckigSettings", "TrajSettings",
-           "load_traj_settings"]
+__all__ = [
+    "PathSettings",
+    "ConstantSpeedSettings",
+    "RuckigSettings",
+    "TrajSettings",
+    "load_traj_settings",
+]
 
 DEFAULT_TRAJ_CONFIG = "config/traj.yaml"
 
@@ -32,9 +38,27 @@ class ConstantSpeedSettings(StrictModel):
 
 
 class RuckigSettings(StrictModel):
-    """Jerk-limited timing with ruckig."""
+    """Jerk-limited timing (:mod:`qpcastle.traj.timing`).
+
+    ``ruckig_path`` keeps the shortest verified candidate (``method`` "best") of: the
+    time-optimal acceleration-limited parameterisation (accelerations scaled by each of
+    ``topp_acceleration_scales``) smoothed by a moving average of ṡ(t) over each of
+    ``smoothing_widths_s`` ("topp_smoothed"), and one ruckig profile with constant s-limits
+    ("uniform").  Its grid in s has ``grid_per_sample`` points per path sample interval,
+    clipped to [grid_min, grid_max].
+    """
 
     control_rate_hz: float = Field(500.0, gt=0)
+    method: Literal["best", "topp_smoothed", "uniform"] = "best"
+    smoothing_widths_s: list[Annotated[float, Field(gt=0)]] = Field(
+        [0.1, 0.14, 0.2, 0.26], min_length=1
+    )
+    topp_acceleration_scales: list[Annotated[float, Field(gt=0, le=1)]] = Field(
+        [1.0, 0.9], min_length=1
+    )
+    grid_per_sample: int = Field(2, ge=1)
+    grid_min: int = Field(200, ge=2)
+    grid_max: int = Field(1000, ge=2)
 
 
 class TrajSettings(StrictModel):

@@ -1,0 +1,397 @@
+"""Trajectory benchmark: the report's constant-speed law, our ruckig path timing and TOPP-RA on
+the same joint paths, under the same limits.
+
+    python benchmarks/traj_compare.py [--quick] --json PATH [--plot PNG]
+
+Moves: the tasks' own (transfers from the spawn area to the final stand by Bézier paths that go
+around the shoulder axis, vertical approaches and landings, 45-degree re-orientations, homing
+joint moves) plus a fixed random set of table-top lines.  Every Cartesian move is converted once
+to a JointPath with the QP IK; each timing law then times that same joint path.
+
+Limits for every method: the UR5 speed limits, 8 rad/s^2 and 80 rad/s^3 on every joint.
+Ratios are peak |value| / limit over all samples of a 1 kHz resampling (jerk: finite differences
+of the acceleration); null where the method has no such limit.  Path deviation: distance of the
+FK tcp position from the Cartesian polyline of the path (mm).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from ik_compare import machine_info, write_json_atomic  # noqa: E402
+
+from qpcastle.ik import make_solver  # noqa: E402
+from qpcastle.model import RobotModel  # noqa: E402
+from qpcastle.traj import JointPath, KinematicLimits  # noqa: E402
+from qpcastle.traj import paths as P  # noqa: E402
+from qpcastle.traj.convert import to_joint_path  # noqa: E402
+from qpcastle.traj.settings import load_traj_settings  # noqa: E402
+from qpcastle.traj.timing import constant_speed, ruckig_joint_move, ruckig_path  # noqa: E402
+
+EVAL_HZ = 1000.0
+
+#: Final-stand places of facts.md section 2 (x, y), yaw pi/2.
+STAND = [
+    (0.9655, 0.774),
+    (0.885, 0.774),
+    (0.79, 0.774),
+    (0.69, 0.774),
+    (0.947, 0.708),
+    (0.83, 0.708),
+    (0.69, 0.708),
+    (0.91, 0.65),
+    (0.72, 0.65),
+    (0.947, 0.575),
+    (0.85, 0.575),
+]
+
+
+class Move:
+    """One benchmark move: a joint path (and its Cartesian samples) and the report's speed."""
+
+    def __init__(self, name: str, kind: str, path: JointPath, v_const: float):
+        self.name, self.kind, self.path, self.v_const = name, kind, path, v_const
+
+
+def _spawn_point(rng, robot, r_min=0.40):
+    axis = robot.shoulder_axis[0][:2]
+    while True:
+        p = rng.uniform([0.04, 0.23], [0.96, 0.76])
+        if np.linalg.norm(p - axis) >= r_min and not (p[0] > 0.6 and p[1] > 0.5):
+            return p
+
+
+def make_moves(robot, n_random: int, n_task: int, seed: int = 11) -> list[Move]:
+    """The fixed move set: ``n_task`` of each task move kind and ``n_random`` random lines."""
+    rng = np.random.default_rng(seed)
+    settings = load_traj_settings()
+    cs = settings.constant_speed
+    qp = make_solver("qp", robot)
+    analytic = make_solver("analytic", robot)
+    top = robot.workcell.table.top_z
+    q_home = np.array([0.0, -1.2, 1.6, -1.0, -1.5708, 0.0])
+    moves: list[Move] = []
+
+    def seed_q(T):
+        res = analytic.solve(T, q_home)
+        return res.q if res.success else None
+
+    def add(name, kind, cart, v):
+        q0 = seed_q(cart.pose(0.0))
+        if q0 is None:
+            return False
+        try:
+            jp = to_joint_path(cart, qp, q0, settings.path)
+        except ValueError as exc:  # infeasible under the keep-outs: not a benchmark move
+            print(f"  skipped {name}: {exc}", file=sys.stderr)
+            return False
+        moves.append(Move(name, kind, jp, v))
+        return True
+
+    k = attempt = 0
+    while (
+        k < n_task and attempt < 10 * n_task
+    ):  # transfer: spawn point -> stand place, around the base when needed
+        a = _spawn_point(rng, robot)
+        b = STAND[(k + attempt) % len(STAND)]
+        attempt += 1
+        T0 = P.grasp_pose(a[0], a[1], top + 0.15, rng.uniform(-np.pi / 2, np.pi / 2))
+        T1 = P.grasp_pose(b[0], b[1], top + 0.15, np.pi / 2)
+        k += add(f"transfer_{k}", "transfer", P.transfer_path(robot, T0, T1), cs.v_transfer)
+    k = 0
+    while k < n_task:  # approach (descend 0.15 m to a grasp) and landing at a stand place
+        a = _spawn_point(rng, robot)
+        T = P.grasp_pose(a[0], a[1], top + 0.03, rng.uniform(-np.pi / 2, np.pi / 2))
+        k += add(f"approach_{k}", "approach", P.approach_path(T, 0.15), cs.v_approach)
+    k = attempt = 0
+    while k < n_task and attempt < 10 * n_task:
+        b = STAND[(3 * k + attempt) % len(STAND)]
+        attempt += 1
+        T = P.grasp_pose(b[0], b[1], top + 0.03, np.pi / 2)
+        k += add(f"landing_{k}", "landing", P.approach_path(T, 0.15), cs.v_landing)
+    k = 0
+    while k < n_task:  # re-orientation: from a 45-degree grasp, rotate 90 degrees while lifting
+        a = _spawn_point(rng, robot, 0.45)
+        yaw = rng.uniform(-np.pi / 2, np.pi / 2)
+        g = P.grasp_pose(a[0], a[1], top + 0.04, yaw)
+        tilt = pin.SE3(pin.rpy.rpyToMatrix(np.deg2rad(45.0), 0.0, 0.0), np.zeros(3))
+        T0 = g * tilt
+        T1 = pin.SE3(
+            T0.rotation @ pin.rpy.rpyToMatrix(np.deg2rad(-90.0), 0.0, 0.0),
+            T0.translation + np.array([0.0, 0.0, 0.08]),
+        )
+        k += add(f"reorient_{k}", "reorient", P.LinePath(T0, T1), cs.v_approach)
+    k = 0
+    while k < n_random:  # random table-top lines, far enough from the axis
+        a, b = _spawn_point(rng, robot, 0.35), _spawn_point(rng, robot, 0.35)
+        if np.linalg.norm(a - b) < 0.1:
+            continue
+        z = top + rng.uniform(0.05, 0.3, size=2)
+        T0 = P.grasp_pose(a[0], a[1], z[0], rng.uniform(-np.pi / 2, np.pi / 2))
+        T1 = P.grasp_pose(b[0], b[1], z[1], rng.uniform(-np.pi / 2, np.pi / 2))
+        k += add(f"random_{k}", "random", P.transfer_path(robot, T0, T1), cs.v_transfer)
+    for k in range(n_task):  # homing: joint-space moves
+        q0 = seed_q(P.grasp_pose(*_spawn_point(rng, robot), top + 0.1, rng.uniform(-1.5, 1.5)))
+        if q0 is not None and np.linalg.norm(q0 - q_home) > 1e-6:
+            moves.append(
+                Move(f"home_{k}", "joint", JointPath.joint_move(q0, q_home), cs.v_transfer)
+            )
+    return moves
+
+
+# ----------------------------------------------------------------------------------------
+def _evaluate(robot, move: Move, t, q, qd, qdd, limits: KinematicLimits, has: tuple) -> dict:
+    """Ratios on the 1 kHz samples, path deviation (mm)."""
+    jerk = np.gradient(qdd, t, axis=0) if len(t) > 2 else np.zeros_like(qdd)
+    r = {
+        "duration_s": float(t[-1] - t[0]),
+        "vel_ratio": float(np.max(np.abs(qd) / limits.velocity)),
+        "acc_ratio": float(np.max(np.abs(qdd) / limits.acceleration)),
+        "jerk_ratio": float(np.max(np.abs(jerk) / limits.jerk)),
+    }
+    for key, flag in zip(("vel_ratio", "acc_ratio", "jerk_ratio"), has, strict=True):
+        if not flag:
+            r["observed_" + key] = r.pop(key)
+            r[key] = None
+    # A joint-space move has no Cartesian path to keep (homing): no deviation is measured.
+    r["path_dev_mm"] = None if move.kind == "joint" else _path_deviation_mm(robot, move.path, q)
+    return r
+
+
+def _path_deviation_mm(robot, path: JointPath, q: np.ndarray) -> float:
+    """Largest distance (mm) of the tcp from the path's Cartesian polyline (from its joint
+    samples' FK for joint moves)."""
+    if path.T_world_tcp is not None:
+        pts = path.T_world_tcp[:, :3, 3]
+    else:
+        pts = np.array([robot.fk(qq).translation for qq in path(np.linspace(0, path.length, 200))])
+    a, b = pts[:-1], pts[1:]
+    ab = b - a
+    L2 = np.maximum(np.einsum("ij,ij->i", ab, ab), 1e-18)
+    worst = 0.0
+    for qq in q[:: max(1, len(q) // 400)]:
+        p = robot.fk(qq).translation
+        u = np.clip(np.einsum("ij,ij->i", p - a, ab) / L2, 0.0, 1.0)
+        d = np.linalg.norm(a + u[:, None] * ab - p, axis=1).min()
+        worst = max(worst, d)
+    return float(worst * 1e3)
+
+
+def run_constant_speed(move: Move, limits: KinematicLimits):
+    t0 = time.perf_counter()
+    traj = constant_speed(move.path, move.v_const, rate_hz=EVAL_HZ)
+    dt = time.perf_counter() - t0
+    return traj.t, traj.q, traj.qd, traj.qdd, dt, (True, False, False)
+
+
+def run_ruckig(move: Move, limits: KinematicLimits):
+    t0 = time.perf_counter()
+    if move.kind == "joint":
+        traj = ruckig_joint_move(move.path.q[0], move.path.q[-1], limits, rate_hz=EVAL_HZ)
+    else:
+        traj = ruckig_path(move.path, limits, rate_hz=EVAL_HZ)
+    dt = time.perf_counter() - t0
+    return traj.t, traj.q, traj.qd, traj.qdd, dt, (True, True, True)
+
+
+def run_toppra(move: Move, limits: KinematicLimits):
+    import toppra
+    import toppra.algorithm as algo
+    import toppra.constraint as constraint
+
+    toppra.setup_logging("WARNING")
+    t0 = time.perf_counter()
+    path = toppra.SplineInterpolator(move.path.s, move.path.q)
+    vel = constraint.JointVelocityConstraint(np.stack([-limits.velocity, limits.velocity], 1))
+    acc = constraint.JointAccelerationConstraint(
+        np.stack([-limits.acceleration, limits.acceleration], 1)
+    )
+    grid = np.linspace(0.0, move.path.length, max(100, min(400, len(move.path.s))))
+    inst = algo.TOPPRA([vel, acc], path, gridpoints=grid, parametrizer="ParametrizeConstAccel")
+    jt = inst.compute_trajectory(0.0, 0.0)
+    dt = time.perf_counter() - t0
+    if jt is None:
+        return None
+    t = np.arange(0.0, jt.duration, 1.0 / EVAL_HZ)
+    t = np.append(t, jt.duration) if t[-1] < jt.duration else t
+    return t, jt(t), jt(t, 1), jt(t, 2), dt, (True, True, False)
+
+
+METHODS = {"constant_speed": run_constant_speed, "ruckig": run_ruckig, "toppra": run_toppra}
+
+
+def bench(robot, moves: list[Move], limits: KinematicLimits) -> tuple[dict, dict]:
+    out, per_move = {}, {}
+    for name, fn in METHODS.items():
+        if name == "toppra":
+            try:
+                import toppra  # noqa: F401
+            except ImportError:
+                print(
+                    "  toppra not installed (pip install -e '.[bench]'): skipped", file=sys.stderr
+                )
+                continue
+        rows = []
+        for i, m in enumerate(moves):
+            res = fn(m, limits)
+            if res is None:
+                print(f"  {name}: no solution on {m.name}", file=sys.stderr)
+                continue
+            t, q, qd, qdd, dt, has = res
+            row = _evaluate(robot, m, t, q, qd, qdd, limits, has) | {"compute_ms": dt * 1e3}
+            rows.append((m, row))
+            per_move.setdefault(m.name, {"kind": m.kind})[name] = row
+            print(f"  {name}: {i + 1}/{len(moves)}", end="\r", file=sys.stderr, flush=True)
+        print(f"  {name}: done            ", file=sys.stderr)
+
+        def peak(key, rows=rows):
+            vals = [r[key] for _, r in rows if r.get(key) is not None]
+            return float(max(vals)) if vals else None
+
+        out[name] = {
+            "paths": len(rows),
+            "total_duration_s": float(sum(r["duration_s"] for _, r in rows)),
+            "max_vel_ratio": peak("vel_ratio"),
+            "max_acc_ratio": peak("acc_ratio"),
+            "max_jerk_ratio": peak("jerk_ratio"),
+            "max_path_dev_mm": peak("path_dev_mm"),
+            "mean_compute_ms": float(np.mean([r["compute_ms"] for _, r in rows])),
+            "max_compute_over_duration": float(
+                max(r["compute_ms"] * 1e-3 / max(r["duration_s"], 1e-9) for _, r in rows)
+            ),
+        }
+    return out, per_move
+
+
+def print_table(result: dict) -> None:
+    from rich.console import Console
+    from rich.table import Table
+
+    res = result["methods"]
+    ref = res.get("toppra", {}).get("total_duration_s")
+    t = Table(
+        title=f"Timing laws on {res['ruckig']['paths']} moves (UR5 speeds, 8 rad/s², "
+        "80 rad/s³), ratios on 1 kHz samples"
+    )
+    for c in (
+        "method",
+        "paths",
+        "total s",
+        "× TOPP-RA",
+        "vel",
+        "acc",
+        "jerk",
+        "dev mm",
+        "compute ms",
+    ):
+        t.add_column(c, justify="right")
+
+    def f(x, fmt="{:.3f}"):
+        return "—" if x is None else fmt.format(x)
+
+    for name, r in res.items():
+        t.add_row(
+            name,
+            str(r["paths"]),
+            f(r["total_duration_s"], "{:.2f}"),
+            f(r["total_duration_s"] / ref if ref else None, "{:.3f}"),
+            f(r["max_vel_ratio"]),
+            f(r["max_acc_ratio"]),
+            f(r["max_jerk_ratio"]),
+            f(r["max_path_dev_mm"], "{:.4f}"),
+            f(r["mean_compute_ms"], "{:.2f}"),
+        )
+    Console(width=130).print(t)
+
+
+def plot(robot, moves, limits, path: Path) -> None:
+    """q, qd, qdd and jerk over time of one transfer, ruckig against constant speed and TOPP-RA."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    m = next(mv for mv in moves if mv.kind == "transfer")
+    fig, axes = plt.subplots(4, 1, figsize=(11, 11), sharex=True)
+    styles = {"constant_speed": ":", "ruckig": "-", "toppra": "--"}
+    for name, fn in METHODS.items():
+        try:
+            res = fn(m, limits)
+        except ImportError:
+            continue
+        if res is None:
+            continue
+        t, q, qd, qdd, _, _ = res
+        jerk = np.gradient(qdd, t, axis=0)
+        for ax, y in zip(axes, (q, qd, qdd, jerk), strict=True):
+            for j in range(6):
+                ax.plot(
+                    t,
+                    y[:, j],
+                    styles[name],
+                    color=f"C{j}",
+                    lw=1.2,
+                    label=f"{name}" if j == 0 else None,
+                )
+    for ax, lab, lim in zip(
+        axes,
+        ("q (rad)", "qd (rad/s)", "qdd (rad/s²)", "jerk (rad/s³)"),
+        (None, limits.velocity[0], limits.acceleration[0], limits.jerk[0]),
+        strict=True,
+    ):
+        ax.set_ylabel(lab)
+        if lim is not None:
+            ax.axhline(lim, color="k", lw=0.8)
+            ax.axhline(-lim, color="k", lw=0.8)
+    axes[3].set_ylim(-3 * limits.jerk[0], 3 * limits.jerk[0])
+    axes[0].legend(loc="upper right")
+    axes[0].set_title(
+        f"{m.name}: joints 1-6 (colours); constant speed ':', ruckig '-', TOPP-RA '--'"
+    )
+    axes[3].set_xlabel("t (s)")
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p.add_argument("--quick", action="store_true", help="small move set (under a minute)")
+    p.add_argument("--json", type=Path, required=True)
+    p.add_argument("--plot", type=Path, help="PNG of q, qd, qdd, jerk of one transfer")
+    args = p.parse_args(argv)
+    robot = RobotModel()
+    limits = KinematicLimits.from_robot(robot, acceleration=8.0, jerk=80.0)
+    t0 = time.perf_counter()
+    n_task, n_random = (2, 4) if args.quick else (8, 24)
+    print(f"building moves ({n_task} per task kind, {n_random} random)", file=sys.stderr)
+    moves = make_moves(robot, n_random=n_random, n_task=n_task)
+    methods, per_move = bench(robot, moves, limits)
+    result = {
+        "methods": methods,
+        "moves": per_move,
+        "limits": {"velocity": limits.velocity.tolist(), "acceleration": 8.0, "jerk": 80.0},
+        "machine": machine_info() | {"wall_s": time.perf_counter() - t0, "quick": args.quick},
+    }
+    # The issue's JSON shape: {NAME: {...}} at the top, with the details beside it.
+    out = dict(methods) | {"_details": result}
+    write_json_atomic(args.json, out)
+    print_table(result)
+    if args.plot:
+        plot(robot, moves, limits, args.plot)
+        print(f"wrote {args.plot}")
+    print(f"wrote {args.json}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -331,7 +331,8 @@ def plot(robot, moves, limits, path: Path) -> None:
             continue
         t, q, qd, qdd, _, _ = res
         jerk = np.gradient(qdd, t, axis=0)
-        for ax, y in zip(axes, (q, qd, qdd, jerk), strict=True):
+        series = (q, qd, qdd, jerk) if name != "constant_speed" else (q, qd)
+        for ax, y in zip(axes, series, strict=False):
             for j in range(6):
                 ax.plot(
                     t,
@@ -351,7 +352,9 @@ def plot(robot, moves, limits, path: Path) -> None:
         if lim is not None:
             ax.axhline(lim, color="k", lw=0.8)
             ax.axhline(-lim, color="k", lw=0.8)
-    axes[3].set_ylim(-3 * limits.jerk[0], 3 * limits.jerk[0])
+    axes[2].set_ylim(-1.5 * limits.acceleration[0], 1.5 * limits.acceleration[0])
+    axes[3].set_ylim(-1.5 * limits.jerk[0], 1.5 * limits.jerk[0])
+    axes[2].set_title("constant speed not drawn below: its acceleration jumps without bound")
     axes[0].legend(loc="upper right")
     axes[0].set_title(
         f"{m.name}: joints 1-6 (colours); constant speed ':', ruckig '-', TOPP-RA '--'"

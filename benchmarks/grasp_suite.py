@@ -29,6 +29,7 @@ from ik_compare import machine_info, write_json_atomic  # noqa: E402
 from qpcastle.ik import make_solver  # noqa: E402
 from qpcastle.model import RobotModel  # noqa: E402
 from qpcastle.model.blocks import BLOCK_CLASSES, render_mesh  # noqa: E402
+from qpcastle.model.mjcf import quat_wxyz  # noqa: E402
 from qpcastle.sim import Executor, Scene, SceneBlock, World  # noqa: E402
 from qpcastle.sim.scenes import scene_world, settle  # noqa: E402
 from qpcastle.sim.truth import block_pose  # noqa: E402
@@ -47,11 +48,6 @@ CARRY = np.array([0.40, 0.0, 0.0])  # carried along +x
 PAD_HALF = 0.012  # half the pad height (m): the lowest tcp height above the table is this + 1 mm
 
 
-def _quat_wxyz(R: np.ndarray) -> np.ndarray:
-    q = pin.Quaternion(R)
-    return np.array([q.w, q.x, q.y, q.z])
-
-
 def _resting(class_name: str, face, yaw: float, table_z: float) -> SceneBlock:
     """The block on ``face`` at ``yaw``, its footprint centred on SPOT."""
     V, _ = render_mesh(BLOCK_CLASSES[class_name])
@@ -59,7 +55,7 @@ def _resting(class_name: str, face, yaw: float, table_z: float) -> SceneBlock:
     W = V @ R.T
     c = 0.5 * (W.min(axis=0) + W.max(axis=0))
     p = np.array([SPOT[0] - c[0], SPOT[1] - c[1], table_z + face.height])
-    return SceneBlock(class_name, face.name, p, _quat_wxyz(R))
+    return SceneBlock(class_name, face.name, p, quat_wxyz(R))
 
 
 class Runner:

@@ -28,6 +28,7 @@ import numpy as np
 from .robot import JOINT_NAMES, RobotModel
 
 __all__ = [
+    "quat_wxyz",
     "ARM_LINKS",
     "OBSTACLE_GEOMS",
     "TCP_PROBE_GEOM",
@@ -65,7 +66,8 @@ def collision_geom_name(link: str) -> str:
     return f"{link}_collision"
 
 
-def _quat_wxyz(R: np.ndarray) -> np.ndarray:
+def quat_wxyz(R: np.ndarray) -> np.ndarray:
+    """MuJoCo's (w, x, y, z) unit quaternion of a rotation matrix R (3, 3)."""
     quat = np.empty(4)
     mujoco.mju_mat2Quat(quat, np.ascontiguousarray(R, dtype=float).ravel())
     return quat
@@ -101,7 +103,7 @@ def build_arm_spec(robot: RobotModel, tcp_probe_radius: float | None = None) -> 
     T_world_base = robot.workcell.T_world_base
     base = spec.body("base_link")
     base.pos = T_world_base.translation.copy()
-    base.quat = _quat_wxyz(T_world_base.rotation)
+    base.quat = quat_wxyz(T_world_base.rotation)
 
     for geom in spec.geoms:
         link = geom.parent.name

@@ -39,6 +39,7 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 
+from ..model.mjcf import quat_wxyz
 from ..model.robot import RobotModel
 from .settings import GripperSettings
 
@@ -66,12 +67,6 @@ _TRAVEL_MARGIN = 0.002
 _PAD_RGBA = (0.15, 0.15, 0.15, 1.0)
 _FINGER_RGBA = (0.65, 0.65, 0.70, 1.0)
 _PAD_MASS_SHARE = 0.25
-
-
-def _quat_wxyz(R: np.ndarray) -> np.ndarray:
-    quat = np.empty(4)
-    mujoco.mju_mat2Quat(quat, np.ascontiguousarray(R, dtype=float).ravel())
-    return quat
 
 
 def add_gripper(
@@ -105,7 +100,7 @@ def add_gripper(
         finger = tool0.add_body(
             name=f"finger_{side}",
             pos=T.translation.copy(),
-            quat=_quat_wxyz(T.rotation),
+            quat=quat_wxyz(T.rotation),
             gravcomp=1.0 if gravcomp else 0.0,
         )
         finger.add_joint(

@@ -53,6 +53,7 @@ from ..model.blocks import (
     render_mesh,
 )
 from ..model.config_io import ConfigError, StrictModel, load_yaml_model
+from ..model.mjcf import quat_wxyz
 from ..model.robot import RobotModel
 from ..model.workcell import Workcell, load_workcell
 from ..traj.paths import grasp_pose
@@ -150,12 +151,6 @@ def _geometry(class_name: str) -> _Geometry:
 
 def _rot_z(yaw: float) -> np.ndarray:
     return pin.utils.rotate("z", float(yaw))
-
-
-def _quat_wxyz(R: np.ndarray) -> np.ndarray:
-    q = np.empty(4)
-    mujoco.mju_mat2Quat(q, np.ascontiguousarray(R, dtype=float).ravel())
-    return q
 
 
 def _mat(quat: np.ndarray) -> np.ndarray:
@@ -782,7 +777,7 @@ class _Sampler:
         yaw = rng.uniform(0.0, 2 * math.pi)
         xy = np.array([rng.uniform(*r.x_range), rng.uniform(*r.y_range)])
         p, R = _resting_pose(class_name, face, yaw, xy, self.table_z)
-        return SceneBlock(class_name, face.name, p, _quat_wxyz(R), self.colour())
+        return SceneBlock(class_name, face.name, p, quat_wxyz(R), self.colour())
 
     def leaning(self, class_name: str, placed: list[SceneBlock]) -> SceneBlock | None:
         """A block tilted against one of ``placed`` (None: no block to lean on)."""
@@ -835,7 +830,7 @@ class _Sampler:
         p += (along - float(p @ d)) * d
         p += (float(partner.centre @ lateral) + shift - float((p + pc) @ lateral)) * lateral
         p[2] = self.table_z + r.lean_drop_height - float(pts[:, 2].min())
-        return SceneBlock(class_name, "leaning", p, _quat_wxyz(R), self.colour(), leans_on=j)
+        return SceneBlock(class_name, "leaning", p, quat_wxyz(R), self.colour(), leans_on=j)
 
     def sample(self) -> list[SceneBlock]:
         s, r = self.s, self.rules
@@ -1056,7 +1051,7 @@ def load_scene_yaml(path: str | Path, workcell: Workcell | None = None) -> Scene
             n = float(np.linalg.norm(q))
             quat = q if abs(n - 1.0) <= 1e-12 else q / n  # keep a unit quaternion bit for bit
         else:
-            quat = _quat_wxyz(R)
+            quat = quat_wxyz(R)
         sb = SceneBlock(block.name, posture, p, quat, rgba, yb.leans_on)
         low = float(sb.hull_world()[:, 2].min())
         if low < table.top_z - _UNDER_TABLE_TOL:

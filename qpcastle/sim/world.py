@@ -22,7 +22,7 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
-from ..model.mjcf import ARM_LINKS, build_arm_spec, collision_geom_name
+from ..model.mjcf import ARM_LINKS, build_arm_spec, collision_geom_name, quat_wxyz
 from ..model.robot import JOINT_NAMES, RobotModel
 from .gripper import Gripper, add_gripper
 from .settings import SimSettings
@@ -51,12 +51,6 @@ _INTEGRATORS = {
     "rk4": mujoco.mjtIntegrator.mjINT_RK4,
 }
 _CONES = {"pyramidal": mujoco.mjtCone.mjCONE_PYRAMIDAL, "elliptic": mujoco.mjtCone.mjCONE_ELLIPTIC}
-
-
-def _quat_wxyz(R: np.ndarray) -> np.ndarray:
-    quat = np.empty(4)
-    mujoco.mju_mat2Quat(quat, np.ascontiguousarray(R, dtype=float).ravel())
-    return quat
 
 
 def add_box_block(
@@ -156,7 +150,7 @@ def build_world_spec(
     spec.worldbody.add_camera(
         name=cam.name,
         pos=list(cam.position),
-        quat=_quat_wxyz(cam.R_world_camera_gl),
+        quat=quat_wxyz(cam.R_world_camera_gl),
         fovy=float(np.degrees(cam.fovy)),
         resolution=[cam.width, cam.height],
     )

@@ -3,6 +3,7 @@
 Commands:
   ik     solve one tcp pose with a chosen solver and print the configuration
   traj   time a move between two grasp poses (ruckig or the report's law); .npz and PNG
+  scene  generate a seeded scene (settled in MuJoCo) and save the camera's RGB and depth
   demo   the motion-core demo: grasp poses across the table, solved by every IK solver
 
 Exit codes: 0 success, 1 a failed task (no IK solution), 2 invalid input.
@@ -125,6 +126,46 @@ def _cmd_traj(args) -> int:
     return 0
 
 
+def _cmd_scene(args) -> int:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from .model import RobotModel, load_workcell
+    from .sim import RGBDCamera, SceneSettings, generate_scene, save_scene_yaml, scene_world
+
+    robot = RobotModel(workcell=load_workcell(args.workcell))
+    postures = (
+        ("upright",)
+        if args.kind in ("single", "per_class")
+        else ("upright", "side", "upside_down", "end")
+    )
+    settings = SceneSettings(kind=args.kind, n_blocks=args.n, postures=postures)
+    scene = generate_scene(settings, args.seed, robot)
+    world = scene_world(scene, robot)
+    with RGBDCamera(world.model, width=args.width, height=args.height) as cam:
+        frame = cam.capture(world.data)
+    for i, b in enumerate(scene.blocks):
+        x, y, z = b.position
+        print(f"block {i}: {b.class_name:22s} {b.posture:12s} at ({x:.3f}, {y:.3f}, {z:.3f}) m")
+    fig, axes = plt.subplots(1, 2, figsize=(16, 4.8))
+    axes[0].imshow(frame.rgb)
+    axes[0].set_title(f"{args.kind} scene, seed {args.seed}: camera RGB")
+    im = axes[1].imshow(frame.depth, cmap="viridis")
+    axes[1].set_title("metric depth (m), noise on; white: no return")
+    fig.colorbar(im, ax=axes[1], fraction=0.03)
+    for ax in axes:
+        ax.axis("off")
+    fig.tight_layout()
+    fig.savefig(args.png, dpi=80)
+    print(f"wrote {args.png}")
+    if args.yaml:
+        save_scene_yaml(scene, args.yaml)
+        print(f"wrote {args.yaml}")
+    return 0
+
+
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="qpcastle",
@@ -161,6 +202,15 @@ def _parser() -> argparse.ArgumentParser:
     tr.add_argument("--traj-config", default="config/traj.yaml")
     tr.add_argument("--robot-config", default="config/robot.yaml")
     tr.set_defaults(func=_cmd_traj)
+    sc = sub.add_parser("scene", help="generate a seeded scene and save the camera's view")
+    sc.add_argument("--kind", choices=["single", "per_class", "towers"], default="towers")
+    sc.add_argument("--n", type=int, default=None, help="number of blocks")
+    sc.add_argument("--seed", type=int, default=0)
+    sc.add_argument("--width", type=int, default=1280)
+    sc.add_argument("--height", type=int, default=720)
+    sc.add_argument("--png", default="out/scene.png")
+    sc.add_argument("--yaml", help="also write the settled scene as YAML")
+    sc.set_defaults(func=_cmd_scene)
     demo = sub.add_parser("demo", help="solve grasp poses across the table with every solver")
     demo.set_defaults(func=_cmd_demo)
     return p

@@ -3,6 +3,7 @@
 import subprocess
 import sys
 
+import numpy as np
 import pytest
 
 from qpcastle.cli import main
@@ -55,3 +56,22 @@ def test_missing_workcell_file_exits_2(tmp_path):
     res = _run("--workcell", str(tmp_path / "nope.yaml"), "ik", "0.3", "0.6", "0.9")
     assert res.returncode == 2
     assert "nope.yaml" in res.stderr and "Traceback" not in res.stderr
+
+
+def test_scene_command_writes_the_camera_view(tmp_path, capsys):
+    png, yml = tmp_path / "scene.png", tmp_path / "scene.yaml"
+    argv = ["scene", "--kind", "single", "--seed", "1", "--width", "160", "--height", "90"]
+    assert main([*argv, "--png", str(png), "--yaml", str(yml)]) == 0
+    assert png.stat().st_size > 1000 and yml.is_file()
+    assert "block 0:" in capsys.readouterr().out
+
+
+def test_traj_command_writes_npz_and_plot(tmp_path):
+    from qpcastle.traj import JointTrajectory
+
+    npz, png = tmp_path / "t.npz", tmp_path / "t.png"
+    argv = ["traj", "--from", "0.25", "0.35", "0.95", "0", "--to", "0.80", "0.60", "0.95", "90"]
+    assert main([*argv, "--out", str(npz), "--plot", str(png)]) == 0
+    traj = JointTrajectory.load_npz(npz)
+    assert traj.duration > 0.5 and np.all(np.abs(traj.qd[[0, -1]]) < 1e-9)
+    assert png.stat().st_size > 1000

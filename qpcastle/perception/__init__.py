@@ -1,0 +1,38 @@
+"""Perception: depth to world points, templates from the block geometry, kiss-icp registration,
+and the VisionService (frame -> [BlockObservation]).  Imports only :mod:`qpcastle.model`."""
+
+from .pointcloud import ARM_CHAIN, SelfFilter, cluster, depth_to_points, remove_workcell
+from .registration import (
+    RegistrationResult,
+    RegistrationSettings,
+    SegmentFeatures,
+    identify,
+    register,
+    segment_features,
+    wrap_yaw,
+)
+from .service import Detector, VisionService, VisionSettings
+from .templates import Template, all_templates, get_template
+from .types import BlockObservation
+
+__all__ = [
+    "ARM_CHAIN",
+    "BlockObservation",
+    "Detector",
+    "RegistrationResult",
+    "RegistrationSettings",
+    "SegmentFeatures",
+    "SelfFilter",
+    "Template",
+    "VisionService",
+    "VisionSettings",
+    "all_templates",
+    "cluster",
+    "depth_to_points",
+    "get_template",
+    "identify",
+    "register",
+    "remove_workcell",
+    "segment_features",
+    "wrap_yaw",
+]

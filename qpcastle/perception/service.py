@@ -1,0 +1,147 @@
+"""VisionService: one RGB-D frame (and the joint state) in, the blocks on the table out.
+
+Pipeline: depth -> world points (:func:`depth_to_points`) -> table, box and out-of-table points
+removed (:func:`remove_workcell`) -> arm and gripper removed (:class:`SelfFilter`, when the
+joint state is given) -> segments -> :func:`identify` per segment.  Segments come from
+Euclidean clustering (geometric-only mode, no detector) or from the detector's boxes.
+"""
+
+from __future__ import annotations
+
+from typing import Protocol
+
+import numpy as np
+from pydantic import Field
+
+from ..model.blocks import BLOCK_CLASSES
+from ..model.config_io import StrictModel
+from ..model.robot import RobotModel
+from ..model.workcell import Workcell
+from .pointcloud import SelfFilter, cluster, depth_to_points, remove_workcell
+from .registration import RegistrationSettings, identify
+from .templates import all_templates
+from .types import BlockObservation
+
+__all__ = ["Detector", "VisionService", "VisionSettings"]
+
+
+class VisionSettings(StrictModel):
+    """Settings of :class:`VisionService` (lengths in m)."""
+
+    min_height: float = Field(0.006, ge=0, description="points this far above the table top")
+    max_height: float = Field(0.30, gt=0, description="and below this height")
+    box_margin: float = Field(0.01, ge=0, description="electronics box inflation")
+    cluster_eps: float = Field(
+        0.006, gt=0, description="clustering voxel size (at least 3 pixel footprints)"
+    )
+    min_points: int = Field(40, ge=1, description="smallest segment")
+    min_confidence: float = Field(0.2, ge=0, le=1, description="weaker results are dropped")
+    min_detector_score: float = Field(0.25, ge=0, le=1)
+    registration: RegistrationSettings = RegistrationSettings()
+
+
+class Detector(Protocol):
+    """What the service needs of a detector: boxes (u0, v0, u1, v1) px, class and score."""
+
+    def detect(
+        self, rgb: np.ndarray
+    ) -> list[tuple[tuple[float, float, float, float], str, float]]: ...
+
+
+def _similar_classes(name: str) -> tuple[str, ...]:
+    """The detected class and those of the same box size (a detector may confuse them)."""
+    ref = BLOCK_CLASSES[name]
+    return tuple(n for n, b in BLOCK_CLASSES.items() if np.allclose(b.size, ref.size, atol=1e-4))
+
+
+class VisionService:
+    """Blocks on the table from a camera frame: the plain-Python form of the seed's service
+    (one request returns every block).
+
+    Args:
+        robot: the robot model (self-filter); workcell: table and box (default the robot's).
+        detector: optional (:class:`Detector`); None: geometric-only mode (depth clustering).
+        settings: :class:`VisionSettings`.
+    """
+
+    def __init__(
+        self,
+        robot: RobotModel,
+        workcell: Workcell | None = None,
+        detector: Detector | None = None,
+        settings: VisionSettings | None = None,
+    ):
+        self.robot = robot
+        self.workcell = workcell if workcell is not None else robot.workcell
+        self.detector = detector
+        self.settings = settings if settings is not None else VisionSettings()
+        self.self_filter = SelfFilter(robot)
+
+    def points(self, frame, q_arm=None, gripper_width=None) -> tuple[np.ndarray, np.ndarray]:
+        """World points (N, 3) that may belong to blocks, and their pixels (N, 2) (row, col)."""
+        s = self.settings
+        pts, px = depth_to_points(
+            frame.depth, frame.intrinsics, frame.T_world_camera, return_pixels=True
+        )
+        keep = remove_workcell(pts, self.workcell, s.box_margin, s.min_height, s.max_height)
+        pts, px = pts[keep], px[keep]
+        if q_arm is not None and len(pts):
+            keep = self.self_filter.keep_mask(pts, q_arm, gripper_width)
+            pts, px = pts[keep], px[keep]
+        return pts, px
+
+    def _cluster_eps(self, frame, pts: np.ndarray, cam: np.ndarray) -> float:
+        # neighbouring pixels lie about range / f apart, more on surfaces seen at a slant
+        rng = float(np.median(np.linalg.norm(pts - cam, axis=1)))
+        f = min(float(frame.intrinsics.fx), float(frame.intrinsics.fy))
+        return max(self.settings.cluster_eps, 3.0 * rng / f)
+
+    def observe(self, frame, q_arm=None, gripper_width=None) -> list[BlockObservation]:
+        """Every block seen in ``frame`` (anything with depth, intrinsics, T_world_camera and,
+        with a detector, rgb).  ``q_arm`` (rad) and ``gripper_width`` (m): the joint state at
+        the capture, to remove the arm; None when the arm is out of view."""
+        s = self.settings
+        pts, px = self.points(frame, q_arm, gripper_width)
+        if len(pts) < s.min_points:
+            return []
+        table_z = self.workcell.table.top_z
+        cam = np.asarray(frame.T_world_camera.translation, dtype=float)
+        segments: list[tuple[np.ndarray, list | None, tuple | None, float]] = []
+        eps = self._cluster_eps(frame, pts, cam)
+        if self.detector is None:
+            for idx in cluster(pts, eps, s.min_points, planar=True):
+                segments.append((pts[idx], None, None, 1.0))
+        else:
+            for bbox, name, score in self.detector.detect(frame.rgb):
+                if score < s.min_detector_score or name not in BLOCK_CLASSES:
+                    continue
+                u0, v0, u1, v1 = bbox
+                inside = (px[:, 1] >= u0) & (px[:, 1] <= u1) & (px[:, 0] >= v0) & (px[:, 0] <= v1)
+                sub = pts[inside]
+                parts = cluster(sub, eps, s.min_points, planar=True)
+                if not parts:
+                    continue
+                cands = all_templates(_similar_classes(name))
+                segments.append((sub[parts[0]], cands, tuple(map(float, bbox)), float(score)))
+        out = []
+        for seg, cands, bbox, det_score in segments:
+            r = identify(seg, table_z, cands, cam, s.registration)
+            if r is None:
+                continue
+            confidence = float(np.clip(r.score * det_score, 0.0, 1.0))
+            if confidence < s.min_confidence:
+                continue
+            out.append(
+                BlockObservation(
+                    class_name=r.class_name,
+                    face=r.face,
+                    T_world_block=r.T_world_block,
+                    confidence=confidence,
+                    fitness=r.fitness,
+                    coverage=r.coverage,
+                    rmse_mm=r.rmse_mm,
+                    n_points=r.n_points,
+                    bbox_px=bbox,
+                )
+            )
+        return out

@@ -1,0 +1,97 @@
+"""Per-class, per-resting-face template point clouds, generated from :mod:`qpcastle.model.blocks`.
+
+Template frame: the block resting on the table in posture ``face`` with yaw 0; origin on the
+table top (z = 0 is the table surface) below the block-frame origin, axes parallel to the
+world's.  So ``T_template_block = (R_face, (0, 0, face.height))`` and a block seen at table
+position (x, y) and yaw psi has ``T_world_block = T_world_template(x, y, psi) * T_template_block``
+with ``T_world_template = (Rz(psi), (x, y, table_top_z))``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import cache
+
+import numpy as np
+import pinocchio as pin
+
+from ..model.blocks import BLOCK_CLASSES, surface_points
+
+__all__ = ["Template", "all_templates", "get_template"]
+
+#: Template points whose normal points more downward than this (n_z < -0.3) are dropped: the
+#: camera above the table never sees them.
+_MIN_NORMAL_Z = -0.3
+
+
+@dataclass(frozen=True, eq=False)
+class Template:
+    """The surface a camera above the table can see of one class in one resting face.
+
+    points: (P, 3) template-frame points (m), normals: (P, 3) outward unit normals.
+    T_template_block: block frame in the template frame.
+    footprint_centre: (2,) centre of the xy bounding box (m, template frame);
+    footprint_size: (2,) its extents along template x and y (m); height: top of the block
+    above the table (m).  symmetry_yaw: the class's yaw symmetries (rad, about the block z axis;
+    they are template-z symmetries only for the upright and upside-down faces).
+    """
+
+    class_name: str
+    face: str
+    points: np.ndarray
+    normals: np.ndarray
+    T_template_block: pin.SE3
+    footprint_centre: np.ndarray
+    footprint_size: np.ndarray
+    height: float
+    symmetry_yaw: tuple[float, ...]
+
+
+def _template_symmetries(face: str, symmetry_yaw: tuple[float, ...]) -> tuple[float, ...]:
+    # a yaw symmetry about the block z axis is a symmetry about the template z axis only when
+    # the block z axis is vertical (upright / upside down)
+    if face in ("upright", "upside_down"):
+        return tuple(symmetry_yaw)
+    return (0.0,)
+
+
+@cache
+def get_template(class_name: str, face: str, spacing: float = 0.002) -> Template:
+    """The template of ``class_name`` resting on ``face`` (built once and cached)."""
+    if class_name not in BLOCK_CLASSES:
+        raise ValueError(f"unknown block class '{class_name}'")
+    block = BLOCK_CLASSES[class_name]
+    rest = block.resting_face(face)
+    include_bottom = face != "upright"
+    pts, nrm = surface_points(block, spacing, include_bottom=include_bottom, with_normals=True)
+    R = np.asarray(rest.R_face, dtype=float)
+    p = pts @ R.T + np.array([0.0, 0.0, rest.height])
+    n = nrm @ R.T
+    keep = n[:, 2] >= _MIN_NORMAL_Z
+    p, n = p[keep], n[keep]
+    lo, hi = p[:, :2].min(axis=0), p[:, :2].max(axis=0)
+    for a in (p, n):
+        a.flags.writeable = False
+    return Template(
+        class_name=class_name,
+        face=face,
+        points=p,
+        normals=n,
+        T_template_block=pin.SE3(R, np.array([0.0, 0.0, rest.height])),
+        footprint_centre=0.5 * (lo + hi),
+        footprint_size=hi - lo,
+        height=float(p[:, 2].max()),
+        symmetry_yaw=_template_symmetries(face, block.symmetry_yaw),
+    )
+
+
+def all_templates(
+    classes: tuple[str, ...] | None = None, faces: tuple[str, ...] | None = None
+) -> list[Template]:
+    """Templates of every (class, resting face), optionally only of some classes or faces."""
+    out = []
+    for name in classes if classes is not None else tuple(BLOCK_CLASSES):
+        for rest in BLOCK_CLASSES[name].resting_faces:
+            if faces is None or rest.name in faces:
+                out.append(get_template(name, rest.name))
+    return out

@@ -107,9 +107,10 @@ def test_shipped_weights_find_the_blocks_of_a_fixed_scene(fixed_scene_frame):
         if ious and max(ious) >= 0.5:
             found += 1
             right_class += detections[int(np.argmax(ious))].class_name == name
-    # Thresholds set from the shipped, short training run (680 images, 18 epochs: 11/11 found,
-    # 3/11 with the right class here; held-out recall 0.93, class accuracy 0.48).  Raise the
-    # class bound when a longer run ships; chance is 1/11.
+    # Thresholds set from the shipped run (1600 images, 30 epochs, seed 0: 11/11 found, 3/11
+    # with the right class in this all-classes scene; held-out recall 0.984, class accuracy
+    # 0.616).  The class bound stays low until the detector tells the variants apart; chance
+    # is 1/11.  Class is settled by the registration against the templates downstream.
     assert found / len(truth) >= 0.8
     assert right_class / len(truth) >= 0.2
     assert len(detections) <= len(truth) + 3

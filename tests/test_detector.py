@@ -114,3 +114,24 @@ def test_shipped_weights_find_the_blocks_of_a_fixed_scene(fixed_scene_frame):
     assert found / len(truth) >= 0.8
     assert right_class / len(truth) >= 0.2
     assert len(detections) <= len(truth) + 3
+
+
+def test_service_with_the_detector_finds_class_and_pose(robot):
+    from qpcastle.perception import VisionService
+    from qpcastle.sim.camera import RGBDCamera
+    from qpcastle.sim.scenes import SceneSettings, generate_scene, scene_world
+    from qpcastle.sim.truth import block_poses
+
+    scene = generate_scene(SceneSettings(kind="per_class", n_blocks=4), 21, robot)
+    world = scene_world(scene, robot)
+    with RGBDCamera(world.model, width=1280, height=720, seed=3) as cam:
+        frame = cam.capture(world.data)
+    service = VisionService(robot, detector=Detector.load(DEFAULT_WEIGHTS))
+    obs = service.observe(frame, q_arm=world.arm_qpos(), gripper_width=0.09)
+    truth = block_poses(world)
+    assert len(obs) == len(scene.blocks)
+    for i, b in enumerate(scene.blocks):
+        T = truth[f"block_{i}_{b.class_name}"]
+        o = min(obs, key=lambda o: np.linalg.norm(o.T_world_block.translation - T.translation))
+        assert o.class_name == b.class_name
+        assert np.linalg.norm(o.T_world_block.translation[:2] - T.translation[:2]) < 0.005

@@ -8,7 +8,7 @@ Euclidean clustering (geometric-only mode, no detector) or from the detector's b
 
 from __future__ import annotations
 
-from typing import Protocol
+from typing import Literal, Protocol
 
 import numpy as np
 from pydantic import Field
@@ -37,15 +37,24 @@ class VisionSettings(StrictModel):
     min_points: int = Field(40, ge=1, description="smallest segment")
     min_confidence: float = Field(0.2, ge=0, le=1, description="weaker results are dropped")
     min_detector_score: float = Field(0.25, ge=0, le=1)
+    detector_class_hint: Literal["none", "same_size"] = Field(
+        "none", description="restrict the templates to the detected class's size, or not"
+    )
     registration: RegistrationSettings = RegistrationSettings()
 
 
-class Detector(Protocol):
-    """What the service needs of a detector: boxes (u0, v0, u1, v1) px, class and score."""
+class DetectionLike(Protocol):
+    """One detection: ``bbox_xyxy`` (u0, v0, u1, v1) full-image pixels, class name, score."""
 
-    def detect(
-        self, rgb: np.ndarray
-    ) -> list[tuple[tuple[float, float, float, float], str, float]]: ...
+    bbox_xyxy: np.ndarray
+    class_name: str
+    score: float
+
+
+class Detector(Protocol):
+    """What the service needs of a detector (:class:`qpcastle.perception.detector.Detector`)."""
+
+    def detect(self, rgb: np.ndarray) -> list[DetectionLike]: ...
 
 
 def _similar_classes(name: str) -> tuple[str, ...]:
@@ -112,7 +121,8 @@ class VisionService:
             for idx in cluster(pts, eps, s.min_points, planar=True):
                 segments.append((pts[idx], None, None, 1.0))
         else:
-            for bbox, name, score in self.detector.detect(frame.rgb):
+            for det in self.detector.detect(frame.rgb):
+                bbox, name, score = det.bbox_xyxy, det.class_name, det.score
                 if score < s.min_detector_score or name not in BLOCK_CLASSES:
                     continue
                 u0, v0, u1, v1 = bbox
@@ -121,7 +131,14 @@ class VisionService:
                 parts = cluster(sub, eps, s.min_points, planar=True)
                 if not parts:
                     continue
-                cands = all_templates(_similar_classes(name))
+                # The detector's box gives the segment; its class only orders nothing here: the
+                # registration against every plausible template (pruned by extent) decides the
+                # class, since the shipped detector confuses same-size variants.
+                cands = (
+                    None
+                    if s.detector_class_hint == "none"
+                    else all_templates(_similar_classes(name))
+                )
                 segments.append((sub[parts[0]], cands, tuple(map(float, bbox)), float(score)))
         out = []
         for seg, cands, bbox, det_score in segments:

@@ -24,14 +24,14 @@ import pinocchio as pin
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from ik_compare import machine_info, write_json_atomic  # noqa: E402
+from common import machine_info, write_json_atomic  # noqa: E402
 
 from qpcastle.ik import make_solver  # noqa: E402
 from qpcastle.model import RobotModel  # noqa: E402
-from qpcastle.model.blocks import BLOCK_CLASSES, render_mesh  # noqa: E402
+from qpcastle.model.blocks import BLOCK_CLASSES  # noqa: E402
 from qpcastle.model.mjcf import quat_wxyz  # noqa: E402
 from qpcastle.sim import Executor, Scene, SceneBlock, World  # noqa: E402
-from qpcastle.sim.scenes import scene_world, settle  # noqa: E402
+from qpcastle.sim.scenes import resting_pose, scene_world, settle  # noqa: E402
 from qpcastle.sim.truth import block_pose  # noqa: E402
 from qpcastle.traj import (  # noqa: E402
     KinematicLimits,
@@ -50,11 +50,7 @@ PAD_HALF = 0.012  # half the pad height (m): the lowest tcp height above the tab
 
 def _resting(class_name: str, face, yaw: float, table_z: float) -> SceneBlock:
     """The block on ``face`` at ``yaw``, its footprint centred on SPOT."""
-    V, _ = render_mesh(BLOCK_CLASSES[class_name])
-    R = pin.rpy.rpyToMatrix(0.0, 0.0, yaw) @ face.R_face
-    W = V @ R.T
-    c = 0.5 * (W.min(axis=0) + W.max(axis=0))
-    p = np.array([SPOT[0] - c[0], SPOT[1] - c[1], table_z + face.height])
+    p, R = resting_pose(class_name, face, yaw, SPOT, table_z)
     return SceneBlock(class_name, face.name, p, quat_wxyz(R))
 
 

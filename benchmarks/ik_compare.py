@@ -15,11 +15,7 @@ Writes JSON (atomically) and prints a table.
 from __future__ import annotations
 
 import argparse
-import json
-import os
-import platform
 import sys
-import tempfile
 import time
 from pathlib import Path
 
@@ -28,6 +24,7 @@ import pinocchio as pin
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
+from common import machine_info, save_figure, write_json_atomic  # noqa: E402
 from tracking_paths import make_paths  # noqa: E402
 
 from qpcastle.ik import load_ik_settings, make_solver, pose_error  # noqa: E402
@@ -35,32 +32,6 @@ from qpcastle.model import RobotModel  # noqa: E402
 
 TOL = 1e-5
 BUDGET_S = 0.005
-
-
-def machine_info() -> dict:
-    import importlib.metadata as md
-
-    cpu = ""
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    versions = {}
-    for pkg in ("numpy", "pin", "mink", "mujoco", "daqp", "pytracik", "ur-analytic-ik", "pin-pink"):
-        try:
-            versions[pkg] = md.version(pkg)
-        except md.PackageNotFoundError:
-            versions[pkg] = None
-    return {
-        "cpu": cpu,
-        "cores": os.cpu_count(),
-        "python": platform.python_version(),
-        "platform": platform.platform(),
-        "versions": versions,
-    }
 
 
 def _stats(times_s: list[float], ok: list[bool]) -> dict:
@@ -358,14 +329,6 @@ def bench_tracking(robot: RobotModel, n_per_family: int, dt: float) -> tuple[dic
 
 
 # ----------------------------------------------------------------------------------------
-def write_json_atomic(path: Path, data: dict) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    with os.fdopen(fd, "w") as f:
-        json.dump(data, f, indent=2)
-    os.replace(tmp, path)
-
-
 def print_tables(result: dict) -> None:
     from rich.console import Console
     from rich.table import Table
@@ -458,10 +421,7 @@ def plot(result: dict, traces: dict, ko, path: Path, dt: float) -> None:
         ax.set_ylabel(label)
         ax.set_title(f"Tracking a path through the {fam} zone")
         ax.legend()
-    fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=90)
-    plt.close(fig)
+    save_figure(fig, path)
 
 
 def main(argv: list[str] | None = None) -> int:

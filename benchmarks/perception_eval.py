@@ -29,7 +29,7 @@ from scipy.spatial import cKDTree
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from ik_compare import machine_info, write_json_atomic  # noqa: E402
+from common import machine_info, write_json_atomic  # noqa: E402
 
 from qpcastle.model import RobotModel  # noqa: E402
 from qpcastle.model.blocks import BLOCK_CLASSES, render_mesh, surface_points  # noqa: E402

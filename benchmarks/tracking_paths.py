@@ -21,7 +21,9 @@ from dataclasses import dataclass
 import numpy as np
 import pinocchio as pin
 
-__all__ = ["TrackingPath", "make_paths", "grasp_rotation", "Q_HOME"]
+from qpcastle.traj.paths import grasp_pose, polyline_path
+
+__all__ = ["TrackingPath", "make_paths", "Q_HOME"]
 
 #: A home configuration over the table, tool pointing down (rad).
 Q_HOME = np.array([0.0, -1.2, 1.6, -1.0, -1.5708, 0.0])
@@ -35,33 +37,17 @@ class TrackingPath:
     q_start: np.ndarray  # (6,) a configuration at poses[0], outside every keep-out
 
 
-def grasp_rotation(yaw: float, tilt: float = 0.0) -> np.ndarray:
-    """tcp rotation of a table-top grasp: z down, closing axis at ``yaw``, tilted by ``tilt``
+def _grasp(p: np.ndarray, yaw: float, tilt: float = 0.0) -> pin.SE3:
+    """A table-top grasp at ``p`` (tcp z down, closing axis at ``yaw``), tilted by ``tilt``
     about the closing axis (rad)."""
-    return (
-        pin.rpy.rpyToMatrix(np.pi, 0.0, 0.0)
-        @ pin.rpy.rpyToMatrix(0.0, 0.0, -yaw)
-        @ pin.rpy.rpyToMatrix(tilt, 0.0, 0.0)
-    )
+    return grasp_pose(*p, yaw) * pin.SE3(pin.rpy.rpyToMatrix(tilt, 0.0, 0.0), np.zeros(3))
 
 
-def _segment(T0: pin.SE3, T1: pin.SE3, dt: float, speed: float, omega: float) -> list:
-    w = pin.log3(T0.rotation.T @ T1.rotation)
-    dp = T1.translation - T0.translation
-    duration = max(np.linalg.norm(dp) / speed, np.linalg.norm(w) / omega, dt)
-    n = int(np.ceil(duration / dt))
-    out = []
-    for k in range(1, n + 1):
-        s = k / n
-        out.append(pin.SE3(T0.rotation @ pin.exp3(s * w), T0.translation + s * dp))
-    return out
-
-
-def polyline(waypoints: list, dt: float, speed: float, omega: float) -> list:
-    poses = [waypoints[0]]
-    for a, b in zip(waypoints[:-1], waypoints[1:], strict=True):
-        poses.extend(_segment(a, b, dt, speed, omega))
-    return poses
+def _control_rate_poses(waypoints: list, dt: float, speed: float, omega: float) -> list:
+    """The polyline through ``waypoints`` sampled at the control rate: ``speed`` m/s and
+    ``omega`` rad/s, whichever is slower, over each segment."""
+    _, poses = polyline_path(waypoints).sample(speed * dt, omega * dt)
+    return [pin.SE3(T) for T in poses]
 
 
 def make_paths(
@@ -103,7 +89,9 @@ def make_paths(
         q0 = start_q(waypoints[0]) if q0 is None else q0
         if q0 is None:
             return False
-        paths.append(TrackingPath(name, family, polyline(waypoints, dt, speed, omega), q0))
+        paths.append(
+            TrackingPath(name, family, _control_rate_poses(waypoints, dt, speed, omega), q0)
+        )
         return True
 
     # transfer: two far points, the segment staying 0.3 m from the axis
@@ -116,8 +104,8 @@ def make_paths(
         z = top + rng.uniform(0.03, 0.25, size=2)
         ya, yb = rng.uniform(-np.pi / 2, np.pi / 2, size=2)
         wp = [
-            pin.SE3(grasp_rotation(ya), np.r_[a, z[0]]),
-            pin.SE3(grasp_rotation(yb), np.r_[b, z[1]]),
+            _grasp(np.r_[a, z[0]], ya),
+            _grasp(np.r_[b, z[1]], yb),
         ]
         k += add(f"transfer_{k}", "transfer", wp)
     # tilt: descend while tilting to 45 degrees, then back up
@@ -127,9 +115,9 @@ def make_paths(
         yaw = rng.uniform(-np.pi / 2, np.pi / 2)
         z0, z1 = top + 0.20, top + 0.05
         wp = [
-            pin.SE3(grasp_rotation(yaw), np.r_[a, z0]),
-            pin.SE3(grasp_rotation(yaw, np.deg2rad(45.0)), np.r_[a, z1]),
-            pin.SE3(grasp_rotation(yaw), np.r_[a, z0]),
+            _grasp(np.r_[a, z0], yaw),
+            _grasp(np.r_[a, z1], yaw, np.deg2rad(45.0)),
+            _grasp(np.r_[a, z0], yaw),
         ]
         k += add(f"tilt_{k}", "tilt", wp)
     # shoulder: lines passing within 0.0-0.12 m of the axis
@@ -147,7 +135,7 @@ def make_paths(
             continue
         z = top + rng.uniform(0.05, 0.2)
         yaw = rng.uniform(-np.pi / 2, np.pi / 2)
-        wp = [pin.SE3(grasp_rotation(yaw), np.r_[a, z]), pin.SE3(grasp_rotation(yaw), np.r_[b, z])]
+        wp = [_grasp(np.r_[a, z], yaw), _grasp(np.r_[b, z], yaw)]
         k += add(f"shoulder_{k}", "shoulder", wp)
     # wrist / elbow: through a configuration with |sin q| small, in and out again
     for family, joint in (("wrist", 4), ("elbow", 2)):
@@ -178,6 +166,10 @@ def make_paths(
             if not ok:
                 continue
             wp = [robot.fk(q_a), robot.fk(q_mid), robot.fk(q_b)]
-            paths.append(TrackingPath(f"{family}_{k}", family, polyline(wp, dt, speed, omega), q_a))
+            paths.append(
+                TrackingPath(
+                    f"{family}_{k}", family, _control_rate_poses(wp, dt, speed, omega), q_a
+                )
+            )
             k += 1
     return paths

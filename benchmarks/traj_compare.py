@@ -26,7 +26,7 @@ import pinocchio as pin
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from ik_compare import machine_info, write_json_atomic  # noqa: E402
+from common import machine_info, save_figure, write_json_atomic  # noqa: E402
 
 from qpcastle.ik import make_solver  # noqa: E402
 from qpcastle.model import RobotModel  # noqa: E402
@@ -360,10 +360,7 @@ def plot(robot, moves, limits, path: Path) -> None:
         f"{m.name}: joints 1-6 (colours); constant speed ':', ruckig '-', TOPP-RA '--'"
     )
     axes[3].set_xlabel("t (s)")
-    fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=90)
-    plt.close(fig)
+    save_figure(fig, path)
 
 
 def main(argv: list[str] | None = None) -> int:

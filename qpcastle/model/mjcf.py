@@ -25,7 +25,7 @@ from collections.abc import Sequence
 import mujoco
 import numpy as np
 
-from .robot import JOINT_NAMES, RobotModel
+from .robot import ARM_LINKS, JOINT_NAMES, RobotModel
 
 __all__ = [
     "quat_wxyz",
@@ -39,17 +39,6 @@ __all__ = [
     "collision_geom_name",
 ]
 
-#: Links of the arm that carry a collision geom in the URDF, from the base outwards.
-ARM_LINKS = (
-    "base_link",
-    "shoulder_link",
-    "upper_arm_link",
-    "forearm_link",
-    "wrist_1_link",
-    "wrist_2_link",
-    "wrist_3_link",
-    "tool0",
-)
 #: Static obstacles the arm must keep clear of.
 OBSTACLE_GEOMS = ("table", "box")
 #: Optional sphere at the tcp, an IK clearance probe (see :func:`build_arm_spec`).

@@ -43,6 +43,7 @@ __all__ = [
     "DEFAULT_URDF",
     "DEFAULT_ROBOT_CONFIG",
     "JOINT_NAMES",
+    "ARM_LINKS",
 ]
 
 DEFAULT_URDF = "assets/urdf/ur5.urdf"
@@ -54,6 +55,18 @@ JOINT_NAMES = (
     "wrist_1_joint",
     "wrist_2_joint",
     "wrist_3_joint",
+)
+
+#: The arm's links from the base outwards (each carries a collision geom in the URDF).
+ARM_LINKS = (
+    "base_link",
+    "shoulder_link",
+    "upper_arm_link",
+    "forearm_link",
+    "wrist_1_link",
+    "wrist_2_link",
+    "wrist_3_link",
+    "tool0",
 )
 
 Vec6 = tuple[float, float, float, float, float, float]

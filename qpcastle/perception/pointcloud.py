@@ -12,7 +12,7 @@ import numpy as np
 import pinocchio as pin
 from scipy import ndimage
 
-from ..model.robot import RobotModel
+from ..model.robot import ARM_LINKS, RobotModel
 from ..model.workcell import Workcell
 
 __all__ = [
@@ -23,16 +23,8 @@ __all__ = [
     "remove_workcell",
 ]
 
-#: Frames whose origins, in order, bound the capsules of the self-filter (shoulder to tcp).
-ARM_CHAIN = (
-    "shoulder_link",
-    "upper_arm_link",
-    "forearm_link",
-    "wrist_1_link",
-    "wrist_2_link",
-    "wrist_3_link",
-    "tool0",
-)
+#: Frames whose origins, in order, bound the capsules of the self-filter (shoulder to flange).
+ARM_CHAIN = ARM_LINKS[1:]
 
 
 def depth_to_points(

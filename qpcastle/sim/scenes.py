@@ -78,6 +78,7 @@ __all__ = [
     "generate_scene",
     "load_scene_yaml",
     "posture_category",
+    "resting_pose",
     "save_scene_yaml",
     "scene_world",
     "settle",
@@ -711,7 +712,7 @@ def validate_scene(
 # Generation
 
 
-def _resting_pose(
+def resting_pose(
     class_name: str, face: RestingFace, yaw: float, xy: np.ndarray, table_z: float
 ) -> tuple[np.ndarray, np.ndarray]:
     """Position and rotation of a block on ``face`` at ``yaw`` with its centre above ``xy``."""
@@ -776,7 +777,7 @@ class _Sampler:
         face = self.face(class_name, category)
         yaw = rng.uniform(0.0, 2 * math.pi)
         xy = np.array([rng.uniform(*r.x_range), rng.uniform(*r.y_range)])
-        p, R = _resting_pose(class_name, face, yaw, xy, self.table_z)
+        p, R = resting_pose(class_name, face, yaw, xy, self.table_z)
         return SceneBlock(class_name, face.name, p, quat_wxyz(R), self.colour())
 
     def leaning(self, class_name: str, placed: list[SceneBlock]) -> SceneBlock | None:
@@ -1031,7 +1032,7 @@ def load_scene_yaml(path: str | Path, workcell: Workcell | None = None) -> Scene
                 raise ConfigError(
                     path, f"{where}.posture", f"a resting face of {block.name}: one of {names}"
                 )
-            p, R = _resting_pose(block.name, face, yb.yaw, np.array(yb.xy), table.top_z)
+            p, R = resting_pose(block.name, face, yb.yaw, np.array(yb.xy), table.top_z)
             posture = face.name
         else:
             p = np.array(yb.position, dtype=float)

@@ -5,6 +5,7 @@ Commands:
   traj   time a move between two grasp poses (ruckig or the report's law); .npz and PNG
   scene  generate a seeded scene (settled in MuJoCo) and save the camera's RGB and depth
   demo   the motion-core demo: grasp poses across the table, solved by every IK solver
+  run    one task (A1-A4) from a YAML configuration: perceive, plan, build, verify, score
 
 Exit codes: 0 success, 1 a failed task (no IK solution), 2 invalid input.
 """
@@ -166,6 +167,22 @@ def _cmd_scene(args) -> int:
     return 0
 
 
+def _cmd_run(args) -> int:
+    from .run import RunOptions, main_run
+
+    opts = RunOptions(
+        config=args.config,
+        seed=args.seed,
+        ik=args.ik,
+        report=args.report,
+        out=args.out,
+        video=not args.no_video,
+        viewer=args.viewer,
+        quiet=args.quiet,
+    )
+    return main_run(opts)
+
+
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="qpcastle",
@@ -213,6 +230,16 @@ def _parser() -> argparse.ArgumentParser:
     sc.set_defaults(func=_cmd_scene)
     demo = sub.add_parser("demo", help="solve grasp poses across the table with every solver")
     demo.set_defaults(func=_cmd_demo)
+    run = sub.add_parser("run", help="run a task from a YAML configuration (the castle demo)")
+    run.add_argument("--config", default="config/castle.yaml")
+    run.add_argument("--seed", type=int, help="scene seed (default: the configuration's)")
+    run.add_argument("--ik", choices=["qp", "dls"], help="IK solver (default: the config's)")
+    run.add_argument("--report", help="report path (default: OUT/report.json)")
+    run.add_argument("--out", help="output folder (default: runs/<config>-seed<seed>)")
+    run.add_argument("--no-video", action="store_true", help="no MP4 video or PNG snapshot")
+    run.add_argument("--viewer", action="store_true", help="open the MuJoCo viewer (a display)")
+    run.add_argument("--quiet", action="store_true", help="no progress lines")
+    run.set_defaults(func=_cmd_run)
     return p
 
 

@@ -20,6 +20,7 @@ forward kinematics, the same as the MuJoCo tcp site).
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import mujoco
@@ -113,6 +114,8 @@ class Executor:
         nominal.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_CONSTRAINT)
         self._nominal = nominal
         self._nominal_data = mujoco.MjData(nominal)
+        #: Called after every control tick (e.g. a video recorder); keep them cheap.
+        self.tick_callbacks: list[Callable[[], None]] = []
         robot = world.robot
         self._T_world_dhbase = robot.T_world_dhbase.homogeneous
         self._p_tool0_tcp = robot.T_tool0_tcp.translation.copy()
@@ -159,6 +162,11 @@ class Executor:
         w = self.world
         w.gripper.ramp(w.data, self._gripper_target, self.dt_control)
         mujoco.mj_step(w.model, w.data, nstep=self.steps_per_control)
+        self._after_tick()
+
+    def _after_tick(self) -> None:
+        for callback in self.tick_callbacks:
+            callback()
 
     # -- public ----------------------------------------------------------------------------
     def execute(
@@ -225,7 +233,7 @@ class Executor:
         ticks = int(round(seconds / self.dt_control))
         wall0 = time.perf_counter()
         target = float(np.clip(self._gripper_target, 0.0, w.gripper.open_width))
-        if w.gripper.setpoint(w.data) == target:  # nothing to ramp: step in one call
+        if w.gripper.setpoint(w.data) == target and not self.tick_callbacks:  # step in one call
             mujoco.mj_step(w.model, w.data, nstep=ticks * self.steps_per_control)
         else:
             for _ in range(ticks):
@@ -256,6 +264,7 @@ class Executor:
         for _ in range(max(1, int(round(timeout / self.dt_control)))):
             arrived = g.ramp(w.data, self._gripper_target, self.dt_control)
             mujoco.mj_step(w.model, w.data, nstep=self.steps_per_control)
+            self._after_tick()
             width_now = g.width(w.data)
             history.append(width_now)
             if len(history) <= window or abs(width_now - history[-1 - window]) >= s.width_tol:

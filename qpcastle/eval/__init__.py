@@ -1,0 +1,5 @@
+"""Scoring against the simulator's ground truth (never imported by the supervisor)."""
+
+from .score import ContactMonitor, score_run
+
+__all__ = ["ContactMonitor", "score_run"]

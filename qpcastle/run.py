@@ -1,0 +1,293 @@
+"""``python -m qpcastle run``: one task from a configuration file, end to end.
+
+This module is the wiring the architecture allows only the command line and the benchmarks:
+it builds the simulated cell (:mod:`qpcastle.sim`) behind the supervisor's interfaces, runs the
+:class:`~qpcastle.supervisor.machine.Supervisor`, then scores the result against ground truth
+(:mod:`qpcastle.eval`) and writes the report, the event log, a video and a final snapshot.
+
+Order of work: the configuration and everything it names are validated, and the castle design
+is checked against geometry and reach, before the scene is generated or the arm moves.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .model.config_io import ConfigError, resolve_path
+from .supervisor.config import RunConfig, config_hash, load_run_config
+from .supervisor.report import BlockOutcome, RunReport
+
+__all__ = ["RunOptions", "run_task", "main_run"]
+
+
+@dataclass
+class RunOptions:
+    """Command-line options of a run (None: the configuration's value)."""
+
+    config: str
+    seed: int | None = None
+    ik: str | None = None
+    report: str | None = None
+    out: str | None = None
+    video: bool = True
+    viewer: bool = False
+    quiet: bool = False
+
+
+def _out_dir(opts: RunOptions, cfg: RunConfig | None) -> Path:
+    if opts.out is not None:
+        return Path(opts.out)
+    stem = Path(opts.config).stem
+    seed = cfg.seed if cfg is not None else opts.seed
+    return Path("runs") / f"{stem}-seed{seed}"
+
+
+def _load(opts: RunOptions) -> RunConfig:
+    cfg = load_run_config(opts.config)
+    update = {}
+    if opts.seed is not None:
+        if opts.seed < 0:
+            raise ConfigError(opts.config, "--seed", "a non-negative integer")
+        update["seed"] = int(opts.seed)
+    if opts.ik is not None:
+        update["ik"] = cfg.ik.model_copy(update={"solver": opts.ik})
+    return cfg.model_copy(update=update) if update else cfg
+
+
+def _scene(cfg: RunConfig, robot, sim_settings, source: str):
+    from .sim.scenes import SceneSettings, generate_scene, load_scene_yaml
+
+    sc = cfg.scene
+    if sc.file is not None:
+        return load_scene_yaml(resolve_path(sc.file), robot.workcell)
+    kind = cfg.task.kind
+    if kind == "castle":
+        classes = [d.class_name for d in cfg.task.design]
+        if sc.distractors:
+            rng = np.random.default_rng(cfg.seed + 7919)
+            from .model.blocks import BLOCK_CLASSES
+
+            classes += list(rng.choice(list(BLOCK_CLASSES), sc.distractors))
+        settings = SceneSettings(kind="castle", classes=tuple(classes), postures=sc.postures)
+    else:
+        settings = SceneSettings(
+            kind=kind, n_blocks=sc.n_blocks, classes=sc.classes, postures=sc.postures
+        )
+    try:
+        return generate_scene(settings, cfg.seed, robot, sim_settings=sim_settings)
+    except ValueError as exc:
+        raise ConfigError(source, "scene", f"a scene that can be generated ({exc})") from None
+
+
+def run_task(opts: RunOptions) -> tuple[RunReport, int]:
+    """Run one task; returns the report (already written) and the exit code (0 success,
+    1 failed or interrupted, 2 invalid input)."""
+    wall0 = time.perf_counter()
+    cfg: RunConfig | None = None
+    try:
+        cfg = _load(opts)
+    except ConfigError as exc:
+        out = _out_dir(opts, None)
+        rep = RunReport(
+            "invalid", "?", opts.seed or 0, opts.config, "", opts.ik or "", message=str(exc)
+        )
+        rep.write(Path(opts.report) if opts.report else out / "report.json")
+        return rep, 2
+    out = _out_dir(opts, cfg)
+    report_path = Path(opts.report) if opts.report else out / "report.json"
+    rep = RunReport(
+        "invalid", cfg.task.kind, cfg.seed, opts.config, config_hash(cfg), cfg.ik.solver
+    )
+    try:
+        return _run(cfg, opts, out, report_path, rep, wall0)
+    except ConfigError as exc:
+        rep.status, rep.message = "invalid", str(exc)
+        rep.write(report_path)
+        return rep, 2
+
+
+def _run(cfg, opts, out: Path, report_path: Path, rep: RunReport, wall0: float):
+    from .ik import load_ik_settings, make_solver
+    from .model import RobotModel, load_workcell
+    from .model.robot import load_robot_settings
+    from .perception.service import VisionService
+    from .sim import World
+    from .sim.scenes import scene_world
+    from .sim.settings import load_sim_settings
+    from .supervisor.machine import Supervisor
+    from .supervisor.motion import Motion
+    from .supervisor.planner import task_targets, validate_design
+    from .supervisor.report import EventLog
+    from .traj import KinematicLimits
+    from .traj.settings import load_traj_settings
+
+    src = opts.config
+    workcell = load_workcell(cfg.workcell)
+    robot_settings = load_robot_settings(cfg.robot)
+    sim_settings = load_sim_settings(cfg.sim)
+    traj_settings = load_traj_settings(cfg.traj)
+    ik_settings = load_ik_settings(cfg.ik.config)
+    robot = RobotModel(urdf=robot_settings.urdf, workcell=workcell)
+    limits = KinematicLimits.from_robot(robot, robot_settings)
+    solver = make_solver(cfg.ik.solver, robot, ik_settings)
+
+    def motion_for(arm):
+        return Motion(robot, arm, solver, limits, traj_settings, ik_settings.keepout)
+
+    targets = None
+    if cfg.task.kind == "castle":
+        targets = validate_design(cfg.task.design, workcell, motion_for(None).reachable, src)
+    detector = None
+    if cfg.perception.detector:
+        from .perception.detector import DEFAULT_WEIGHTS, Detector
+
+        w = resolve_path(cfg.perception.weights) if cfg.perception.weights else DEFAULT_WEIGHTS
+        try:
+            detector = Detector.load(w)
+        except (OSError, ValueError) as exc:
+            raise ConfigError(
+                src, "perception.weights", f"a readable weights file ({exc})"
+            ) from None
+    scene = _scene(cfg, robot, sim_settings, src)
+
+    # -- the simulated cell ------------------------------------------------------------------
+    from .eval import ContactMonitor, score_run
+    from .sim.camera import DepthNoise
+    from .sim.robot_io import SimArm, SimCamera, VideoRecorder
+
+    world = scene_world(scene, robot, sim_settings)
+    arm = SimArm(world)
+    noise = DepthNoise() if cfg.perception.depth_noise else DepthNoise(enabled=False)
+    camera = SimCamera(world, noise=noise, seed=cfg.seed)
+    monitor = ContactMonitor(world)
+    monitor.attach(arm.executor)
+    recorder = None
+    if opts.video:
+        recorder = VideoRecorder(world)
+        recorder.attach(arm.executor)
+    viewer = _open_viewer(world, arm, opts.viewer)
+    vision = VisionService(robot, workcell, detector, cfg.perception.settings)
+    _warm_up(vision, camera)
+    log = EventLog(out / "events.jsonl", arm.time, quiet=opts.quiet)
+    sup = Supervisor(
+        cfg,
+        workcell,
+        arm,
+        camera,
+        motion_for(arm),
+        vision,
+        targets,
+        log,
+        World.Q_HOME,
+        world.gripper.open_width,
+    )
+    status, message = "failed", ""
+    try:
+        result = sup.run()
+        status = "success" if result.success else "failed"
+        rep.blocks = result.blocks
+        rep.kpis = {
+            "perception_s": result.perception_s,
+            "motion_s": result.motion_s,
+            "total_sim_s": result.total_sim_s,
+            "wall_s": time.perf_counter() - wall0,
+            "supervisor_wall_s": result.wall_s,
+        }
+    except KeyboardInterrupt:
+        status, message = "interrupted", "interrupted by the user (Ctrl-C)"
+        rep.blocks = sup.outcomes or [BlockOutcome(-1, "", "")]
+        rep.kpis = {
+            "perception_s": sup.perception_s,
+            "motion_s": sup.motion.motion_s,
+            "total_sim_s": arm.time(),
+            "wall_s": time.perf_counter() - wall0,
+        }
+    finally:
+        if status != "interrupted":
+            sup.go_home()
+        log.close()
+    # -- scoring (ground truth; the supervisor is done) --------------------------------------
+    if targets is not None:
+        score_targets = [(t.class_name, t.T_world_block) for t in targets]
+    else:
+        names = [b.class_name for b in scene.blocks]
+        if cfg.task.kind == "single":
+            names = names[:1]
+        score_targets = [
+            (t.class_name, t.T_world_block) for t in task_targets(cfg.task, names, workcell)
+        ]
+    rep.score = score_run(world, arm.executor, score_targets, monitor)
+    if status == "success" and rep.score["placed_ok"] < rep.score["required"]:
+        message = "the supervisor's camera accepted every placement; ground truth did not"
+    rep.status, rep.message = status, message
+    files = {"events": str(out / "events.jsonl")}
+    if recorder is not None:
+        snap = recorder.snapshot(out / "final.png")
+        files["snapshot"] = str(snap)
+        mp4 = recorder.write_mp4(out / "video.mp4")
+        if mp4 is not None:
+            files["video"] = str(mp4)
+        recorder.close()
+    if viewer is not None:
+        viewer.close()
+    camera.close()
+    rep.files = files
+    rep.kpis["wall_s"] = time.perf_counter() - wall0
+    rep.write(report_path)
+    rep.files["report"] = str(report_path)
+    return rep, 0 if status == "success" else 1
+
+
+def _warm_up(vision, camera) -> None:
+    """Build the templates and run the detector once before the clock starts (what a robot
+    does at boot, not per frame)."""
+    from .perception.templates import all_templates
+
+    all_templates()
+    if vision.detector is not None:
+        cam = camera.camera
+        vision.detector.detect(np.zeros((cam.height, cam.width, 3), dtype=np.uint8))
+
+
+def _open_viewer(world, arm, wanted: bool):
+    if not wanted:
+        return None
+    import os
+
+    if not os.environ.get("DISPLAY") and not os.environ.get("WAYLAND_DISPLAY"):
+        print("--viewer: no display here; running without the viewer", file=sys.stderr)
+        return None
+    import mujoco.viewer
+
+    v = mujoco.viewer.launch_passive(world.model, world.data)
+    arm.executor.tick_callbacks.append(v.sync)
+    return v
+
+
+def main_run(opts: RunOptions) -> int:
+    """Run and print a summary; returns the exit code."""
+    rep, code = run_task(opts)
+    if rep.status == "invalid":
+        print(f"error: {rep.message}", file=sys.stderr)
+        return code
+    sc = rep.score or {}
+    k = rep.kpis
+    print(
+        f"{rep.task} seed {rep.seed} ({rep.ik}): {rep.status}; placed_ok "
+        f"{sc.get('placed_ok')}/{sc.get('required')}, max err {_f(sc.get('max_pos_err_mm'))} mm "
+        f"/ {_f(sc.get('max_yaw_err_deg'))} deg, collisions {sc.get('collisions')}; "
+        f"sim {k.get('total_sim_s', 0):.1f} s (perception {k.get('perception_s', 0):.1f} s, "
+        f"motion {k.get('motion_s', 0):.1f} s), wall {k.get('wall_s', 0):.1f} s"
+    )
+    for name, path in rep.files.items():
+        print(f"  {name}: {path}")
+    return code
+
+
+def _f(x) -> str:
+    return "-" if x is None else f"{x:.2f}"

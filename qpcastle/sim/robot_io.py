@@ -1,0 +1,174 @@
+"""The MuJoCo world behind the supervisor's interfaces (:mod:`qpcastle.supervisor.interfaces`):
+:class:`SimArm` (joint states, gripper width, trajectory execution, the simulated clock) and
+:class:`SimCamera` (RGB-D frames of the workcell camera).  :class:`VideoRecorder` renders an
+overview camera at a fixed rate of simulated time while the arm moves, and writes an MP4.
+
+Nothing here hands out ground truth: the supervisor gets encoder values and camera frames only.
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from pathlib import Path
+
+import mujoco
+import numpy as np
+
+from ..supervisor.interfaces import MotionOutcome
+from ..traj.trajectory import JointTrajectory
+from .camera import DepthNoise, RenderQuality, RGBDCamera
+from .executor import Executor
+from .world import World
+
+__all__ = ["SimArm", "SimCamera", "VideoRecorder"]
+
+
+class SimArm:
+    """:class:`~qpcastle.supervisor.interfaces.ArmInterface` of a :class:`World`.
+
+    Args:
+        world: the simulation; executor: its executor (default a new one).
+        gripper_timeout: simulated time (s) a gripper move may take at most.
+    """
+
+    def __init__(self, world: World, executor: Executor | None = None, gripper_timeout=1.0):
+        self.world = world
+        self.executor = executor if executor is not None else Executor(world)
+        self.gripper_timeout = float(gripper_timeout)
+
+    def joint_positions(self) -> np.ndarray:
+        return self.executor.joint_positions()
+
+    def gripper_width(self) -> float:
+        return self.executor.gripper_width()
+
+    def execute(self, traj: JointTrajectory, gripper_width: float | None = None) -> MotionOutcome:
+        res = self.executor.execute(traj, gripper_width=gripper_width)
+        return MotionOutcome(res.duration_s, res.max_tcp_err_mm)
+
+    def move_gripper(self, width: float) -> float:
+        return self.executor.move_gripper(width, timeout=self.gripper_timeout)
+
+    def wait(self, seconds: float) -> None:
+        if seconds > 0:
+            self.executor.settle(seconds)
+
+    def time(self) -> float:
+        return self.world.time
+
+
+class SimCamera:
+    """:class:`~qpcastle.supervisor.interfaces.CameraInterface` of the world's RGB-D camera
+    (depth noise on by default; the frames' segmentation is for evaluation only)."""
+
+    def __init__(
+        self,
+        world: World,
+        noise: DepthNoise | None = None,
+        seed: int | None = 0,
+        width: int | None = None,
+        height: int | None = None,
+    ):
+        cam = world.settings.camera
+        self.world = world
+        self.camera = RGBDCamera(
+            world.model,
+            cam.name,
+            width if width is not None else cam.width,
+            height if height is not None else cam.height,
+            noise=noise,
+            seed=seed,
+        )
+
+    def capture(self):
+        self.world.forward()
+        return self.camera.capture(self.world.data)
+
+    def close(self) -> None:
+        self.camera.close()
+
+
+class VideoRecorder:
+    """Frames of a free overview camera every 1 / ``fps`` s of simulated time, then an MP4.
+
+    Attach with :meth:`attach` (a tick callback of the executor).  The overview looks at the
+    table from the front right, above the final stand.
+    """
+
+    def __init__(self, world: World, width: int = 640, height: int = 400, fps: float = 10.0):
+        self.world = world
+        self.fps = float(fps)
+        self.width, self.height = int(width), int(height)
+        m = world.model
+        m.vis.global_.offwidth = max(int(m.vis.global_.offwidth), self.width)
+        m.vis.global_.offheight = max(int(m.vis.global_.offheight), self.height)
+        m.vis.quality.shadowsize = min(int(m.vis.quality.shadowsize), 1024)
+        self._renderer = mujoco.Renderer(m, self.height, self.width)
+        cam = mujoco.MjvCamera()
+        cam.type = mujoco.mjtCamera.mjCAMERA_FREE
+        cam.lookat[:] = (0.55, 0.45, 0.95)
+        cam.distance = 1.75
+        cam.azimuth = 215.0
+        cam.elevation = -32.0
+        self.view = cam
+        self.frames: list[np.ndarray] = []
+        self._next_t = world.time
+        self._quality = RenderQuality()
+
+    def attach(self, executor: Executor) -> None:
+        executor.tick_callbacks.append(self._on_tick)
+
+    def _on_tick(self) -> None:
+        if self.world.time + 1e-9 >= self._next_t:
+            self.frames.append(self.render())
+            self._next_t += 1.0 / self.fps
+
+    def render(self) -> np.ndarray:
+        """The overview image (H, W, 3) uint8 of the current state."""
+        self._renderer.update_scene(self.world.data, self.view)
+        return self._renderer.render().copy()
+
+    def snapshot(self, path: str | Path) -> Path:
+        """Write the current overview as a PNG (atomically)."""
+        import cv2
+
+        path = Path(path)
+        img = cv2.cvtColor(self.render(), cv2.COLOR_RGB2BGR)
+        ok, buf = cv2.imencode(".png", img)
+        if not ok:
+            raise RuntimeError("PNG encoding failed")
+        _atomic_bytes(path, buf.tobytes())
+        return path
+
+    def write_mp4(self, path: str | Path) -> Path | None:
+        """Write the recorded frames as an MP4 (mp4v), atomically; None without frames."""
+        import cv2
+
+        if not self.frames:
+            return None
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(suffix=".mp4", dir=path.parent)
+        os.close(fd)
+        writer = cv2.VideoWriter(
+            tmp, cv2.VideoWriter_fourcc(*"mp4v"), self.fps, (self.width, self.height)
+        )
+        try:
+            for f in self.frames:
+                writer.write(cv2.cvtColor(f, cv2.COLOR_RGB2BGR))
+        finally:
+            writer.release()
+        os.replace(tmp, path)
+        return path
+
+    def close(self) -> None:
+        self._renderer.close()
+
+
+def _atomic_bytes(path: Path, data: bytes) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(suffix=path.suffix, dir=path.parent)
+    with os.fdopen(fd, "wb") as f:
+        f.write(data)
+    os.replace(tmp, path)

@@ -1,0 +1,205 @@
+"""The run configuration: one YAML file (``config/castle.yaml`` and friends) filled into the
+pydantic root model :class:`RunConfig`.
+
+The root names the stage settings files (workcell, robot, simulation, trajectories, IK), holds
+the perception, scene, task and supervisor settings inline, and is strict: unknown keys, wrong
+types and out-of-range values are :class:`~qpcastle.model.config_io.ConfigError` naming the
+file and the field.  Units: m, degrees where a name ends in ``_deg``, s.
+
+Task (``task.kind``): ``single`` (A1), ``per_class`` (A2), ``towers`` (A3) or ``castle`` (A4).
+A castle design (``task.design``) lists ``{class, x, y, z, yaw_deg}``: x, y the world position
+of the block's centre, z the height of its bottom above the table top, yaw about world z, the
+block in its natural posture (validated against geometry and reach by
+:func:`qpcastle.supervisor.planner.validate_design`).
+"""
+
+from __future__ import annotations
+
+import hashlib
+from pathlib import Path
+from typing import Literal
+
+from pydantic import Field, field_validator, model_validator
+
+from ..model.blocks import BLOCK_CLASSES
+from ..model.config_io import ConfigError, StrictModel, load_yaml_model, resolve_path
+from ..perception.service import VisionSettings
+from .skills import SkillSettings
+
+__all__ = [
+    "DEFAULT_PLACES",
+    "DesignBlock",
+    "IKChoice",
+    "PerceptionConfig",
+    "RunConfig",
+    "SceneConfig",
+    "SupervisorSettings",
+    "TaskConfig",
+    "config_hash",
+    "load_run_config",
+]
+
+TaskKind = Literal["single", "per_class", "towers", "castle"]
+Posture = Literal["upright", "upside_down", "side", "end", "leaning"]
+
+#: The final stand of tasks A1-A3 (facts.md section 2): centre (x, y) of each class's place.
+DEFAULT_PLACES: dict[str, tuple[float, float]] = {
+    "X1-Y1-Z2": (0.9655, 0.774),
+    "X1-Y2-Z1": (0.885, 0.774),
+    "X1-Y2-Z2": (0.79, 0.774),
+    "X1-Y2-Z2-CHAMFER": (0.69, 0.774),
+    "X1-Y2-Z2-TWINFILLET": (0.947, 0.708),
+    "X1-Y3-Z2": (0.83, 0.708),
+    "X1-Y3-Z2-FILLET": (0.69, 0.708),
+    "X1-Y4-Z1": (0.91, 0.65),
+    "X1-Y4-Z2": (0.72, 0.65),
+    "X2-Y2-Z2": (0.947, 0.575),
+    "X2-Y2-Z2-FILLET": (0.85, 0.575),
+}
+
+
+def _known_class(name: str) -> str:
+    if name not in BLOCK_CLASSES:
+        raise ValueError(
+            f"unknown block class '{name}': expected one of {', '.join(BLOCK_CLASSES)}"
+        )
+    return name
+
+
+class IKChoice(StrictModel):
+    """The IK solver that converts Cartesian paths, and its settings file."""
+
+    solver: Literal["qp", "dls"] = "qp"
+    config: str = "config/ik.yaml"
+
+
+class PerceptionConfig(StrictModel):
+    """detector: use the shipped (or ``weights``) detector, else geometric-only mode;
+    depth_noise: the simulated camera's noise; settings: :class:`VisionSettings`."""
+
+    detector: bool = True
+    weights: str | None = None
+    depth_noise: bool = True
+    settings: VisionSettings = VisionSettings()
+
+
+class SceneConfig(StrictModel):
+    """The scene: generated from the run's seed (``postures``, ``n_blocks``, ``classes``;
+    castle: the design's blocks plus ``distractors`` random ones), or loaded from ``file``."""
+
+    file: str | None = None
+    postures: tuple[Posture, ...] = ("upright",)
+    n_blocks: int | None = Field(None, ge=1, le=20)
+    classes: tuple[str, ...] | Literal["all"] = "all"
+    distractors: int = Field(0, ge=0, le=6)
+
+    @field_validator("classes")
+    @classmethod
+    def _classes(cls, v):
+        return v if v == "all" else tuple(_known_class(n) for n in v)
+
+
+class DesignBlock(StrictModel):
+    """One block of a castle design (see the module docstring)."""
+
+    class_name: str = Field(alias="class")
+    x: float
+    y: float
+    z: float = Field(ge=0.0)
+    yaw_deg: float = 0.0
+
+    @field_validator("class_name")
+    @classmethod
+    def _class(cls, v):
+        return _known_class(v)
+
+
+class TaskConfig(StrictModel):
+    """kind; design (castle only); places: each class's spot on the final stand (A1-A3) and
+    place_yaw_deg its yaw."""
+
+    kind: TaskKind
+    design: tuple[DesignBlock, ...] | None = None
+    places: dict[str, tuple[float, float]] = Field(default_factory=lambda: dict(DEFAULT_PLACES))
+    place_yaw_deg: float = 90.0
+
+    @field_validator("places")
+    @classmethod
+    def _places(cls, v):
+        for name in v:
+            _known_class(name)
+        return v
+
+    @model_validator(mode="after")
+    def _design(self) -> TaskConfig:
+        if self.kind == "castle" and not self.design:
+            raise ValueError("design: a castle task needs a non-empty design")
+        if self.kind != "castle" and self.design:
+            raise ValueError("design: only castle tasks take a design")
+        return self
+
+
+class SupervisorSettings(StrictModel):
+    """The state machine's bounds and tolerances.
+
+    max_attempts: tries per block (a failed grasp, a placement off target or a lost block
+        each cost one); max_turns: re-orientation turns per block.
+    verify_pos_mm, verify_yaw_deg: a placement is accepted when the camera measures it this
+        close to its target (the scoring tolerance is 5 mm and 5 degrees).
+    box_clearance: blocks closer than this to the electronics box (m, in y) are relocated
+        before they are turned (the arm must not tilt toward the box).
+    spot_clearance: gap (m) kept between a relocated block's footprint and other blocks.
+    keep_clear: rectangles (x0, y0, x1, y1) where no block is relocated to (the final stand).
+    """
+
+    max_attempts: int = Field(3, ge=1, le=10)
+    max_turns: int = Field(4, ge=1, le=8)
+    verify_pos_mm: float = Field(4.0, gt=0)
+    verify_yaw_deg: float = Field(4.0, gt=0)
+    box_clearance: float = Field(0.08, ge=0)
+    spot_clearance: float = Field(0.04, ge=0)
+    keep_clear: tuple[tuple[float, float, float, float], ...] = ((0.58, 0.48, 1.0, 0.8),)
+    skills: SkillSettings = SkillSettings()
+
+
+class RunConfig(StrictModel):
+    """The root of a run's YAML (see the module docstring)."""
+
+    seed: int = Field(0, ge=0)
+    workcell: str = "config/workcell.yaml"
+    robot: str = "config/robot.yaml"
+    sim: str = "config/sim.yaml"
+    traj: str = "config/traj.yaml"
+    ik: IKChoice = IKChoice()
+    perception: PerceptionConfig = PerceptionConfig()
+    scene: SceneConfig = SceneConfig()
+    task: TaskConfig
+    supervisor: SupervisorSettings = SupervisorSettings()
+
+
+def load_run_config(path: str | Path) -> RunConfig:
+    """Load and validate a run configuration; the settings files it names must exist.
+
+    Raises:
+        ConfigError: naming the file and the field.
+    """
+    cfg = load_yaml_model(path, RunConfig)
+    for field in ("workcell", "robot", "sim", "traj"):
+        if not resolve_path(getattr(cfg, field)).is_file():
+            raise ConfigError(
+                path, field, f"an existing settings file (got '{getattr(cfg, field)}')"
+            )
+    if not resolve_path(cfg.ik.config).is_file():
+        raise ConfigError(path, "ik.config", f"an existing settings file (got '{cfg.ik.config}')")
+    w = cfg.perception.weights
+    if w is not None and not resolve_path(w).is_file():
+        raise ConfigError(path, "perception.weights", f"an existing weights file (got '{w}')")
+    f = cfg.scene.file
+    if f is not None and not resolve_path(f).is_file():
+        raise ConfigError(path, "scene.file", f"an existing scene YAML file (got '{f}')")
+    return cfg
+
+
+def config_hash(cfg: RunConfig) -> str:
+    """SHA-256 (first 16 hex digits) of the validated configuration, seed included."""
+    return hashlib.sha256(cfg.model_dump_json(by_alias=True).encode()).hexdigest()[:16]

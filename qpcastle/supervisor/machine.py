@@ -1,0 +1,359 @@
+"""The supervisor's state machine: runs one task (A1-A4) from camera frames, joint states and
+the gripper's width, and nothing else.
+
+States and transitions (one block after the other, bottom-up for a castle)::
+
+    HOME -> PERCEIVE -> PLAN -> for each target:
+        [RELOCATE -> PERCEIVE]   block within the vertical-only zone or near the box
+        [REORIENT -> PERCEIVE]*  until upright (one turn, then look again)
+        PICK -> PLACE (transport, place, release, retreat) -> VERIFY
+            VERIFY ok -> DONE; off -> retry from the measured pose (re-pick and place)
+            PICK or PLACE failed -> PERCEIVE -> retry
+        a target runs out of attempts -> FAILED (reason recorded); the run goes on with the
+        targets that do not stand on it
+    -> END (the task's time ends here) -> HOME
+
+Every perception's compute time is spent on the robot's clock too (the arm holds still while
+the camera frame is processed), so ``total_sim_s`` is what a run would take on a robot.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+import pinocchio as pin
+
+from ..model.blocks import BLOCK_CLASSES
+from ..model.workcell import Workcell
+from ..perception.service import VisionService
+from ..perception.types import BlockObservation
+from .config import RunConfig
+from .interfaces import ArmInterface, CameraInterface
+from .motion import Motion, MotionError
+from .planner import Target, assign, footprint_radius, free_spot, task_targets
+from .report import BlockOutcome, EventLog
+from .skills import SkillError, Skills, reorientation_plan
+from .verify import measure_block
+
+__all__ = ["Supervisor", "TaskResult"]
+
+
+@dataclass
+class TaskResult:
+    """Outcome of :meth:`Supervisor.run`: per-target outcomes and KPIs (s)."""
+
+    blocks: list[BlockOutcome]
+    perception_s: float
+    motion_s: float
+    total_sim_s: float
+    wall_s: float
+
+    @property
+    def success(self) -> bool:
+        return bool(self.blocks) and all(b.status == "done" for b in self.blocks)
+
+
+class Supervisor:
+    """Runs the configured task.
+
+    Args:
+        cfg: the run configuration; workcell: the cell; arm, camera: the robot's interfaces;
+        motion: motion primitives on ``arm``; vision: the perception service;
+        targets: castle targets (validated design) or None for A1-A3 (built from what is seen);
+        log: the event log; q_home: the joint configuration to start and end at.
+    """
+
+    def __init__(
+        self,
+        cfg: RunConfig,
+        workcell: Workcell,
+        arm: ArmInterface,
+        camera: CameraInterface,
+        motion: Motion,
+        vision: VisionService,
+        targets: list[Target] | None,
+        log: EventLog,
+        q_home: np.ndarray,
+        open_width: float,
+    ):
+        self.cfg = cfg
+        self.s = cfg.supervisor
+        self.workcell = workcell
+        self.arm = arm
+        self.camera = camera
+        self.motion = motion
+        self.vision = vision
+        self.skills = Skills(motion, workcell, self.s.skills, open_width)
+        self.targets = targets
+        self.log = log
+        self.q_home = np.asarray(q_home, dtype=float)
+        self.perception_s = 0.0
+        self.observations: list[BlockObservation] = []
+        self.placed: list[Target] = []
+        self.outcomes: list[BlockOutcome] = []
+
+    # -- perception ------------------------------------------------------------------------
+    def _frame(self):
+        return self.camera.capture()
+
+    def _timed(self, fn, *args):
+        w0 = time.perf_counter()
+        out = fn(*args)
+        dt = time.perf_counter() - w0
+        self.arm.wait(dt)  # the arm holds still while the frame is processed
+        self.perception_s += dt
+        return out
+
+    def _in_build(self, o: BlockObservation) -> bool:
+        p = o.T_world_block.translation[:2]
+        return any(
+            np.linalg.norm(p - t.T_world_block.translation[:2]) < footprint_radius(t.class_name)
+            for t in self.placed
+        )
+
+    def perceive(self, label: str = "") -> list[BlockObservation]:
+        """Look at the table; the blocks outside the placed targets."""
+        self.log("PERCEIVE", label)
+        frame = self._frame()
+        obs = self._timed(
+            self.vision.observe, frame, self.arm.joint_positions(), self.arm.gripper_width()
+        )
+        self.observations = [o for o in obs if not self._in_build(o)]
+        self.log(
+            "SEEN",
+            label,
+            ", ".join(f"{o.class_name}/{o.face}" for o in self.observations) or "nothing",
+        )
+        return self.observations
+
+    def _track(self, class_name: str, p: np.ndarray, radius: float = 0.06):
+        same = [o for o in self.observations if o.class_name == class_name]
+        if not same:
+            return None
+        best = min(same, key=lambda o: np.linalg.norm(o.T_world_block.translation[:2] - p[:2]))
+        if np.linalg.norm(best.T_world_block.translation[:2] - p[:2]) > radius:
+            return None
+        return best
+
+    def locate(self, class_name: str, T_predicted: pin.SE3, label: str) -> BlockObservation | None:
+        """The block of a known class near where a skill left it: measured in a crop of the
+        frame around the prediction (its class's templates, every resting face); if that
+        fails, the arm goes home out of the way and the whole table is perceived again."""
+        self.log("LOCATE", label)
+        frame = self._frame()
+        faces = tuple(f.name for f in BLOCK_CLASSES[class_name].resting_faces)
+        m = self._timed(
+            measure_block,
+            self.vision,
+            frame,
+            self.arm.joint_positions(),
+            self.arm.gripper_width(),
+            class_name,
+            T_predicted,
+            faces,
+            float(self.workcell.table.top_z),
+        )
+        if m is not None and m.pos_err_mm < 60.0:
+            return BlockObservation(
+                class_name, m.face, m.T_world_block, m.fitness, m.fitness, 1.0, 0.0, m.n_points
+            )
+        self.motion.transfer(self.motion.robot.fk(self.q_home))
+        self.perceive(label)
+        return self._track(class_name, T_predicted.translation, 0.10)
+
+    # -- decisions -------------------------------------------------------------------------
+    def _needs_relocation(self, o: BlockObservation) -> bool:
+        zones = self.workcell.zones
+        c = o.T_world_block.translation[:2]
+        axis = np.array(self.workcell.mount.position[:2])
+        box = self.workcell.box
+        near_box = c[1] - footprint_radius(o.class_name) < (
+            box.center[1] + box.size[1] / 2 + self.s.box_clearance
+        )
+        inner = np.linalg.norm(c - axis) < zones.r_vertical_only
+        return bool(inner or (near_box and o.face != "upright"))
+
+    def _spot(self, o: BlockObservation) -> np.ndarray | None:
+        occupied = [
+            (x.T_world_block.translation[:2], footprint_radius(x.class_name))
+            for x in self.observations
+            if x is not o
+        ] + [(t.T_world_block.translation[:2], footprint_radius(t.class_name)) for t in self.placed]
+        return free_spot(
+            o.class_name,
+            o.T_world_block.translation[:2],
+            occupied,
+            self.workcell,
+            self.workcell.zones.r_relocate_min,
+            self.s.box_clearance,
+            self.s.spot_clearance,
+            self.s.keep_clear,
+        )
+
+    # -- one target ------------------------------------------------------------------------
+    def _do_target(self, t: Target, o: BlockObservation | None, out: BlockOutcome) -> None:
+        while True:
+            if o is None:
+                self.motion.transfer(self.motion.robot.fk(self.q_home))
+                self.perceive(t.label)
+                o = self._pick_candidate(t)
+                if o is None:
+                    out.status, out.reason = "failed", "no block of this class seen"
+                    return
+            if out.attempts >= self.s.max_attempts:
+                out.status = "failed"
+                out.reason = out.reason or "out of attempts"
+                return
+            try:
+                if self._needs_relocation(o) and not out.relocated:
+                    spot = self._spot(o)
+                    if spot is None:
+                        raise SkillError("no free spot to relocate to")
+                    self.log("RELOCATE", t.label, f"to ({spot[0]:.3f}, {spot[1]:.3f})")
+                    T = self.skills.relocate(o, spot)
+                    out.relocated = True
+                    o = self.locate(o.class_name, T, t.label)
+                    continue
+                if o.face != "upright":
+                    plan = reorientation_plan(
+                        BLOCK_CLASSES[o.class_name],
+                        o.T_world_block.rotation,
+                        self.s.skills.max_width,
+                    )
+                    if not plan:
+                        out.status, out.reason = "failed", f"no turn sequence from face {o.face}"
+                        return
+                    if out.turns >= self.s.max_turns:
+                        out.status, out.reason = "failed", "still not upright after the turns"
+                        return
+                    turn = plan[0]
+                    self.log(
+                        "REORIENT",
+                        t.label,
+                        f"{o.face} -> {turn.face}: {np.rad2deg(turn.angle):+.0f} deg about "
+                        f"{'xyz'[turn.axis]}",
+                    )
+                    out.turns += 1
+                    T = self.skills.turn(o, turn)
+                    o = self.locate(o.class_name, T, t.label)
+                    continue
+                self.log(
+                    "PICK",
+                    t.label,
+                    f"from ({o.T_world_block.translation[0]:.3f}, "
+                    f"{o.T_world_block.translation[1]:.3f})",
+                )
+                out.attempts += 1
+                held = self.skills.pick(o)
+                self.log("PLACE", t.label, f"gripper {held.width * 1e3:.1f} mm")
+                self.skills.place(held, t.T_world_block)
+            except (SkillError, MotionError) as exc:
+                out.reason = str(exc)
+                self.log("RETRY", t.label, str(exc)[:200])
+                self.perceive(t.label)
+                o = self._pick_candidate(t, near=o)
+                continue
+            # VERIFY
+            self.log("VERIFY", t.label)
+            frame = self._frame()
+            m = self._timed(
+                measure_block,
+                self.vision,
+                frame,
+                self.arm.joint_positions(),
+                self.arm.gripper_width(),
+                t.class_name,
+                t.T_world_block,
+            )
+            if m is not None:
+                out.measured_pos_err_mm = m.pos_err_mm
+                out.measured_yaw_err_deg = m.yaw_err_deg
+            if (
+                m is not None
+                and m.pos_err_mm <= self.s.verify_pos_mm
+                and (m.yaw_err_deg <= self.s.verify_yaw_deg)
+            ):
+                out.status = "done"
+                out.reason = ""
+                self.placed.append(t)
+                self.log("DONE", t.label, f"{m.pos_err_mm:.1f} mm, {m.yaw_err_deg:.1f} deg")
+                return
+            if m is not None and m.pos_err_mm <= 25.0:
+                # On the target but off: re-pick it from where the camera sees it.
+                out.reason = f"placed {m.pos_err_mm:.1f} mm / {m.yaw_err_deg:.1f} deg off"
+                self.log("RETRY", t.label, out.reason)
+                o = BlockObservation(
+                    t.class_name,
+                    m.face,
+                    m.T_world_block,
+                    m.fitness,
+                    m.fitness,
+                    1.0,
+                    0.0,
+                    m.n_points,
+                )
+                continue
+            out.reason = "block not found at its target after placing"
+            self.log("RETRY", t.label, out.reason)
+            self.perceive(t.label)
+            o = self._pick_candidate(t)
+
+    def _pick_candidate(self, t: Target, near: BlockObservation | None = None):
+        if near is not None:
+            o = self._track(near.class_name, near.T_world_block.translation, 0.15)
+            if o is not None:
+                return o
+        chosen = assign([t], self.observations).get(t.slot)
+        return chosen
+
+    # -- the run ---------------------------------------------------------------------------
+    def run(self) -> TaskResult:
+        """Run the task to its end (or until interrupted: KeyboardInterrupt propagates after
+        the outcomes so far are kept in :attr:`outcomes`)."""
+        wall0 = time.perf_counter()
+        t0 = self.arm.time()
+        self.log("HOME")
+        self.motion.joint_move(self.q_home)
+        self.perceive()
+        self.log("PLAN", "", f"{self.cfg.task.kind}")
+        if self.targets is None:
+            names = [o.class_name for o in self.observations]
+            if self.cfg.task.kind == "single":
+                names = names[:1]
+            targets = task_targets(self.cfg.task, names, self.workcell)
+        else:
+            targets = self.targets
+        chosen = assign(targets, self.observations)
+        self.outcomes = [BlockOutcome(t.slot, t.label, t.class_name) for t in targets]
+        failed: set[int] = set()
+        for t, out in zip(targets, self.outcomes, strict=True):
+            if any(s in failed for s in t.supports):
+                out.status, out.reason = "failed", "a block below it failed"
+                failed.add(t.slot)
+                self.log("FAILED", t.label, out.reason)
+                continue
+            o = chosen.get(t.slot)
+            if o is not None:
+                o = self._track(o.class_name, o.T_world_block.translation, 0.02) or o
+            self._do_target(t, o, out)
+            if out.status != "done":
+                failed.add(t.slot)
+                self.log("FAILED", t.label, out.reason)
+        self.log("END")
+        return TaskResult(
+            self.outcomes,
+            self.perception_s,
+            self.motion.motion_s,
+            self.arm.time() - t0,
+            time.perf_counter() - wall0,
+        )
+
+    def go_home(self) -> None:
+        """Back to the home configuration (after the task; not part of its time)."""
+        self.log("HOME")
+        try:
+            self.motion.transfer(self.motion.robot.fk(self.q_home))
+        except MotionError as exc:
+            self.log("HOME", "", f"not reached: {exc}")

@@ -1,0 +1,219 @@
+"""Motion primitives of the supervisor: Cartesian lines, Bézier transfers and joint moves of the
+tcp, converted to joint paths by the configured IK solver, timed by ruckig and executed through
+the :class:`~qpcastle.supervisor.interfaces.ArmInterface`.
+
+Every move starts from the arm's measured joint positions (its forward kinematics is the path's
+first pose), is planned completely before anything moves (a refused move raises
+:class:`MotionError` with the arm at rest where it was), and adds its duration to
+:attr:`Motion.motion_s`.  Poses are ``T_world_tcp`` (tcp z the approach axis, x the closing
+axis), lengths in m, angles in rad.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+
+from ..ik import IKSolver
+from ..ik.analytic import AnalyticIK, select_closest
+from ..ik.settings import KeepoutSettings
+from ..model.robot import RobotModel
+from ..traj import KinematicLimits, LinePath, to_joint_path
+from ..traj.convert import PathInfeasible
+from ..traj.paths import transfer_path
+from ..traj.settings import TrajSettings
+from ..traj.timing import ruckig_joint_move, ruckig_path
+from .interfaces import ArmInterface
+
+__all__ = ["Motion", "MotionError"]
+
+
+class MotionError(RuntimeError):
+    """A move that cannot be planned (no IK solution outside the keep-outs, a path the IK
+    cannot follow); raised before the arm moves."""
+
+
+class Motion:
+    """Plans and runs tcp moves.
+
+    Args:
+        robot: kinematics; arm: the robot interface; solver: the IK that converts Cartesian
+        paths (``qp`` or ``dls``); limits: joint velocity / acceleration / jerk limits;
+        traj: path sampling and timing settings; keepout: the singular zones kept out of
+        (goal configurations of joint moves keep ``goal_margin`` more).
+    """
+
+    def __init__(
+        self,
+        robot: RobotModel,
+        arm: ArmInterface,
+        solver: IKSolver,
+        limits: KinematicLimits,
+        traj: TrajSettings,
+        keepout: KeepoutSettings,
+        goal_margin: float = 0.02,
+        safe_height: float = 0.30,
+    ):
+        self.robot = robot
+        self.arm = arm
+        self.solver = solver
+        self.limits = limits
+        self.traj = traj
+        self.keepout = keepout
+        self.goal_margin = goal_margin
+        self.safe_z = float(robot.workcell.table.top_z) + float(safe_height)
+        self.analytic = AnalyticIK(robot)
+        self.motion_s = 0.0
+        self.moves = 0
+        #: Called with (move kind, note) for every executed move (e.g. an event log).
+        self.on_move = None
+
+    # -- queries -----------------------------------------------------------------------------
+    def tcp_pose(self) -> pin.SE3:
+        """The tcp pose of the measured joint positions."""
+        return self.robot.fk(self.arm.joint_positions())
+
+    def _goal_ok(self, q: np.ndarray) -> bool:
+        k, m = self.keepout, self.goal_margin
+        return (
+            self.robot.shoulder_distance(q) >= k.r_shoulder + m
+            and abs(np.sin(q[2])) >= k.eps_elbow + m
+            and abs(np.sin(q[4])) >= k.eps_wrist + m
+        )
+
+    def goal_configuration(self, T: pin.SE3, q_ref: np.ndarray | None = None) -> np.ndarray | None:
+        """The closed-form solution of ``T`` nearest to ``q_ref`` (default: the arm's q) whose
+        wrist, elbow and shoulder stay out of the keep-outs with margin; None if none."""
+        ref = self.arm.joint_positions() if q_ref is None else np.asarray(q_ref, dtype=float)
+        Q, valid = self.analytic.solve_all(T)
+        valid = valid.copy()
+        for i in range(Q.shape[1]):
+            if valid[0, i] and not self._goal_ok(Q[0, i]):
+                valid[0, i] = False
+        q, ok = select_closest(Q, valid, ref, self.robot.limits.lower, self.robot.limits.upper)
+        return q[0] if ok[0] else None
+
+    def reachable(self, T: pin.SE3) -> bool:
+        """Whether ``T`` has a closed-form solution outside the keep-outs (within the joint
+        limits; the arm is not consulted)."""
+        return self.goal_configuration(T, np.zeros(6)) is not None
+
+    # -- moves -------------------------------------------------------------------------------
+    def _run(self, traj, gripper_width, kind: str, note: str = ""):
+        out = self.arm.execute(traj, gripper_width)
+        self.motion_s += out.duration_s
+        self.moves += 1
+        if self.on_move is not None:
+            self.on_move(kind, f"{out.duration_s:.2f} s{note}")
+        return out
+
+    def _convert(self, path):
+        q0 = self.arm.joint_positions()
+        try:
+            jp = to_joint_path(path, self.solver, q0, self.traj.path)
+        except PathInfeasible as exc:
+            qs = np.array2string(q0, precision=3, separator=", ")
+            raise MotionError(f"path not followable from q = {qs}: {exc}") from None
+        return ruckig_path(jp, self.limits, self.traj.ruckig.control_rate_hz)
+
+    def line(self, T: pin.SE3, gripper_width: float | None = None):
+        """Straight line (slerp orientation) from the current tcp pose to ``T``."""
+        T0 = self.tcp_pose()
+        if (
+            np.linalg.norm(T0.translation - T.translation) < 1e-4
+            and np.linalg.norm(pin.log3(T0.rotation.T @ T.rotation)) < 1e-3
+        ):
+            return None
+        return self._run(self._convert(LinePath(T0, T)), gripper_width, "line")
+
+    def _limit_margin(self, q: np.ndarray) -> float:
+        lim = self.robot.limits
+        return float(np.min(np.minimum(q - lim.lower, lim.upper - q)))
+
+    def transfer(
+        self,
+        targets: pin.SE3 | list[pin.SE3],
+        gripper_width: float | None = None,
+        lift: float | None = None,
+    ) -> pin.SE3:
+        """A long move to ``targets`` (one pose, or equivalent poses to choose from, e.g. the
+        two grasps of a symmetric gripper): the Bézier transfer that keeps the wrist centre out
+        of the shoulder zone and lands vertically.  Among the candidates whose curve the IK can
+        follow, the one ending farthest from the joint limits (wrist 3 winds up over many
+        moves) wins.  If no curve can be followed: straight up to the safe height, a joint move
+        there, straight down (:meth:`_high_joint_transfer`).  Returns the pose moved to.
+
+        Raises:
+            MotionError: no candidate can be reached either way (nothing has moved).
+        """
+        cands = [targets] if isinstance(targets, pin.SE3) else list(targets)
+        T0 = self.tcp_pose()
+        h = self.traj.path.bezier_lift if lift is None else lift
+        plans, notes = [], []
+        for T in cands:
+            try:
+                path = transfer_path(self.robot, T0, T, h, self.keepout.r_shoulder)
+                traj = self._convert(path)
+            except (MotionError, ValueError) as exc:
+                notes.append(str(exc))
+                continue
+            plans.append((self._limit_margin(traj.q[-1]), traj.duration, T, traj))
+            if plans[-1][0] >= 1.0:
+                break
+        if plans:
+            good = [p for p in plans if p[0] >= 1.0]
+            margin, _, T, traj = min(good, key=lambda p: p[1]) if good else max(plans)[:4]
+            self._run(traj, gripper_width, "transfer")
+            return T
+        last: Exception | None = None
+        for T in cands:
+            try:
+                self._high_joint_transfer(T, gripper_width, f" (curve refused: {notes[-1]})")
+                return T
+            except MotionError as exc:
+                last = exc
+        raise MotionError(f"no transfer to the target: {last}")
+
+    def _high_joint_transfer(self, T: pin.SE3, gripper_width, note: str):
+        """Fallback transfer: straight up to the safe height, a joint move there to above
+        ``T`` (refused unless every sampled tcp position stays within 0.05 m of the safe
+        height or above), straight down."""
+        T0 = self.tcp_pose()
+        up = pin.SE3(T0.rotation, np.r_[T0.translation[:2], max(T0.translation[2], self.safe_z)])
+        above = pin.SE3(T.rotation, np.r_[T.translation[:2], max(T.translation[2], self.safe_z)])
+        q_up = self.goal_configuration(up)
+        q_above = None if q_up is None else self.goal_configuration(above, q_up)
+        if q_up is None or q_above is None:
+            raise MotionError(f"no IK solution outside the keep-outs at the safe height{note}")
+        if np.max(np.abs(q_above - q_up)) > 1e-6:
+            traj = ruckig_joint_move(q_up, q_above, self.limits, self.traj.ruckig.control_rate_hz)
+            z = np.array([self.robot.fk(q).translation[2] for q in traj.q[::10]])
+            if z.min() < self.safe_z - 0.05:
+                raise MotionError(
+                    f"joint move at the safe height dips to z = {z.min():.3f} m{note}"
+                )
+        self.line(up, gripper_width)
+        self.joint_move(q_above, gripper_width, note)
+        return self.line(T, gripper_width)
+
+    def joint_to(self, T: pin.SE3, gripper_width: float | None = None, note: str = ""):
+        """Jerk-limited joint move to the closed-form solution of ``T`` nearest to the arm."""
+        q1 = self.goal_configuration(T)
+        if q1 is None:
+            raise MotionError("no IK solution outside the keep-outs")
+        return self.joint_move(q1, gripper_width, note)
+
+    def joint_move(self, q1: np.ndarray, gripper_width: float | None = None, note: str = ""):
+        """Jerk-limited joint move to ``q1`` (rad)."""
+        q0 = self.arm.joint_positions()
+        if np.max(np.abs(q1 - q0)) < 1e-6:
+            return None
+        traj = ruckig_joint_move(q0, q1, self.limits, self.traj.ruckig.control_rate_hz)
+        return self._run(traj, gripper_width, "joint", note)
+
+    def gripper(self, width: float) -> float:
+        """Move the gripper to ``width`` (m); its time counts as motion."""
+        t0 = self.arm.time()
+        w = self.arm.move_gripper(width)
+        self.motion_s += self.arm.time() - t0
+        return w

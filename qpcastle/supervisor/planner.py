@@ -1,0 +1,309 @@
+"""Planning without motion: castle design validation, target poses of the tasks, assignment of
+observed blocks to targets, and free spots for relocated blocks.
+
+Frames and units: world frame (m), yaw about world z (rad unless named ``_deg``), block poses
+``T_world_block`` with the origin at the bottom centre of the body.  A design block's (x, y) is
+the centre of its body's bounding box (for every class the block-frame origin projects there).
+
+Design rules (:func:`validate_design`), each a :class:`~qpcastle.model.config_io.ConfigError`
+naming ``task.design[i]``:
+- the block lies on the table (inside the top, outside the unreachable zone);
+- no two blocks' bodies overlap (oriented boxes, 1 mm tolerance);
+- every block stands on the table (z = 0) or on the body tops of blocks below (z equal to their
+  top within 1 mm), body on body: each stud of a supporting block under its footprint sits in
+  one of its 32 mm cells (within 2 mm), and its centre of mass lies over the support polygon,
+  the convex hull of the stud cells (32 mm squares) under it, by at least 2 mm;
+- a vertical grasp of the block at its pose and its approach from above are reachable with
+  the IK outside the keep-outs.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pinocchio as pin
+from scipy.spatial import ConvexHull
+
+from ..model.blocks import BLOCK_CLASSES, BlockClass
+from ..model.config_io import ConfigError
+from ..model.workcell import Workcell
+from ..perception.types import BlockObservation
+from ..traj.grasps import plan_vertical_grasp
+from .config import DesignBlock, TaskConfig
+
+__all__ = [
+    "Target",
+    "design_targets",
+    "task_targets",
+    "validate_design",
+    "assign",
+    "free_spot",
+    "footprint_radius",
+]
+
+_CELL = 0.032
+_Z_TOL = 0.001
+_NEST_TOL = 0.002
+_COM_MARGIN = 0.002
+
+
+@dataclass(frozen=True)
+class Target:
+    """Where one block goes: slot index, class, pose (``T_world_block``), the slots it stands
+    on (indices; empty: the table) and a label for reports."""
+
+    slot: int
+    class_name: str
+    T_world_block: pin.SE3
+    supports: tuple[int, ...]
+    label: str
+
+
+def _pose(block: BlockClass, x: float, y: float, z_bottom: float, yaw: float) -> pin.SE3:
+    return pin.SE3(pin.utils.rotate("z", float(yaw)), np.array([x, y, z_bottom]))
+
+
+def _corners_xy(block: BlockClass, T: pin.SE3, shrink: float = 0.0) -> np.ndarray:
+    X, Y = block.size[0] / 2 - shrink, block.size[1] / 2 - shrink
+    local = np.array([[-X, -Y, 0], [X, -Y, 0], [X, Y, 0], [-X, Y, 0]])
+    return (local @ T.rotation.T + T.translation)[:, :2]
+
+
+def _sat_overlap(a: np.ndarray, b: np.ndarray) -> bool:
+    """Whether two convex polygons (K, 2) overlap (separating axis test)."""
+    for poly in (a, b):
+        for i in range(len(poly)):
+            e = poly[(i + 1) % len(poly)] - poly[i]
+            n = np.array([-e[1], e[0]])
+            pa, pb = a @ n, b @ n
+            if pa.max() <= pb.min() or pb.max() <= pa.min():
+                return False
+    return True
+
+
+def footprint_radius(class_name: str) -> float:
+    """Half the diagonal of the class's footprint (m)."""
+    X, Y, _ = BLOCK_CLASSES[class_name].size
+    return 0.5 * float(np.hypot(X, Y))
+
+
+def _cells_world(block: BlockClass, T: pin.SE3) -> np.ndarray:
+    nx, ny = block.cells
+    xs = (np.arange(nx) - (nx - 1) / 2) * _CELL
+    ys = (np.arange(ny) - (ny - 1) / 2) * _CELL
+    local = np.array([[x, y, 0.0] for x in xs for y in ys])
+    return (local @ T.rotation.T + T.translation)[:, :2]
+
+
+def _inside(poly: np.ndarray, p: np.ndarray, margin: float = 0.0) -> bool:
+    """p inside the convex polygon (any vertex order), at least ``margin`` from its edges."""
+    hull = ConvexHull(poly)
+    # hull.equations: n . x + d <= 0 inside, n unit
+    return bool(np.all(hull.equations[:, :2] @ p + hull.equations[:, 2] <= -margin))
+
+
+def design_targets(design: tuple[DesignBlock, ...], table_z: float) -> list[Target]:
+    """Targets of a design in build order (bottom-up, then as listed), with their supports;
+    world poses with the table top at ``table_z`` (m)."""
+    poses = []
+    for d in design:
+        block = BLOCK_CLASSES[d.class_name]
+        poses.append((block, _pose(block, d.x, d.y, 0.0, np.deg2rad(d.yaw_deg)), d))
+    out = []
+    for i, (block, T, d) in enumerate(poses):
+        supports = []
+        for j, (b2, T2, d2) in enumerate(poses):
+            if j != i and abs(d2.z + b2.size[2] - d.z) <= _Z_TOL:
+                if _sat_overlap(_corners_xy(block, T), _corners_xy(b2, T2)):
+                    supports.append(j)
+        out.append((d.z, i, block, T, tuple(supports), d))
+    order = sorted(out, key=lambda r: (r[0], r[1]))
+    return [
+        Target(
+            i,
+            d.class_name,
+            pin.SE3(T.rotation, T.translation + np.array([0.0, 0.0, table_z + z])),
+            sup,
+            f"{d.class_name}@({d.x:.3f},{d.y:.3f},{d.z:.4f})",
+        )
+        for z, i, block, T, sup, d in order
+    ]
+
+
+def validate_design(
+    design: tuple[DesignBlock, ...],
+    workcell: Workcell,
+    reachable,
+    source: str = "<config>",
+) -> list[Target]:
+    """Check a castle design (rules in the module docstring) and return its targets (with
+    world z) in build order.
+
+    Args:
+        reachable: callable(T_world_tcp) -> bool, e.g. :meth:`Motion.reachable`.
+        source: the file named in errors.
+
+    Raises:
+        ConfigError: the first broken rule, naming ``task.design[i]``.
+    """
+    table = workcell.table
+    z0 = float(table.top_z)
+    o = np.array(workcell.mount.position[:2], dtype=float)
+    targets = design_targets(design, z0)
+    by_slot = {t.slot: t for t in targets}
+
+    def err(i: int, what: str) -> ConfigError:
+        return ConfigError(source, f"task.design[{i}]", what)
+
+    for t in targets:
+        block = BLOCK_CLASSES[t.class_name]
+        T = t.T_world_block
+        xy = _corners_xy(block, T)
+        if np.any(xy < np.array(table.min_xy)) or np.any(xy > np.array(table.max_xy)):
+            raise err(t.slot, "a footprint inside the table top")
+        if np.linalg.norm(T.translation[:2] - o) < workcell.zones.r_unreachable + footprint_radius(
+            t.class_name
+        ):
+            raise err(t.slot, "a position outside the unreachable zone around the shoulder axis")
+    for a in targets:
+        ba = BLOCK_CLASSES[a.class_name]
+        za = a.T_world_block.translation[2]
+        for b in targets:
+            if b.slot <= a.slot:
+                continue
+            bb = BLOCK_CLASSES[b.class_name]
+            zb = b.T_world_block.translation[2]
+            if za + ba.size[2] - _Z_TOL <= zb or zb + bb.size[2] - _Z_TOL <= za:
+                continue
+            if _sat_overlap(
+                _corners_xy(ba, a.T_world_block, 0.0005), _corners_xy(bb, b.T_world_block, 0.0005)
+            ):
+                raise err(
+                    max(a.slot, b.slot), f"no overlap with task.design[{min(a.slot, b.slot)}]"
+                )
+    for t in targets:
+        block = BLOCK_CLASSES[t.class_name]
+        z = t.T_world_block.translation[2] - z0
+        if z <= _Z_TOL:
+            continue
+        if not t.supports:
+            raise err(t.slot, f"support at z = {z:.4f} m (the table, or a block body top below)")
+        foot = _corners_xy(block, t.T_world_block)
+        cells = _cells_world(block, t.T_world_block)
+        region = []
+        for j in t.supports:
+            lower = by_slot[j]
+            lb = BLOCK_CLASSES[lower.class_name]
+            studs = np.c_[lb.studs, np.zeros(len(lb.studs))]
+            studs = (studs @ lower.T_world_block.rotation.T + lower.T_world_block.translation)[
+                :, :2
+            ]
+            for s in studs:
+                if not _inside(foot, s, -1e-9):
+                    continue
+                if np.min(np.linalg.norm(cells - s, axis=1)) > _NEST_TOL:
+                    raise err(
+                        t.slot,
+                        f"body on body: a stud of task.design[{j}] under it, in one of its cells",
+                    )
+                h = _CELL / 2
+                region += [s + np.array([dx, dy]) for dx in (-h, h) for dy in (-h, h)]
+        com = t.T_world_block.act(block.com)[:2]
+        if len(region) < 3 or not _inside(np.array(region), com, _COM_MARGIN):
+            raise err(t.slot, "its centre of mass over the studs of the blocks below")
+    for t in targets:
+        plan = plan_vertical_grasp(BLOCK_CLASSES[t.class_name], t.T_world_block, z0)
+        pre = pin.SE3(plan.T_world_tcp.rotation, plan.T_world_tcp.translation + [0, 0, 0.15])
+        flip = pin.SE3(pin.utils.rotate("z", np.pi), np.zeros(3))
+        if not any(
+            reachable(T) and reachable(P)
+            for T, P in ((plan.T_world_tcp, pre), (plan.T_world_tcp * flip, pre * flip))
+        ):
+            raise err(t.slot, "a pose the arm reaches with a vertical grasp outside the keep-outs")
+    return targets
+
+
+def task_targets(task: TaskConfig, class_names: list[str], workcell: Workcell) -> list[Target]:
+    """Targets of tasks A1-A3 for the observed blocks' classes (in the given order): each class
+    at its place on the final stand, at ``place_yaw_deg``; towers stack the blocks of a class
+    at its place, each on the body top of the one before."""
+    z0 = float(workcell.table.top_z)
+    yaw = np.deg2rad(task.place_yaw_deg)
+    count: dict[str, int] = {}
+    out = []
+    for name in class_names:
+        if name not in task.places:
+            raise ValueError(f"no place on the final stand for class {name}")
+        k = count.get(name, 0)
+        if task.kind != "towers" and k > 0:
+            continue
+        count[name] = k + 1
+        block = BLOCK_CLASSES[name]
+        x, y = task.places[name]
+        below = tuple(t.slot for t in out if t.class_name == name)
+        T = _pose(block, x, y, z0 + k * block.size[2], yaw)
+        out.append(Target(len(out), name, T, below[-1:], f"{name}#{k}"))
+    return out
+
+
+def assign(
+    targets: list[Target], observations: list[BlockObservation]
+) -> dict[int, BlockObservation | None]:
+    """An observed block for each target slot: same class, not used twice, upright ones first
+    (no turning), then the nearest to the target.  None where none is left."""
+    free = list(observations)
+    out: dict[int, BlockObservation | None] = {}
+    for t in targets:
+        same = [o for o in free if o.class_name == t.class_name]
+        if not same:
+            out[t.slot] = None
+            continue
+        p = t.T_world_block.translation[:2]
+        best = min(
+            same,
+            key=lambda o: (
+                o.face != "upright",
+                np.linalg.norm(o.T_world_block.translation[:2] - p),
+            ),
+        )
+        free.remove(best)
+        out[t.slot] = best
+    return out
+
+
+def free_spot(
+    class_name: str,
+    near_xy: np.ndarray,
+    occupied: list[tuple[np.ndarray, float]],
+    workcell: Workcell,
+    r_min: float,
+    box_clearance: float,
+    clearance: float,
+    keep_clear: tuple[tuple[float, float, float, float], ...],
+    step: float = 0.01,
+) -> np.ndarray | None:
+    """The free spot (world xy, m) nearest to ``near_xy`` for a block of ``class_name``: at
+    least ``r_min`` from the shoulder axis, its footprint circle on the table with 2 cm to
+    spare, ``box_clearance`` from the box, ``clearance`` from the circles ``occupied``
+    ((centre xy, radius)), outside the ``keep_clear`` rectangles.  None if there is none."""
+    t = workcell.table
+    r = footprint_radius(class_name)
+    lo = np.array(t.min_xy) + r + 0.02
+    hi = np.array(t.max_xy) - r - 0.02
+    xs = np.arange(lo[0], hi[0] + 1e-9, step)
+    ys = np.arange(lo[1], hi[1] + 1e-9, step)
+    P = np.array(np.meshgrid(xs, ys)).reshape(2, -1).T
+    o = np.array(workcell.mount.position[:2], dtype=float)
+    ok = np.linalg.norm(P - o, axis=1) >= r_min
+    box = workcell.box
+    box_hi_y = box.center[1] + box.size[1] / 2
+    ok &= P[:, 1] - r >= box_hi_y + box_clearance
+    for x0, y0, x1, y1 in keep_clear:
+        ok &= ~((P[:, 0] + r > x0) & (P[:, 0] - r < x1) & (P[:, 1] + r > y0) & (P[:, 1] - r < y1))
+    for c, rc in occupied:
+        ok &= np.linalg.norm(P - np.asarray(c)[:2], axis=1) >= r + rc + clearance
+    if not ok.any():
+        return None
+    P = P[ok]
+    return P[np.argmin(np.linalg.norm(P - np.asarray(near_xy)[:2], axis=1))]

@@ -1,0 +1,119 @@
+"""Run reports and event logs.
+
+:class:`RunReport` is written as JSON atomically (temporary file + rename), also on failure or
+Ctrl-C, so a reader never sees half a report.  :class:`EventLog` appends one JSON object per
+line (JSONL) for every state the machine enters, and prints a progress line.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+import tempfile
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any, Literal
+
+__all__ = ["BlockOutcome", "EventLog", "RunReport", "write_json_atomic"]
+
+Status = Literal["success", "failed", "interrupted", "invalid"]
+
+
+def write_json_atomic(path: str | Path, data: Any) -> Path:
+    """Write ``data`` as indented JSON to ``path`` via a temporary file and a rename."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(suffix=".json", dir=path.parent)
+    try:
+        with os.fdopen(fd, "w") as f:
+            json.dump(data, f, indent=2)
+            f.write("\n")
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return path
+
+
+@dataclass
+class BlockOutcome:
+    """One target of the task: slot, label, class; status ``done`` or ``failed`` (or
+    ``pending`` if the run stopped first); attempts (grasp/place tries), turns (re-orientation
+    turns), relocated; reason of a failure; the camera's last measurement of the placed block
+    against its target (mm, degrees)."""
+
+    slot: int
+    label: str
+    class_name: str
+    status: str = "pending"
+    attempts: int = 0
+    turns: int = 0
+    relocated: bool = False
+    reason: str = ""
+    measured_pos_err_mm: float | None = None
+    measured_yaw_err_deg: float | None = None
+
+
+@dataclass
+class RunReport:
+    """What a run did.  KPIs: ``perception_s`` (time spent perceiving, on the robot's clock),
+    ``motion_s`` (moving arm and gripper), ``total_sim_s`` (the whole run on the robot's
+    clock), ``wall_s``; ``score`` is filled by the evaluation (ground truth), outside the
+    supervisor."""
+
+    status: Status
+    task: str
+    seed: int
+    config: str
+    config_hash: str
+    ik: str
+    blocks: list[BlockOutcome] = field(default_factory=list)
+    kpis: dict[str, float] = field(default_factory=dict)
+    score: dict[str, Any] | None = None
+    message: str = ""
+    files: dict[str, str] = field(default_factory=dict)
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+    def write(self, path: str | Path) -> Path:
+        return write_json_atomic(path, self.to_dict())
+
+
+class EventLog:
+    """JSONL events (``t`` robot clock s, ``wall`` s since start, ``state``, ``block``,
+    ``detail``) and a progress line per state on stderr (``quiet`` to silence)."""
+
+    def __init__(self, path: str | Path | None, clock, quiet: bool = False):
+        self.path = Path(path) if path is not None else None
+        self.clock = clock
+        self.quiet = quiet
+        self._wall0 = time.perf_counter()
+        self.events: list[dict] = []
+        if self.path is not None:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            self._f = open(self.path, "w")  # noqa: SIM115 - closed in close()
+        else:
+            self._f = None
+
+    def __call__(self, state: str, block: str = "", detail: str = "") -> None:
+        ev = {
+            "t": round(float(self.clock()), 4),
+            "wall": round(time.perf_counter() - self._wall0, 3),
+            "state": state,
+            "block": block,
+            "detail": detail,
+        }
+        self.events.append(ev)
+        if self._f is not None:
+            self._f.write(json.dumps(ev) + "\n")
+            self._f.flush()
+        if not self.quiet:
+            print(f"[{ev['t']:8.2f} s] {state:<10} {block:<34} {detail}", file=sys.stderr)
+
+    def close(self) -> None:
+        if self._f is not None:
+            self._f.close()
+            self._f = None

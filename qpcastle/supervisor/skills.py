@@ -1,0 +1,336 @@
+"""Skills: the motion recipes that pick, place, re-orient and relocate one block, from what the
+camera measured (a :class:`~qpcastle.perception.BlockObservation`) and what the gripper reports.
+
+Frames: ``T_world_block`` the block frame (origin at the body's bottom centre, z up in the
+natural posture), ``T_world_tcp`` the tcp (z the approach axis, x the closing axis).  A held
+block is described by ``T_tcp_block``, measured at grasp time (the fingers centre the block
+along tcp x, so that component is taken as zero).  Lengths in m, angles in rad.
+
+Re-orientation (the seed's "approach tilted 45°, grip, rotate 90°, put down, repeat until
+upright", generalised): the gripper closes along a horizontal block axis a; the block is turned
+by theta about a, the tcp tilting from -theta/2 to +theta/2 about its closing axis (45° each side
+for a quarter turn), so that another block axis comes vertical and the block lands on a stable
+resting face.  :func:`reorientation_plan` searches the shortest sequence of such turns to the
+upright posture over the class's resting faces (the turn axis must fit the gripper); one turn is
+executed per call and the block is perceived again after it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pinocchio as pin
+from pydantic import Field
+
+from ..model.blocks import BLOCK_CLASSES, BlockClass, surface_points
+from ..model.config_io import StrictModel
+from ..model.workcell import Workcell
+from ..perception.types import BlockObservation
+from ..traj.grasps import plan_vertical_grasp
+from .motion import Motion
+
+__all__ = [
+    "Held",
+    "SkillError",
+    "SkillSettings",
+    "Skills",
+    "Turn",
+    "reorientation_plan",
+]
+
+_UP = np.array([0.0, 0.0, 1.0])
+
+
+class SkillSettings(StrictModel):
+    """Distances (m) and tolerances of the skills."""
+
+    approach_height: float = Field(0.15, gt=0, description="pre-grasp and lift height")
+    open_margin: float = Field(0.024, gt=0, description="opening beyond the block's width")
+    squeeze: float = Field(0.012, gt=0, description="close this far inside the block's width")
+    grasp_width_tol: float = Field(0.005, gt=0, description="reported width vs expected")
+    max_width: float = Field(0.075, gt=0, description="widest side the gripper closes on")
+    place_clearance: float = Field(0.002, ge=0, description="block bottom above its support")
+    release_margin: float = Field(0.02, gt=0, description="open this much wider to release")
+    retreat_height: float = Field(0.10, gt=0, description="straight up after a release")
+    reorient_lift: float = Field(0.05, gt=0, description="lift while turning a block")
+    reorient_approach: float = Field(0.10, gt=0, description="approach along the tilted axis")
+    finger_clearance: float = Field(0.005, ge=0, description="fingertips above the table")
+    drop_clearance: float = Field(0.003, ge=0, description="turned block released this high")
+
+
+class SkillError(RuntimeError):
+    """A skill that failed on the robot (e.g. the gripper closed on nothing)."""
+
+
+@dataclass(frozen=True)
+class Held:
+    """A block in the gripper: class, T_tcp_block, the width the gripper reports (m)."""
+
+    class_name: str
+    T_tcp_block: pin.SE3
+    width: float
+
+
+@dataclass(frozen=True)
+class Turn:
+    """One re-orientation turn: block axis ``axis`` (0, 1, 2 = x, y, z) held horizontal
+    between the pads, turned by ``angle`` (rad, right-handed about the axis as it points in the
+    world); ``width``: the block's extent along the axis (m); ``face``: the resting face after."""
+
+    axis: int
+    angle: float
+    width: float
+    face: str
+
+
+def _rot(axis: np.ndarray, angle: float) -> np.ndarray:
+    return pin.exp3(np.asarray(axis, dtype=float) * float(angle))
+
+
+def _extent(block: BlockClass, k: int) -> float:
+    return float(block.size[k]) if k < 2 else float(block.height)
+
+
+def _face_of(block: BlockClass, R: np.ndarray, tol_deg: float = 12.0) -> str | None:
+    down = R.T @ -_UP
+    best, best_dot = None, np.cos(np.deg2rad(tol_deg))
+    for f in block.resting_faces:
+        d = float(np.dot(down, f.down))
+        if d >= best_dot:
+            best, best_dot = f.name, d
+    return best
+
+
+def _turns(block: BlockClass, R: np.ndarray, max_width: float) -> list[tuple[Turn, np.ndarray]]:
+    out = []
+    for k in range(3):
+        a = R[:, k]
+        if abs(a[2]) > np.sin(np.deg2rad(15.0)):
+            continue
+        width = _extent(block, k)
+        if width > max_width:
+            continue
+        a = np.array([a[0], a[1], 0.0]) / np.linalg.norm(a[:2])
+        for j in range(3):
+            if j == k:
+                continue
+            for s in (1.0, -1.0):
+                v = s * R[:, j]
+                v = v - (v @ a) * a
+                if np.linalg.norm(v) < 0.5:
+                    continue
+                v /= np.linalg.norm(v)
+                u = _UP - (_UP @ a) * a
+                u /= np.linalg.norm(u)
+                theta = float(np.arctan2(a @ np.cross(v, u), v @ u))
+                if not np.deg2rad(5.0) < abs(theta) <= np.deg2rad(100.0):
+                    continue
+                R1 = _rot(a, theta) @ R
+                face = _face_of(block, R1)
+                if face is None:
+                    continue
+                out.append((Turn(k, theta, width, face), R1))
+    return out
+
+
+def reorientation_plan(
+    block: BlockClass, R_world_block: np.ndarray, max_width: float = 0.075, max_turns: int = 3
+) -> list[Turn] | None:
+    """The shortest sequence of turns that brings the block upright ([] if it is), by
+    breadth-first search over the class's resting faces; among equally short ones the
+    smallest total turn angle.  None when no sequence of at most ``max_turns`` exists."""
+    R0 = np.asarray(R_world_block, dtype=float)
+    if R0[:, 2] @ _UP > np.cos(np.deg2rad(10.0)):
+        return []
+    frontier: list[tuple[list[Turn], np.ndarray]] = [([], R0)]
+    for _ in range(max_turns):
+        found, nxt = [], []
+        for plan, R in frontier:
+            for turn, R1 in _turns(block, R, max_width):
+                p = [*plan, turn]
+                if R1[:, 2] @ _UP > np.cos(np.deg2rad(10.0)):
+                    found.append(p)
+                else:
+                    nxt.append((p, R1))
+        if found:
+            return min(found, key=lambda p: sum(abs(t.angle) for t in p))
+        frontier = nxt
+    return None
+
+
+class Skills:
+    """Pick, place, turn and relocate blocks with :class:`Motion`.
+
+    Args:
+        motion: the motion primitives; workcell: table (heights); settings: :class:`SkillSettings`.
+        open_width: the gripper's largest opening (m).
+    """
+
+    def __init__(self, motion: Motion, workcell: Workcell, settings: SkillSettings, open_width):
+        self.motion = motion
+        self.workcell = workcell
+        self.s = settings
+        self.open_width = float(open_width)
+        self.table_z = float(workcell.table.top_z)
+
+    # -- helpers ---------------------------------------------------------------------------
+    def _opening(self, width: float) -> float:
+        return min(self.open_width, width + self.s.open_margin)
+
+    def _lifted(self, T: pin.SE3, dz: float) -> pin.SE3:
+        return pin.SE3(T.rotation, T.translation + np.array([0.0, 0.0, dz]))
+
+    def _reachable(self, candidates: list[pin.SE3]) -> list[pin.SE3]:
+        """The candidate tcp poses with a closed-form solution outside the keep-outs."""
+        ok = [T for T in candidates if self.motion.goal_configuration(T) is not None]
+        if not ok:
+            raise SkillError("no reachable grasp pose outside the keep-outs")
+        return ok
+
+    def _close(self, width: float) -> float:
+        reported = self.motion.gripper(max(width - self.s.squeeze, 0.0))
+        if abs(reported - width) > self.s.grasp_width_tol:
+            raise SkillError(
+                f"grasp check: gripper reports {reported * 1e3:.1f} mm, expected "
+                f"{width * 1e3:.1f} mm"
+            )
+        return reported
+
+    def _release_and_retreat(self, width: float, up: float) -> None:
+        self.motion.gripper(min(self.open_width, width + self.s.release_margin))
+        self.motion.line(self._lifted(self.motion.tcp_pose(), up))
+
+    # -- skills ----------------------------------------------------------------------------
+    def pick(self, obs: BlockObservation) -> Held:
+        """Vertical grasp of an observed block: a transfer that lands vertically on the grasp
+        pose with the gripper opening on the way, close, check the width the gripper reports.
+        Raises :class:`SkillError` on a failed grasp (the gripper is opened and lifted first).
+        The block is lifted by the next move (:meth:`place` leaves vertically)."""
+        block = BLOCK_CLASSES[obs.class_name]
+        plan = plan_vertical_grasp(block, obs.T_world_block, self.table_z, self.s.max_width)
+        flip = pin.SE3(pin.utils.rotate("z", np.pi), np.zeros(3))
+        cands = self._reachable([plan.T_world_tcp, plan.T_world_tcp * flip])
+        T = self.motion.transfer(cands, gripper_width=self._opening(plan.width))
+        try:
+            reported = self._close(plan.width)
+        except SkillError:
+            self._release_and_retreat(plan.width, self.s.approach_height)
+            raise
+        T_tcp_block = T.inverse() * obs.T_world_block
+        p = T_tcp_block.translation.copy()
+        p[0] = 0.0  # the fingers centre the block along the closing axis
+        return Held(obs.class_name, pin.SE3(T_tcp_block.rotation, p), reported)
+
+    def place(self, held: Held, T_world_block: pin.SE3, symmetric: bool = True) -> pin.SE3:
+        """Put the held block at ``T_world_block`` (its bottom ``place_clearance`` above the
+        support), release and retreat.  ``symmetric``: any yaw of the class's symmetry will do
+        (the one nearest the wrist is used).  Returns the block pose commanded."""
+        block = BLOCK_CLASSES[held.class_name]
+        yaws = block.symmetry_yaw if symmetric else (0.0,)
+        cands = []
+        for yaw in yaws:
+            T_b = T_world_block * pin.SE3(pin.utils.rotate("z", yaw), np.zeros(3))
+            T_b = self._lifted(T_b, self.s.place_clearance)
+            cands.append(T_b * held.T_tcp_block.inverse())
+        T = self.motion.transfer(self._reachable(cands))
+        now = self.motion.arm.gripper_width()
+        if abs(now - held.width) > self.s.grasp_width_tol:
+            self._release_and_retreat(held.width, self.s.retreat_height)
+            raise SkillError(f"block lost on the way (gripper reports {now * 1e3:.1f} mm)")
+        self._release_and_retreat(held.width, self.s.retreat_height)
+        return T * held.T_tcp_block
+
+    def relocate(self, obs: BlockObservation, xy: np.ndarray) -> pin.SE3:
+        """Vertical grasp, carry to ``xy`` (world, m) keeping the posture, put down.  Returns
+        the commanded block pose."""
+        held = self.pick(obs)
+        T = obs.T_world_block
+        p = T.translation.copy()
+        p[:2] += np.asarray(xy, dtype=float) - self._centre_xy(obs)
+        return self.place(held, pin.SE3(T.rotation, p), symmetric=False)
+
+    def _centre_xy(self, obs: BlockObservation) -> np.ndarray:
+        block = BLOCK_CLASSES[obs.class_name]
+        c = obs.T_world_block.act(np.array([0.0, 0.0, 0.5 * block.height]))
+        return c[:2]
+
+    def _fingertips(self, T_tcp: pin.SE3, width: float) -> np.ndarray:
+        """World points of the pads' lower corners (pad faces at +-width/2, 4 mm thick,
+        22 mm wide, reaching 12 mm past the tcp along its z)."""
+        pts = [
+            (sx * (0.5 * width + t), sy * 0.011, sz)
+            for sx in (-1, 1)
+            for sy in (-1, 1)
+            for t in (0.0, 0.004)
+            for sz in (-0.012, 0.012)
+        ]
+        return np.array([T_tcp.act(np.array(p)) for p in pts])
+
+    def turn(self, obs: BlockObservation, turn: Turn) -> pin.SE3:
+        """One re-orientation turn of an observed block (see the module docstring): tilted
+        approach along the tool axis, close across the turn axis, lift while turning by
+        ``turn.angle`` about the closing axis, lower until the block is ``drop_clearance``
+        above the table, release, back off.  Returns the predicted block pose."""
+        block = BLOCK_CLASSES[obs.class_name]
+        T_b = obs.T_world_block
+        R = T_b.rotation
+        a = R[:, turn.axis].copy()
+        a[2] = 0.0
+        a /= np.linalg.norm(a)
+        centre = T_b.act(np.array([0.0, 0.0, 0.5 * block.height]))
+        pts_block = surface_points(block, 0.004)
+        # On a tall block grasp high (pads 16 mm below its top): the housing stays clear of it.
+        top = float((pts_block @ R.T + T_b.translation)[:, 2].max())
+        centre[2] = max(centre[2], top - 0.016)
+        options = {}
+        for sign in (1.0, -1.0):  # the closing axis may point either way along a
+            x = sign * a
+            theta = sign * turn.angle  # the same world rotation about x
+            z = _rot(x, -0.5 * theta) @ -_UP
+            T = pin.SE3(np.column_stack([x, np.cross(z, x), z]), centre.copy())
+            lack = (
+                self.table_z + self.s.finger_clearance - self._fingertips(T, turn.width)[:, 2].min()
+            )
+            if lack > 0:
+                T = self._lifted(T, lack)
+            if self.motion.goal_configuration(T) is None:
+                continue
+            T_pre = pin.SE3(T.rotation, T.translation - self.s.reorient_approach * T.rotation[:, 2])
+            if self.motion.goal_configuration(T_pre) is None:
+                continue
+            options[id(T_pre)] = (T_pre, T, theta, x)
+        if not options:
+            raise SkillError("no reachable tilted grasp for the turn")
+        T_pre = self.motion.transfer(
+            [o[0] for o in options.values()], gripper_width=self._opening(turn.width)
+        )
+        _, T, theta, x = options[id(T_pre)]
+        self.motion.line(T)
+        try:
+            reported = self._close(turn.width)
+        except SkillError:
+            self.motion.gripper(self._opening(turn.width))
+            self.motion.line(T_pre)
+            raise
+        T_tcp_block = T.inverse() * T_b
+        R_turn = _rot(x, theta)
+        T_up = pin.SE3(R_turn @ T.rotation, T.translation + np.array([0, 0, self.s.reorient_lift]))
+        self.motion.line(T_up)
+        # Lower until the turned block (or a fingertip) is just above the table.
+        T_block_up = T_up * T_tcp_block
+        low_block = (pts_block @ T_block_up.rotation.T + T_block_up.translation)[:, 2].min()
+        low_tips = self._fingertips(T_up, reported)[:, 2].min()
+        dz = min(
+            low_block - (self.table_z + self.s.drop_clearance),
+            low_tips - (self.table_z + self.s.finger_clearance),
+        )
+        T_down = self._lifted(T_up, -max(dz, 0.0))
+        self.motion.line(T_down)
+        self.motion.gripper(self._opening(turn.width))
+        back = pin.SE3(
+            T_down.rotation,
+            T_down.translation - 0.05 * T_down.rotation[:, 2] + np.array([0, 0, 0.10]),
+        )
+        self.motion.line(back)
+        return T_down * T_tcp_block

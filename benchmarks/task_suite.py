@@ -1,0 +1,358 @@
+"""Task suite: the four end-to-end tasks, each IK solver, many seeds, run in a process pool.
+
+    python benchmarks/task_suite.py --tasks single,per_class,towers,castle --seeds N \\
+        --seed-offset S --workers W --json PATH [--ik qp,dls] [--md PATH] [--keep-runs DIR]
+
+Protocol.  For every task (configuration ``config/<task>.yaml``), every IK solver (default
+``qp`` and ``dls``) and every seed in ``S .. S+N-1``, one run of the whole pipeline
+(:func:`qpcastle.run.run_task`: scene generated from the seed, perception, planning, motion in
+simulation, ground-truth scoring) is made with video off and the event log quiet, each in its
+own output folder (a temporary one unless ``--keep-runs`` names a folder).  Runs go to a local
+``ProcessPoolExecutor`` of ``W`` workers (spawned processes; each sets ``MUJOCO_GL=egl`` unless
+set and limits torch to one thread, so W workers use about W cores).
+
+A run counts as a success only when the supervisor reports ``success`` *and* ground truth
+agrees: ``score.placed_ok == score.required``.  An exception inside a worker is recorded as a
+failed run with the error text as its reason.  Times are the report's KPIs: ``total_sim_s``
+(the whole task on the robot's clock, which is what the seed project's times and the targets
+are about), ``perception_s`` and ``motion_s`` (its parts), ``wall_s`` (this machine's wall
+clock, which depends on the load of the machine: compare it only between runs of one sweep).
+
+Output: one progress line per finished run on stderr; the JSON (written atomically after every
+finished run, so an interrupted sweep leaves what it did): per task and solver the number of
+runs, the success rate, means over all runs (``mean_total_sim_s`` also over the successful ones
+only, ``mean_total_sim_s_success``), the mean fraction of required blocks placed within
+tolerance, the total of arm collisions, the failures (seed, status, reasons) and every run's
+numbers (``per_run``); ``machine`` (benchmarks/common.py) and ``args``.  A Markdown table, one
+row per task and solver, with the seed project's time for the task and the target, is printed
+and written next to the JSON (``.md``) or to ``--md``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import tempfile
+import time
+import traceback
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from multiprocessing import get_context
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from common import machine_info, write_json_atomic  # noqa: E402
+
+TASKS = ("single", "per_class", "towers", "castle")
+IK_SOLVERS = ("qp", "dls")
+
+# The seed project's time for each task (robot clock), and the target, in seconds.
+SEED_PROJECT = {
+    "single": "35-40 s (vision 11-15 s + motion 24-25 s)",
+    "per_class": "98 s (5 blocks)",
+    "towers": "260 s (5 blocks)",
+    "castle": "460 s (8 blocks)",
+}
+TARGET_S = {"single": 8.0, "per_class": 30.0, "towers": 60.0, "castle": 120.0}
+
+DEFAULT_JSON = Path(__file__).resolve().parent / "results" / "task_suite.json"
+
+
+# -- worker ------------------------------------------------------------------------------------
+
+
+def _init_worker() -> None:
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    try:
+        import torch
+
+        torch.set_num_threads(1)
+    except ImportError:  # geometric-only installs
+        pass
+
+
+def run_one(task: str, ik: str, seed: int, out_root: str) -> dict:
+    """One run in a worker; never raises (an exception becomes a failed run)."""
+    _init_worker()
+    t0 = time.perf_counter()
+    row: dict = {"task": task, "ik": ik, "seed": seed}
+    try:
+        from qpcastle.run import RunOptions, run_task
+
+        rep, code = run_task(
+            RunOptions(
+                config=f"config/{task}.yaml",
+                seed=seed,
+                ik=ik,
+                out=f"{out_root}/{task}-{ik}-{seed}",
+                video=False,
+                quiet=True,
+            )
+        )
+    except Exception as exc:  # noqa: BLE001 - recorded, the sweep goes on
+        tb = traceback.format_exc(limit=4)
+        row.update(
+            status="failed",
+            success=False,
+            code=None,
+            placed_ok=0,
+            required=None,
+            kpis={"wall_s": time.perf_counter() - t0},
+            score=None,
+            reasons=[f"exception: {type(exc).__name__}: {exc}"],
+            traceback=tb,
+        )
+        return row
+    score = rep.score or {}
+    placed_ok, required = score.get("placed_ok"), score.get("required")
+    success = rep.status == "success" and placed_ok is not None and placed_ok == required
+    reasons = [
+        f"{b.label or b.class_name}: {b.reason}" if b.reason else f"{b.label}: {b.status}"
+        for b in rep.blocks
+        if b.status != "done"
+    ]
+    if rep.message:
+        reasons.append(rep.message)
+    if not success and not reasons and rep.status == "success":
+        reasons.append(f"ground truth: placed_ok {placed_ok}/{required}")
+    row.update(
+        status=rep.status,
+        success=success,
+        code=code,
+        placed_ok=placed_ok,
+        required=required,
+        kpis=dict(rep.kpis),
+        score=dict(score) if score else None,
+        reasons=reasons,
+    )
+    return row
+
+
+# -- aggregation -------------------------------------------------------------------------------
+
+
+def _mean(xs) -> float | None:
+    xs = [float(x) for x in xs if x is not None]
+    return sum(xs) / len(xs) if xs else None
+
+
+def summarise(rows: list[dict]) -> dict:
+    rows = sorted(rows, key=lambda r: r["seed"])
+    ok = [r for r in rows if r["success"]]
+
+    def kpi(r, k):
+        return r["kpis"].get(k)
+
+    fractions = [(r["placed_ok"] or 0) / r["required"] if r.get("required") else 0.0 for r in rows]
+    collisions = [(r["score"] or {}).get("collisions") for r in rows]
+    return {
+        "runs": len(rows),
+        "successes": len(ok),
+        "success_rate": len(ok) / len(rows) if rows else None,
+        "mean_total_sim_s": _mean(kpi(r, "total_sim_s") for r in rows),
+        "mean_total_sim_s_success": _mean(kpi(r, "total_sim_s") for r in ok),
+        "max_total_sim_s_success": max(
+            (kpi(r, "total_sim_s") for r in ok if kpi(r, "total_sim_s") is not None),
+            default=None,
+        ),
+        "mean_perception_s": _mean(kpi(r, "perception_s") for r in rows),
+        "mean_motion_s": _mean(kpi(r, "motion_s") for r in rows),
+        "mean_wall_s": _mean(kpi(r, "wall_s") for r in rows),
+        "mean_placed_ok_fraction": _mean(fractions),
+        "collisions": sum(c for c in collisions if c is not None),
+        "runs_with_collisions": sum(1 for c in collisions if c),
+        "failures": [
+            {"seed": r["seed"], "status": r["status"], "reasons": r["reasons"]}
+            for r in rows
+            if not r["success"]
+        ],
+        "per_run": [
+            {
+                "seed": r["seed"],
+                "status": r["status"],
+                "success": r["success"],
+                "placed_ok": r["placed_ok"],
+                "required": r["required"],
+                **{k: r["kpis"].get(k) for k in ("perception_s", "motion_s", "total_sim_s")},
+                "wall_s": r["kpis"].get("wall_s"),
+                "max_pos_err_mm": (r["score"] or {}).get("max_pos_err_mm"),
+                "max_yaw_err_deg": (r["score"] or {}).get("max_yaw_err_deg"),
+                "collisions": (r["score"] or {}).get("collisions"),
+            }
+            for r in rows
+        ],
+    }
+
+
+def build_result(rows, tasks, iks, args_dict, total, t0) -> dict:
+    result: dict = {}
+    for task in tasks:
+        per_ik = {}
+        for ik in iks:
+            mine = [r for r in rows if r["task"] == task and r["ik"] == ik]
+            if mine:
+                per_ik[ik] = summarise(mine)
+        if per_ik:
+            result[task] = per_ik
+    result["machine"] = machine_info() | {"wall_s": time.perf_counter() - t0}
+    result["args"] = args_dict
+    result["progress"] = {"done": len(rows), "total": total, "complete": len(rows) == total}
+    return result
+
+
+# -- table -------------------------------------------------------------------------------------
+
+
+def _fmt(x, spec=".1f", unit="") -> str:
+    return "-" if x is None else f"{x:{spec}}{unit}"
+
+
+def markdown_table(result: dict, tasks, iks) -> str:
+    head = (
+        "| task | IK | runs | success | placed ok | sim s (all) | sim s (successes) "
+        "| perception s | motion s | wall s | collisions | seed project | target | meets |"
+    )
+    lines = [head, "|" + "---|" * (head.count("|") - 1)]
+    for task in tasks:
+        for ik in iks:
+            s = result.get(task, {}).get(ik)
+            if s is None:
+                continue
+            target = TARGET_S[task]
+            t_ok = s["mean_total_sim_s_success"]
+            meets = "-"
+            if s["successes"]:
+                meets = "yes" if (t_ok is not None and t_ok <= target) else "no"
+                if s["success_rate"] < 1.0:
+                    meets += f" ({s['successes']}/{s['runs']} succeeded)"
+            placed = _fmt(100 * s["mean_placed_ok_fraction"], ".0f", "%")
+            lines.append(
+                f"| {task} | {ik} | {s['runs']} | {s['successes']}/{s['runs']} "
+                f"({100 * s['success_rate']:.0f}%) | {placed} "
+                f"| {_fmt(s['mean_total_sim_s'])} | {_fmt(t_ok)} "
+                f"| {_fmt(s['mean_perception_s'])} | {_fmt(s['mean_motion_s'])} "
+                f"| {_fmt(s['mean_wall_s'])} | {s['collisions']} "
+                f"| {SEED_PROJECT[task]} | <= {target:.0f} s | {meets} |"
+            )
+    return "\n".join(lines) + "\n"
+
+
+# -- main --------------------------------------------------------------------------------------
+
+
+def _csv(value: str, allowed, what: str) -> list[str]:
+    items = [v.strip() for v in value.split(",") if v.strip()]
+    bad = [v for v in items if v not in allowed]
+    if bad or not items:
+        raise argparse.ArgumentTypeError(
+            f"unknown {what} {', '.join(bad) or '(none)'}: expected some of {', '.join(allowed)}"
+        )
+    return items
+
+
+def main(argv: list[str] | None = None) -> int:
+    from qpcastle.ik import SOLVER_NAMES
+
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p.add_argument(
+        "--tasks",
+        type=lambda v: _csv(v, TASKS, "task"),
+        default=list(TASKS),
+        help=f"comma-separated subset of {','.join(TASKS)} (default: all)",
+    )
+    p.add_argument(
+        "--ik",
+        type=lambda v: _csv(v, SOLVER_NAMES, "IK solver"),
+        default=list(IK_SOLVERS),
+        help=f"comma-separated subset of {','.join(SOLVER_NAMES)} (default: qp,dls)",
+    )
+    p.add_argument("--seeds", type=int, default=5, help="number of seeds per task and solver")
+    p.add_argument("--seed-offset", type=int, default=0, help="first seed")
+    p.add_argument("--workers", type=int, default=max(1, (os.cpu_count() or 2) - 1))
+    p.add_argument("--json", type=Path, default=DEFAULT_JSON)
+    p.add_argument("--md", type=Path, default=None, help="default: the JSON path with .md")
+    p.add_argument("--keep-runs", type=Path, default=None, help="keep each run's folder here")
+    args = p.parse_args(argv)
+    if args.seeds < 1 or args.seed_offset < 0 or args.workers < 1:
+        p.error("--seeds and --workers must be >= 1 and --seed-offset >= 0")
+    md_path = args.md if args.md is not None else args.json.with_suffix(".md")
+    seeds = list(range(args.seed_offset, args.seed_offset + args.seeds))
+    jobs = [(t, ik, s) for t in args.tasks for ik in args.ik for s in seeds]
+    args_dict = {
+        "tasks": args.tasks,
+        "ik": args.ik,
+        "seeds": args.seeds,
+        "seed_offset": args.seed_offset,
+        "workers": args.workers,
+        "argv": sys.argv[1:] if argv is None else list(argv),
+    }
+    t0 = time.perf_counter()
+    rows: list[dict] = []
+    tmp = None
+    if args.keep_runs is not None:
+        args.keep_runs.mkdir(parents=True, exist_ok=True)
+        out_root = str(args.keep_runs.resolve())
+    else:
+        tmp = tempfile.TemporaryDirectory(prefix="task_suite-")
+        out_root = tmp.name
+    print(
+        f"task suite: {len(jobs)} runs ({', '.join(args.tasks)} x {', '.join(args.ik)} x "
+        f"seeds {seeds[0]}..{seeds[-1]}) on {args.workers} workers",
+        file=sys.stderr,
+    )
+    interrupted = False
+    pool = ProcessPoolExecutor(
+        max_workers=args.workers, mp_context=get_context("spawn"), initializer=_init_worker
+    )
+    try:
+        futures = {pool.submit(run_one, t, ik, s, out_root): (t, ik, s) for t, ik, s in jobs}
+        for fut in as_completed(futures):
+            task, ik, seed = futures[fut]
+            try:
+                row = fut.result()
+            except Exception as exc:  # noqa: BLE001 - a worker that died (e.g. killed)
+                row = {
+                    "task": task, "ik": ik, "seed": seed, "status": "failed", "success": False,
+                    "code": None, "placed_ok": 0, "required": None, "kpis": {}, "score": None,
+                    "reasons": [f"worker error: {type(exc).__name__}: {exc}"],
+                }  # fmt: skip
+            rows.append(row)
+            k = row["kpis"]
+            print(
+                f"[{len(rows):3d}/{len(jobs)}] {task:<9} {ik:<3} seed {seed:<4} "
+                f"{row['status']:<11}{'' if row['success'] else ' (not a success)'} "
+                f"placed_ok {row['placed_ok']}/{row['required']} "
+                f"sim {_fmt(k.get('total_sim_s'))} s wall {_fmt(k.get('wall_s'))} s"
+                + (f"  {'; '.join(row['reasons'])[:200]}" if not row["success"] else ""),
+                file=sys.stderr,
+            )
+            write_json_atomic(
+                args.json, build_result(rows, args.tasks, args.ik, args_dict, len(jobs), t0)
+            )
+    except KeyboardInterrupt:
+        interrupted = True
+        print("interrupted: writing what finished", file=sys.stderr)
+        pool.shutdown(wait=False, cancel_futures=True)
+    else:
+        pool.shutdown(wait=True)
+    finally:
+        if tmp is not None:
+            tmp.cleanup()
+    result = build_result(rows, args.tasks, args.ik, args_dict, len(jobs), t0)
+    write_json_atomic(args.json, result)
+    table = markdown_table(result, args.tasks, args.ik)
+    md_path.parent.mkdir(parents=True, exist_ok=True)
+    md_path.write_text(
+        f"# Task suite\n\n{len(rows)}/{len(jobs)} runs, seeds {seeds[0]}..{seeds[-1]}, "
+        f"{args.workers} workers; times are the robot's clock (sim) unless marked wall. "
+        f"'meets': mean sim time of the successful runs within the target.\n\n{table}"
+    )
+    print(table, end="")
+    print(f"wrote {args.json} and {md_path}", file=sys.stderr)
+    return 130 if interrupted else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

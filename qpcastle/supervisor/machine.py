@@ -256,17 +256,10 @@ class Supervisor:
                 o = self._pick_candidate(t, near=o)
                 continue
             # VERIFY
-            self.log("VERIFY", t.label)
-            frame = self._frame()
-            m = self._timed(
-                measure_block,
-                self.vision,
-                frame,
-                self.arm.joint_positions(),
-                self.arm.gripper_width(),
-                t.class_name,
-                t.T_world_block,
-            )
+            m = self._measure_target(t)
+            if m is None:  # the arm may hide the block: look again from home
+                self.motion.transfer(self.motion.robot.fk(self.q_home))
+                m = self._measure_target(t)
             if m is not None:
                 out.measured_pos_err_mm = m.pos_err_mm
                 out.measured_yaw_err_deg = m.yaw_err_deg
@@ -299,6 +292,19 @@ class Supervisor:
             self.log("RETRY", t.label, out.reason)
             self.perceive(t.label)
             o = self._pick_candidate(t)
+
+    def _measure_target(self, t: Target):
+        self.log("VERIFY", t.label)
+        frame = self._frame()
+        return self._timed(
+            measure_block,
+            self.vision,
+            frame,
+            self.arm.joint_positions(),
+            self.arm.gripper_width(),
+            t.class_name,
+            t.T_world_block,
+        )
 
     def _pick_candidate(self, t: Target, near: BlockObservation | None = None):
         if near is not None:

@@ -280,9 +280,9 @@ class Skills:
         a /= np.linalg.norm(a)
         centre = T_b.act(np.array([0.0, 0.0, 0.5 * block.height]))
         pts_block = surface_points(block, 0.004)
-        # On a tall block grasp high (pads 16 mm below its top): the housing stays clear of it.
+        # On a tall block grasp high (pads 13 mm below its top): the housing stays clear of it.
         top = float((pts_block @ R.T + T_b.translation)[:, 2].max())
-        centre[2] = max(centre[2], top - 0.016)
+        centre[2] = max(centre[2], top - 0.013)
         options = {}
         for sign in (1.0, -1.0):  # the closing axis may point either way along a
             x = sign * a

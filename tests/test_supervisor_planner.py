@@ -1,0 +1,74 @@
+"""Planning without motion: re-orientation turn search, tower targets, free spots."""
+
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from qpcastle.model import load_workcell
+from qpcastle.model.blocks import BLOCK_CLASSES
+from qpcastle.supervisor.config import TaskConfig
+from qpcastle.supervisor.planner import footprint_radius, free_spot, task_targets
+from qpcastle.supervisor.skills import reorientation_plan
+
+WORKCELL = load_workcell()
+
+
+def _face_R(cls: str, face: str, yaw: float = 0.4) -> np.ndarray:
+    R_face = np.asarray(BLOCK_CLASSES[cls].resting_face(face).R_face)
+    return pin.utils.rotate("z", yaw) @ R_face
+
+
+@pytest.mark.parametrize(
+    ("cls", "face", "turns"),
+    [
+        ("X1-Y2-Z2", "upright", 0),
+        ("X1-Y2-Z2", "side_x+", 1),  # a quarter turn about the 63 mm axis
+        ("X1-Y2-Z2", "upside_down", 2),  # over an end, both about the 31 mm axis
+        ("X1-Y4-Z2", "side_x-", 2),  # the 127 mm axis does not fit: via the end
+        ("X1-Y2-Z1", "tilted_2", 1),
+        ("X2-Y2-Z2-FILLET", "end_y+", 1),
+    ],
+)
+def test_reorientation_plan_reaches_upright(cls, face, turns):
+    block = BLOCK_CLASSES[cls]
+    R = _face_R(cls, face)
+    plan = reorientation_plan(block, R, max_width=0.075)
+    assert plan is not None and len(plan) == turns
+    for t in plan:
+        assert t.width <= 0.075
+        a = R[:, t.axis]
+        assert abs(a[2]) < np.sin(np.deg2rad(15))  # the closing axis is horizontal
+        a = np.r_[a[:2], 0.0] / np.linalg.norm(a[:2])
+        R = pin.exp3(a * t.angle) @ R
+        assert t.face in [f.name for f in block.resting_faces]
+    assert R[2, 2] > np.cos(np.deg2rad(10))  # upright at the end
+
+
+def test_tower_targets_stack_at_body_pitch():
+    task = TaskConfig(kind="towers")
+    names = ["X1-Y2-Z2", "X2-Y2-Z2", "X1-Y2-Z2", "X1-Y2-Z2"]
+    ts = task_targets(task, names, WORKCELL)
+    stack = [t for t in ts if t.class_name == "X1-Y2-Z2"]
+    z = [t.T_world_block.translation[2] - WORKCELL.table.top_z for t in stack]
+    assert np.allclose(np.diff(z), 0.0375) and z[0] == 0.0
+    assert stack[1].supports == (stack[0].slot,)
+    xy = stack[2].T_world_block.translation[:2]
+    assert np.allclose(xy, (0.79, 0.774))
+    # per_class keeps one target per class
+    assert len(task_targets(TaskConfig(kind="per_class"), names, WORKCELL)) == 2
+
+
+def test_free_spot_keeps_zones_and_clearances():
+    occupied = [(np.array([0.20, 0.62]), 0.04), (np.array([0.25, 0.70]), 0.04)]
+    near = np.array([0.62, 0.40])  # a block in the inner zone
+    p = free_spot("X1-Y2-Z2", near, occupied, WORKCELL, 0.40, 0.08, 0.04, ((0.58, 0.48, 1, 0.8),))
+    assert p is not None
+    axis = np.array(WORKCELL.mount.position[:2])
+    r = footprint_radius("X1-Y2-Z2")
+    assert np.linalg.norm(p - axis) >= 0.40
+    for c, rc in occupied:
+        assert np.linalg.norm(p - c) >= r + rc + 0.04 - 1e-9
+    assert p[1] - r >= 0.155 + 0.08 - 1e-9
+    assert not (p[0] + r > 0.58 and p[1] + r > 0.48)

@@ -1,0 +1,114 @@
+"""The state machine end to end on small fixed scenes, physics on (each run: seconds).
+
+The supervisor sees camera frames, joint states and the gripper's width only; the assertions
+use the report (its score is ground truth, computed outside the supervisor)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from qpcastle.run import RunOptions, run_task
+from qpcastle.sim import robot_io
+
+
+def _config(tmp_path: Path, scene: dict | None, kind: str = "single", seed: int = 0) -> Path:
+    raw = {"seed": seed, "task": {"kind": kind}, "scene": {"postures": ["upright"]}}
+    if scene is not None:
+        sp = tmp_path / "scene.yaml"
+        sp.write_text(yaml.safe_dump(scene))
+        raw["scene"] = {"file": str(sp)}
+    p = tmp_path / "run.yaml"
+    p.write_text(yaml.safe_dump(raw))
+    return p
+
+
+def _run(tmp_path: Path, cfg: Path):
+    rep, code = run_task(
+        RunOptions(config=str(cfg), out=str(tmp_path / "out"), video=False, quiet=True)
+    )
+    return rep, code
+
+
+def _assert_placed(rep, code):
+    assert code == 0, rep.to_dict()
+    assert rep.status == "success"
+    sc = rep.score
+    assert sc["placed_ok"] == sc["required"] == 1
+    assert sc["max_pos_err_mm"] <= 5.0 and sc["max_yaw_err_deg"] <= 5.0
+    assert sc["collisions"] == 0
+    assert rep.blocks[0].measured_pos_err_mm <= 4.0
+
+
+def test_single_block_end_to_end(tmp_path):
+    rep, code = _run(tmp_path, _config(tmp_path, None, seed=0))
+    _assert_placed(rep, code)
+    k = rep.kpis
+    assert 0 < k["perception_s"] < k["total_sim_s"]
+    assert k["motion_s"] <= k["total_sim_s"] <= 12.0  # simulated seconds
+    report = json.loads((tmp_path / "out" / "report.json").read_text())
+    assert report["status"] == "success" and report["config_hash"]
+    states = [json.loads(x)["state"] for x in (tmp_path / "out" / "events.jsonl").open()]
+    for s in ("PERCEIVE", "PLAN", "PICK", "PLACE", "VERIFY", "DONE", "END"):
+        assert s in states
+
+
+def test_lying_block_is_turned_upright_then_placed(tmp_path):
+    scene = {
+        "kind": "single",
+        "blocks": [{"class": "X1-Y2-Z2", "posture": "side_x+", "xy": [0.30, 0.62], "yaw": 0.5}],
+    }
+    rep, code = _run(tmp_path, _config(tmp_path, scene))
+    _assert_placed(rep, code)
+    assert rep.blocks[0].turns >= 1 and not rep.blocks[0].relocated
+
+
+def test_block_in_the_inner_zone_is_relocated_first(tmp_path):
+    # 0.21 m from the shoulder axis: inside the 0.30 m vertical-only zone
+    scene = {
+        "kind": "single",
+        "blocks": [{"class": "X1-Y2-Z2", "posture": "upright", "xy": [0.68, 0.46], "yaw": 0.3}],
+    }
+    rep, code = _run(tmp_path, _config(tmp_path, scene))
+    _assert_placed(rep, code)
+    assert rep.blocks[0].relocated
+
+
+def test_failed_grasp_is_detected_and_retried(tmp_path, monkeypatch):
+    """The block is pushed 4 cm away just before the first close: the gripper closes on air,
+    reports it, and the supervisor perceives again and picks the block where it now is."""
+    original = robot_io.SimArm.move_gripper
+    state = {"pushed": False}
+
+    def move_gripper(self, width):
+        if not state["pushed"] and width < self.gripper_width() - 1e-3:
+            w = self.world
+            adr = w.model.jnt_qposadr[int(np.flatnonzero(w.model.jnt_type == 0)[0])]
+            w.data.qpos[adr + 1] += 0.04  # the block's free joint, y
+            w.forward()
+            state["pushed"] = True
+        return original(self, width)
+
+    monkeypatch.setattr(robot_io.SimArm, "move_gripper", move_gripper)
+    scene = {
+        "kind": "single",
+        "blocks": [{"class": "X1-Y2-Z2", "posture": "upright", "xy": [0.25, 0.60], "yaw": 0.2}],
+    }
+    rep, code = _run(tmp_path, _config(tmp_path, scene))
+    assert state["pushed"]
+    _assert_placed(rep, code)
+    assert rep.blocks[0].attempts == 2
+
+
+@pytest.mark.parametrize("ik", ["dls"])
+def test_single_with_the_reports_dls_solver(tmp_path, ik):
+    cfg = _config(tmp_path, None, seed=1)
+    rep, code = run_task(
+        RunOptions(config=str(cfg), ik=ik, out=str(tmp_path / "o"), video=False, quiet=True)
+    )
+    assert rep.ik == "dls"
+    _assert_placed(rep, code)

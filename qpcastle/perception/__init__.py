@@ -12,8 +12,9 @@ from .registration import (
     wrap_yaw,
 )
 from .service import Detector, VisionService, VisionSettings
-from .templates import Template, all_templates, get_template
+from .templates import Template, all_templates, distinct_templates, get_template
 from .types import BlockObservation
+from .visibility import SceneView, self_visible
 
 __all__ = [
     "ARM_CHAIN",
@@ -21,6 +22,7 @@ __all__ = [
     "Detector",
     "RegistrationResult",
     "RegistrationSettings",
+    "SceneView",
     "SegmentFeatures",
     "SelfFilter",
     "Template",
@@ -29,10 +31,12 @@ __all__ = [
     "all_templates",
     "cluster",
     "depth_to_points",
+    "distinct_templates",
     "get_template",
     "identify",
     "register",
     "remove_workcell",
     "segment_features",
+    "self_visible",
     "wrap_yaw",
 ]

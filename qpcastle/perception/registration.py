@@ -23,7 +23,8 @@ from pydantic import Field
 from scipy.spatial import cKDTree
 
 from ..model.config_io import StrictModel
-from .templates import Template, all_templates
+from .templates import Template, distinct_templates
+from .visibility import SceneView, self_visible
 
 __all__ = [
     "RegistrationResult",
@@ -47,22 +48,45 @@ class RegistrationSettings(StrictModel):
     convergence: float = Field(1e-5, gt=0)
     refine_iterations: int = Field(4, ge=0, description="planar point-to-point steps")
     inlier_distance: float = Field(0.004, gt=0, description="fitness: a point is explained")
+    coverage_depth_tolerance: float = Field(
+        0.008, gt=0, description="coverage with a frame: the segment's depth at the pixel"
+    )
     extent_tolerance: float = Field(0.012, gt=0, description="footprint and height pruning")
+    overhang_tolerance: float = Field(
+        0.010, gt=0, description="pruning: how far the segment may stick out of the footprint"
+    )
     coarse_voxel: float = Field(0.004, gt=0, description="segment downsampling, stage 1")
     score_voxel: float = Field(0.002, gt=0, description="segment downsampling for scoring")
     max_candidates: int = Field(3, ge=1, description="coarse poses refined by kiss-icp")
+    screen_iterations: int = Field(1, ge=0, description="planar steps before the first cut")
+    screen_keep: int = Field(8, ge=1, description="hypotheses kept after the first cut")
+
+
+#: Directions (rad, in [0, pi)) along which a segment's extent is measured (2 degree steps).
+_N_DIRECTIONS = 90
+_DIRECTIONS = np.arange(_N_DIRECTIONS) * (np.pi / _N_DIRECTIONS)
+#: Percentile of the projections taken as the segment's extent (robust to depth noise).
+_EXTENT_PERCENTILE = 1.0
 
 
 @dataclass(frozen=True)
 class SegmentFeatures:
     """What pruning needs of a segment: footprint rectangle (cv2.minAreaRect of the xy),
     its centre (2,), sides (2,) along its axes u (angle ``angle``, rad) and v, and the height
-    of the top above the table (98th percentile, m)."""
+    of the top above the table (98th percentile, m).
+
+    lo, hi: (K,) robust extent (1st and 99th percentiles, m) of the xy projections on the
+    directions ``_DIRECTIONS`` (K angles in [0, pi) from the world x axis): what pruning and
+    the yaw hypotheses use (a rectangle fitted to the raw points turns diagonal when depth
+    noise along the camera rays blurs a partly seen block).
+    """
 
     centre: np.ndarray
     sides: np.ndarray
     angle: float
     height: float
+    lo: np.ndarray | None = None
+    hi: np.ndarray | None = None
 
 
 @dataclass(frozen=True)
@@ -72,7 +96,8 @@ class RegistrationResult:
     T_world_block: block pose (yaw wrapped modulo the class symmetry, see :func:`wrap_yaw`).
     x, y, yaw: template-frame pose on the table (m, rad).
     fitness: fraction of segment points within ``inlier_distance`` of the template;
-    coverage: fraction of the template's camera-facing points within ``inlier_distance`` of
+    coverage: fraction of the template points the camera can see (facing it, not hidden by
+    the template itself nor, given the frame, by other objects) within ``inlier_distance`` of
     the segment; rmse_mm: RMS distance of the inliers (mm); score = fitness * coverage.
     """
 
@@ -108,12 +133,27 @@ def segment_features(segment: np.ndarray, table_z: float) -> SegmentFeatures:
     """Footprint and height of a world segment (N, 3) resting on the table at ``table_z``."""
     xy = np.ascontiguousarray(segment[:, :2], dtype=np.float32)
     (cx, cy), (w, h), angle_deg = cv2.minAreaRect(xy)
+    dirs = np.stack([np.cos(_DIRECTIONS), np.sin(_DIRECTIONS)], axis=1)
+    proj = segment[:, :2] @ dirs.T  # (N, K)
+    lo, hi = np.percentile(proj, [_EXTENT_PERCENTILE, 100.0 - _EXTENT_PERCENTILE], axis=0)
     return SegmentFeatures(
         centre=np.array([cx, cy], dtype=float),
         sides=np.array([w, h], dtype=float),
         angle=float(np.radians(angle_deg)),
         height=float(np.percentile(segment[:, 2], 98) - table_z),
+        lo=lo,
+        hi=hi,
     )
+
+
+def _fit_errors(template: Template, feat: SegmentFeatures, short: float = 0.5) -> np.ndarray:
+    """Footprint mismatch (m) of the template at yaw ``_DIRECTIONS[k]`` (its x axis along that
+    direction) for every k: the most the segment sticks out of the template's footprint, or
+    ``short`` times the most it falls short of it (a partial view can only make it smaller)."""
+    dx, dy = template.footprint_size
+    w = feat.hi - feat.lo
+    w_perp = np.roll(w, -_N_DIRECTIONS // 2)  # extent along direction + pi / 2
+    return np.max(np.stack([w - dx, w_perp - dy, short * (dx - w), short * (dy - w_perp)]), axis=0)
 
 
 def _voxel_downsample(points: np.ndarray, voxel: float) -> np.ndarray:
@@ -182,19 +222,38 @@ def _refine_planar(
 
 
 def _hypotheses(template: Template, feat: SegmentFeatures) -> list[tuple[float, float, float]]:
+    """Planar poses (x, y, yaw) of the template frame to start from: the yaw at which the
+    segment's robust extent fits the template's footprint best and its footprint-symmetric
+    alternatives (+pi; +-pi/2 for a square footprint), centred on the segment's extent."""
+    err = _fit_errors(template, feat)
+    k = int(np.argmin(err))
+    psi = float(_DIRECTIONS[k])
+    k_perp = (k + _N_DIRECTIONS // 2) % _N_DIRECTIONS
+    # centre of the segment's extent box along (psi, psi + pi / 2); the perpendicular
+    # direction is direction k_perp, or its opposite when it wrapped past pi
+    sign = 1.0 if k < _N_DIRECTIONS // 2 else -1.0
+    a = 0.5 * (feat.lo[k] + feat.hi[k])
+    b = sign * 0.5 * (feat.lo[k_perp] + feat.hi[k_perp])
+    u = np.array([np.cos(psi), np.sin(psi)])
+    v = np.array([-np.sin(psi), np.cos(psi)])
+    centre = a * u + b * v
     dx, dy = template.footprint_size
-    w, h = feat.sides
-    u = feat.angle
-    long_axis = u if w >= h else u + np.pi / 2
-    if abs(dx - dy) < 0.008 or abs(w - h) < 0.008:
-        yaws = [u + k * np.pi / 2 for k in range(4)]
-    elif dx >= dy:
-        yaws = [long_axis, long_axis + np.pi]
+    if abs(dx - dy) < 0.008:
+        yaws = [psi + j * np.pi / 2 for j in range(4)]
     else:
-        yaws = [long_axis - np.pi / 2, long_axis + np.pi / 2]
+        yaws = [psi, psi + np.pi]
+    # yaws that differ by a symmetry of the template are the same hypothesis
+    step = 2.0 * np.pi / len(template.symmetry_yaw)
+    distinct: list[float] = []
+    for yaw in yaws:
+        if not any(
+            abs((yaw - other + 0.5 * step) % step - 0.5 * step) < 1e-6 for other in distinct
+        ):
+            distinct.append(yaw)
+    yaws = distinct
     out = []
     for yaw in yaws:
-        t = feat.centre - _rz(yaw)[:2, :2] @ template.footprint_centre
+        t = centre - _rz(yaw)[:2, :2] @ template.footprint_centre
         out.append((float(t[0]), float(t[1]), float(yaw)))
     return out
 
@@ -207,6 +266,9 @@ def _score(
     table_z: float,
     camera_position: np.ndarray | None,
     inlier: float,
+    view: SceneView | None = None,
+    label: int = -1,
+    depth_tolerance: float = 0.008,
 ) -> tuple[float, float, float]:
     x, y, yaw = pose
     R = _rz(yaw)
@@ -218,9 +280,14 @@ def _score(
     rmse = float(np.sqrt(np.mean(d[ok] ** 2))) if ok.any() else np.inf
     pts_world = template.points @ R.T + origin
     if camera_position is not None:
+        # the template points the camera can see: facing it, not behind the template's own
+        # surface, not behind another object of the frame
         n_world = template.normals @ R.T
         facing = np.einsum("ij,ij->i", n_world, camera_position - pts_world) > 0
         pts_world = pts_world[facing]
+        pts_world = pts_world[self_visible(pts_world, camera_position, template.spacing)]
+        if view is not None:
+            pts_world = pts_world[~view.occluded(pts_world, label)]
     if len(pts_world) == 0:
         return fitness, 0.0, rmse
     dt, _ = seg_tree.query(pts_world, distance_upper_bound=inlier)
@@ -257,13 +324,20 @@ def register(
     camera_position: np.ndarray | None = None,
     settings: RegistrationSettings | None = None,
     n_points: int | None = None,
+    view: SceneView | None = None,
+    label: int = -1,
 ) -> RegistrationResult:
     """Register a world segment (N, 3) (m) to ``template`` from each planar hypothesis
     (x, y, yaw) of the template frame on the table at ``table_z``; the best by score.
 
     camera_position: (3,) world position of the camera, for the coverage term (only the
-    template points facing it count); None: all template points count.
+    template points it can see count: facing it and not hidden by the template itself);
+    None: all template points count (default: the view's camera).  view: the frame, so that
+    template points behind other objects do not count either; label: the segment's label in
+    ``view.labels``.
     """
+    if camera_position is None and view is not None:
+        camera_position = view.camera_position
     s = settings if settings is not None else RegistrationSettings()
     seg = np.asarray(segment, dtype=np.float64).reshape(-1, 3)
     if len(seg) == 0 or not hypotheses:
@@ -281,7 +355,16 @@ def register(
             src, template, pose, table_z, s.refine_iterations, 2.0 * s.inlier_distance
         )
         fit, cov, rmse = _score(
-            seg, seg_tree, template, pose, table_z, camera_position, s.inlier_distance
+            seg,
+            seg_tree,
+            template,
+            pose,
+            table_z,
+            camera_position,
+            s.inlier_distance,
+            view,
+            label,
+            s.coverage_depth_tolerance,
         )
         if best is None or fit * cov > best[0]:
             best = (fit * cov, pose, fit, cov, rmse)
@@ -290,14 +373,17 @@ def register(
     return _result(template, pose, table_z, fit, cov, rmse, n)
 
 
-def _plausible(template: Template, feat: SegmentFeatures, tol: float) -> float | None:
-    """Extent mismatch (m) of a template and a segment, None when beyond ``tol``."""
-    dims = np.sort(template.footprint_size)
-    sides = np.sort(feat.sides)
-    # a partial view can only make the footprint smaller, noise slightly larger
-    err_xy = np.maximum(sides - dims, 0.5 * (dims - sides))
+def _plausible(
+    template: Template, feat: SegmentFeatures, tol: float, overhang: float | None = None
+) -> float | None:
+    """Extent mismatch (m) of a template and a segment at the best-fitting yaw, None when
+    beyond ``tol`` or when the segment sticks out of the footprint by more than ``overhang``
+    (m) at every yaw (a segment may be a partial view, smaller, but not larger)."""
+    err_xy = float(np.min(_fit_errors(template, feat)))
     err_h = abs(feat.height - template.height)
-    err = max(float(err_xy.max()), err_h)
+    err = max(err_xy, err_h)
+    if overhang is not None and float(np.min(_fit_errors(template, feat, 0.0))) > overhang:
+        return None
     return err if err <= tol else None
 
 
@@ -307,14 +393,22 @@ def identify(
     candidates: list[Template] | None = None,
     camera_position: np.ndarray | None = None,
     settings: RegistrationSettings | None = None,
+    view: SceneView | None = None,
+    label: int = -1,
 ) -> RegistrationResult | None:
     """Class, face and pose of a world segment (N, 3) resting on the table at ``table_z``.
 
-    Candidates (default every class and face) are pruned by footprint and height; each
-    plausible one gets 2-4 yaw hypotheses from the footprint rectangle, refined in the plane
-    and scored (stage 1); the ``max_candidates`` best are registered with kiss-icp (stage 2)
-    and the best score wins.  None when no candidate is plausible.
+    Candidates (default every class and face, less the faces that look like another,
+    :func:`distinct_templates`) are pruned by robust footprint extent and height; each
+    plausible one gets 1-4 yaw hypotheses (the best-fitting yaw of the footprint and its
+    footprint symmetries, less the template's own symmetries), refined in the plane and
+    scored, the ``screen_keep`` best after ``screen_iterations`` steps (stage 1); the
+    ``max_candidates`` best are registered with kiss-icp (stage 2) and the best score wins.
+    None when no candidate is plausible.  camera_position, view and label: as in
+    :func:`register`.
     """
+    if camera_position is None and view is not None:
+        camera_position = view.camera_position
     s = settings if settings is not None else RegistrationSettings()
     seg = np.asarray(segment, dtype=np.float64).reshape(-1, 3)
     if len(seg) < 10:
@@ -322,34 +416,50 @@ def identify(
     n_points = len(seg)
     seg = _voxel_downsample(seg, s.score_voxel)
     feat = segment_features(seg, table_z)
-    pool = candidates if candidates is not None else all_templates()
-    plausible = [t for t in pool if _plausible(t, feat, s.extent_tolerance) is not None]
+    pool = candidates if candidates is not None else distinct_templates()
+    plausible = [
+        t for t in pool if _plausible(t, feat, s.extent_tolerance, s.overhang_tolerance) is not None
+    ]
     if not plausible:
         return None
-    # stage 1: every hypothesis of every plausible template, planar refinement only (cheap)
+    # stage 1: every hypothesis of every plausible template, planar refinement only (cheap):
+    # a few steps for all, then the rest of the steps for the ``screen_keep`` best
     seg_coarse = _voxel_downsample(seg, s.coarse_voxel)
     coarse_tree = cKDTree(seg_coarse)
-    coarse = []
-    for t in plausible:
-        for hyp in _hypotheses(t, feat):
-            pose = _refine_planar(
-                seg_coarse, t, hyp, table_z, s.refine_iterations, 3.0 * s.inlier_distance
-            )
-            fit, cov, _ = _score(
-                seg_coarse,
-                coarse_tree,
-                t,
-                pose,
-                table_z,
-                camera_position,
-                max(s.inlier_distance, s.coarse_voxel),
-            )
-            coarse.append((fit * cov, t, pose))
+    gate = 3.0 * s.inlier_distance
+    inlier = max(s.inlier_distance, s.coarse_voxel)
+
+    def screen(t: Template, pose, iterations: int):
+        pose = _refine_planar(seg_coarse, t, pose, table_z, iterations, gate)
+        fit, cov, _ = _score(
+            seg_coarse,
+            coarse_tree,
+            t,
+            pose,
+            table_z,
+            camera_position,
+            inlier,
+            view,
+            label,
+            s.coverage_depth_tolerance,
+        )
+        return fit * cov, t, pose
+
+    coarse = [
+        screen(t, hyp, min(s.screen_iterations, s.refine_iterations))
+        for t in plausible
+        for hyp in _hypotheses(t, feat)
+    ]
+    coarse.sort(key=lambda e: -e[0])
+    rest = max(s.refine_iterations - s.screen_iterations, 0)
+    coarse = [screen(t, pose, rest) for _, t, pose in coarse[: s.screen_keep]]
     coarse.sort(key=lambda e: -e[0])
     # stage 2: kiss-icp from the best few
     best = None
     for _, t, pose in coarse[: s.max_candidates]:
-        r = register(seg, t, [pose], table_z, camera_position, s, n_points=n_points)
+        r = register(
+            seg, t, [pose], table_z, camera_position, s, n_points=n_points, view=view, label=label
+        )
         if best is None or r.score > best.score:
             best = r
     return best

@@ -19,8 +19,9 @@ from ..model.robot import RobotModel
 from ..model.workcell import Workcell
 from .pointcloud import SelfFilter, cluster, depth_to_points, remove_workcell
 from .registration import RegistrationSettings, identify
-from .templates import all_templates
+from .templates import distinct_templates
 from .types import BlockObservation
+from .visibility import SceneView
 
 __all__ = ["Detector", "VisionService", "VisionSettings"]
 
@@ -35,7 +36,9 @@ class VisionSettings(StrictModel):
         0.006, gt=0, description="clustering voxel size (at least 3 pixel footprints)"
     )
     min_points: int = Field(40, ge=1, description="smallest segment")
-    min_confidence: float = Field(0.2, ge=0, le=1, description="weaker results are dropped")
+    min_confidence: float = Field(
+        0.2, ge=0, le=1, description="results of a weaker registration score are dropped"
+    )
     min_detector_score: float = Field(0.25, ge=0, le=1)
     detector_class_hint: Literal["none", "same_size"] = Field(
         "none", description="restrict the templates to the detected class's size, or not"
@@ -115,20 +118,24 @@ class VisionService:
             return []
         table_z = self.workcell.table.top_z
         cam = np.asarray(frame.T_world_camera.translation, dtype=float)
+        # (point indices, candidate templates, detector box, detector score) per segment
         segments: list[tuple[np.ndarray, list | None, tuple | None, float]] = []
         eps = self._cluster_eps(frame, pts, cam)
         if self.detector is None:
             for idx in cluster(pts, eps, s.min_points, planar=True):
-                segments.append((pts[idx], None, None, 1.0))
+                segments.append((idx, None, None, 1.0))
         else:
-            for det in self.detector.detect(frame.rgb):
+            # strongest boxes first; a point belongs to one segment only (two boxes on one
+            # block must not give it twice)
+            claimed = np.zeros(len(pts), dtype=bool)
+            for det in sorted(self.detector.detect(frame.rgb), key=lambda d: -d.score):
                 bbox, name, score = det.bbox_xyxy, det.class_name, det.score
                 if score < s.min_detector_score or name not in BLOCK_CLASSES:
                     continue
                 u0, v0, u1, v1 = bbox
                 inside = (px[:, 1] >= u0) & (px[:, 1] <= u1) & (px[:, 0] >= v0) & (px[:, 0] <= v1)
-                sub = pts[inside]
-                parts = cluster(sub, eps, s.min_points, planar=True)
+                inside = np.flatnonzero(inside & ~claimed)
+                parts = cluster(pts[inside], eps, s.min_points, planar=True)
                 if not parts:
                     continue
                 # The detector's box gives the segment; its class only orders nothing here: the
@@ -137,17 +144,36 @@ class VisionService:
                 cands = (
                     None
                     if s.detector_class_hint == "none"
-                    else all_templates(_similar_classes(name))
+                    else distinct_templates(_similar_classes(name))
                 )
-                segments.append((sub[parts[0]], cands, tuple(map(float, bbox)), float(score)))
+                claimed[inside[parts[0]]] = True
+                segments.append((inside[parts[0]], cands, tuple(map(float, bbox)), float(score)))
+        # which segment each pixel's point belongs to: template points behind another
+        # segment (or behind the arm, the box: label -1) are occluded, not missing
+        labels = np.full(np.shape(frame.depth), -1, dtype=np.int32)
+        for k, (idx, *_) in enumerate(segments):
+            labels[px[idx, 0], px[idx, 1]] = k
+        K = frame.intrinsics
+        view = SceneView(
+            depth=np.asarray(frame.depth),
+            fx=float(K.fx),
+            fy=float(K.fy),
+            cx=float(K.cx),
+            cy=float(K.cy),
+            T_world_camera=frame.T_world_camera,
+            labels=labels,
+            floor_z=table_z + s.min_height,
+        )
         out = []
-        for seg, cands, bbox, det_score in segments:
-            r = identify(seg, table_z, cands, cam, s.registration)
+        for k, (idx, cands, bbox, det_score) in enumerate(segments):
+            r = identify(pts[idx], table_z, cands, cam, s.registration, view=view, label=k)
             if r is None:
                 continue
-            confidence = float(np.clip(r.score * det_score, 0.0, 1.0))
-            if confidence < s.min_confidence:
+            # the geometric evidence decides whether the block is there; the detector's score
+            # only scales the reported confidence (its box has already passed its threshold)
+            if r.score < s.min_confidence:
                 continue
+            confidence = float(np.clip(r.score * det_score, 0.0, 1.0))
             out.append(
                 BlockObservation(
                     class_name=r.class_name,

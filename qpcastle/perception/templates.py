@@ -15,9 +15,9 @@ from functools import cache
 import numpy as np
 import pinocchio as pin
 
-from ..model.blocks import BLOCK_CLASSES, surface_points
+from ..model.blocks import BLOCK_CLASSES, BlockClass, render_mesh, surface_points
 
-__all__ = ["Template", "all_templates", "get_template"]
+__all__ = ["Template", "all_templates", "distinct_templates", "get_template"]
 
 #: Template points whose normal points more downward than this (n_z < -0.3) are dropped: the
 #: camera above the table never sees them.
@@ -33,7 +33,14 @@ class Template:
     footprint_centre: (2,) centre of the xy bounding box (m, template frame);
     footprint_size: (2,) its extents along template x and y (m); height: top of the block
     above the table (m).  symmetry_yaw: the class's yaw symmetries (rad, about the block z axis;
-    they are template-z symmetries only for the upright and upside-down faces).
+    they are template-z symmetries only for the upright and upside-down faces).  spacing: the
+    point spacing (m).
+
+    Upright, the camera sees only the outer surface; in any other face it may look into the
+    open bottom, so the template holds every surface of the solid (the rim, the inside of the
+    walls, the underside of the top plate, the dividers, the inside of the studs) and the
+    scoring decides per view which of them are visible
+    (:func:`qpcastle.perception.visibility.self_visible`).
     """
 
     class_name: str
@@ -45,6 +52,7 @@ class Template:
     footprint_size: np.ndarray
     height: float
     symmetry_yaw: tuple[float, ...]
+    spacing: float = 0.002
 
 
 def _template_symmetries(face: str, symmetry_yaw: tuple[float, ...]) -> tuple[float, ...]:
@@ -55,6 +63,36 @@ def _template_symmetries(face: str, symmetry_yaw: tuple[float, ...]) -> tuple[fl
     return (0.0,)
 
 
+def _all_surface_points(
+    block: BlockClass, spacing: float, seed: int = 0
+) -> tuple[np.ndarray, np.ndarray]:
+    """Points on every surface of the block's solid (m, block frame) and their outward
+    normals: area-weighted samples of :func:`render_mesh` (fixed ``seed``), thinned to one
+    per cube of edge ``spacing``."""
+    vertices, faces = render_mesh(block)
+    tris = vertices[faces]
+    cross = np.cross(tris[:, 1] - tris[:, 0], tris[:, 2] - tris[:, 0])
+    areas = 0.5 * np.linalg.norm(cross, axis=1)
+    ok = areas > 0
+    tris, cross, areas = tris[ok], cross[ok], areas[ok]
+    normals = cross / (2 * areas[:, None])
+    rng = np.random.default_rng(seed)
+    count = max(1, int(np.ceil(8 * areas.sum() / spacing**2)))
+    idx = rng.choice(len(tris), size=count, p=areas / areas.sum())
+    u, v = rng.random(count), rng.random(count)
+    flip = u + v > 1
+    u, v = np.where(flip, 1 - u, u), np.where(flip, 1 - v, v)
+    t = tris[idx]
+    pts = t[:, 0] + u[:, None] * (t[:, 1] - t[:, 0]) + v[:, None] * (t[:, 2] - t[:, 0])
+    cell = np.floor(pts / spacing).astype(np.int64)
+    dist = np.linalg.norm(pts - (cell + 0.5) * spacing, axis=1)
+    order = np.lexsort((dist, cell[:, 2], cell[:, 1], cell[:, 0]))
+    c_sorted = cell[order]
+    first = np.concatenate([[True], np.any(np.diff(c_sorted, axis=0) != 0, axis=1)])
+    chosen = order[first]
+    return pts[chosen], normals[idx[chosen]]
+
+
 @cache
 def get_template(class_name: str, face: str, spacing: float = 0.002) -> Template:
     """The template of ``class_name`` resting on ``face`` (built once and cached)."""
@@ -62,12 +100,15 @@ def get_template(class_name: str, face: str, spacing: float = 0.002) -> Template
         raise ValueError(f"unknown block class '{class_name}'")
     block = BLOCK_CLASSES[class_name]
     rest = block.resting_face(face)
-    include_bottom = face != "upright"
-    pts, nrm = surface_points(block, spacing, include_bottom=include_bottom, with_normals=True)
+    if face == "upright":
+        pts, nrm = surface_points(block, spacing, with_normals=True)
+    else:
+        pts, nrm = _all_surface_points(block, spacing)
     R = np.asarray(rest.R_face, dtype=float)
     p = pts @ R.T + np.array([0.0, 0.0, rest.height])
     n = nrm @ R.T
-    keep = n[:, 2] >= _MIN_NORMAL_Z
+    # the support face and what touches the table: never seen
+    keep = (n[:, 2] >= _MIN_NORMAL_Z) & ((p[:, 2] > 5e-4) | (n[:, 2] > 0.5))
     p, n = p[keep], n[keep]
     lo, hi = p[:, :2].min(axis=0), p[:, :2].max(axis=0)
     for a in (p, n):
@@ -82,6 +123,7 @@ def get_template(class_name: str, face: str, spacing: float = 0.002) -> Template
         footprint_size=hi - lo,
         height=float(p[:, 2].max()),
         symmetry_yaw=_template_symmetries(face, block.symmetry_yaw),
+        spacing=spacing,
     )
 
 
@@ -94,4 +136,33 @@ def all_templates(
         for rest in BLOCK_CLASSES[name].resting_faces:
             if faces is None or rest.name in faces:
                 out.append(get_template(name, rest.name))
+    return out
+
+
+def _equivalent(a: Template, b: Template) -> bool:
+    """Whether two faces of one class look the same: a class symmetry S (a yaw about the
+    block z axis) and a yaw about the world z axis take one resting rotation onto the other
+    (so the two templates are the same points up to a rotation about the template z axis)."""
+    if a.class_name != b.class_name:
+        return False
+    Ra, Rb = a.T_template_block.rotation, b.T_template_block.rotation
+    if abs(a.T_template_block.translation[2] - b.T_template_block.translation[2]) > 1e-6:
+        return False
+    for yaw in BLOCK_CLASSES[a.class_name].symmetry_yaw:
+        S = pin.rpy.rpyToMatrix(0.0, 0.0, yaw)
+        M = Rb @ S @ Ra.T
+        if M[2, 2] > 1.0 - 1e-9:
+            return True
+    return False
+
+
+def distinct_templates(classes: tuple[str, ...] | None = None) -> list[Template]:
+    """:func:`all_templates` without the faces that look the same as an earlier face of the
+    class (e.g. ``side_x-`` of a class with a half-turn symmetry is ``side_x+`` turned by pi).
+    A block resting on a dropped face is reported with the kept face's name and the pose that
+    is the same up to the class's symmetry."""
+    out: list[Template] = []
+    for t in all_templates(classes):
+        if not any(_equivalent(k, t) for k in out):
+            out.append(t)
     return out

@@ -1,0 +1,100 @@
+"""Which template points a camera can see: self-occlusion (a z-buffer of the template's own
+points along the viewing direction) and occlusion by other things in the frame (the observed
+depth in front of a point, at a pixel that is not the segment's).
+
+Frames and units: points in the world (m); the camera pose ``T_world_camera`` is the optical
+frame (x right, y down, z forward); depth images hold metres along the optical axis.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pinocchio as pin
+
+__all__ = ["SceneView", "self_visible"]
+
+#: z-buffer cell edge, in template point spacings (a coarser grid has no gaps between points).
+_CELL_SPACINGS = 1.6
+#: A point is visible when it lies at most this far behind the nearest point of its cell,
+#: plus one cell edge for surfaces seen at a slant (m).
+_SELF_DEPTH_TOL = 0.003
+#: Observed depth this much (m) in front of a point occludes it.
+_OCCLUSION_TOL = 0.010
+
+
+def self_visible(points: np.ndarray, camera_position: np.ndarray, spacing: float) -> np.ndarray:
+    """Boolean mask (P,) of the points (P, 3) (world, m) not hidden by others of the same set
+    as seen from ``camera_position`` (3,), for a surface sampled every ``spacing`` (m).
+
+    Orthographic z-buffer along the direction from the camera to the points' centroid (a
+    block spans a few degrees of the view: the perspective makes no difference at that size)
+    with cells of ``_CELL_SPACINGS * spacing``."""
+    p = np.asarray(points, dtype=float).reshape(-1, 3)
+    if len(p) == 0:
+        return np.zeros(0, dtype=bool)
+    d = p.mean(axis=0) - np.asarray(camera_position, dtype=float)
+    d /= np.linalg.norm(d)
+    a = np.cross(d, [0.0, 0.0, 1.0])
+    if np.linalg.norm(a) < 1e-6:
+        a = np.array([1.0, 0.0, 0.0])
+    a /= np.linalg.norm(a)
+    b = np.cross(d, a)
+    cell = _CELL_SPACINGS * spacing
+    ij = np.floor(np.stack([p @ a, p @ b], axis=1) / cell).astype(np.int64)
+    depth = p @ d
+    ij -= ij.min(axis=0)
+    key = ij[:, 0] * (int(ij[:, 1].max()) + 1) + ij[:, 1]
+    nearest = np.full(int(key.max()) + 1, np.inf)
+    np.minimum.at(nearest, key, depth)
+    return depth <= nearest[key] + _SELF_DEPTH_TOL + cell
+
+
+@dataclass(frozen=True)
+class SceneView:
+    """The frame a segment came from, for occlusion by other objects.
+
+    depth: (H, W) m along the optical axis (NaN: no return); fx, fy, cx, cy: intrinsics (px);
+    T_world_camera: optical frame in the world; labels: (H, W) int, the segment each pixel's
+    point belongs to (-1: none).  floor_z: world height (m) below which the points were
+    removed before segmentation (the table top plus the height filter): no segment can show
+    a surface lower than that.
+    """
+
+    depth: np.ndarray
+    fx: float
+    fy: float
+    cx: float
+    cy: float
+    T_world_camera: pin.SE3
+    labels: np.ndarray
+    floor_z: float = -np.inf
+
+    @property
+    def camera_position(self) -> np.ndarray:
+        """(3,) world position of the camera (m)."""
+        return np.asarray(self.T_world_camera.translation, dtype=float)
+
+    def occluded(self, points: np.ndarray, label: int) -> np.ndarray:
+        """Boolean mask (P,) of the world points (P, 3) (m) behind something that is not
+        segment ``label``: the observed depth at their pixel lies more than ``_OCCLUSION_TOL``
+        in front of them and the pixel is another segment's or no segment's (the arm, the
+        box), and points below ``floor_z`` (filtered out of every segment) count as occluded,
+        as do points outside the image or behind the camera."""
+        p = np.asarray(points, dtype=float).reshape(-1, 3)
+        T = self.T_world_camera
+        pc = (p - T.translation) @ T.rotation
+        z = pc[:, 2]
+        h, w = self.depth.shape
+        with np.errstate(divide="ignore", invalid="ignore"):
+            u = np.round(self.fx * pc[:, 0] / z + self.cx)
+            v = np.round(self.fy * pc[:, 1] / z + self.cy)
+        inside = (z > 0) & (u >= 0) & (u < w) & (v >= 0) & (v < h)
+        out = ~inside
+        ui, vi = u[inside].astype(np.int64), v[inside].astype(np.int64)
+        d_obs = self.depth[vi, ui]
+        other = self.labels[vi, ui] != label
+        with np.errstate(invalid="ignore"):
+            out[inside] = np.isfinite(d_obs) & (d_obs < z[inside] - _OCCLUSION_TOL) & other
+        return out | (p[:, 2] <= self.floor_z)

@@ -1,0 +1,108 @@
+"""Templates, visibility and identification on synthetic segments (fixed seeds, no renderer):
+every surface of a lying block in its template, faces that look the same merged, the
+self-occlusion z-buffer, occlusion by other objects, and pruning that survives depth noise
+along the camera rays."""
+
+import numpy as np
+import pinocchio as pin
+from scipy.spatial import cKDTree
+
+from qpcastle.perception.registration import identify
+from qpcastle.perception.templates import distinct_templates, get_template
+from qpcastle.perception.visibility import SceneView, self_visible
+
+TABLE_Z = 0.866
+CAMERA = np.array([-0.40, 0.475, 1.45])  # the workcell camera (m, world)
+
+
+def _rz(yaw):
+    c, s = np.cos(yaw), np.sin(yaw)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def _seen(template, x, y, yaw, sigma=0.0, seed=0):
+    """World points of ``template`` at (x, y, yaw) that the camera sees, with Gaussian noise
+    of ``sigma`` (m) along the camera rays (the stereo error)."""
+    R = _rz(yaw)
+    p = template.points @ R.T + np.array([x, y, TABLE_Z])
+    n = template.normals @ R.T
+    p = p[np.einsum("ij,ij->i", n, CAMERA - p) > 0]
+    p = p[self_visible(p, CAMERA, template.spacing)]
+    ray = (p - CAMERA) / np.linalg.norm(p - CAMERA, axis=1, keepdims=True)
+    return p + np.random.default_rng(seed).normal(0.0, sigma, (len(p), 1)) * ray
+
+
+def test_self_visible_hides_a_plate_behind_another():
+    g = np.arange(0.0, 0.04, 0.002)
+    xx, yy = np.meshgrid(g, g)
+    plate = np.stack([xx.ravel(), yy.ravel(), np.zeros(xx.size)], axis=1)
+    front, back = plate + [0, 0, 0.05], plate + [0, 0, 0.03]
+    beside = plate + [0.10, 0, 0.03]
+    camera = np.array([0.02, 0.02, 1.0])  # straight above, 1 m
+    vis = self_visible(np.vstack([front, back, beside]), camera, 0.002)
+    n = len(plate)
+    assert vis[:n].all()  # the top plate
+    assert vis[n : 2 * n].mean() < 0.05  # 20 mm under it: hidden
+    assert vis[2 * n :].all()  # 60 mm to the side: seen
+
+
+def test_scene_view_occlusion_needs_another_segment_in_front():
+    h, w = 40, 40
+    depth = np.full((h, w), 1.0, dtype=np.float32)
+    labels = np.full((h, w), -1, dtype=np.int32)
+    labels[:, :20] = 0  # the segment itself, at 1.0 m
+    labels[:, 20:] = 1  # another block, also at 1.0 m
+    view = SceneView(depth, 40.0, 40.0, 20.0, 20.0, pin.SE3.Identity(), labels, floor_z=-0.5)
+    pts = np.array([[-0.1, 0.0, 1.05], [0.1, 0.0, 1.05], [0.1, 0.0, 0.95], [0.1, -0.6, 1.05]])
+    occ = view.occluded(pts, label=0)
+    # behind its own segment: not occluded (it is a miss); behind block 1: occluded; in front
+    # of block 1: not; below floor_z (filtered out of every segment): occluded
+    assert occ.tolist() == [False, True, False, True]
+
+
+def test_lying_templates_hold_the_inside_of_the_open_bottom():
+    up = get_template("X2-Y2-Z2", "upright")
+    down = get_template("X2-Y2-Z2", "upside_down")
+    # upside down, the underside of the top plate (body top 37.5 mm minus the 1.2 mm shell)
+    # faces up at 57 - 36.3 = 20.7 mm above the table, inside the rim
+    ceiling = (np.abs(down.points[:, 2] - 0.0207) < 0.0008) & (down.normals[:, 2] > 0.9)
+    assert ceiling.sum() > 50
+    # and the camera above sees into it
+    seen = _seen(down, 0.5, 0.4, 0.3)
+    assert (np.abs(seen[:, 2] - TABLE_Z - 0.0207) < 0.001).sum() > 20
+    # upright the inside is hidden: outer surface only, no point under the top plate
+    assert not ((up.points[:, 2] < 0.036) & (up.normals[:, 2] < -0.9)).any()
+
+
+def test_faces_that_look_the_same_are_merged():
+    names = {(t.class_name, t.face) for t in distinct_templates()}
+    assert ("X1-Y2-Z2", "side_x+") in names and ("X1-Y2-Z2", "side_x-") not in names
+    # a chamfered block has no half-turn symmetry: its two sides are mirror images
+    assert {("X1-Y2-Z2-CHAMFER", "side_x+"), ("X1-Y2-Z2-CHAMFER", "side_x-")} <= names
+    # the merged face is the kept one turned by pi about the vertical
+    a, b = get_template("X1-Y2-Z2", "side_x+"), get_template("X1-Y2-Z2", "side_x-")
+    d, _ = cKDTree(a.points @ _rz(np.pi).T).query(b.points)
+    assert np.median(d) < 0.5 * a.spacing and np.percentile(d, 99) < 1.5 * a.spacing
+
+
+def test_noisy_partial_view_is_not_pruned_and_gives_class_face_and_pose():
+    # a 2x2 block turned 45 degrees to the view, 1.3 m away, 4 mm of noise along the rays:
+    # the rectangle fitted to such a segment turns diagonal (wider than the block)
+    t = get_template("X2-Y2-Z2-FILLET", "upright")
+    x, y, yaw = 0.85, 0.45, np.radians(45.0)
+    seg = _seen(t, x, y, yaw, sigma=0.004, seed=3)
+    r = identify(seg, TABLE_Z, camera_position=CAMERA)
+    assert r is not None
+    assert (r.class_name, r.face) == ("X2-Y2-Z2-FILLET", "upright")
+    assert np.hypot(r.x - x, r.y - y) * 1000 < 2.0
+    assert abs(np.degrees((r.yaw - yaw + np.pi) % (2 * np.pi) - np.pi)) < 2.0
+
+
+def test_upside_down_block_is_identified():
+    t = get_template("X1-Y3-Z2", "upside_down")
+    x, y, yaw = 0.6, 0.3, 1.1
+    seg = _seen(t, x, y, yaw, sigma=0.003, seed=5)
+    r = identify(seg, TABLE_Z, camera_position=CAMERA)
+    assert (r.class_name, r.face) == ("X1-Y3-Z2", "upside_down")
+    assert np.hypot(r.x - x, r.y - y) * 1000 < 2.0
+    assert r.fitness > 0.9

@@ -384,9 +384,19 @@ class Detector:
     # -- inference ---------------------------------------------------------------------------
     @torch.no_grad()
     def detect(self, rgb: np.ndarray) -> list[Detection]:
-        """Blocks in a camera image (H, W, 3) uint8, by decreasing score, boxes in image px."""
+        """Blocks in a camera image (H, W, 3) uint8, by decreasing score, boxes in image px.
+
+        Runs on one thread: the network is small (about 10 ms a frame), and torch's worker
+        threads spin for a core that another process may hold (0.4 s a frame measured on the
+        2-core machine with one core busy)."""
         x, sx, sy, c0, r0 = preprocess(rgb)
-        boxes, obj, cls = decode(self.net(x))
+        threads = torch.get_num_threads()
+        torch.set_num_threads(1)
+        try:
+            pred = self.net(x)
+        finally:
+            torch.set_num_threads(threads)
+        boxes, obj, cls = decode(pred)
         boxes, obj, cls = boxes[0], obj[0], cls[0]
         prob, label = torch.softmax(cls, -1).max(-1)
         score = torch.sigmoid(obj) * prob

@@ -60,7 +60,7 @@ def _load(opts: RunOptions) -> RunConfig:
 
 
 def _scene(cfg: RunConfig, robot, sim_settings, source: str):
-    from .sim.scenes import SceneSettings, generate_scene, load_scene_yaml
+    from .sim.scenes import SceneSettings, SpawnRules, generate_scene, load_scene_yaml
 
     sc = cfg.scene
     if sc.file is not None:
@@ -73,7 +73,12 @@ def _scene(cfg: RunConfig, robot, sim_settings, source: str):
             from .model.blocks import BLOCK_CLASSES
 
             classes += list(rng.choice(list(BLOCK_CLASSES), sc.distractors))
-        settings = SceneSettings(kind="castle", classes=tuple(classes), postures=sc.postures)
+        spawn = SpawnRules()
+        if sc.clear_final_stand:
+            spawn = SpawnRules(final_stand_kinds=("single", "per_class", "towers", "castle"))
+        settings = SceneSettings(
+            kind="castle", classes=tuple(classes), postures=sc.postures, spawn=spawn
+        )
     else:
         settings = SceneSettings(
             kind=kind, n_blocks=sc.n_blocks, classes=sc.classes, postures=sc.postures

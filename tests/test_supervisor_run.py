@@ -79,7 +79,7 @@ def test_block_in_the_inner_zone_is_relocated_first(tmp_path):
 
 
 def test_failed_grasp_is_detected_and_retried(tmp_path, monkeypatch):
-    """The block is pushed 4 cm away just before the first close: the gripper closes on air,
+    """The block is pushed 8 cm away just before the first close: the gripper closes on air,
     reports it, and the supervisor perceives again and picks the block where it now is."""
     original = robot_io.SimArm.move_gripper
     state = {"pushed": False}
@@ -88,7 +88,7 @@ def test_failed_grasp_is_detected_and_retried(tmp_path, monkeypatch):
         if not state["pushed"] and width < self.gripper_width() - 1e-3:
             w = self.world
             adr = w.model.jnt_qposadr[int(np.flatnonzero(w.model.jnt_type == 0)[0])]
-            w.data.qpos[adr + 1] += 0.04  # the block's free joint, y
+            w.data.qpos[adr + 1] += 0.08  # the block's free joint, y: clear of the pads
             w.forward()
             state["pushed"] = True
         return original(self, width)

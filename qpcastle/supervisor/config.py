@@ -85,13 +85,16 @@ class PerceptionConfig(StrictModel):
 
 class SceneConfig(StrictModel):
     """The scene: generated from the run's seed (``postures``, ``n_blocks``, ``classes``;
-    castle: the design's blocks plus ``distractors`` random ones), or loaded from ``file``."""
+    castle: the design's blocks plus ``distractors`` random ones), or loaded from ``file``.
+    ``clear_final_stand``: no block spawns on the final stand (x > 0.6 and y > 0.5), in castle
+    scenes too (the seed's rule for A1-A3); the supervisor clears the build area either way."""
 
     file: str | None = None
     postures: tuple[Posture, ...] = ("upright",)
     n_blocks: int | None = Field(None, ge=1, le=20)
     classes: tuple[str, ...] | Literal["all"] = "all"
     distractors: int = Field(0, ge=0, le=6)
+    clear_final_stand: bool = True
 
     @field_validator("classes")
     @classmethod
@@ -145,7 +148,10 @@ class SupervisorSettings(StrictModel):
     max_attempts: tries per block (a failed grasp, a placement off target or a lost block
         each cost one); max_turns: re-orientation turns per block.
     verify_pos_mm, verify_yaw_deg: a placement is accepted when the camera measures it this
-        close to its target (the scoring tolerance is 5 mm and 5 degrees).
+        close to its target (the scoring tolerance is 5 mm and 5 degrees), upright, with at
+        least ``verify_min_fitness`` of its cropped points explained by the template (a
+        tilted block fitted with the upright template explains about 0.6 of them, an upright
+        one 0.85); a located block needs that fitness too.
     box_clearance: blocks closer than this to the electronics box (m, in y) are relocated
         before they are turned (the arm must not tilt toward the box).
     spot_clearance: gap (m) kept between a relocated block's footprint and other blocks.
@@ -156,6 +162,7 @@ class SupervisorSettings(StrictModel):
     max_turns: int = Field(4, ge=1, le=8)
     verify_pos_mm: float = Field(4.0, gt=0)
     verify_yaw_deg: float = Field(4.0, gt=0)
+    verify_min_fitness: float = Field(0.75, gt=0, le=1)
     box_clearance: float = Field(0.08, ge=0)
     spot_clearance: float = Field(0.04, ge=0)
     keep_clear: tuple[tuple[float, float, float, float], ...] = ((0.58, 0.48, 1.0, 0.8),)

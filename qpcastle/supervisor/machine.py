@@ -34,7 +34,7 @@ from .interfaces import ArmInterface, CameraInterface
 from .motion import Motion, MotionError
 from .planner import Target, assign, footprint_radius, free_spot, task_targets
 from .report import BlockOutcome, EventLog
-from .skills import SkillError, Skills, reorientation_plan
+from .skills import SkillError, Skills, reorientation_plans
 from .verify import measure_block
 
 __all__ = ["Supervisor", "TaskResult"]
@@ -143,7 +143,6 @@ class Supervisor:
         fails, the arm goes home out of the way and the whole table is perceived again."""
         self.log("LOCATE", label)
         frame = self._frame()
-        faces = tuple(f.name for f in BLOCK_CLASSES[class_name].resting_faces)
         m = self._timed(
             measure_block,
             self.vision,
@@ -152,14 +151,14 @@ class Supervisor:
             self.arm.gripper_width(),
             class_name,
             T_predicted,
-            faces,
+            False,
             float(self.workcell.table.top_z),
         )
-        if m is not None and m.pos_err_mm < 60.0:
+        if m is not None and m.pos_err_mm < 60.0 and m.fitness >= self.s.verify_min_fitness:
             return BlockObservation(
                 class_name, m.face, m.T_world_block, m.fitness, m.fitness, 1.0, 0.0, m.n_points
             )
-        self.motion.transfer(self.motion.robot.fk(self.q_home))
+        self.motion.home(self.q_home)
         self.perceive(label)
         return self._track(class_name, T_predicted.translation, 0.10)
 
@@ -187,57 +186,35 @@ class Supervisor:
             occupied,
             self.workcell,
             self.workcell.zones.r_relocate_min,
-            self.s.box_clearance,
+            self.s.box_clearance + 0.04,
             self.s.spot_clearance,
             self.s.keep_clear,
         )
 
     # -- one target ------------------------------------------------------------------------
     def _do_target(self, t: Target, o: BlockObservation | None, out: BlockOutcome) -> None:
+        failures = 0
         while True:
             if o is None:
-                self.motion.transfer(self.motion.robot.fk(self.q_home))
+                self.motion.home(self.q_home)
                 self.perceive(t.label)
                 o = self._pick_candidate(t)
                 if o is None:
                     out.status, out.reason = "failed", "no block of this class seen"
                     return
-            if out.attempts >= self.s.max_attempts:
+            if out.attempts >= self.s.max_attempts or failures >= self.s.max_attempts:
                 out.status = "failed"
                 out.reason = out.reason or "out of attempts"
                 return
             try:
                 if self._needs_relocation(o) and not out.relocated:
-                    spot = self._spot(o)
-                    if spot is None:
-                        raise SkillError("no free spot to relocate to")
-                    self.log("RELOCATE", t.label, f"to ({spot[0]:.3f}, {spot[1]:.3f})")
-                    T = self.skills.relocate(o, spot)
-                    out.relocated = True
-                    o = self.locate(o.class_name, T, t.label)
+                    o = self._relocate(t, o, out)
                     continue
                 if o.face != "upright":
-                    plan = reorientation_plan(
-                        BLOCK_CLASSES[o.class_name],
-                        o.T_world_block.rotation,
-                        self.s.skills.max_width,
-                    )
-                    if not plan:
-                        out.status, out.reason = "failed", f"no turn sequence from face {o.face}"
-                        return
                     if out.turns >= self.s.max_turns:
                         out.status, out.reason = "failed", "still not upright after the turns"
                         return
-                    turn = plan[0]
-                    self.log(
-                        "REORIENT",
-                        t.label,
-                        f"{o.face} -> {turn.face}: {np.rad2deg(turn.angle):+.0f} deg about "
-                        f"{'xyz'[turn.axis]}",
-                    )
-                    out.turns += 1
-                    T = self.skills.turn(o, turn)
-                    o = self.locate(o.class_name, T, t.label)
+                    o = self._turn(t, o, out)
                     continue
                 self.log(
                     "PICK",
@@ -250,30 +227,31 @@ class Supervisor:
                 self.log("PLACE", t.label, f"gripper {held.width * 1e3:.1f} mm")
                 self.skills.place(held, t.T_world_block)
             except (SkillError, MotionError) as exc:
+                failures += 1
                 out.reason = str(exc)
                 self.log("RETRY", t.label, str(exc)[:200])
+                self._let_go(t.label)
                 self.perceive(t.label)
                 o = self._pick_candidate(t, near=o)
                 continue
             # VERIFY
             m = self._measure_target(t)
             if m is None:  # the arm may hide the block: look again from home
-                self.motion.transfer(self.motion.robot.fk(self.q_home))
+                self.motion.home(self.q_home)
                 m = self._measure_target(t)
             if m is not None:
                 out.measured_pos_err_mm = m.pos_err_mm
                 out.measured_yaw_err_deg = m.yaw_err_deg
-            if (
-                m is not None
-                and m.pos_err_mm <= self.s.verify_pos_mm
-                and (m.yaw_err_deg <= self.s.verify_yaw_deg)
-            ):
+            if m is not None and self._accepted(m):
                 out.status = "done"
                 out.reason = ""
                 self.placed.append(t)
                 self.log("DONE", t.label, f"{m.pos_err_mm:.1f} mm, {m.yaw_err_deg:.1f} deg")
                 return
-            if m is not None and m.pos_err_mm <= 25.0:
+            failures += 1
+            on_table = t.T_world_block.translation[2] <= self.workcell.table.top_z + 1e-3
+            credible = m is not None and m.fitness >= self.s.verify_min_fitness
+            if credible and m.pos_err_mm <= 25.0 and (m.face == "upright" or on_table):
                 # On the target but off: re-pick it from where the camera sees it.
                 out.reason = f"placed {m.pos_err_mm:.1f} mm / {m.yaw_err_deg:.1f} deg off"
                 self.log("RETRY", t.label, out.reason)
@@ -293,18 +271,122 @@ class Supervisor:
             self.perceive(t.label)
             o = self._pick_candidate(t)
 
-    def _measure_target(self, t: Target):
-        self.log("VERIFY", t.label)
-        frame = self._frame()
-        return self._timed(
-            measure_block,
-            self.vision,
-            frame,
-            self.arm.joint_positions(),
-            self.arm.gripper_width(),
-            t.class_name,
-            t.T_world_block,
+    def _let_go(self, label: str) -> None:
+        """After a failed skill: if the gripper still holds something, put it down where the
+        arm is (open), and move up out of the way."""
+        if self.arm.gripper_width() < self.skills.open_width - 0.005:
+            self.log("RELEASE", label, f"gripper at {self.arm.gripper_width() * 1e3:.1f} mm")
+            self.motion.gripper(self.skills.open_width)
+        try:
+            T = self.motion.tcp_pose()
+            z = max(T.translation[2] + 0.10, self.motion.safe_z)
+            self.motion.line(pin.SE3(T.rotation, np.r_[T.translation[:2], z]))
+        except MotionError:
+            pass
+
+    def _clear_build_area(self, targets: list[Target]) -> None:
+        """Move every block lying where a target will stand to a free spot first."""
+        for o in list(self.observations):
+            block = BLOCK_CLASSES[o.class_name]
+            r = 0.5 * max(block.size[0], block.size[1], block.height)
+            p = o.T_world_block.translation[:2]
+            if not any(
+                np.linalg.norm(p - t.T_world_block.translation[:2])
+                < r + footprint_radius(t.class_name) + 0.01
+                for t in targets
+            ):
+                continue
+            label = f"{o.class_name} (in the build area)"
+            spot = self._spot(o)
+            try:
+                if spot is None:
+                    raise SkillError("no free spot")
+                self.log("CLEAR", label, f"to ({spot[0]:.3f}, {spot[1]:.3f})")
+                T = self.skills.relocate(o, spot)
+            except (SkillError, MotionError) as exc:
+                self.log("CLEAR", label, f"failed: {str(exc)[:160]}")
+                continue
+            found = self.locate(o.class_name, T, label)
+            self.observations = [x for x in self.observations if x is not o]
+            if found is not None and found not in self.observations:
+                self.observations.append(found)
+
+    def _relocate(self, t: Target, o: BlockObservation, out: BlockOutcome):
+        spot = self._spot(o)
+        if spot is None:
+            raise SkillError("no free spot to relocate to")
+        self.log("RELOCATE", t.label, f"to ({spot[0]:.3f}, {spot[1]:.3f})")
+        T = self.skills.relocate(o, spot)
+        out.relocated = True
+        return self.locate(o.class_name, T, t.label)
+
+    def _turn(self, t: Target, o: BlockObservation, out: BlockOutcome):
+        """One re-orientation turn: the first turn of the shortest plans, in order, until one
+        has a reachable tilted grasp; none: relocate (once) and plan again there."""
+        plans = reorientation_plans(
+            BLOCK_CLASSES[o.class_name], o.T_world_block.rotation, self.s.skills.max_width
         )
+        if not plans:
+            raise SkillError(f"no turn sequence from face {o.face}")
+        tried = set()
+        for plan in plans:
+            turn = plan[0]
+            key = (turn.axis, np.sign(turn.angle))
+            if key in tried:
+                continue
+            tried.add(key)
+            try:
+                T_pred = self.skills.turn_poses(o, turn)
+            except SkillError:
+                continue
+            self.log(
+                "REORIENT",
+                t.label,
+                f"{o.face} -> {turn.face}: {np.rad2deg(turn.angle):+.0f} deg about "
+                f"{'xyz'[turn.axis]}",
+            )
+            out.turns += 1
+            T = self.skills.turn(o, turn, T_pred)
+            return self.locate(o.class_name, T, t.label)
+        if not out.relocated:
+            return self._relocate(t, o, out)
+        raise SkillError("no reachable tilted grasp for any turn")
+
+    def _accepted(self, m) -> bool:
+        return (
+            m.face == "upright"
+            and m.fitness >= self.s.verify_min_fitness
+            and m.pos_err_mm <= self.s.verify_pos_mm
+            and m.yaw_err_deg <= self.s.verify_yaw_deg
+        )
+
+    def _measure_target(self, t: Target, frames: int = 3):
+        """The placed block measured at its target; when the first frame finds it out of
+        tolerance, up to ``frames`` frames and the one with the median yaw error (depth noise
+        differs per frame; the yaw of a small square block is loosely determined by one)."""
+        self.log("VERIFY", t.label)
+        found = []
+        for _ in range(frames):
+            frame = self._frame()
+            m = self._timed(
+                measure_block,
+                self.vision,
+                frame,
+                self.arm.joint_positions(),
+                self.arm.gripper_width(),
+                t.class_name,
+                t.T_world_block,
+            )
+            if m is None:
+                break
+            found.append(m)
+            if self._accepted(m):
+                if len(found) == 1:
+                    return m
+        if not found:
+            return None
+        found.sort(key=lambda m: m.yaw_err_deg)
+        return found[len(found) // 2]
 
     def _pick_candidate(self, t: Target, near: BlockObservation | None = None):
         if near is not None:
@@ -331,6 +413,7 @@ class Supervisor:
             targets = task_targets(self.cfg.task, names, self.workcell)
         else:
             targets = self.targets
+        self._clear_build_area(targets)
         chosen = assign(targets, self.observations)
         self.outcomes = [BlockOutcome(t.slot, t.label, t.class_name) for t in targets]
         failed: set[int] = set()
@@ -360,6 +443,6 @@ class Supervisor:
         """Back to the home configuration (after the task; not part of its time)."""
         self.log("HOME")
         try:
-            self.motion.transfer(self.motion.robot.fk(self.q_home))
+            self.motion.home(self.q_home)
         except MotionError as exc:
             self.log("HOME", "", f"not reached: {exc}")

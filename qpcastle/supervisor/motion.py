@@ -40,7 +40,9 @@ class Motion:
         robot: kinematics; arm: the robot interface; solver: the IK that converts Cartesian
         paths (``qp`` or ``dls``); limits: joint velocity / acceleration / jerk limits;
         traj: path sampling and timing settings; keepout: the singular zones kept out of
-        (goal configurations of joint moves keep ``goal_margin`` more).
+        (goal configurations keep ``goal_margin`` more from the wrist and elbow zones and
+        ``shoulder_margin`` more from the shoulder zone: a block spawned just outside the
+        unreachable radius has its wrist centre right above it, 0.155 m from the axis).
     """
 
     def __init__(
@@ -53,6 +55,7 @@ class Motion:
         keepout: KeepoutSettings,
         goal_margin: float = 0.02,
         safe_height: float = 0.30,
+        shoulder_margin: float = 0.003,
     ):
         self.robot = robot
         self.arm = arm
@@ -61,6 +64,7 @@ class Motion:
         self.traj = traj
         self.keepout = keepout
         self.goal_margin = goal_margin
+        self.shoulder_margin = shoulder_margin
         self.safe_z = float(robot.workcell.table.top_z) + float(safe_height)
         self.analytic = AnalyticIK(robot)
         self.motion_s = 0.0
@@ -76,7 +80,7 @@ class Motion:
     def _goal_ok(self, q: np.ndarray) -> bool:
         k, m = self.keepout, self.goal_margin
         return (
-            self.robot.shoulder_distance(q) >= k.r_shoulder + m
+            self.robot.shoulder_distance(q) >= k.r_shoulder + self.shoulder_margin
             and abs(np.sin(q[2])) >= k.eps_elbow + m
             and abs(np.sin(q[4])) >= k.eps_wrist + m
         )
@@ -176,7 +180,7 @@ class Motion:
 
     def _high_joint_transfer(self, T: pin.SE3, gripper_width, note: str):
         """Fallback transfer: straight up to the safe height, a joint move there to above
-        ``T`` (refused unless every sampled tcp position stays within 0.05 m of the safe
+        ``T`` (refused unless every sampled tcp position stays within 0.10 m of the safe
         height or above), straight down."""
         T0 = self.tcp_pose()
         up = pin.SE3(T0.rotation, np.r_[T0.translation[:2], max(T0.translation[2], self.safe_z)])
@@ -188,13 +192,21 @@ class Motion:
         if np.max(np.abs(q_above - q_up)) > 1e-6:
             traj = ruckig_joint_move(q_up, q_above, self.limits, self.traj.ruckig.control_rate_hz)
             z = np.array([self.robot.fk(q).translation[2] for q in traj.q[::10]])
-            if z.min() < self.safe_z - 0.05:
+            if z.min() < self.safe_z - 0.10:
                 raise MotionError(
                     f"joint move at the safe height dips to z = {z.min():.3f} m{note}"
                 )
         self.line(up, gripper_width)
         self.joint_move(q_above, gripper_width, note)
         return self.line(T, gripper_width)
+
+    def home(self, q_home: np.ndarray, gripper_width: float | None = None):
+        """Straight up to the safe height if below it, then a joint move to ``q_home`` (this
+        also unwinds the wrist)."""
+        T0 = self.tcp_pose()
+        if T0.translation[2] < self.safe_z:
+            self.line(pin.SE3(T0.rotation, np.r_[T0.translation[:2], self.safe_z]), gripper_width)
+        return self.joint_move(np.asarray(q_home, dtype=float), gripper_width, " (home)")
 
     def joint_to(self, T: pin.SE3, gripper_width: float | None = None, note: str = ""):
         """Jerk-limited joint move to the closed-form solution of ``T`` nearest to the arm."""

@@ -37,6 +37,7 @@ __all__ = [
     "Skills",
     "Turn",
     "reorientation_plan",
+    "reorientation_plans",
 ]
 
 _UP = np.array([0.0, 0.0, 1.0])
@@ -134,15 +135,15 @@ def _turns(block: BlockClass, R: np.ndarray, max_width: float) -> list[tuple[Tur
     return out
 
 
-def reorientation_plan(
+def reorientation_plans(
     block: BlockClass, R_world_block: np.ndarray, max_width: float = 0.075, max_turns: int = 3
-) -> list[Turn] | None:
-    """The shortest sequence of turns that brings the block upright ([] if it is), by
-    breadth-first search over the class's resting faces; among equally short ones the
-    smallest total turn angle.  None when no sequence of at most ``max_turns`` exists."""
+) -> list[list[Turn]]:
+    """Every shortest sequence of turns that brings the block upright ([[]] if it is), by
+    breadth-first search over the class's resting faces, smallest total turn angle first.
+    Empty when no sequence of at most ``max_turns`` exists."""
     R0 = np.asarray(R_world_block, dtype=float)
     if R0[:, 2] @ _UP > np.cos(np.deg2rad(10.0)):
-        return []
+        return [[]]
     frontier: list[tuple[list[Turn], np.ndarray]] = [([], R0)]
     for _ in range(max_turns):
         found, nxt = [], []
@@ -154,9 +155,17 @@ def reorientation_plan(
                 else:
                     nxt.append((p, R1))
         if found:
-            return min(found, key=lambda p: sum(abs(t.angle) for t in p))
+            return sorted(found, key=lambda p: sum(abs(t.angle) for t in p))
         frontier = nxt
-    return None
+    return []
+
+
+def reorientation_plan(
+    block: BlockClass, R_world_block: np.ndarray, max_width: float = 0.075, max_turns: int = 3
+) -> list[Turn] | None:
+    """The best of :func:`reorientation_plans` ([] if upright), None if there is none."""
+    plans = reorientation_plans(block, R_world_block, max_width, max_turns)
+    return plans[0] if plans else None
 
 
 class Skills:
@@ -167,12 +176,22 @@ class Skills:
         open_width: the gripper's largest opening (m).
     """
 
-    def __init__(self, motion: Motion, workcell: Workcell, settings: SkillSettings, open_width):
+    def __init__(
+        self,
+        motion: Motion,
+        workcell: Workcell,
+        settings: SkillSettings,
+        open_width,
+        tcp_floor: float = 0.017,
+    ):
         self.motion = motion
         self.workcell = workcell
         self.s = settings
         self.open_width = float(open_width)
         self.table_z = float(workcell.table.top_z)
+        #: lowest tcp height above the table the IK allows (its tcp probe keeps the collision
+        #: distance from the table), plus 2 mm
+        self.tcp_min_z = self.table_z + float(tcp_floor)
 
     # -- helpers ---------------------------------------------------------------------------
     def _opening(self, width: float) -> float:
@@ -180,6 +199,27 @@ class Skills:
 
     def _lifted(self, T: pin.SE3, dz: float) -> pin.SE3:
         return pin.SE3(T.rotation, T.translation + np.array([0.0, 0.0, dz]))
+
+    def _grasp_plans(self, obs: BlockObservation) -> list:
+        """Vertical grasps of the block, best first: the planner's choice, then the other
+        horizontal axes that fit the gripper (near the box the housing may only fit one way);
+        on a block whose top is shaped along y (chamfer, fillets), closing along x first (its
+        x faces are full height where the pads touch)."""
+        block = BLOCK_CLASSES[obs.class_name]
+        T_b = obs.T_world_block
+        best = plan_vertical_grasp(block, T_b, self.table_z, self.s.max_width)
+        plans = [best]
+        for k in (0, 1):
+            try:
+                p = plan_vertical_grasp(block, T_b, self.table_z, self.s.max_width, axis=k)
+            except ValueError:
+                continue
+            same = abs(p.T_world_tcp.rotation[:, 0] @ best.T_world_tcp.rotation[:, 0]) > 0.99
+            if p.width <= self.s.max_width and not same:
+                plans.append(p)
+        if block.variant is not None:
+            plans.sort(key=lambda p: abs(p.T_world_tcp.rotation[:, 0] @ T_b.rotation[:, 0]) < 0.9)
+        return plans
 
     def _reachable(self, candidates: list[pin.SE3]) -> list[pin.SE3]:
         """The candidate tcp poses with a closed-form solution outside the keep-outs."""
@@ -207,11 +247,12 @@ class Skills:
         pose with the gripper opening on the way, close, check the width the gripper reports.
         Raises :class:`SkillError` on a failed grasp (the gripper is opened and lifted first).
         The block is lifted by the next move (:meth:`place` leaves vertically)."""
-        block = BLOCK_CLASSES[obs.class_name]
-        plan = plan_vertical_grasp(block, obs.T_world_block, self.table_z, self.s.max_width)
+        plans = self._grasp_plans(obs)
         flip = pin.SE3(pin.utils.rotate("z", np.pi), np.zeros(3))
-        cands = self._reachable([plan.T_world_tcp, plan.T_world_tcp * flip])
-        T = self.motion.transfer(cands, gripper_width=self._opening(plan.width))
+        poses = [T for p in plans for T in (p.T_world_tcp, p.T_world_tcp * flip)]
+        cands = self._reachable(poses)
+        T = self.motion.transfer(cands, gripper_width=self._opening(plans[0].width))
+        plan = plans[poses.index(T) // 2]
         try:
             reported = self._close(plan.width)
         except SkillError:
@@ -267,11 +308,9 @@ class Skills:
         ]
         return np.array([T_tcp.act(np.array(p)) for p in pts])
 
-    def turn(self, obs: BlockObservation, turn: Turn) -> pin.SE3:
-        """One re-orientation turn of an observed block (see the module docstring): tilted
-        approach along the tool axis, close across the turn axis, lift while turning by
-        ``turn.angle`` about the closing axis, lower until the block is ``drop_clearance``
-        above the table, release, back off.  Returns the predicted block pose."""
+    def turn_poses(self, obs: BlockObservation, turn: Turn) -> list[tuple]:
+        """The reachable tilted grasps of a turn: (T_pre, T_grasp, theta, closing axis) for
+        each way the gripper can hold the block.  Raises :class:`SkillError` if none."""
         block = BLOCK_CLASSES[obs.class_name]
         T_b = obs.T_world_block
         R = T_b.rotation
@@ -283,14 +322,16 @@ class Skills:
         # On a tall block grasp high (pads 13 mm below its top): the housing stays clear of it.
         top = float((pts_block @ R.T + T_b.translation)[:, 2].max())
         centre[2] = max(centre[2], top - 0.013)
-        options = {}
+        options = []
         for sign in (1.0, -1.0):  # the closing axis may point either way along a
             x = sign * a
             theta = sign * turn.angle  # the same world rotation about x
             z = _rot(x, -0.5 * theta) @ -_UP
             T = pin.SE3(np.column_stack([x, np.cross(z, x), z]), centre.copy())
-            lack = (
-                self.table_z + self.s.finger_clearance - self._fingertips(T, turn.width)[:, 2].min()
+            tips = self._fingertips(T, turn.width)[:, 2].min()
+            lack = max(
+                self.table_z + self.s.finger_clearance - tips,
+                self.tcp_min_z - T.translation[2],
             )
             if lack > 0:
                 T = self._lifted(T, lack)
@@ -299,13 +340,26 @@ class Skills:
             T_pre = pin.SE3(T.rotation, T.translation - self.s.reorient_approach * T.rotation[:, 2])
             if self.motion.goal_configuration(T_pre) is None:
                 continue
-            options[id(T_pre)] = (T_pre, T, theta, x)
+            options.append((T_pre, T, theta, x))
         if not options:
             raise SkillError("no reachable tilted grasp for the turn")
+        return options
+
+    def turn(self, obs: BlockObservation, turn: Turn, options: list | None = None) -> pin.SE3:
+        """One re-orientation turn of an observed block (see the module docstring): tilted
+        approach along the tool axis, close across the turn axis, lift while turning by
+        ``turn.angle`` about the closing axis, lower until the block is ``drop_clearance``
+        above the table, release, back off.  ``options``: from :meth:`turn_poses`.  Returns
+        the predicted block pose."""
+        block = BLOCK_CLASSES[obs.class_name]
+        T_b = obs.T_world_block
+        pts_block = surface_points(block, 0.004)
+        if options is None:
+            options = self.turn_poses(obs, turn)
         T_pre = self.motion.transfer(
-            [o[0] for o in options.values()], gripper_width=self._opening(turn.width)
+            [o[0] for o in options], gripper_width=self._opening(turn.width)
         )
-        _, T, theta, x = options[id(T_pre)]
+        _, T, theta, x = next(o for o in options if o[0] is T_pre)
         self.motion.line(T)
         try:
             reported = self._close(turn.width)
@@ -325,9 +379,12 @@ class Skills:
             low_block - (self.table_z + self.s.drop_clearance),
             low_tips - (self.table_z + self.s.finger_clearance),
         )
+        dz = min(dz, T_up.translation[2] - self.tcp_min_z)
         T_down = self._lifted(T_up, -max(dz, 0.0))
-        self.motion.line(T_down)
-        self.motion.gripper(self._opening(turn.width))
+        try:
+            self.motion.line(T_down)
+        finally:  # put it down (or drop it from where the arm stopped)
+            self.motion.gripper(self._opening(turn.width))
         back = pin.SE3(
             T_down.rotation,
             T_down.translation - 0.05 * T_down.rotation[:, 2] + np.array([0, 0, 0.10]),

@@ -4,7 +4,8 @@ The points of the frame (workcell and arm removed by the :class:`VisionService`)
 target's footprint circle (+10 mm) and above its bottom (+4 mm: the block below and its studs
 are left out) are registered against the class's upright template resting on the target's
 bottom plane; the result is compared with the target (position of the block origin in mm,
-yaw modulo the class's symmetry in degrees).
+yaw modulo the class's symmetry in degrees).  For an upright target the registration also
+starts from the target pose; the better-scoring fit is kept.
 """
 
 from __future__ import annotations
@@ -15,9 +16,10 @@ import numpy as np
 import pinocchio as pin
 
 from ..model.blocks import BLOCK_CLASSES
-from ..perception.registration import identify
+from ..perception.registration import identify, register
 from ..perception.service import VisionService
-from ..perception.templates import get_template
+from ..perception.templates import distinct_templates, get_template
+from ..perception.visibility import SceneView
 from .planner import footprint_radius
 
 __all__ = ["Measurement", "measure_block", "yaw_error"]
@@ -52,33 +54,29 @@ def measure_block(
     gripper_width: float,
     class_name: str,
     T_target: pin.SE3,
-    faces: tuple[str, ...] = ("upright",),
+    expect_upright: bool = True,
     z_bottom: float | None = None,
 ) -> Measurement | None:
-    """The block of ``class_name`` measured near ``T_target``, resting on one of ``faces``
-    (default upright) on the plane ``z_bottom`` (default the target's z); None when too few
-    points or no fit.  The crop is the footprint circle of the block's largest extent."""
-    pts, _ = vision.points(frame, q_arm, gripper_width)
-    block = BLOCK_CLASSES[class_name]
-    c = T_target.translation
-    if faces == ("upright",):
-        r, top = footprint_radius(class_name) + 0.010, block.height
-    else:
-        top = max(block.size[0], block.size[1], block.height)
-        r = 0.5 * top + 0.010
-    z_b = float(c[2]) if z_bottom is None else float(z_bottom)
-    c = T_target.act(np.array([0.0, 0.0, 0.5 * block.height])) if faces != ("upright",) else c
-    sel = (
-        (np.linalg.norm(pts[:, :2] - c[:2], axis=1) <= r)
-        & (pts[:, 2] >= z_b + 0.004)
-        & (pts[:, 2] <= z_b + top + 0.02)
-    )
-    seg = pts[sel]
-    if len(seg) < vision.settings.min_points:
-        return None
-    cam = np.asarray(frame.T_world_camera.translation, dtype=float)
-    templates = [get_template(class_name, f) for f in faces]
-    res = identify(seg, z_b, templates, cam, vision.settings.registration)
+    """The block of ``class_name`` measured near ``T_target`` on the plane ``z_bottom``
+    (default the target's z): registered against every distinct resting face of its class
+    (and, when ``expect_upright``, also from the target pose itself with the upright
+    template; the better score wins).  Occlusion-aware: the crop is the segment of a
+    :class:`SceneView`, so template points hidden by the arm or other blocks do not count as
+    missing.  None when too few points or no fit.  The crop is a circle of the block's
+    footprint radius (upright) or half its largest extent (any face), plus 10 mm."""
+    pts, px = vision.points(frame, q_arm, gripper_width)
+    T_guess, res, n = T_target, None, 0
+    for _ in range(2):  # fit, then crop again around the fit (a block far off the target
+        # is cut by a crop centred on the target, which biases the fit toward it)
+        out = _fit(vision, frame, pts, px, class_name, T_target, T_guess, expect_upright, z_bottom)
+        if out is None:
+            break
+        res, n = out
+        if np.linalg.norm(res.T_world_block.translation[:2] - T_guess.translation[:2]) < 0.003:
+            break
+        T_guess = pin.SE3(T_target.rotation, res.T_world_block.translation.copy())
+        if not expect_upright:
+            T_guess = res.T_world_block
     if res is None:
         return None
     T = res.T_world_block
@@ -88,5 +86,52 @@ def measure_block(
         1e3 * float(np.linalg.norm(T.translation - T_target.translation)),
         float(np.rad2deg(yaw_error(class_name, T.rotation, T_target.rotation))),
         float(res.fitness),
-        int(len(seg)),
+        int(n),
     )
+
+
+def _fit(vision, frame, pts, px, class_name, T_target, T_guess, expect_upright, z_bottom):
+    """One crop around ``T_guess`` and its registration; (result, crop size) or None."""
+    block = BLOCK_CLASSES[class_name]
+    z_b = float(T_target.translation[2]) if z_bottom is None else float(z_bottom)
+    if expect_upright:
+        c = T_guess.translation
+        r, top = footprint_radius(class_name) + 0.010, block.height
+    else:
+        c = T_guess.act(np.array([0.0, 0.0, 0.5 * block.height]))
+        top = max(block.size[0], block.size[1], block.height)
+        r = 0.5 * top + 0.010
+    sel = (
+        (np.linalg.norm(pts[:, :2] - c[:2], axis=1) <= r)
+        & (pts[:, 2] >= z_b + 0.004)
+        & (pts[:, 2] <= z_b + top + 0.02)
+    )
+    seg, seg_px = pts[sel], px[sel]
+    if len(seg) < vision.settings.min_points:
+        return None
+    labels = np.full(np.shape(frame.depth), -1, dtype=np.int32)
+    labels[seg_px[:, 0], seg_px[:, 1]] = 0
+    K = frame.intrinsics
+    view = SceneView(
+        depth=np.asarray(frame.depth),
+        fx=float(K.fx),
+        fy=float(K.fy),
+        cx=float(K.cx),
+        cy=float(K.cy),
+        T_world_camera=frame.T_world_camera,
+        labels=labels,
+        floor_z=z_b + 0.004,
+    )
+    cam = np.asarray(frame.T_world_camera.translation, dtype=float)
+    reg = vision.settings.registration
+    res = identify(seg, z_b, distinct_templates((class_name,)), cam, reg, view=view, label=0)
+    if expect_upright:
+        # From the guess too (yaw +-2 deg): on small square blocks the footprint hypotheses
+        # leave the yaw loosely determined.
+        yaw_t = float(np.arctan2(T_guess.rotation[1, 0], T_guess.rotation[0, 0]))
+        hyps = [(float(c[0]), float(c[1]), yaw_t + np.deg2rad(d)) for d in (0.0, -2.0, 2.0)]
+        up = get_template(class_name, "upright")
+        local = register(seg, up, hyps, z_b, cam, reg, view=view, label=0)
+        if res is None or local.score > res.score:
+            res = local
+    return None if res is None else (res, len(seg))

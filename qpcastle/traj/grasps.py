@@ -45,6 +45,7 @@ def plan_vertical_grasp(
     pad_half_height: float = 0.012,
     reach: float = 0.045,
     min_height: float = 0.016,
+    axis: int | None = None,
 ) -> GraspPlan:
     """The vertical grasp of ``block`` at ``T_world_block`` (block frame in the world).
 
@@ -53,9 +54,11 @@ def plan_vertical_grasp(
         pad_half_height: half the pad height (m): the slice of the block the pads touch.
         reach: deepest the pads go below the block's top (m).
         min_height: lowest tcp height above the table (m).
+        axis: close along this block axis (0, 1, 2 = x, y, z) instead of choosing one; it
+            must be horizontal.
 
     Raises:
-        ValueError: no block axis lies within 20 degrees of horizontal.
+        ValueError: no block axis lies within 20 degrees of horizontal (or ``axis`` is not).
     """
     P = surface_points(block, 0.002) @ T_world_block.rotation.T + T_world_block.translation
     top = float(P[:, 2].max())
@@ -71,7 +74,12 @@ def plan_vertical_grasp(
 
     widths = {k: np.subtract(*_extent(sl, unit(k))[::-1]) for k in horizontal}
     fits = [k for k in horizontal if k != 2 and widths[k] <= max_width]
-    k = min(fits or horizontal, key=lambda i: widths[i])
+    if axis is not None:
+        if axis not in horizontal:
+            raise ValueError(f"{block.name}: block axis {axis} is not horizontal")
+        k = axis
+    else:
+        k = min(fits or horizontal, key=lambda i: widths[i])
     a = unit(k)
     perp = np.array([-a[1], a[0]])
     lo, hi = _extent(sl, a)

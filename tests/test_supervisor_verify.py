@@ -1,0 +1,65 @@
+"""Camera checks of a placement (supervisor.verify) on rendered frames with depth noise."""
+
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from qpcastle.model import RobotModel
+from qpcastle.model.blocks import BLOCK_CLASSES
+from qpcastle.model.mjcf import quat_wxyz
+from qpcastle.perception.service import VisionService
+from qpcastle.sim import Scene, SceneBlock
+from qpcastle.sim.robot_io import SimCamera
+from qpcastle.sim.scenes import resting_pose, scene_world, settle
+from qpcastle.supervisor.verify import measure_block
+
+ROBOT = RobotModel()
+Z0 = ROBOT.workcell.table.top_z
+
+
+def _frame(cls: str, face: str, xy, yaw: float):
+    p, R = resting_pose(cls, BLOCK_CLASSES[cls].resting_face(face), yaw, np.asarray(xy), Z0)
+    scene = Scene("towers", None, (SceneBlock(cls, face, p, quat_wxyz(R)),), settled=False)
+    world = scene_world(scene, ROBOT, drop_height=0.001)
+    settle(world)
+    cam = SimCamera(world, seed=3)
+    frame = cam.capture()
+    cam.close()
+    return world, frame
+
+
+def _measure(world, frame, cls, target):
+    vis = VisionService(ROBOT)
+    return measure_block(vis, frame, world.arm_qpos(), 0.09, cls, target)
+
+
+@pytest.mark.parametrize("cls", ["X1-Y2-Z2", "X2-Y2-Z2"])
+def test_block_on_its_target_is_measured_within_2mm_and_2deg(cls):
+    xy, yaw = (0.79, 0.70), np.pi / 2
+    world, frame = _frame(cls, "upright", xy, yaw)
+    target = pin.SE3(pin.utils.rotate("z", yaw), np.r_[xy, Z0])
+    m = _measure(world, frame, cls, target)
+    assert m is not None and m.face == "upright"
+    assert m.pos_err_mm < 2.0 and m.yaw_err_deg < 2.0
+    assert m.fitness > 0.8
+
+
+def test_block_15mm_off_its_target_is_measured_15mm_off():
+    """The crop follows the fit: a block off the target is not pulled toward it."""
+    cls, yaw = "X1-Y2-Z2", np.pi / 2
+    world, frame = _frame(cls, "upright", (0.805, 0.70), yaw)
+    target = pin.SE3(pin.utils.rotate("z", yaw), np.r_[0.79, 0.70, Z0])
+    m = _measure(world, frame, cls, target)
+    assert m is not None
+    assert 13.0 < m.pos_err_mm < 17.0
+
+
+def test_tilted_block_at_its_target_is_not_taken_for_upright():
+    cls = "X2-Y2-Z2-FILLET"
+    world, frame = _frame(cls, "tilted_0", (0.92, 0.62), 0.3)
+    target = pin.SE3(pin.utils.rotate("z", 0.3), np.r_[0.92, 0.62, Z0])
+    m = _measure(world, frame, cls, target)
+    # the supervisor accepts only upright fits explaining at least 75 % of the points
+    assert m is None or m.face != "upright" or m.fitness < 0.75

@@ -18,12 +18,13 @@ scene:
 task:
   kind: castle
   # A gatehouse: two columns of two X1-Y1-Z2, an X1-Y4-Z2 lintel across them, a rounded
-  # X1-Y2-Z2-TWINFILLET on top, and a square keep on each side.  x, y: the block's centre;
-  # z: its bottom above the table top (body heights 37.5 mm); every block on the 32 mm grid
-  # of the studs below it.
+  # X1-Y2-Z2-TWINFILLET on top, and a square X2-Y2-Z2 keep on each side (not the
+  # X2-Y2-Z2-FILLET: lying on its rounded side it is neither seen nor turned reliably yet).
+  # x, y: the block's centre; z: its bottom above the table top (body heights 37.5 mm);
+  # every block on the 32 mm grid of the studs below it.
   design:
     - {class: X2-Y2-Z2,            x: 0.640, y: 0.620, z: 0.0,    yaw_deg: 0}
-    - {class: X2-Y2-Z2-FILLET,     x: 0.920, y: 0.620, z: 0.0,    yaw_deg: 0}
+    - {class: X2-Y2-Z2,            x: 0.920, y: 0.620, z: 0.0,    yaw_deg: 0}
     - {class: X1-Y1-Z2,            x: 0.732, y: 0.620, z: 0.0,    yaw_deg: 0}
     - {class: X1-Y1-Z2,            x: 0.828, y: 0.620, z: 0.0,    yaw_deg: 0}
     - {class: X1-Y1-Z2,            x: 0.732, y: 0.620, z: 0.0375, yaw_deg: 0}

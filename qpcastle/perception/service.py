@@ -153,17 +153,7 @@ class VisionService:
         labels = np.full(np.shape(frame.depth), -1, dtype=np.int32)
         for k, (idx, *_) in enumerate(segments):
             labels[px[idx, 0], px[idx, 1]] = k
-        K = frame.intrinsics
-        view = SceneView(
-            depth=np.asarray(frame.depth),
-            fx=float(K.fx),
-            fy=float(K.fy),
-            cx=float(K.cx),
-            cy=float(K.cy),
-            T_world_camera=frame.T_world_camera,
-            labels=labels,
-            floor_z=table_z + s.min_height,
-        )
+        view = SceneView.from_frame(frame, labels, table_z + s.min_height)
         out = []
         for k, (idx, cands, bbox, det_score) in enumerate(segments):
             r = identify(pts[idx], table_z, cands, cam, s.registration, view=view, label=k)

@@ -71,6 +71,22 @@ class SceneView:
     labels: np.ndarray
     floor_z: float = -np.inf
 
+    @classmethod
+    def from_frame(cls, frame, labels: np.ndarray, floor_z: float) -> SceneView:
+        """The view of a camera frame (``depth``, ``intrinsics``, ``T_world_camera``) with the
+        segments' pixel ``labels``."""
+        K = frame.intrinsics
+        return cls(
+            depth=np.asarray(frame.depth),
+            fx=float(K.fx),
+            fy=float(K.fy),
+            cx=float(K.cx),
+            cy=float(K.cy),
+            T_world_camera=frame.T_world_camera,
+            labels=labels,
+            floor_z=float(floor_z),
+        )
+
     @property
     def camera_position(self) -> np.ndarray:
         """(3,) world position of the camera (m)."""

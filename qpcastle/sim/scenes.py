@@ -53,6 +53,7 @@ from ..model.blocks import (
     render_mesh,
 )
 from ..model.config_io import ConfigError, StrictModel, load_yaml_model
+from ..model.kinds import POSTURES, TASK_KINDS, Posture, TaskKind
 from ..model.mjcf import quat_wxyz
 from ..model.robot import RobotModel
 from ..model.workcell import Workcell, load_workcell
@@ -86,10 +87,8 @@ __all__ = [
     "validate_scene",
 ]
 
-Kind = Literal["single", "per_class", "towers", "castle"]
-Posture = Literal["upright", "upside_down", "side", "end", "leaning"]
-KINDS: tuple[str, ...] = ("single", "per_class", "towers", "castle")
-POSTURES: tuple[str, ...] = ("upright", "upside_down", "side", "end", "leaning")
+Kind = TaskKind
+KINDS = TASK_KINDS
 
 #: Block colours (RGBA) a generated scene draws from (Mega Bloks-like primaries).
 PALETTE: tuple[tuple[float, float, float, float], ...] = (

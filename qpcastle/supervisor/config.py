@@ -23,6 +23,7 @@ from pydantic import Field, field_validator, model_validator
 
 from ..model.blocks import BLOCK_CLASSES
 from ..model.config_io import ConfigError, StrictModel, load_yaml_model, resolve_path
+from ..model.kinds import Posture, TaskKind
 from ..perception.service import VisionSettings
 from .skills import SkillSettings
 
@@ -39,8 +40,6 @@ __all__ = [
     "load_run_config",
 ]
 
-TaskKind = Literal["single", "per_class", "towers", "castle"]
-Posture = Literal["upright", "upside_down", "side", "end", "leaning"]
 
 #: The final stand of tasks A1-A3 (facts.md section 2): centre (x, y) of each class's place.
 DEFAULT_PLACES: dict[str, tuple[float, float]] = {

@@ -106,6 +106,13 @@ class Supervisor:
         self.perception_s += dt
         return out
 
+    def _measure(self, class_name, T, expect_upright=True, z_bottom=None):
+        """A new frame, and the block of ``class_name`` measured near ``T`` in it."""
+        frame = self._frame()
+        q, w = self.arm.joint_positions(), self.arm.gripper_width()
+        args = (self.vision, frame, q, w, class_name, T, expect_upright, z_bottom)
+        return self._timed(measure_block, *args)
+
     def _in_build(self, o: BlockObservation) -> bool:
         p = o.T_world_block.translation[:2]
         return any(
@@ -142,18 +149,7 @@ class Supervisor:
         frame around the prediction (its class's templates, every resting face); if that
         fails, the arm goes home out of the way and the whole table is perceived again."""
         self.log("LOCATE", label)
-        frame = self._frame()
-        m = self._timed(
-            measure_block,
-            self.vision,
-            frame,
-            self.arm.joint_positions(),
-            self.arm.gripper_width(),
-            class_name,
-            T_predicted,
-            False,
-            float(self.workcell.table.top_z),
-        )
+        m = self._measure(class_name, T_predicted, False, float(self.workcell.table.top_z))
         if m is not None and m.pos_err_mm < 60.0 and m.fitness >= self.s.verify_min_fitness:
             return BlockObservation(
                 class_name, m.face, m.T_world_block, m.fitness, m.fitness, 1.0, 0.0, m.n_points
@@ -367,16 +363,7 @@ class Supervisor:
         self.log("VERIFY", t.label)
         found = []
         for _ in range(frames):
-            frame = self._frame()
-            m = self._timed(
-                measure_block,
-                self.vision,
-                frame,
-                self.arm.joint_positions(),
-                self.arm.gripper_width(),
-                t.class_name,
-                t.T_world_block,
-            )
+            m = self._measure(t.class_name, t.T_world_block)
             if m is None:
                 break
             found.append(m)

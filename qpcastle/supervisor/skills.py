@@ -228,9 +228,20 @@ class Skills:
             raise SkillError("no reachable grasp pose outside the keep-outs")
         return ok
 
-    def _close(self, width: float) -> float:
-        reported = self.motion.gripper(max(width - self.s.squeeze, 0.0))
-        if abs(reported - width) > self.s.grasp_width_tol:
+    def _nominal_width(self, obs: BlockObservation, T_tcp: pin.SE3) -> float:
+        """The block's extent (m) along the block axis nearest the closing axis."""
+        block = BLOCK_CLASSES[obs.class_name]
+        k = int(np.argmax(np.abs(obs.T_world_block.rotation.T @ T_tcp.rotation[:, 0])))
+        return _extent(block, k)
+
+    def _close(self, width: float, nominal: float | None = None) -> float:
+        """Close on a block expected ``width`` wide (or ``nominal``: its box extent, when the
+        planned slice came out wider, e.g. from a slightly tilted pose estimate)."""
+        reported = self.motion.gripper(max(min(width, nominal or width) - self.s.squeeze, 0.0))
+        ok = abs(reported - width) <= self.s.grasp_width_tol
+        if nominal is not None:
+            ok = ok or abs(reported - nominal) <= self.s.grasp_width_tol
+        if not ok:
             raise SkillError(
                 f"grasp check: gripper reports {reported * 1e3:.1f} mm, expected "
                 f"{width * 1e3:.1f} mm"
@@ -254,14 +265,23 @@ class Skills:
         T = self.motion.transfer(cands, gripper_width=self._opening(plans[0].width))
         plan = plans[poses.index(T) // 2]
         try:
-            reported = self._close(plan.width)
+            reported = self._close(plan.width, self._nominal_width(obs, T))
         except SkillError:
             self._release_and_retreat(plan.width, self.s.approach_height)
             raise
         T_tcp_block = T.inverse() * obs.T_world_block
         p = T_tcp_block.translation.copy()
         p[0] = 0.0  # the fingers centre the block along the closing axis
-        return Held(obs.class_name, pin.SE3(T_tcp_block.rotation, p), reported)
+        R = T_tcp_block.rotation
+        if obs.face == "upright":
+            # The pads square the block up: its axes end up along the tcp's.  With
+            # R = Rx(pi) Rz(phi) (block z down the tcp z), phi snaps to a multiple of 90 deg,
+            # so the placement's yaw no longer carries the camera's yaw error.
+            flip = pin.utils.rotate("x", np.pi)
+            M = flip.T @ R
+            phi = np.arctan2(M[1, 0], M[0, 0])
+            R = flip @ pin.utils.rotate("z", float(np.round(phi / (np.pi / 2)) * (np.pi / 2)))
+        return Held(obs.class_name, pin.SE3(R, p), reported)
 
     def place(self, held: Held, T_world_block: pin.SE3, symmetric: bool = True) -> pin.SE3:
         """Put the held block at ``T_world_block`` (its bottom ``place_clearance`` above the

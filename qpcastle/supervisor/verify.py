@@ -111,17 +111,7 @@ def _fit(vision, frame, pts, px, class_name, T_target, T_guess, expect_upright, 
         return None
     labels = np.full(np.shape(frame.depth), -1, dtype=np.int32)
     labels[seg_px[:, 0], seg_px[:, 1]] = 0
-    K = frame.intrinsics
-    view = SceneView(
-        depth=np.asarray(frame.depth),
-        fx=float(K.fx),
-        fy=float(K.fy),
-        cx=float(K.cx),
-        cy=float(K.cy),
-        T_world_camera=frame.T_world_camera,
-        labels=labels,
-        floor_z=z_b + 0.004,
-    )
+    view = SceneView.from_frame(frame, labels, z_b + 0.004)
     cam = np.asarray(frame.T_world_camera.translation, dtype=float)
     reg = vision.settings.registration
     res = identify(seg, z_b, distinct_templates((class_name,)), cam, reg, view=view, label=0)

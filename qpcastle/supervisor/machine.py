@@ -34,7 +34,7 @@ from .interfaces import ArmInterface, CameraInterface
 from .motion import Motion, MotionError
 from .planner import Target, assign, footprint_radius, free_spot, task_targets
 from .report import BlockOutcome, EventLog
-from .skills import SkillError, Skills, reorientation_plans
+from .skills import SkillError, Skills, reorientation_plans, tipping_turns
 from .verify import measure_block
 
 __all__ = ["Supervisor", "TaskResult"]
@@ -319,9 +319,11 @@ class Supervisor:
     def _turn(self, t: Target, o: BlockObservation, out: BlockOutcome):
         """One re-orientation turn: the first turn of the shortest plans, in order, until one
         has a reachable tilted grasp; none: relocate (once) and plan again there."""
-        plans = reorientation_plans(
-            BLOCK_CLASSES[o.class_name], o.T_world_block.rotation, self.s.skills.max_width
-        )
+        block = BLOCK_CLASSES[o.class_name]
+        R = o.T_world_block.rotation
+        plans = reorientation_plans(block, R, self.s.skills.max_width)
+        if not plans:  # tip it over and let it settle
+            plans = [[t] for t in tipping_turns(block, R, self.s.skills.max_width)]
         if not plans:
             raise SkillError(f"no turn sequence from face {o.face}")
         tried = set()

@@ -11,12 +11,14 @@ axis), lengths in m, angles in rad.
 
 from __future__ import annotations
 
+import mujoco
 import numpy as np
 import pinocchio as pin
 
 from ..ik import IKSolver
 from ..ik.analytic import AnalyticIK, select_closest
 from ..ik.settings import KeepoutSettings
+from ..model.mjcf import OBSTACLE_GEOMS, arm_geom_names, build_arm_model
 from ..model.robot import RobotModel
 from ..traj import KinematicLimits, LinePath, to_joint_path
 from ..traj.convert import PathInfeasible
@@ -67,6 +69,12 @@ class Motion:
         self.shoulder_margin = shoulder_margin
         self.safe_z = float(robot.workcell.table.top_z) + float(safe_height)
         self.analytic = AnalyticIK(robot)
+        # Collision geometry of the arm and the workcell, for clearance checks of goals.
+        self._mj = build_arm_model(robot)
+        self._mj_data = mujoco.MjData(self._mj)
+        geom = mujoco.mjtObj.mjOBJ_GEOM
+        self._arm_geoms = [mujoco.mj_name2id(self._mj, geom, n) for n in arm_geom_names(self._mj)]
+        self._obstacles = [mujoco.mj_name2id(self._mj, geom, n) for n in OBSTACLE_GEOMS]
         self.motion_s = 0.0
         self.moves = 0
         #: Called with (move kind, note) for every executed move (e.g. an event log).
@@ -96,6 +104,19 @@ class Motion:
                 valid[0, i] = False
         q, ok = select_closest(Q, valid, ref, self.robot.limits.lower, self.robot.limits.upper)
         return q[0] if ok[0] else None
+
+    def clearance(self, q: np.ndarray, cap: float = 0.2) -> float:
+        """Smallest distance (m, at most ``cap``) of the arm's collision geoms (links and the
+        gripper housing) from the table and the box at configuration q."""
+        d = self._mj_data
+        d.qpos[:] = q
+        mujoco.mj_kinematics(self._mj, d)
+        fromto = np.zeros(6)
+        best = cap
+        for g in self._arm_geoms:
+            for o in self._obstacles:
+                best = min(best, mujoco.mj_geomDistance(self._mj, d, g, o, cap, fromto))
+        return float(best)
 
     def reachable(self, T: pin.SE3) -> bool:
         """Whether ``T`` has a closed-form solution outside the keep-outs (within the joint

@@ -38,6 +38,7 @@ __all__ = [
     "Turn",
     "reorientation_plan",
     "reorientation_plans",
+    "tipping_turns",
 ]
 
 _UP = np.array([0.0, 0.0, 1.0])
@@ -160,6 +161,26 @@ def reorientation_plans(
     return []
 
 
+def tipping_turns(block: BlockClass, R_world_block: np.ndarray, max_width: float = 0.075):
+    """Last resort when no sequence of turns between resting faces exists (a block resting on
+    its chamfer or fillet, mostly upside down): quarter turns about a horizontal axis that
+    fits the gripper, in the direction that brings the block's z axis up, best first.  The
+    block is put down in a posture that is not a resting face and settles by itself (the seed's
+    "repeat until upright"); ``face`` is ``"unstable"``."""
+    R = np.asarray(R_world_block, dtype=float)
+    out = []
+    for k in range(3):
+        a = R[:, k]
+        if abs(a[2]) > np.sin(np.deg2rad(15.0)) or _extent(block, k) > max_width:
+            continue
+        a = np.array([a[0], a[1], 0.0]) / np.linalg.norm(a[:2])
+        for theta in (np.pi / 2, -np.pi / 2):
+            z1 = (_rot(a, theta) @ R)[:, 2]
+            if z1[2] > R[2, 2] + 0.1:
+                out.append((float(z1[2]), Turn(k, float(theta), _extent(block, k), "unstable")))
+    return [t for _, t in sorted(out, key=lambda x: -x[0])]
+
+
 def reorientation_plan(
     block: BlockClass, R_world_block: np.ndarray, max_width: float = 0.075, max_turns: int = 3
 ) -> list[Turn] | None:
@@ -221,11 +242,17 @@ class Skills:
             plans.sort(key=lambda p: abs(p.T_world_tcp.rotation[:, 0] @ T_b.rotation[:, 0]) < 0.9)
         return plans
 
-    def _reachable(self, candidates: list[pin.SE3]) -> list[pin.SE3]:
-        """The candidate tcp poses with a closed-form solution outside the keep-outs."""
-        ok = [T for T in candidates if self.motion.goal_configuration(T) is not None]
+    def _reachable(self, candidates: list[pin.SE3], clearance: float = 0.02) -> list[pin.SE3]:
+        """The candidate tcp poses with a closed-form solution outside the keep-outs whose arm
+        stays ``clearance`` (m) off the table and the box (the QP keeps 0.01 m: a goal closer
+        than that cannot be reached), in the given order."""
+        ok = []
+        for T in candidates:
+            q = self.motion.goal_configuration(T)
+            if q is not None and self.motion.clearance(q) >= clearance:
+                ok.append(T)
         if not ok:
-            raise SkillError("no reachable grasp pose outside the keep-outs")
+            raise SkillError("no reachable grasp pose outside the keep-outs and clear of the box")
         return ok
 
     def _nominal_width(self, obs: BlockObservation, T_tcp: pin.SE3) -> float:
@@ -355,10 +382,9 @@ class Skills:
             )
             if lack > 0:
                 T = self._lifted(T, lack)
-            if self.motion.goal_configuration(T) is None:
-                continue
             T_pre = pin.SE3(T.rotation, T.translation - self.s.reorient_approach * T.rotation[:, 2])
-            if self.motion.goal_configuration(T_pre) is None:
+            qs = [self.motion.goal_configuration(P) for P in (T, T_pre)]
+            if any(q is None or self.motion.clearance(q) < 0.03 for q in qs):
                 continue
             options.append((T_pre, T, theta, x))
         if not options:

@@ -156,7 +156,33 @@ class Supervisor:
             )
         self.motion.home(self.q_home)
         self.perceive(label)
-        return self._track(class_name, T_predicted.translation, 0.10)
+        found = self._track(class_name, T_predicted.translation, 0.10)
+        if found is not None:
+            return found
+        # Seen as another class (a lying block can look like another one): measure the nearest
+        # observation again with this class's templates.
+        near = [
+            o
+            for o in self.observations
+            if np.linalg.norm(o.T_world_block.translation[:2] - T_predicted.translation[:2]) < 0.08
+        ]
+        if not near:
+            return None
+        o = min(
+            near,
+            key=lambda x: np.linalg.norm(
+                x.T_world_block.translation[:2] - T_predicted.translation[:2]
+            ),
+        )
+        m = self._measure(class_name, o.T_world_block, False, float(self.workcell.table.top_z))
+        if m is None or m.fitness < self.s.verify_min_fitness:
+            return None
+        self.observations.remove(o)
+        found = BlockObservation(
+            class_name, m.face, m.T_world_block, m.fitness, m.fitness, 1.0, 0.0, m.n_points
+        )
+        self.observations.append(found)
+        return found
 
     # -- decisions -------------------------------------------------------------------------
     def _needs_relocation(self, o: BlockObservation) -> bool:

@@ -140,7 +140,8 @@ def reorientation_plans(
     block: BlockClass, R_world_block: np.ndarray, max_width: float = 0.075, max_turns: int = 3
 ) -> list[list[Turn]]:
     """Every shortest sequence of turns that brings the block upright ([[]] if it is), by
-    breadth-first search over the class's resting faces, smallest total turn angle first.
+    breadth-first search over the class's resting faces: fewest turns about the stud axis,
+    then smallest total turn angle first.
     Empty when no sequence of at most ``max_turns`` exists."""
     R0 = np.asarray(R_world_block, dtype=float)
     if R0[:, 2] @ _UP > np.cos(np.deg2rad(10.0)):
@@ -156,7 +157,10 @@ def reorientation_plans(
                 else:
                     nxt.append((p, R1))
         if found:
-            return sorted(found, key=lambda p: sum(abs(t.angle) for t in p))
+            # Turns about the stud axis grip studs and the open bottom: the last choice.
+            return sorted(
+                found, key=lambda p: (sum(t.axis == 2 for t in p), sum(abs(t.angle) for t in p))
+            )
         frontier = nxt
     return []
 
@@ -280,9 +284,10 @@ class Skills:
         self.motion.line(self._lifted(self.motion.tcp_pose(), up))
 
     # -- skills ----------------------------------------------------------------------------
-    def pick(self, obs: BlockObservation) -> Held:
+    def pick(self, obs: BlockObservation, strict: bool = True) -> Held:
         """Vertical grasp of an observed block: a transfer that lands vertically on the grasp
-        pose with the gripper opening on the way, close, check the width the gripper reports.
+        pose with the gripper opening on the way, close, check the width the gripper reports
+        (``strict=False``: only that it holds something, for a lying block being moved).
         Raises :class:`SkillError` on a failed grasp (the gripper is opened and lifted first).
         The block is lifted by the next move (:meth:`place` leaves vertically)."""
         plans = self._grasp_plans(obs)
@@ -292,7 +297,12 @@ class Skills:
         T = self.motion.transfer(cands, gripper_width=self._opening(plans[0].width))
         plan = plans[poses.index(T) // 2]
         try:
-            reported = self._close(plan.width, self._nominal_width(obs, T))
+            if strict:
+                reported = self._close(plan.width, self._nominal_width(obs, T))
+            else:  # holding it at all is enough (a lying block picked to be moved elsewhere)
+                reported = self.motion.gripper(max(plan.width - self.s.squeeze, 0.0))
+                if not 0.008 < reported <= plan.width + self.s.grasp_width_tol:
+                    raise SkillError(f"grasp check: gripper reports {reported * 1e3:.1f} mm")
         except SkillError:
             self._release_and_retreat(plan.width, self.s.approach_height)
             raise
@@ -332,7 +342,7 @@ class Skills:
     def relocate(self, obs: BlockObservation, xy: np.ndarray) -> pin.SE3:
         """Vertical grasp, carry to ``xy`` (world, m) keeping the posture, put down.  Returns
         the commanded block pose."""
-        held = self.pick(obs)
+        held = self.pick(obs, strict=False)
         T = obs.T_world_block
         p = T.translation.copy()
         p[:2] += np.asarray(xy, dtype=float) - self._centre_xy(obs)

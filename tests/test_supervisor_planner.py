@@ -72,3 +72,28 @@ def test_free_spot_keeps_zones_and_clearances():
         assert np.linalg.norm(p - c) >= r + rc + 0.04 - 1e-9
     assert p[1] - r >= 0.155 + 0.08 - 1e-9
     assert not (p[0] + r > 0.58 and p[1] + r > 0.48)
+
+
+@pytest.mark.parametrize("cls", ["X1-Y2-Z2-CHAMFER", "X1-Y3-Z2-FILLET", "X2-Y2-Z2-FILLET"])
+def test_block_on_its_slope_has_no_turn_sequence_but_is_tipped_up(cls):
+    from qpcastle.supervisor.skills import reorientation_plans, tipping_turns
+
+    block = BLOCK_CLASSES[cls]
+    R = _face_R(cls, "tilted_0")
+    assert R[2, 2] < -0.5  # mostly upside down, on the chamfer or fillet
+    assert reorientation_plans(block, R, 0.075) == []
+    turns = tipping_turns(block, R, 0.075)
+    assert turns and all(t.face == "unstable" and t.width <= 0.075 for t in turns)
+    a = R[:, turns[0].axis]
+    a = np.r_[a[:2], 0.0] / np.linalg.norm(a[:2])
+    z_after = (pin.exp3(a * turns[0].angle) @ R)[2, 2]
+    assert z_after > R[2, 2] + 0.5  # a quarter turn raises the stud axis
+
+
+def test_turn_plans_avoid_the_stud_axis_when_they_can():
+    from qpcastle.supervisor.skills import reorientation_plans
+
+    block = BLOCK_CLASSES["X1-Y2-Z2"]
+    for face in ("upside_down", "side_x+", "end_y-"):
+        plans = reorientation_plans(block, _face_R("X1-Y2-Z2", face), 0.075)
+        assert plans and all(t.axis != 2 for t in plans[0])

@@ -106,6 +106,26 @@ class Supervisor:
         self.perception_s += dt
         return out
 
+    def _reidentify(self, class_name: str, p: np.ndarray, radius: float):
+        """A block of known class seen as another class (a lying block can look like another
+        one): the observation nearest ``p`` (within ``radius``, m) measured again with this
+        class's templates; None if there is none or the fit is poor."""
+        d = lambda o: np.linalg.norm(o.T_world_block.translation[:2] - p[:2])  # noqa: E731
+        near = [o for o in self.observations if d(o) < radius]
+        if not near:
+            return None
+        o = min(near, key=d)
+        m = self._measure(class_name, o.T_world_block, False, float(self.workcell.table.top_z))
+        if m is None or m.fitness < self.s.verify_min_fitness:
+            return None
+        self.observations.remove(o)
+        found = BlockObservation(
+            class_name, m.face, m.T_world_block, m.fitness, m.fitness, 1.0, 0.0, m.n_points
+        )
+        self.observations.append(found)
+        self.log("REIDENTIFY", class_name, f"{o.class_name}/{o.face} -> {class_name}/{m.face}")
+        return found
+
     def _measure(self, class_name, T, expect_upright=True, z_bottom=None):
         """A new frame, and the block of ``class_name`` measured near ``T`` in it."""
         frame = self._frame()
@@ -159,30 +179,7 @@ class Supervisor:
         found = self._track(class_name, T_predicted.translation, 0.10)
         if found is not None:
             return found
-        # Seen as another class (a lying block can look like another one): measure the nearest
-        # observation again with this class's templates.
-        near = [
-            o
-            for o in self.observations
-            if np.linalg.norm(o.T_world_block.translation[:2] - T_predicted.translation[:2]) < 0.08
-        ]
-        if not near:
-            return None
-        o = min(
-            near,
-            key=lambda x: np.linalg.norm(
-                x.T_world_block.translation[:2] - T_predicted.translation[:2]
-            ),
-        )
-        m = self._measure(class_name, o.T_world_block, False, float(self.workcell.table.top_z))
-        if m is None or m.fitness < self.s.verify_min_fitness:
-            return None
-        self.observations.remove(o)
-        found = BlockObservation(
-            class_name, m.face, m.T_world_block, m.fitness, m.fitness, 1.0, 0.0, m.n_points
-        )
-        self.observations.append(found)
-        return found
+        return self._reidentify(class_name, T_predicted.translation, 0.08)
 
     # -- decisions -------------------------------------------------------------------------
     def _needs_relocation(self, o: BlockObservation) -> bool:
@@ -196,7 +193,7 @@ class Supervisor:
         inner = np.linalg.norm(c - axis) < zones.r_vertical_only
         return bool(inner or (near_box and o.face != "upright"))
 
-    def _spot(self, o: BlockObservation) -> np.ndarray | None:
+    def _spot(self, o: BlockObservation, count: int | None = None) -> np.ndarray | None:
         occupied = [
             (x.T_world_block.translation[:2], footprint_radius(x.class_name))
             for x in self.observations
@@ -211,6 +208,7 @@ class Supervisor:
             self.s.box_clearance + 0.04,
             self.s.spot_clearance,
             self.s.keep_clear,
+            count=count,
         )
 
     # -- one target ------------------------------------------------------------------------
@@ -373,8 +371,42 @@ class Supervisor:
             T = self.skills.turn(o, turn, T_pred)
             return self.locate(o.class_name, T, t.label)
         if not out.relocated:
-            return self._relocate(t, o, out)
+            return self._relocate_for_turn(t, o, out)
         raise SkillError("no reachable tilted grasp for any turn")
+
+    def _turn_reachable(self, o: BlockObservation) -> bool:
+        block = BLOCK_CLASSES[o.class_name]
+        R = o.T_world_block.rotation
+        plans = reorientation_plans(block, R, self.s.skills.max_width) or [
+            [x] for x in tipping_turns(block, R, self.s.skills.max_width)
+        ]
+        for plan in plans:
+            try:
+                self.skills.turn_poses(o, plan[0])
+                return True
+            except SkillError:
+                continue
+        return False
+
+    def _relocate_for_turn(self, t: Target, o: BlockObservation, out: BlockOutcome):
+        """Move a block whose turn is out of reach to a free spot, turned about the vertical
+        if need be, where the turn's tilted grasp is reachable and clear of the box."""
+        for xy in self._spot(o, count=8):
+            for dyaw in (0.0, np.pi / 2, -np.pi / 2, np.pi):
+                T = self.skills.relocated_pose(o, xy, dyaw)
+                moved = BlockObservation(o.class_name, o.face, T, 1.0, 1.0, 1.0, 0.0, 0)
+                if not self._turn_reachable(moved):
+                    continue
+                self.log(
+                    "RELOCATE",
+                    t.label,
+                    f"to ({xy[0]:.3f}, {xy[1]:.3f}), turned {np.rad2deg(dyaw):+.0f} deg, "
+                    "where the turn is reachable",
+                )
+                T = self.skills.relocate(o, xy, dyaw)
+                out.relocated = True
+                return self.locate(o.class_name, T, t.label)
+        raise SkillError("no reachable tilted grasp for any turn, nor a spot where there is one")
 
     def _accepted(self, m) -> bool:
         return (
@@ -405,7 +437,8 @@ class Supervisor:
 
     def _pick_candidate(self, t: Target, near: BlockObservation | None = None):
         if near is not None:
-            o = self._track(near.class_name, near.T_world_block.translation, 0.15)
+            p = near.T_world_block.translation
+            o = self._track(near.class_name, p, 0.15) or self._reidentify(t.class_name, p, 0.06)
             if o is not None:
                 return o
         chosen = assign([t], self.observations).get(t.slot)

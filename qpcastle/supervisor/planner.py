@@ -282,11 +282,14 @@ def free_spot(
     clearance: float,
     keep_clear: tuple[tuple[float, float, float, float], ...],
     step: float = 0.01,
+    count: int | None = None,
+    spacing: float = 0.06,
 ) -> np.ndarray | None:
     """The free spot (world xy, m) nearest to ``near_xy`` for a block of ``class_name``: at
     least ``r_min`` from the shoulder axis, its footprint circle on the table with 2 cm to
     spare, ``box_clearance`` from the box, ``clearance`` from the circles ``occupied``
-    ((centre xy, radius)), outside the ``keep_clear`` rectangles.  None if there is none."""
+    ((centre xy, radius)), outside the ``keep_clear`` rectangles.  None if there is none.
+    With ``count``: up to that many spots (K, 2), nearest first, ``spacing`` (m) apart."""
     t = workcell.table
     r = footprint_radius(class_name)
     lo = np.array(t.min_xy) + r + 0.02
@@ -304,6 +307,15 @@ def free_spot(
     for c, rc in occupied:
         ok &= np.linalg.norm(P - np.asarray(c)[:2], axis=1) >= r + rc + clearance
     if not ok.any():
-        return None
+        return None if count is None else np.zeros((0, 2))
     P = P[ok]
-    return P[np.argmin(np.linalg.norm(P - np.asarray(near_xy)[:2], axis=1))]
+    P = P[np.argsort(np.linalg.norm(P - np.asarray(near_xy)[:2], axis=1))]
+    if count is None:
+        return P[0]
+    chosen = [P[0]]
+    for q in P[1:]:
+        if len(chosen) >= count:
+            break
+        if min(np.linalg.norm(q - c) for c in chosen) >= spacing:
+            chosen.append(q)
+    return np.array(chosen)

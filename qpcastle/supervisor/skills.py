@@ -339,14 +339,19 @@ class Skills:
         self._release_and_retreat(held.width, self.s.retreat_height)
         return T * held.T_tcp_block
 
-    def relocate(self, obs: BlockObservation, xy: np.ndarray) -> pin.SE3:
-        """Vertical grasp, carry to ``xy`` (world, m) keeping the posture, put down.  Returns
-        the commanded block pose."""
-        held = self.pick(obs, strict=False)
+    def relocated_pose(self, obs: BlockObservation, xy: np.ndarray, dyaw: float = 0.0):
+        """The block pose after :meth:`relocate` to ``xy`` turned by ``dyaw`` about world z."""
         T = obs.T_world_block
-        p = T.translation.copy()
-        p[:2] += np.asarray(xy, dtype=float) - self._centre_xy(obs)
-        return self.place(held, pin.SE3(T.rotation, p), symmetric=False)
+        c = np.r_[self._centre_xy(obs), 0.0]
+        Rz = pin.utils.rotate("z", float(dyaw))
+        p = Rz @ (T.translation - c) + np.r_[np.asarray(xy, dtype=float), 0.0]
+        return pin.SE3(Rz @ T.rotation, p)
+
+    def relocate(self, obs: BlockObservation, xy: np.ndarray, dyaw: float = 0.0) -> pin.SE3:
+        """Vertical grasp, carry to ``xy`` (world, m) keeping the posture (turned by ``dyaw``
+        about the vertical), put down.  Returns the commanded block pose."""
+        held = self.pick(obs, strict=False)
+        return self.place(held, self.relocated_pose(obs, xy, dyaw), symmetric=False)
 
     def _centre_xy(self, obs: BlockObservation) -> np.ndarray:
         block = BLOCK_CLASSES[obs.class_name]

@@ -422,12 +422,12 @@ class Skills:
         )
         _, T, theta, x = next(o for o in options if o[0] is T_pre)
         self.motion.line(T)
-        try:
-            reported = self._close(turn.width)
-        except SkillError:
+        # Holding it is enough for a turn (pads on studs or an open bottom report less).
+        reported = self.motion.gripper(max(turn.width - self.s.squeeze, 0.0))
+        if not 0.008 < reported <= turn.width + 2 * self.s.grasp_width_tol:
             self.motion.gripper(self._opening(turn.width))
             self.motion.line(T_pre)
-            raise
+            raise SkillError(f"grasp check: gripper reports {reported * 1e3:.1f} mm for a turn")
         T_tcp_block = T.inverse() * T_b
         R_turn = _rot(x, theta)
         T_up = pin.SE3(R_turn @ T.rotation, T.translation + np.array([0, 0, self.s.reorient_lift]))

@@ -93,6 +93,7 @@ class Supervisor:
         self.observations: list[BlockObservation] = []
         self.placed: list[Target] = []
         self.outcomes: list[BlockOutcome] = []
+        self._moved_for_turn: dict[int, bool] = {}
 
     # -- perception ------------------------------------------------------------------------
     def _frame(self):
@@ -370,7 +371,8 @@ class Supervisor:
             out.turns += 1
             T = self.skills.turn(o, turn, T_pred)
             return self.locate(o.class_name, T, t.label)
-        if not out.relocated:
+        if not self._moved_for_turn.get(t.slot):
+            self._moved_for_turn[t.slot] = True
             return self._relocate_for_turn(t, o, out)
         raise SkillError("no reachable tilted grasp for any turn")
 

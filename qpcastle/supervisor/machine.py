@@ -418,9 +418,9 @@ class Supervisor:
             and m.yaw_err_deg <= self.s.verify_yaw_deg
         )
 
-    def _measure_target(self, t: Target, frames: int = 3):
+    def _measure_target(self, t: Target, frames: int = 5):
         """The placed block measured at its target; when the first frame finds it out of
-        tolerance, up to ``frames`` frames and the one with the median yaw error (depth noise
+        tolerance, ``frames`` frames and the one with the median yaw error (depth noise
         differs per frame; the yaw of a small square block is loosely determined by one)."""
         self.log("VERIFY", t.label)
         found = []

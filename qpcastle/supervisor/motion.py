@@ -93,14 +93,19 @@ class Motion:
             and abs(np.sin(q[4])) >= k.eps_wrist + m
         )
 
-    def goal_configuration(self, T: pin.SE3, q_ref: np.ndarray | None = None) -> np.ndarray | None:
+    def goal_configuration(
+        self, T: pin.SE3, q_ref: np.ndarray | None = None, clearance: float | None = None
+    ) -> np.ndarray | None:
         """The closed-form solution of ``T`` nearest to ``q_ref`` (default: the arm's q) whose
-        wrist, elbow and shoulder stay out of the keep-outs with margin; None if none."""
+        wrist, elbow and shoulder stay out of the keep-outs with margin (and, if given, whose
+        arm keeps ``clearance`` (m) from the table and the box); None if none."""
         ref = self.arm.joint_positions() if q_ref is None else np.asarray(q_ref, dtype=float)
         Q, valid = self.analytic.solve_all(T)
         valid = valid.copy()
         for i in range(Q.shape[1]):
             if valid[0, i] and not self._goal_ok(Q[0, i]):
+                valid[0, i] = False
+            elif valid[0, i] and clearance is not None and self.clearance(Q[0, i]) < clearance:
                 valid[0, i] = False
         q, ok = select_closest(Q, valid, ref, self.robot.limits.lower, self.robot.limits.upper)
         return q[0] if ok[0] else None

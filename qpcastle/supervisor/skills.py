@@ -250,11 +250,9 @@ class Skills:
         """The candidate tcp poses with a closed-form solution outside the keep-outs whose arm
         stays ``clearance`` (m) off the table and the box (the QP keeps 0.01 m: a goal closer
         than that cannot be reached), in the given order."""
-        ok = []
-        for T in candidates:
-            q = self.motion.goal_configuration(T)
-            if q is not None and self.motion.clearance(q) >= clearance:
-                ok.append(T)
+        ok = [
+            T for T in candidates if self.motion.goal_configuration(T, None, clearance) is not None
+        ]
         if not ok:
             raise SkillError("no reachable grasp pose outside the keep-outs and clear of the box")
         return ok
@@ -398,8 +396,7 @@ class Skills:
             if lack > 0:
                 T = self._lifted(T, lack)
             T_pre = pin.SE3(T.rotation, T.translation - self.s.reorient_approach * T.rotation[:, 2])
-            qs = [self.motion.goal_configuration(P) for P in (T, T_pre)]
-            if any(q is None or self.motion.clearance(q) < 0.03 for q in qs):
+            if any(self.motion.goal_configuration(P, None, 0.03) is None for P in (T, T_pre)):
                 continue
             options.append((T_pre, T, theta, x))
         if not options:

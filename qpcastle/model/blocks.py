@@ -47,6 +47,7 @@ __all__ = [
     "ABS_DENSITY",
     "BLOCK_CLASSES",
     "BlockClass",
+    "sample_surface",
     "COLLISION_GROUP",
     "FACE_NAMES",
     "Piece",
@@ -758,6 +759,35 @@ def mass_properties(
     return float(volume), c, inertia
 
 
+def sample_surface(
+    tris: np.ndarray, spacing: float, seed: int = 0
+) -> tuple[np.ndarray, np.ndarray]:
+    """Points on the triangles ``tris`` (T, 3, 3) (m) about ``spacing`` apart and their unit
+    normals (right-handed vertex order): dense area-weighted samples (fixed ``seed``; 8 per
+    spacing² of area) thinned to one per cube of edge ``spacing``, the sample nearest the
+    cube's centre.  Degenerate (zero-area) triangles are skipped."""
+    cross = np.cross(tris[:, 1] - tris[:, 0], tris[:, 2] - tris[:, 0])
+    areas = 0.5 * np.linalg.norm(cross, axis=1)
+    ok = areas > 0
+    tris, cross, areas = tris[ok], cross[ok], areas[ok]
+    normals = cross / (2 * areas[:, None])
+    rng = np.random.default_rng(seed)
+    count = max(1, math.ceil(8 * areas.sum() / spacing**2))
+    idx = rng.choice(len(tris), size=count, p=areas / areas.sum())
+    u, v = rng.random(count), rng.random(count)
+    flip = u + v > 1
+    u, v = np.where(flip, 1 - u, u), np.where(flip, 1 - v, v)
+    t = tris[idx]
+    pts = t[:, 0] + u[:, None] * (t[:, 1] - t[:, 0]) + v[:, None] * (t[:, 2] - t[:, 0])
+    cell = np.floor(pts / spacing).astype(np.int64)
+    dist = np.linalg.norm(pts - (cell + 0.5) * spacing, axis=1)
+    order = np.lexsort((dist, cell[:, 2], cell[:, 1], cell[:, 0]))
+    c_sorted = cell[order]
+    first = np.concatenate([[True], np.any(np.diff(c_sorted, axis=0) != 0, axis=1)])
+    chosen = order[first]
+    return pts[chosen], normals[idx[chosen]]
+
+
 def surface_points(
     block: BlockClass,
     spacing: float,
@@ -786,27 +816,8 @@ def surface_points(
         raise ValueError(f"spacing: expected a positive length (m), got {spacing}")
     vertices, faces, tags = block._mesh
     keep = (tags == _TAG_OUTER) | ((tags == _TAG_BOTTOM) & include_bottom)
-    tris = vertices[faces[keep]]
-    cross = np.cross(tris[:, 1] - tris[:, 0], tris[:, 2] - tris[:, 0])
-    areas = 0.5 * np.linalg.norm(cross, axis=1)
-    normals = cross / (2 * areas[:, None])
-    rng = np.random.default_rng(seed)
-    count = max(1, math.ceil(8 * areas.sum() / spacing**2))
-    idx = rng.choice(len(tris), size=count, p=areas / areas.sum())
-    u, v = rng.random(count), rng.random(count)
-    flip = u + v > 1
-    u, v = np.where(flip, 1 - u, u), np.where(flip, 1 - v, v)
-    t = tris[idx]
-    pts = t[:, 0] + u[:, None] * (t[:, 1] - t[:, 0]) + v[:, None] * (t[:, 2] - t[:, 0])
-    cell = np.floor(pts / spacing).astype(np.int64)
-    dist = np.linalg.norm(pts - (cell + 0.5) * spacing, axis=1)
-    order = np.lexsort((dist, cell[:, 2], cell[:, 1], cell[:, 0]))
-    c_sorted = cell[order]
-    first = np.concatenate([[True], np.any(np.diff(c_sorted, axis=0) != 0, axis=1)])
-    chosen = order[first]
-    if with_normals:
-        return pts[chosen], normals[idx[chosen]]
-    return pts[chosen]
+    pts, normals = sample_surface(vertices[faces[keep]], spacing, seed)
+    return (pts, normals) if with_normals else pts
 
 
 # ----------------------------------------------------------------------------------------------

@@ -15,7 +15,7 @@ from functools import cache
 import numpy as np
 import pinocchio as pin
 
-from ..model.blocks import BLOCK_CLASSES, BlockClass, render_mesh, surface_points
+from ..model.blocks import BLOCK_CLASSES, BlockClass, render_mesh, sample_surface, surface_points
 
 __all__ = ["Template", "all_templates", "distinct_templates", "get_template"]
 
@@ -70,27 +70,7 @@ def _all_surface_points(
     normals: area-weighted samples of :func:`render_mesh` (fixed ``seed``), thinned to one
     per cube of edge ``spacing``."""
     vertices, faces = render_mesh(block)
-    tris = vertices[faces]
-    cross = np.cross(tris[:, 1] - tris[:, 0], tris[:, 2] - tris[:, 0])
-    areas = 0.5 * np.linalg.norm(cross, axis=1)
-    ok = areas > 0
-    tris, cross, areas = tris[ok], cross[ok], areas[ok]
-    normals = cross / (2 * areas[:, None])
-    rng = np.random.default_rng(seed)
-    count = max(1, int(np.ceil(8 * areas.sum() / spacing**2)))
-    idx = rng.choice(len(tris), size=count, p=areas / areas.sum())
-    u, v = rng.random(count), rng.random(count)
-    flip = u + v > 1
-    u, v = np.where(flip, 1 - u, u), np.where(flip, 1 - v, v)
-    t = tris[idx]
-    pts = t[:, 0] + u[:, None] * (t[:, 1] - t[:, 0]) + v[:, None] * (t[:, 2] - t[:, 0])
-    cell = np.floor(pts / spacing).astype(np.int64)
-    dist = np.linalg.norm(pts - (cell + 0.5) * spacing, axis=1)
-    order = np.lexsort((dist, cell[:, 2], cell[:, 1], cell[:, 0]))
-    c_sorted = cell[order]
-    first = np.concatenate([[True], np.any(np.diff(c_sorted, axis=0) != 0, axis=1)])
-    chosen = order[first]
-    return pts[chosen], normals[idx[chosen]]
+    return sample_surface(vertices[faces], spacing, seed)
 
 
 @cache

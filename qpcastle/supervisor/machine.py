@@ -135,11 +135,14 @@ class Supervisor:
         return self._timed(measure_block, *args)
 
     def _in_build(self, o: BlockObservation) -> bool:
+        """Whether an observation lies on a placed target's footprint (its rectangle)."""
         p = o.T_world_block.translation[:2]
-        return any(
-            np.linalg.norm(p - t.T_world_block.translation[:2]) < footprint_radius(t.class_name)
-            for t in self.placed
-        )
+        for t in self.placed:
+            size = BLOCK_CLASSES[t.class_name].size
+            d = (p - t.T_world_block.translation[:2]) @ t.T_world_block.rotation[:2, :2]
+            if abs(d[0]) <= 0.5 * size[0] and abs(d[1]) <= 0.5 * size[1]:
+                return True
+        return False
 
     def perceive(self, label: str = "") -> list[BlockObservation]:
         """Look at the table; the blocks outside the placed targets."""

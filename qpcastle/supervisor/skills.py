@@ -246,7 +246,7 @@ class Skills:
             plans.sort(key=lambda p: abs(p.T_world_tcp.rotation[:, 0] @ T_b.rotation[:, 0]) < 0.9)
         return plans
 
-    def _reachable(self, candidates: list[pin.SE3], clearance: float = 0.02) -> list[pin.SE3]:
+    def _reachable(self, candidates: list[pin.SE3], clearance: float = 0.012) -> list[pin.SE3]:
         """The candidate tcp poses with a closed-form solution outside the keep-outs whose arm
         stays ``clearance`` (m) off the table and the box (the QP keeps 0.01 m: a goal closer
         than that cannot be reached), in the given order."""

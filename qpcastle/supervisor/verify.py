@@ -1,11 +1,12 @@
 """Placement checks with the camera: measure one block near where it should be.
 
 The points of the frame (workcell and arm removed by the :class:`VisionService`) within the
-target's footprint circle (+10 mm) and above its bottom (+4 mm: the block below and its studs
-are left out) are registered against the class's upright template resting on the target's
-bottom plane; the result is compared with the target (position of the block origin in mm,
-yaw modulo the class's symmetry in degrees).  For an upright target the registration also
-starts from the target pose; the better-scoring fit is kept.
+target's footprint rectangle (+8 mm; neighbours stay out) and above its bottom (+4 mm: the
+block below and its studs are left out) are registered against the class's templates (every
+distinct resting face) resting on the target's bottom plane; for an upright target the upright
+template is also registered from the target pose and the better score kept; the crop then
+follows the fit once.  The result is compared with the target (position of the block origin in
+mm, yaw modulo the class's symmetry in degrees).
 """
 
 from __future__ import annotations
@@ -20,7 +21,6 @@ from ..perception.registration import identify, register
 from ..perception.service import VisionService
 from ..perception.templates import distinct_templates, get_template
 from ..perception.visibility import SceneView
-from .planner import footprint_radius
 
 __all__ = ["Measurement", "measure_block", "yaw_error"]
 
@@ -62,8 +62,9 @@ def measure_block(
     (and, when ``expect_upright``, also from the target pose itself with the upright
     template; the better score wins).  Occlusion-aware: the crop is the segment of a
     :class:`SceneView`, so template points hidden by the arm or other blocks do not count as
-    missing.  None when too few points or no fit.  The crop is a circle of the block's
-    footprint radius (upright) or half its largest extent (any face), plus 10 mm."""
+    missing.  None when too few points or no fit.  The crop is the block's footprint
+    rectangle at the guess plus 8 mm (upright), or a circle of half its largest extent plus
+    10 mm (any face)."""
     pts, px = vision.points(frame, q_arm, gripper_width)
     T_guess, res, n = T_target, None, 0
     for _ in range(2):  # fit, then crop again around the fit (a block far off the target
@@ -95,17 +96,18 @@ def _fit(vision, frame, pts, px, class_name, T_target, T_guess, expect_upright, 
     block = BLOCK_CLASSES[class_name]
     z_b = float(T_target.translation[2]) if z_bottom is None else float(z_bottom)
     if expect_upright:
+        # the target's footprint rectangle, 8 mm wider each side: neighbours stay out
         c = T_guess.translation
-        r, top = footprint_radius(class_name) + 0.010, block.height
+        top = block.height
+        d = (pts[:, :2] - c[:2]) @ T_guess.rotation[:2, :2]
+        inside = (np.abs(d[:, 0]) <= 0.5 * block.size[0] + 0.008) & (
+            np.abs(d[:, 1]) <= 0.5 * block.size[1] + 0.008
+        )
     else:
         c = T_guess.act(np.array([0.0, 0.0, 0.5 * block.height]))
         top = max(block.size[0], block.size[1], block.height)
-        r = 0.5 * top + 0.010
-    sel = (
-        (np.linalg.norm(pts[:, :2] - c[:2], axis=1) <= r)
-        & (pts[:, 2] >= z_b + 0.004)
-        & (pts[:, 2] <= z_b + top + 0.02)
-    )
+        inside = np.linalg.norm(pts[:, :2] - c[:2], axis=1) <= 0.5 * top + 0.010
+    sel = inside & (pts[:, 2] >= z_b + 0.004) & (pts[:, 2] <= z_b + top + 0.02)
     seg, seg_px = pts[sel], px[sel]
     if len(seg) < vision.settings.min_points:
         return None

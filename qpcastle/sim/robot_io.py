@@ -93,7 +93,7 @@ class VideoRecorder:
     """Frames of a free overview camera every 1 / ``fps`` s of simulated time, then an MP4.
 
     Attach with :meth:`attach` (a tick callback of the executor).  The overview looks at the
-    table from the front right, above the final stand.
+    table and the final stand from the front right.
     """
 
     def __init__(self, world: World, width: int = 640, height: int = 400, fps: float = 10.0):
@@ -107,10 +107,10 @@ class VideoRecorder:
         self._renderer = mujoco.Renderer(m, self.height, self.width)
         cam = mujoco.MjvCamera()
         cam.type = mujoco.mjtCamera.mjCAMERA_FREE
-        cam.lookat[:] = (0.55, 0.45, 0.95)
-        cam.distance = 1.75
-        cam.azimuth = 215.0
-        cam.elevation = -32.0
+        cam.lookat[:] = (0.66, 0.52, 0.93)
+        cam.distance = 1.15
+        cam.azimuth = 212.0
+        cam.elevation = -30.0
         self.view = cam
         self.frames: list[np.ndarray] = []
         self._next_t = world.time

@@ -221,8 +221,6 @@ def _run(cfg, opts, out: Path, report_path: Path, rep: RunReport, wall0: float):
         score_targets = [(t.class_name, t.T_world_block) for t in targets]
     else:
         names = [b.class_name for b in scene.blocks]
-        if cfg.task.kind == "single":
-            names = names[:1]
         score_targets = [
             (t.class_name, t.T_world_block) for t in task_targets(cfg.task, names, workcell)
         ]

@@ -32,12 +32,12 @@ class ContactMonitor:
     def __init__(self, world: World):
         self.world = world
         m = world.model
-        self.arm = set(int(g) for g in arm_geom_ids(m))
+        self.is_arm = np.zeros(m.ngeom, dtype=bool)
+        self.is_arm[arm_geom_ids(m)] = True
         geom = mujoco.mjtObj.mjOBJ_GEOM
-        others = {mujoco.mj_name2id(m, geom, n) for n in OBSTACLE_GEOMS}
-        block_bodies = {world.body_id(n) for n in world.free_bodies()}
-        others |= {g for g in range(m.ngeom) if int(m.geom_bodyid[g]) in block_bodies}
-        self.others = others
+        block_bodies = [world.body_id(n) for n in world.free_bodies()]
+        self.is_other = np.isin(m.geom_bodyid, block_bodies)
+        self.is_other[[mujoco.mj_name2id(m, geom, n) for n in OBSTACLE_GEOMS]] = True
         self.active: set[tuple[int, int]] = set()
         self.count = 0
         self.pairs: dict[str, int] = {}
@@ -46,27 +46,24 @@ class ContactMonitor:
         executor.tick_callbacks.append(self.check)
 
     def check(self) -> None:
+        """One control tick: the arm-other contact pairs now (vectorised over the contacts:
+        this runs at the control rate)."""
         d = self.world.data
         m = self.world.model
-        now = set()
-        for c in d.contact[: d.ncon]:
-            g1, g2 = int(c.geom1), int(c.geom2)
-            if g1 in self.arm and g2 in self.others:
-                now.add((g1, g2))
-            elif g2 in self.arm and g1 in self.others:
-                now.add((g2, g1))
+        g = d.contact.geom[: d.ncon]
+        if len(g) == 0:
+            self.active = set()
+            return
+        a, b = g[:, 0], g[:, 1]
+        fwd = self.is_arm[a] & self.is_other[b]
+        rev = self.is_arm[b] & self.is_other[a]
+        now = {(int(x), int(y)) for x, y in zip(a[fwd], b[fwd], strict=True)}
+        now |= {(int(x), int(y)) for x, y in zip(b[rev], a[rev], strict=True)}
         for pair in now - self.active:
             self.count += 1
             key = f"{m.geom(pair[0]).name}-{m.geom(pair[1]).name}"
             self.pairs[key] = self.pairs.get(key, 0) + 1
         self.active = now
-
-
-def _yaw_err(class_name: str, R: np.ndarray, R_t: np.ndarray) -> float:
-    d = np.arctan2(R[1, 0], R[0, 0]) - np.arctan2(R_t[1, 0], R_t[0, 0])
-    return float(
-        min(abs(np.angle(np.exp(1j * (d - s)))) for s in BLOCK_CLASSES[class_name].symmetry_yaw)
-    )
 
 
 def score_run(
@@ -93,7 +90,7 @@ def score_run(
         n, T = min(same, key=lambda nt: np.linalg.norm(nt[1].translation - T_t.translation))
         del free[n]
         pos = 1e3 * float(np.linalg.norm(T.translation - T_t.translation))
-        yaw = float(np.rad2deg(_yaw_err(cls, T.rotation, T_t.rotation)))
+        yaw = float(np.rad2deg(BLOCK_CLASSES[cls].yaw_error(T.rotation, T_t.rotation)))
         tilt = float(np.rad2deg(np.arccos(np.clip(T.rotation[2, 2], -1.0, 1.0))))
         ok = pos <= pos_tol_mm and yaw <= angle_tol_deg and tilt <= angle_tol_deg
         rows.append(

@@ -287,6 +287,12 @@ class BlockClass:
         ):
             raise ValueError(f"{self.name}: symmetry_yaw must contain 0 and lie in [0, 2 pi)")
 
+    def yaw_error(self, R_a: np.ndarray, R_b: np.ndarray) -> float:
+        """Smallest yaw difference (rad, in [0, pi]) between two orientations with the block z
+        axis up (3x3, block to world), modulo the class's yaw symmetries."""
+        d = math.atan2(R_a[1, 0], R_a[0, 0]) - math.atan2(R_b[1, 0], R_b[0, 0])
+        return min(abs(math.remainder(d - s, 2 * math.pi)) for s in self.symmetry_yaw)
+
     @property
     def height(self) -> float:
         """Height with the studs (m)."""

@@ -3,12 +3,14 @@ the gripper's width, and nothing else.
 
 States and transitions (one block after the other, bottom-up for a castle)::
 
-    HOME -> PERCEIVE -> PLAN -> for each target:
-        [RELOCATE -> PERCEIVE]   block within the vertical-only zone or near the box
-        [REORIENT -> PERCEIVE]*  until upright (one turn, then look again)
+    HOME -> PERCEIVE -> PLAN -> CLEAR (blocks lying where a target will stand) ->
+    for each target:
+        [RELOCATE -> LOCATE]     block within the vertical-only zone or near the box
+        [REORIENT -> LOCATE]*    until upright (one turn, then look again; a block taken
+                                 for another class is re-identified, REIDENTIFY)
         PICK -> PLACE (transport, place, release, retreat) -> VERIFY
-            VERIFY ok -> DONE; off -> retry from the measured pose (re-pick and place)
-            PICK or PLACE failed -> PERCEIVE -> retry
+            VERIFY ok -> DONE; off -> RETRY from the measured pose (re-pick and place)
+            a skill failed -> RETRY: RELEASE what is held, PERCEIVE, try again
         a target runs out of attempts -> FAILED (reason recorded); the run goes on with the
         targets that do not stand on it
     -> END (the task's time ends here) -> HOME
@@ -93,7 +95,7 @@ class Supervisor:
         self.observations: list[BlockObservation] = []
         self.placed: list[Target] = []
         self.outcomes: list[BlockOutcome] = []
-        self._moved_for_turn: dict[int, bool] = {}
+        self._moved_for_turn: set[int] = set()  # slots relocated once for a turn
 
     # -- perception ------------------------------------------------------------------------
     def _frame(self):
@@ -107,22 +109,28 @@ class Supervisor:
         self.perception_s += dt
         return out
 
+    def _nearest(self, p: np.ndarray, radius: float, class_name: str | None = None):
+        """The observation (of ``class_name``, if given) nearest to ``p`` in xy, if within
+        ``radius`` (m); else None."""
+        cands = [o for o in self.observations if class_name in (None, o.class_name)]
+        if not cands:
+            return None
+        d = lambda o: float(np.linalg.norm(o.T_world_block.translation[:2] - p[:2]))  # noqa: E731
+        best = min(cands, key=d)
+        return best if d(best) <= radius else None
+
     def _reidentify(self, class_name: str, p: np.ndarray, radius: float):
         """A block of known class seen as another class (a lying block can look like another
         one): the observation nearest ``p`` (within ``radius``, m) measured again with this
         class's templates; None if there is none or the fit is poor."""
-        d = lambda o: np.linalg.norm(o.T_world_block.translation[:2] - p[:2])  # noqa: E731
-        near = [o for o in self.observations if d(o) < radius]
-        if not near:
+        o = self._nearest(p, radius)
+        if o is None:
             return None
-        o = min(near, key=d)
         m = self._measure(class_name, o.T_world_block, False, float(self.workcell.table.top_z))
         if m is None or m.fitness < self.s.verify_min_fitness:
             return None
         self.observations.remove(o)
-        found = BlockObservation(
-            class_name, m.face, m.T_world_block, m.fitness, m.fitness, 1.0, 0.0, m.n_points
-        )
+        found = m.observation(class_name)
         self.observations.append(found)
         self.log("REIDENTIFY", class_name, f"{o.class_name}/{o.face} -> {class_name}/{m.face}")
         return found
@@ -159,15 +167,6 @@ class Supervisor:
         )
         return self.observations
 
-    def _track(self, class_name: str, p: np.ndarray, radius: float = 0.06):
-        same = [o for o in self.observations if o.class_name == class_name]
-        if not same:
-            return None
-        best = min(same, key=lambda o: np.linalg.norm(o.T_world_block.translation[:2] - p[:2]))
-        if np.linalg.norm(best.T_world_block.translation[:2] - p[:2]) > radius:
-            return None
-        return best
-
     def locate(self, class_name: str, T_predicted: pin.SE3, label: str) -> BlockObservation | None:
         """The block of a known class near where a skill left it: measured in a crop of the
         frame around the prediction (its class's templates, every resting face); if that
@@ -175,12 +174,10 @@ class Supervisor:
         self.log("LOCATE", label)
         m = self._measure(class_name, T_predicted, False, float(self.workcell.table.top_z))
         if m is not None and m.pos_err_mm < 60.0 and m.fitness >= self.s.verify_min_fitness:
-            return BlockObservation(
-                class_name, m.face, m.T_world_block, m.fitness, m.fitness, 1.0, 0.0, m.n_points
-            )
+            return m.observation(class_name)
         self.motion.home(self.q_home)
         self.perceive(label)
-        found = self._track(class_name, T_predicted.translation, 0.10)
+        found = self._nearest(T_predicted.translation, 0.10, class_name)
         if found is not None:
             return found
         return self._reidentify(class_name, T_predicted.translation, 0.08)
@@ -279,16 +276,7 @@ class Supervisor:
                 # On the target but off: re-pick it from where the camera sees it.
                 out.reason = f"placed {m.pos_err_mm:.1f} mm / {m.yaw_err_deg:.1f} deg off"
                 self.log("RETRY", t.label, out.reason)
-                o = BlockObservation(
-                    t.class_name,
-                    m.face,
-                    m.T_world_block,
-                    m.fitness,
-                    m.fitness,
-                    1.0,
-                    0.0,
-                    m.n_points,
-                )
+                o = m.observation(t.class_name)
                 continue
             out.reason = "block not found at its target after placing"
             self.log("RETRY", t.label, out.reason)
@@ -347,11 +335,7 @@ class Supervisor:
     def _turn(self, t: Target, o: BlockObservation, out: BlockOutcome):
         """One re-orientation turn: the first turn of the shortest plans, in order, until one
         has a reachable tilted grasp; none: relocate (once) and plan again there."""
-        block = BLOCK_CLASSES[o.class_name]
-        R = o.T_world_block.rotation
-        plans = reorientation_plans(block, R, self.s.skills.max_width)
-        if not plans:  # tip it over and let it settle
-            plans = [[t] for t in tipping_turns(block, R, self.s.skills.max_width)]
+        plans = self._turn_plans(o)
         if not plans:
             raise SkillError(f"no turn sequence from face {o.face}")
         tried = set()
@@ -362,7 +346,7 @@ class Supervisor:
                 continue
             tried.add(key)
             try:
-                T_pred = self.skills.turn_poses(o, turn)
+                options = self.skills.turn_poses(o, turn)
             except SkillError:
                 continue
             self.log(
@@ -372,20 +356,23 @@ class Supervisor:
                 f"{'xyz'[turn.axis]}",
             )
             out.turns += 1
-            T = self.skills.turn(o, turn, T_pred)
+            T = self.skills.turn(o, turn, options)
             return self.locate(o.class_name, T, t.label)
-        if not self._moved_for_turn.get(t.slot):
-            self._moved_for_turn[t.slot] = True
+        if t.slot not in self._moved_for_turn:
+            self._moved_for_turn.add(t.slot)
             return self._relocate_for_turn(t, o, out)
         raise SkillError("no reachable tilted grasp for any turn")
 
-    def _turn_reachable(self, o: BlockObservation) -> bool:
+    def _turn_plans(self, o: BlockObservation) -> list:
+        """The shortest turn sequences to upright; if there is none, the tipping turns (one
+        each: the block settles by itself)."""
         block = BLOCK_CLASSES[o.class_name]
         R = o.T_world_block.rotation
-        plans = reorientation_plans(block, R, self.s.skills.max_width) or [
-            [x] for x in tipping_turns(block, R, self.s.skills.max_width)
-        ]
-        for plan in plans:
+        w = self.s.skills.max_width
+        return reorientation_plans(block, R, w) or [[x] for x in tipping_turns(block, R, w)]
+
+    def _turn_reachable(self, o: BlockObservation) -> bool:
+        for plan in self._turn_plans(o):
             try:
                 self.skills.turn_poses(o, plan[0])
                 return True
@@ -443,11 +430,10 @@ class Supervisor:
     def _pick_candidate(self, t: Target, near: BlockObservation | None = None):
         if near is not None:
             p = near.T_world_block.translation
-            o = self._track(near.class_name, p, 0.15) or self._reidentify(t.class_name, p, 0.06)
+            o = self._nearest(p, 0.15, near.class_name) or self._reidentify(t.class_name, p, 0.06)
             if o is not None:
                 return o
-        chosen = assign([t], self.observations).get(t.slot)
-        return chosen
+        return assign([t], self.observations).get(t.slot)
 
     # -- the run ---------------------------------------------------------------------------
     def run(self) -> TaskResult:
@@ -461,8 +447,6 @@ class Supervisor:
         self.log("PLAN", "", f"{self.cfg.task.kind}")
         if self.targets is None:
             names = [o.class_name for o in self.observations]
-            if self.cfg.task.kind == "single":
-                names = names[:1]
             targets = task_targets(self.cfg.task, names, self.workcell)
         else:
             targets = self.targets
@@ -478,7 +462,7 @@ class Supervisor:
                 continue
             o = chosen.get(t.slot)
             if o is not None:
-                o = self._track(o.class_name, o.T_world_block.translation, 0.02) or o
+                o = self._nearest(o.T_world_block.translation, 0.02, o.class_name) or o
             self._do_target(t, o, out)
             if out.status != "done":
                 failed.add(t.slot)

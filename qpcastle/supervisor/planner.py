@@ -227,7 +227,9 @@ def validate_design(
 def task_targets(task: TaskConfig, class_names: list[str], workcell: Workcell) -> list[Target]:
     """Targets of tasks A1-A3 for the observed blocks' classes (in the given order): each class
     at its place on the final stand, at ``place_yaw_deg``; towers stack the blocks of a class
-    at its place, each on the body top of the one before."""
+    at its place, each on the body top of the one before; single: the first class only."""
+    if task.kind == "single":
+        class_names = class_names[:1]
     z0 = float(workcell.table.top_z)
     yaw = np.deg2rad(task.place_yaw_deg)
     count: dict[str, int] = {}

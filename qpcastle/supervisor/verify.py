@@ -20,9 +20,10 @@ from ..model.blocks import BLOCK_CLASSES
 from ..perception.registration import identify, register
 from ..perception.service import VisionService
 from ..perception.templates import distinct_templates, get_template
+from ..perception.types import BlockObservation
 from ..perception.visibility import SceneView
 
-__all__ = ["Measurement", "measure_block", "yaw_error"]
+__all__ = ["Measurement", "measure_block"]
 
 
 @dataclass(frozen=True)
@@ -37,14 +38,19 @@ class Measurement:
     fitness: float
     n_points: int
 
-
-def yaw_error(class_name: str, R_a: np.ndarray, R_b: np.ndarray) -> float:
-    """Smallest yaw difference (rad) between two upright orientations, modulo the class's
-    yaw symmetries."""
-    yaw = lambda R: np.arctan2(R[1, 0], R[0, 0])  # noqa: E731
-    d = yaw(R_a) - yaw(R_b)
-    errs = [abs(np.angle(np.exp(1j * (d - s)))) for s in BLOCK_CLASSES[class_name].symmetry_yaw]
-    return float(min(errs))
+    def observation(self, class_name: str) -> BlockObservation:
+        """The measurement as an observation of the block (confidence and fitness: the
+        registration's fitness)."""
+        return BlockObservation(
+            class_name,
+            self.face,
+            self.T_world_block,
+            self.fitness,
+            self.fitness,
+            1.0,
+            0.0,
+            self.n_points,
+        )
 
 
 def measure_block(
@@ -85,7 +91,7 @@ def measure_block(
         T,
         res.face,
         1e3 * float(np.linalg.norm(T.translation - T_target.translation)),
-        float(np.rad2deg(yaw_error(class_name, T.rotation, T_target.rotation))),
+        float(np.rad2deg(BLOCK_CLASSES[class_name].yaw_error(T.rotation, T_target.rotation))),
         float(res.fitness),
         int(n),
     )

@@ -26,7 +26,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from common import machine_info, write_json_atomic  # noqa: E402
 
-from qpcastle.ik import make_solver  # noqa: E402
+from qpcastle.ik import make_solver, pose_error  # noqa: E402
 from qpcastle.model import RobotModel  # noqa: E402
 from qpcastle.model.blocks import BLOCK_CLASSES  # noqa: E402
 from qpcastle.model.mjcf import quat_wxyz  # noqa: E402
@@ -119,7 +119,7 @@ class Runner:
             rels = []
             self._line(ex, retreat_path(T_grasp, 0.15))
             rels.append(self._rel(world, name))
-            T_up = pin.SE3(T_grasp.rotation, T_grasp.translation + [0, 0, 0.15])
+            T_up = T_pre
             T_far = pin.SE3(T_up.rotation, T_up.translation + CARRY)
             self._line(ex, LinePath(T_up, T_far))
             rels.append(self._rel(world, name))
@@ -135,10 +135,9 @@ class Runner:
             ex.settle(0.5)
             self.sim_s += world.data.time - t0
             self.wall_s += time.perf_counter() - w0
-            slip_mm = max(np.linalg.norm(r.translation - ref.translation) for r in rels) * 1e3
-            slip_deg = max(
-                np.rad2deg(np.linalg.norm(pin.log3(ref.rotation.T @ r.rotation))) for r in rels
-            )
+            errs = [pose_error(ref, r) for r in rels]  # (m, rad) of each pose against ref
+            slip_mm = max(e[0] for e in errs) * 1e3
+            slip_deg = np.rad2deg(max(e[1] for e in errs))
             T_end = block_pose(world, name)
             # Where the gripper put it (the grasp-relative pose at closing, at the place pose)
             # and which block axis points up (the posture must survive the 90-degree turn).

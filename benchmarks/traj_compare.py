@@ -27,6 +27,7 @@ import pinocchio as pin
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from common import machine_info, save_figure, write_json_atomic  # noqa: E402
+from tracking_paths import Q_HOME  # noqa: E402
 
 from qpcastle.ik import make_solver  # noqa: E402
 from qpcastle.model import RobotModel  # noqa: E402
@@ -77,7 +78,7 @@ def make_moves(robot, n_random: int, n_task: int, seed: int = 11) -> list[Move]:
     qp = make_solver("qp", robot)
     analytic = make_solver("analytic", robot)
     top = robot.workcell.table.top_z
-    q_home = np.array([0.0, -1.2, 1.6, -1.0, -1.5708, 0.0])
+    q_home = Q_HOME
     moves: list[Move] = []
 
     def seed_q(T):

@@ -287,6 +287,17 @@ class BlockClass:
         ):
             raise ValueError(f"{self.name}: symmetry_yaw must contain 0 and lie in [0, 2 pi)")
 
+    def face_of(self, R_world_block: np.ndarray, tol_deg: float) -> RestingFace | None:
+        """The resting face whose down direction (block frame) is nearest to the block's
+        actual down direction (world -z in the block frame), if within ``tol_deg``."""
+        down = -np.asarray(R_world_block, dtype=float)[2, :]
+        best, best_dot = None, math.cos(math.radians(tol_deg))
+        for face in self.resting_faces:
+            d = float(np.dot(down, face.down))
+            if d >= best_dot:
+                best, best_dot = face, d
+        return best
+
     def yaw_error(self, R_a: np.ndarray, R_b: np.ndarray) -> float:
         """Smallest yaw difference (rad, in [0, pi]) between two orientations with the block z
         axis up (3x3, block to world), modulo the class's yaw symmetries."""

@@ -36,8 +36,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..model.blocks import BLOCK_CLASSES
-from .detector import CROP_UV, INPUT_HW
+from .detector import CLASS_NAMES, CROP_UV, INPUT_HW
 
 __all__ = [
     "RENDER_HW",
@@ -50,7 +49,6 @@ __all__ = [
 
 #: Render size (H, W) of the training images before the crop.
 RENDER_HW = (360, 640)
-CLASS_NAMES = tuple(BLOCK_CLASSES)
 _LYING = ("upright", "upside_down", "side", "end")
 _EXTRA_PALETTE = (
     (0.10, 0.10, 0.12, 1.0),  # black

@@ -48,9 +48,6 @@ class RegistrationSettings(StrictModel):
     convergence: float = Field(1e-5, gt=0)
     refine_iterations: int = Field(4, ge=0, description="planar point-to-point steps")
     inlier_distance: float = Field(0.004, gt=0, description="fitness: a point is explained")
-    coverage_depth_tolerance: float = Field(
-        0.008, gt=0, description="coverage with a frame: the segment's depth at the pixel"
-    )
     extent_tolerance: float = Field(0.012, gt=0, description="footprint and height pruning")
     overhang_tolerance: float = Field(
         0.010, gt=0, description="pruning: how far the segment may stick out of the footprint"
@@ -211,7 +208,7 @@ def _refine_planar(
         if ok.sum() < 10:
             break
         # solve for the planar motion taking the template points onto the segment points
-        q = seg[ok, :2] - 0.0
+        q = seg[ok, :2]
         p = template.points[idx[ok], :2]
         pc, qc = p.mean(axis=0), q.mean(axis=0)
         H = (p - pc).T @ (q - qc)
@@ -250,9 +247,8 @@ def _hypotheses(template: Template, feat: SegmentFeatures) -> list[tuple[float, 
             abs((yaw - other + 0.5 * step) % step - 0.5 * step) < 1e-6 for other in distinct
         ):
             distinct.append(yaw)
-    yaws = distinct
     out = []
-    for yaw in yaws:
+    for yaw in distinct:
         t = centre - _rz(yaw)[:2, :2] @ template.footprint_centre
         out.append((float(t[0]), float(t[1]), float(yaw)))
     return out
@@ -268,7 +264,6 @@ def _score(
     inlier: float,
     view: SceneView | None = None,
     label: int = -1,
-    depth_tolerance: float = 0.008,
 ) -> tuple[float, float, float]:
     x, y, yaw = pose
     R = _rz(yaw)
@@ -364,7 +359,6 @@ def register(
             s.inlier_distance,
             view,
             label,
-            s.coverage_depth_tolerance,
         )
         if best is None or fit * cov > best[0]:
             best = (fit * cov, pose, fit, cov, rmse)
@@ -441,7 +435,6 @@ def identify(
             inlier,
             view,
             label,
-            s.coverage_depth_tolerance,
         )
         return fit * cov, t, pose
 

@@ -15,7 +15,14 @@ from functools import cache
 import numpy as np
 import pinocchio as pin
 
-from ..model.blocks import BLOCK_CLASSES, BlockClass, render_mesh, sample_surface, surface_points
+from ..model.blocks import (
+    BLOCK_CLASSES,
+    BlockClass,
+    get_block_class,
+    render_mesh,
+    sample_surface,
+    surface_points,
+)
 
 __all__ = ["Template", "all_templates", "distinct_templates", "get_template"]
 
@@ -76,9 +83,7 @@ def _all_surface_points(
 @cache
 def get_template(class_name: str, face: str, spacing: float = 0.002) -> Template:
     """The template of ``class_name`` resting on ``face`` (built once and cached)."""
-    if class_name not in BLOCK_CLASSES:
-        raise ValueError(f"unknown block class '{class_name}'")
-    block = BLOCK_CLASSES[class_name]
+    block = get_block_class(class_name)
     rest = block.resting_face(face)
     if face == "upright":
         pts, nrm = surface_points(block, spacing, with_normals=True)

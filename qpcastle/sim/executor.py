@@ -158,15 +158,15 @@ class Executor:
             ctrl += self.feedforward(q, qd, qdd) / self._kp
         return q, ctrl
 
-    def _tick(self) -> None:
+    def _tick(self) -> bool:
+        """One control tick: ramp the gripper, step the physics, run the tick callbacks.
+        Returns whether the gripper setpoint has arrived at its target."""
         w = self.world
-        w.gripper.ramp(w.data, self._gripper_target, self.dt_control)
+        arrived = w.gripper.ramp(w.data, self._gripper_target, self.dt_control)
         mujoco.mj_step(w.model, w.data, nstep=self.steps_per_control)
-        self._after_tick()
-
-    def _after_tick(self) -> None:
         for callback in self.tick_callbacks:
             callback()
+        return arrived
 
     # -- public ----------------------------------------------------------------------------
     def execute(
@@ -262,9 +262,7 @@ class Executor:
         saturation = s.max_force / s.kp  # setpoint this far inside: the pads squeeze at full force
         history: list[float] = []
         for _ in range(max(1, int(round(timeout / self.dt_control)))):
-            arrived = g.ramp(w.data, self._gripper_target, self.dt_control)
-            mujoco.mj_step(w.model, w.data, nstep=self.steps_per_control)
-            self._after_tick()
+            arrived = self._tick()
             width_now = g.width(w.data)
             history.append(width_now)
             if len(history) <= window or abs(width_now - history[-1 - window]) >= s.width_tol:

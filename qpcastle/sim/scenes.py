@@ -102,7 +102,6 @@ PALETTE: tuple[tuple[float, float, float, float], ...] = (
     (0.30, 0.70, 0.95, 1.0),  # light blue
 )
 
-_Z_DOWN = np.array([0.0, 0.0, -1.0])
 _FACE_TOL = math.radians(10.0)  # a settled block is on a face when its down axis is this close
 _ON_TABLE_TOL = 0.002  # m: a block's lowest point is this close to the table top
 _UNDER_TABLE_TOL = 0.001  # m: a YAML pose may reach this far into the table top
@@ -171,6 +170,7 @@ def posture_category(face: RestingFace) -> str:
     return best
 
 
+@cache
 def _faces_by_category(block: BlockClass) -> dict[str, list[RestingFace]]:
     out: dict[str, list[RestingFace]] = {}
     for face in block.resting_faces:
@@ -181,11 +181,8 @@ def _faces_by_category(block: BlockClass) -> dict[str, list[RestingFace]]:
 def classify_posture(block: BlockClass, R_world_block: np.ndarray) -> str:
     """The resting face whose down direction is within 10 degrees of the block's (its name),
     else ``leaning``."""
-    down = np.asarray(R_world_block, dtype=float).T @ _Z_DOWN
-    for face in block.resting_faces:
-        if float(np.dot(down, face.down)) > math.cos(_FACE_TOL):
-            return face.name
-    return "leaning"
+    face = block.face_of(R_world_block, math.degrees(_FACE_TOL))
+    return "leaning" if face is None else face.name
 
 
 # ----------------------------------------------------------------------------------------------

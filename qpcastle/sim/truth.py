@@ -26,12 +26,7 @@ def block_poses(world: World) -> dict[str, pin.SE3]:
 
     Read from the free joints' qpos, so it is current after any step (no mj_forward needed).
     """
-    m, d = world.model, world.data
-    poses = {}
-    for j in np.flatnonzero(m.jnt_type == mujoco.mjtJoint.mjJNT_FREE):
-        name = m.body(int(m.jnt_bodyid[j])).name
-        poses[name] = _free_joint_pose(d.qpos, int(m.jnt_qposadr[j]))
-    return poses
+    return {name: block_pose(world, name) for name in world.free_bodies()}
 
 
 def block_pose(world: World, name: str) -> pin.SE3:

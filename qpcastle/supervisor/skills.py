@@ -94,16 +94,6 @@ def _extent(block: BlockClass, k: int) -> float:
     return float(block.size[k]) if k < 2 else float(block.height)
 
 
-def _face_of(block: BlockClass, R: np.ndarray, tol_deg: float = 12.0) -> str | None:
-    down = R.T @ -_UP
-    best, best_dot = None, np.cos(np.deg2rad(tol_deg))
-    for f in block.resting_faces:
-        d = float(np.dot(down, f.down))
-        if d >= best_dot:
-            best, best_dot = f.name, d
-    return best
-
-
 def _turns(block: BlockClass, R: np.ndarray, max_width: float) -> list[tuple[Turn, np.ndarray]]:
     out = []
     for k in range(3):
@@ -129,10 +119,10 @@ def _turns(block: BlockClass, R: np.ndarray, max_width: float) -> list[tuple[Tur
                 if not np.deg2rad(5.0) < abs(theta) <= np.deg2rad(100.0):
                     continue
                 R1 = _rot(a, theta) @ R
-                face = _face_of(block, R1)
+                face = block.face_of(R1, 12.0)
                 if face is None:
                     continue
-                out.append((Turn(k, theta, width, face), R1))
+                out.append((Turn(k, theta, width, face.name), R1))
     return out
 
 

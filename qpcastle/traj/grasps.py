@@ -72,7 +72,8 @@ def plan_vertical_grasp(
     def unit(k):
         return R[:2, k] / np.linalg.norm(R[:2, k])
 
-    widths = {k: np.subtract(*_extent(sl, unit(k))[::-1]) for k in horizontal}
+    ext = {k: _extent(sl, unit(k)) for k in horizontal}
+    widths = {k: hi - lo for k, (lo, hi) in ext.items()}
     fits = [k for k in horizontal if k != 2 and widths[k] <= max_width]
     if axis is not None:
         if axis not in horizontal:
@@ -82,7 +83,7 @@ def plan_vertical_grasp(
         k = min(fits or horizontal, key=lambda i: widths[i])
     a = unit(k)
     perp = np.array([-a[1], a[0]])
-    lo, hi = _extent(sl, a)
+    lo, hi = ext[k]
     plo, phi = _extent(sl, perp)
     centre = 0.5 * (lo + hi) * a + 0.5 * (plo + phi) * perp
     T = grasp_pose(centre[0], centre[1], zg, float(np.arctan2(a[1], a[0])))

@@ -511,7 +511,6 @@ def ruckig_joint_move(
         p, v, a = traj_r.at_time(min(tk, traj_r.duration))
         q[k], qd[k], qdd[k] = p, v, a
     q[-1], qd[-1], qdd[-1] = q1, 0.0, 0.0
-    traj = JointTrajectory(t, q, qd, qdd, None, {})
     meta = {
         "law": "ruckig_joint_move",
         "rate_hz": rate,
@@ -519,9 +518,9 @@ def ruckig_joint_move(
         "duration_s": float(t[-1]),
         "ruckig_duration_s": float(traj_r.duration),
         "limits": _limits_meta(limits),
-        "ratios": limit_ratios(traj, limits),
-        "compute_s": time.perf_counter() - t_start,
     }
     traj = JointTrajectory(t, q, qd, qdd, None, meta)
+    meta["ratios"] = limit_ratios(traj, limits)
+    meta["compute_s"] = time.perf_counter() - t_start
     check_position_limits(traj, limits)
     return traj

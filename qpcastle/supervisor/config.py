@@ -151,17 +151,28 @@ class SupervisorSettings(StrictModel):
         least ``verify_min_fitness`` of its cropped points explained by the template (a
         tilted block fitted with the upright template explains about 0.6 of them, an upright
         one 0.85); a located block needs that fitness too.
+    verify_top_mm: and the top of the block at most this far above where a seated block's
+        top would be (a block resting on the studs below stands 3-5 mm higher; seated ones
+        measure -0.5 to +1.5 mm).
+    verify_support_pos_mm: a block that others will stand on must be measured this close
+        (its studs must enter their cells).
+    follow_support_mm: a block standing on placed blocks is put where their measured poses
+        say it fits (their mean offset from the design, at most this far), not at the
+        design pose: the studs below must enter its cells.
     box_clearance: blocks closer than this to the electronics box (m, in y) are relocated
         before they are turned (the arm must not tilt toward the box).
     spot_clearance: gap (m) kept between a relocated block's footprint and other blocks.
     keep_clear: rectangles (x0, y0, x1, y1) where no block is relocated to (the final stand).
     """
 
-    max_attempts: int = Field(3, ge=1, le=10)
+    max_attempts: int = Field(5, ge=1, le=10)
     max_turns: int = Field(4, ge=1, le=8)
     verify_pos_mm: float = Field(4.0, gt=0)
     verify_yaw_deg: float = Field(4.0, gt=0)
     verify_min_fitness: float = Field(0.75, gt=0, le=1)
+    verify_top_mm: float = Field(2.5, gt=0)
+    verify_support_pos_mm: float = Field(2.0, gt=0)
+    follow_support_mm: float = Field(3.0, ge=0)
     box_clearance: float = Field(0.08, ge=0)
     spot_clearance: float = Field(0.04, ge=0)
     keep_clear: tuple[tuple[float, float, float, float], ...] = ((0.58, 0.48, 1.0, 0.8),)

@@ -96,6 +96,9 @@ class Supervisor:
         self.placed: list[Target] = []
         self.outcomes: list[BlockOutcome] = []
         self._moved_for_turn: set[int] = set()  # slots relocated once for a turn
+        self._pushes: dict[int, int] = {}  # tip-over pushes per slot (two, then turns)
+        self._targets: list[Target] = []
+        self.measured: dict[int, pin.SE3] = {}  # placed slots: pose the camera accepted
 
     # -- perception ------------------------------------------------------------------------
     def _frame(self):
@@ -115,25 +118,48 @@ class Supervisor:
         cands = [o for o in self.observations if class_name in (None, o.class_name)]
         if not cands:
             return None
-        d = lambda o: float(np.linalg.norm(o.T_world_block.translation[:2] - p[:2]))  # noqa: E731
-        best = min(cands, key=d)
-        return best if d(best) <= radius else None
+        best = min(cands, key=lambda o: self._dist(o, p))
+        return best if self._dist(best, p) <= radius else None
 
     def _reidentify(self, class_name: str, p: np.ndarray, radius: float):
         """A block of known class seen as another class (a lying block can look like another
-        one): the observation nearest ``p`` (within ``radius``, m) measured again with this
-        class's templates; None if there is none or the fit is poor."""
-        o = self._nearest(p, radius)
-        if o is None:
-            return None
-        m = self._measure(class_name, o.T_world_block, False, float(self.workcell.table.top_z))
-        if m is None or m.fitness < self.s.verify_min_fitness:
-            return None
-        self.observations.remove(o)
-        found = m.observation(class_name)
-        self.observations.append(found)
-        self.log("REIDENTIFY", class_name, f"{o.class_name}/{o.face} -> {class_name}/{m.face}")
-        return found
+        one): the observations within ``radius`` (m) of ``p``, nearest first (three at most),
+        measured again with this class's templates; the first that fits well, else None."""
+        near = [o for o in self.observations if self._dist(o, p) <= radius]
+        return self._remeasure_as(class_name, near, p, class_name)
+
+    @staticmethod
+    def _dist(o: BlockObservation, p: np.ndarray) -> float:
+        return float(np.linalg.norm(o.T_world_block.translation[:2] - p[:2]))
+
+    def _remeasure_as(self, class_name: str, cands: list, p: np.ndarray, label: str):
+        """The first of ``cands`` (nearest ``p`` first, three at most) that, measured with
+        ``class_name``'s templates in a new frame, fits well: it replaces its observation."""
+        for o in sorted(cands, key=lambda o: self._dist(o, p))[:3]:
+            T = o.T_world_block
+            m = self._measure(class_name, T, False, float(self.workcell.table.top_z))
+            if m is None or m.fitness < self.s.verify_min_fitness:
+                continue
+            self.observations.remove(o)
+            found = m.observation(class_name)
+            self.observations.append(found)
+            self.log("REIDENTIFY", label, f"{o.class_name}/{o.face} -> {class_name}/{m.face}")
+            return found
+        return None
+
+    def _reidentify_unclaimed(self, t: Target, last: BlockObservation | None):
+        """No block of ``t``'s class in sight: the blocks seen as a class that no other
+        target still waits for (a misidentified block; for a castle the scene holds exactly
+        the design's blocks) are measured with ``t``'s class templates, nearest to where the
+        block was last seen first."""
+        wanted = {
+            x.class_name
+            for x, out in zip(self._targets, self.outcomes, strict=True)
+            if x is not t and out.status not in ("done", "failed")
+        }
+        p = last.T_world_block.translation if last is not None else np.zeros(3)
+        cands = [o for o in self.observations if o.class_name not in wanted]
+        return self._remeasure_as(t.class_name, cands, p, t.label)
 
     def _measure(self, class_name, T, expect_upright=True, z_bottom=None):
         """A new frame, and the block of ``class_name`` measured near ``T`` in it."""
@@ -180,7 +206,7 @@ class Supervisor:
         found = self._nearest(T_predicted.translation, 0.10, class_name)
         if found is not None:
             return found
-        return self._reidentify(class_name, T_predicted.translation, 0.08)
+        return self._reidentify(class_name, T_predicted.translation, 0.12)
 
     # -- decisions -------------------------------------------------------------------------
     def _needs_relocation(self, o: BlockObservation) -> bool:
@@ -194,12 +220,17 @@ class Supervisor:
         inner = np.linalg.norm(c - axis) < zones.r_vertical_only
         return bool(inner or (near_box and o.face != "upright"))
 
-    def _spot(self, o: BlockObservation, count: int | None = None) -> np.ndarray | None:
-        occupied = [
+    def _occupied(self, skip) -> list[tuple[np.ndarray, float]]:
+        """Footprint circles (centre xy, radius; m) of the blocks seen (but those ``skip``
+        accepts) and of the placed targets."""
+        return [
             (x.T_world_block.translation[:2], footprint_radius(x.class_name))
             for x in self.observations
-            if x is not o
+            if not skip(x)
         ] + [(t.T_world_block.translation[:2], footprint_radius(t.class_name)) for t in self.placed]
+
+    def _spot(self, o: BlockObservation, count: int | None = None) -> np.ndarray | None:
+        occupied = self._occupied(lambda x: x is o)
         return free_spot(
             o.class_name,
             o.T_world_block.translation[:2],
@@ -215,14 +246,16 @@ class Supervisor:
     # -- one target ------------------------------------------------------------------------
     def _do_target(self, t: Target, o: BlockObservation | None, out: BlockOutcome) -> None:
         failures = 0
+        last = o  # where this target's block was last seen
         while True:
             if o is None:
                 self.motion.home(self.q_home)
                 self.perceive(t.label)
-                o = self._pick_candidate(t)
+                o = self._pick_candidate(t, near=last) or self._reidentify_unclaimed(t, last)
                 if o is None:
                     out.status, out.reason = "failed", "no block of this class seen"
                     return
+            last = o
             if out.attempts >= self.s.max_attempts or failures >= self.s.max_attempts:
                 out.status = "failed"
                 out.reason = out.reason or "out of attempts"
@@ -246,7 +279,7 @@ class Supervisor:
                 out.attempts += 1
                 held = self.skills.pick(o)
                 self.log("PLACE", t.label, f"gripper {held.width * 1e3:.1f} mm")
-                self.skills.place(held, t.T_world_block)
+                self.skills.place(held, self._place_pose(t))
             except (SkillError, MotionError) as exc:
                 failures += 1
                 out.reason = str(exc)
@@ -263,18 +296,26 @@ class Supervisor:
             if m is not None:
                 out.measured_pos_err_mm = m.pos_err_mm
                 out.measured_yaw_err_deg = m.yaw_err_deg
-            if m is not None and self._accepted(m):
+            if m is not None and self._accepted(m, t):
                 out.status = "done"
                 out.reason = ""
                 self.placed.append(t)
-                self.log("DONE", t.label, f"{m.pos_err_mm:.1f} mm, {m.yaw_err_deg:.1f} deg")
+                self.measured[t.slot] = m.T_world_block
+                self.log(
+                    "DONE",
+                    t.label,
+                    f"{m.pos_err_mm:.1f} mm, {m.yaw_err_deg:.1f} deg, top {m.top_err_mm:+.1f} mm",
+                )
                 return
             failures += 1
             on_table = t.T_world_block.translation[2] <= self.workcell.table.top_z + 1e-3
             credible = m is not None and m.fitness >= self.s.verify_min_fitness
             if credible and m.pos_err_mm <= 25.0 and (m.face == "upright" or on_table):
                 # On the target but off: re-pick it from where the camera sees it.
-                out.reason = f"placed {m.pos_err_mm:.1f} mm / {m.yaw_err_deg:.1f} deg off"
+                out.reason = (
+                    f"placed {m.pos_err_mm:.1f} mm / {m.yaw_err_deg:.1f} deg off, top "
+                    f"{m.top_err_mm:+.1f} mm"
+                )
                 self.log("RETRY", t.label, out.reason)
                 o = m.observation(t.class_name)
                 continue
@@ -336,6 +377,24 @@ class Supervisor:
         """One re-orientation turn: the first turn of the shortest plans, in order, until one
         has a reachable tilted grasp; none: relocate (once) and plan again there."""
         plans = self._turn_plans(o)
+        block = BLOCK_CLASSES[o.class_name]
+        reach = 0.5 * max(block.size[0], block.size[1], block.height)
+        if not self._landing_clear(o, o.T_world_block.translation[:2], reach):
+            if t.slot not in self._moved_for_turn:
+                self._moved_for_turn.add(t.slot)
+                self.log("RELOCATE", t.label, "too near other blocks to turn it there")
+                return self._relocate_for_turn(t, o, out)
+        if self._push_first(o, plans) and self._pushes.get(t.slot, 0) < 2:
+            try:
+                push = self.skills.push_plan(o)
+            except SkillError:
+                push = None
+            if push is not None:
+                self.log("REORIENT", t.label, f"{o.face} -> upright: tip-over push")
+                out.turns += 1
+                self._pushes[t.slot] = self._pushes.get(t.slot, 0) + 1
+                T = self.skills.push_over(o, push)
+                return self.locate(o.class_name, T, t.label)
         if not plans:
             raise SkillError(f"no turn sequence from face {o.face}")
         tried = set()
@@ -363,6 +422,29 @@ class Supervisor:
             return self._relocate_for_turn(t, o, out)
         raise SkillError("no reachable tilted grasp for any turn")
 
+    def _landing_clear(self, o: BlockObservation, xy: np.ndarray, r: float) -> bool:
+        """Whether a disc of radius ``r`` (m) at ``xy`` keeps 10 mm from every other block seen
+        and every placed target (their footprint circles).  Observations that may be ``o``
+        itself from an earlier frame (its class within 0.12 m, any class within 0.03 m) are
+        not counted."""
+        c0 = o.T_world_block.translation
+
+        def maybe_o(x: BlockObservation) -> bool:
+            dist = self._dist(x, c0)
+            return dist < 0.03 or (x.class_name == o.class_name and dist < 0.12)
+
+        others = self._occupied(maybe_o)
+        return all(np.linalg.norm(np.asarray(xy) - c) >= r + rc + 0.01 for c, rc in others)
+
+    @staticmethod
+    def _push_first(o: BlockObservation, plans: list) -> bool:
+        """Tip a block over by pushing it when it lies with its stud axis horizontal and every
+        turn sequence needs a grasp across the studs (the pads slip on studs and the open
+        bottom, and a long block stood on its end falls anywhere)."""
+        zb = o.T_world_block.rotation[:, 2]
+        lying = abs(zb[2]) < np.sin(np.deg2rad(30.0))
+        return lying and (not plans or any(turn.axis == 2 for turn in plans[0]))
+
     def _turn_plans(self, o: BlockObservation) -> list:
         """The shortest turn sequences to upright; if there is none, the tipping turns (one
         each: the block settles by itself)."""
@@ -372,7 +454,14 @@ class Supervisor:
         return reorientation_plans(block, R, w) or [[x] for x in tipping_turns(block, R, w)]
 
     def _turn_reachable(self, o: BlockObservation) -> bool:
-        for plan in self._turn_plans(o):
+        plans = self._turn_plans(o)
+        if self._push_first(o, plans):
+            try:
+                self.skills.push_plan(o)
+                return True
+            except SkillError:
+                pass
+        for plan in plans:
             try:
                 self.skills.turn_poses(o, plan[0])
                 return True
@@ -400,12 +489,38 @@ class Supervisor:
                 return self.locate(o.class_name, T, t.label)
         raise SkillError("no reachable tilted grasp for any turn, nor a spot where there is one")
 
-    def _accepted(self, m) -> bool:
+    def _place_pose(self, t: Target) -> pin.SE3:
+        """Where to put ``t``'s block: its design pose, shifted in xy by the mean offset of
+        its supports as the camera measured them (at most ``follow_support_mm``)."""
+        design = {x.slot: x.T_world_block for x in self._targets}
+        offs = [
+            self.measured[s].translation[:2] - design[s].translation[:2]
+            for s in t.supports
+            if s in self.measured
+        ]
+        if not offs:
+            return t.T_world_block
+        off = np.mean(offs, axis=0)
+        cap = 1e-3 * self.s.follow_support_mm
+        norm = float(np.linalg.norm(off))
+        if norm > cap:
+            off *= cap / norm
+        T = t.T_world_block
+        return pin.SE3(T.rotation, T.translation + np.r_[off, 0.0])
+
+    def _accepted(self, m, t: Target | None = None) -> bool:
+        """Whether a measured placement of ``t`` passes (a block others stand on: within
+        ``verify_support_pos_mm``)."""
+        carries = t is not None and any(t.slot in x.supports for x in self._targets)
+        pos_mm = self.s.verify_pos_mm
+        if carries:
+            pos_mm = min(pos_mm, self.s.verify_support_pos_mm)
         return (
             m.face == "upright"
             and m.fitness >= self.s.verify_min_fitness
-            and m.pos_err_mm <= self.s.verify_pos_mm
+            and m.pos_err_mm <= pos_mm
             and m.yaw_err_deg <= self.s.verify_yaw_deg
+            and m.top_err_mm <= self.s.verify_top_mm
         )
 
     def _measure_target(self, t: Target, frames: int = 5):
@@ -419,7 +534,7 @@ class Supervisor:
             if m is None:
                 break
             found.append(m)
-            if self._accepted(m):
+            if self._accepted(m, t):
                 if len(found) == 1:
                     return m
         if not found:
@@ -430,7 +545,7 @@ class Supervisor:
     def _pick_candidate(self, t: Target, near: BlockObservation | None = None):
         if near is not None:
             p = near.T_world_block.translation
-            o = self._nearest(p, 0.15, near.class_name) or self._reidentify(t.class_name, p, 0.06)
+            o = self._nearest(p, 0.15, near.class_name) or self._reidentify(t.class_name, p, 0.12)
             if o is not None:
                 return o
         return assign([t], self.observations).get(t.slot)
@@ -453,6 +568,7 @@ class Supervisor:
         self._clear_build_area(targets)
         chosen = assign(targets, self.observations)
         self.outcomes = [BlockOutcome(t.slot, t.label, t.class_name) for t in targets]
+        self._targets = targets
         failed: set[int] = set()
         for t, out in zip(targets, self.outcomes, strict=True):
             if any(s in failed for s in t.supports):

@@ -137,24 +137,41 @@ class Motion:
             self.on_move(kind, f"{out.duration_s:.2f} s{note}")
         return out
 
-    def _convert(self, path):
+    def _convert(self, path, speed: float = 1.0):
         q0 = self.arm.joint_positions()
         try:
             jp = to_joint_path(path, self.solver, q0, self.traj.path)
         except PathInfeasible as exc:
             qs = np.array2string(q0, precision=3, separator=", ")
             raise MotionError(f"path not followable from q = {qs}: {exc}") from None
-        return ruckig_path(jp, self.limits, self.traj.ruckig.control_rate_hz)
+        limits = self.limits if speed == 1.0 else self.limits.scaled(speed, speed**2, speed**3)
+        return ruckig_path(jp, limits, self.traj.ruckig.control_rate_hz)
 
-    def line(self, T: pin.SE3, gripper_width: float | None = None):
-        """Straight line (slerp orientation) from the current tcp pose to ``T``."""
+    def lines_followable(self, q0: np.ndarray, poses: list[pin.SE3]) -> bool:
+        """Whether the IK can follow straight lines from the tcp pose of ``q0`` (rad) through
+        ``poses`` in turn (a dry run of :meth:`line`'s conversion; nothing moves): a skill
+        checks a whole sequence before it starts, not midway with a block in the gripper."""
+        q = np.asarray(q0, dtype=float)
+        T0 = self.robot.fk(q)
+        for T in poses:
+            try:
+                jp = to_joint_path(LinePath(T0, T), self.solver, q, self.traj.path)
+            except (PathInfeasible, ValueError):
+                return False
+            q, T0 = jp.q[-1], T
+        return True
+
+    def line(self, T: pin.SE3, gripper_width: float | None = None, speed: float = 1.0):
+        """Straight line (slerp orientation) from the current tcp pose to ``T``; ``speed``
+        scales the joint velocity limits (acceleration by its square, jerk by its cube: the
+        same motion, slower in time), e.g. for a push."""
         T0 = self.tcp_pose()
         if (
             np.linalg.norm(T0.translation - T.translation) < 1e-4
             and np.linalg.norm(pin.log3(T0.rotation.T @ T.rotation)) < 1e-3
         ):
             return None
-        return self._run(self._convert(LinePath(T0, T)), gripper_width, "line")
+        return self._run(self._convert(LinePath(T0, T), speed), gripper_width, "line")
 
     def _limit_margin(self, q: np.ndarray) -> float:
         lim = self.robot.limits

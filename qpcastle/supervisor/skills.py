@@ -32,6 +32,7 @@ from .motion import Motion
 
 __all__ = [
     "Held",
+    "Push",
     "SkillError",
     "SkillSettings",
     "Skills",
@@ -59,6 +60,11 @@ class SkillSettings(StrictModel):
     reorient_approach: float = Field(0.10, gt=0, description="approach along the tilted axis")
     finger_clearance: float = Field(0.005, ge=0, description="fingertips above the table")
     drop_clearance: float = Field(0.003, ge=0, description="turned block released this high")
+    square_tol: float = Field(0.0006, gt=0, description="upright grasp wider: regrasp square")
+    push_gap: float = Field(0.008, gt=0, description="pad behind the block before a tip push")
+    push_over_deg: float = Field(15.0, gt=0, lt=45, description="tip push past tipping point")
+    push_speed: float = Field(0.15, gt=0, le=1, description="tip push, of the joint speed limits")
+    push_max_lever: float = Field(0.8, gt=0, description="tip push: COM lever / push height")
 
 
 class SkillError(RuntimeError):
@@ -84,6 +90,20 @@ class Turn:
     angle: float
     width: float
     face: str
+
+
+@dataclass(frozen=True)
+class Push:
+    """A tip-over push: the closed gripper, tool axis down, lands at ``T_start`` (its front pad
+    ``push_gap`` behind the block's stud side) and moves in straight lines through ``ways``,
+    forward along the horizontal push direction ``d`` (the block's -z, from its studs toward
+    its open bottom) and up, tipping the block about its front lower edge so that its z axis
+    comes up.  ``T_after``: the predicted block pose (a quarter turn about that edge)."""
+
+    T_start: pin.SE3
+    ways: tuple[pin.SE3, ...]
+    d: np.ndarray
+    T_after: pin.SE3
 
 
 def _rot(axis: np.ndarray, angle: float) -> np.ndarray:
@@ -267,6 +287,35 @@ class Skills:
             )
         return reported
 
+    def _square_up(self, T: pin.SE3, width: float, reported: float) -> tuple[pin.SE3, float]:
+        """An upright block held askew: the pads (22 mm wide, narrower than the block's
+        faces) press its faces with their edges, and friction (1.2) keeps the couple from
+        squaring it.  The width they report tells the angle: two faces ``width`` apart,
+        turned by theta against the pads, hold them (width + 22 mm sin(theta)) / cos(theta)
+        apart.  Open, turn the tcp by +theta about its z (then -theta), close again; the
+        first grasp within ``square_tol`` of ``width`` is kept, else the narrowest.
+        Returns the tcp pose and the reported width."""
+        pad = 0.022
+        theta = 0.0
+        for _ in range(3):  # fixed point of w cos(theta) = width + pad sin(theta)
+            theta = float(np.arcsin(np.clip((reported * np.cos(theta) - width) / pad, 0, 1)))
+        best = (reported, T)
+        for sign in (1.0, -1.0):
+            self.motion.gripper(self._opening(width))
+            T_try = T * pin.SE3(pin.utils.rotate("z", sign * theta), np.zeros(3))
+            self.motion.line(T_try)
+            w = self.motion.gripper(max(width - self.s.squeeze, 0.0))
+            if w < best[0]:
+                best = (w, T_try)
+            if w - width <= self.s.square_tol:
+                return T_try, w
+        w, T_best = best
+        if T_best is not T_try:
+            self.motion.gripper(self._opening(width))
+            self.motion.line(T_best)
+            w = self.motion.gripper(max(width - self.s.squeeze, 0.0))
+        return T_best, w
+
     def _release_and_retreat(self, width: float, up: float) -> None:
         self.motion.gripper(min(self.open_width, width + self.s.release_margin))
         self.motion.line(self._lifted(self.motion.tcp_pose(), up))
@@ -291,6 +340,8 @@ class Skills:
                 reported = self.motion.gripper(max(plan.width - self.s.squeeze, 0.0))
                 if not 0.008 < reported <= plan.width + self.s.grasp_width_tol:
                     raise SkillError(f"grasp check: gripper reports {reported * 1e3:.1f} mm")
+            if strict and obs.face == "upright" and reported - plan.width > self.s.square_tol:
+                T, reported = self._square_up(T, plan.width, reported)
         except SkillError:
             self._release_and_retreat(plan.width, self.s.approach_height)
             raise
@@ -299,7 +350,7 @@ class Skills:
         p[0] = 0.0  # the fingers centre the block along the closing axis
         R = T_tcp_block.rotation
         if obs.face == "upright":
-            # The pads square the block up: its axes end up along the tcp's.  With
+            # The grasp is square (_square_up): the block's axes are along the tcp's.  With
             # R = Rx(pi) Rz(phi) (block z down the tcp z), phi snaps to a multiple of 90 deg,
             # so the placement's yaw no longer carries the camera's yaw error.
             flip = pin.utils.rotate("x", np.pi)
@@ -388,10 +439,105 @@ class Skills:
             T_pre = pin.SE3(T.rotation, T.translation - self.s.reorient_approach * T.rotation[:, 2])
             if any(self.motion.goal_configuration(P, None, 0.03) is None for P in (T, T_pre)):
                 continue
+            # The approach, and the lift while turning: followable from the pre-grasp (a
+            # failure there would drop the block half turned).
+            q_pre = self.motion.goal_configuration(T_pre, None, 0.03)
+            if not self.motion.lines_followable(q_pre, [T, self._turned_up(T, x, theta)]):
+                continue
             options.append((T_pre, T, theta, x))
         if not options:
             raise SkillError("no reachable tilted grasp for the turn")
         return options
+
+    def push_plan(self, obs: BlockObservation) -> Push:
+        """The tip-over push of a block lying on a side with its stud axis horizontal (a long
+        flat block on its long side, which no grasp can turn: across its length it is too
+        wide, and a turn across its studs stands it on its end, from where it falls anywhere).
+        Frames as in the module docstring; the front pad (24 mm tall), its lower edge 4 mm
+        below the block's top edge on the stud side, pushes that edge slowly (``push_speed``)
+        along ``d`` = the block's -z made horizontal.  Raises :class:`SkillError` if the
+        block does not lie so or the push is out of reach."""
+        block = BLOCK_CLASSES[obs.class_name]
+        T_b = obs.T_world_block
+        zb = T_b.rotation[:, 2]
+        if abs(zb[2]) > np.sin(np.deg2rad(30.0)):
+            raise SkillError("a push tips only a block whose stud axis is horizontal")
+        d = -np.array([zb[0], zb[1], 0.0]) / np.linalg.norm(zb[:2])
+        pts = surface_points(block, 0.003) @ T_b.rotation.T + T_b.translation
+        top = float(pts[:, 2].max())
+        band = pts[pts[:, 2] >= top - 0.004]
+        corner = band[int(np.argmin(band @ d))]  # the top edge on the stud side
+        low = pts[pts[:, 2] <= self.table_z + 0.004]
+        front = float((low @ d).max()) if len(low) else float((pts @ d).max())
+        e = np.cross(_UP, d)
+        lateral = float(pts.mean(axis=0) @ e)
+        # In the vertical plane of d, about the front lower edge (the pivot): the corner at
+        # (-L, H) swings forward and up by psi to (H sin(psi) - L cos(psi), L sin(psi) +
+        # H cos(psi)).  The pad follows that arc in two chords, to half the tipping angle
+        # psi_c (the centre of mass over the pivot) and to psi_c + 15 deg: each chord rises
+        # faster than the corner, so the pad's friction lifts the corner instead of holding it
+        # down (a level push slides the block).
+        L, H = front - float(corner @ d), float(corner[2]) - self.table_z
+        com = T_b.act(block.com)
+        psi_c = float(np.arctan2(front - com @ d, com[2] - self.table_z))
+        # Quasi-static: a push F at height H tips the block once F H > m g l (l: centre of mass
+        # to the pivot along d) and slides it once F > mu m g (mu = 1 block on table): a tall
+        # or deep block slides.
+        if (front - float(com @ d)) / H > self.s.push_max_lever:
+            raise SkillError("the block would slide, not tip, under a push")
+
+        def swung(psi: float) -> tuple[float, float]:
+            return (
+                H * np.sin(psi) - L * np.cos(psi),
+                L * np.sin(psi) + H * np.cos(psi),
+            )
+
+        x, z = d, -_UP
+        R = np.column_stack([x, np.cross(z, x), z])
+
+        def at(s_face: float, z_c: float) -> pin.SE3:
+            """The tcp with the front pad's face (4 mm ahead of the tcp, gripper closed) at
+            ``s_face`` along d and the pad's lower edge 4 mm below ``z_c``."""
+            tcp_z = max(z_c - 0.004 + 0.012, self.tcp_min_z)
+            p = (s_face - 0.004) * d + lateral * e
+            return pin.SE3(R, p + np.array([0.0, 0.0, tcp_z]))
+
+        T_start = at(front - L - self.s.push_gap, float(corner[2]))
+        ways = []
+        for psi in (0.5 * psi_c, psi_c + np.deg2rad(self.s.push_over_deg)):
+            dd, zz = swung(psi)
+            ways.append(at(front + dd, self.table_z + zz))
+        above = self._lifted(T_start, self.s.approach_height)
+        for P in (T_start, above, *ways):
+            if self.motion.goal_configuration(P, None, 0.012) is None:
+                raise SkillError("the tip-over push is out of reach")
+        # Predicted pose: a quarter turn about the front lower edge (axis up x d), on the table.
+        pivot = np.r_[front * d[:2] + lateral * e[:2], self.table_z]
+        Rq = _rot(np.cross(_UP, d), np.pi / 2)
+        t = Rq @ (T_b.translation - pivot) + pivot
+        T_after = pin.SE3(Rq @ T_b.rotation, t)
+        lowest = float((pts @ Rq.T - Rq @ pivot + pivot)[:, 2].min())
+        T_after = self._lifted(T_after, self.table_z - lowest)
+        return Push(T_start, tuple(ways), d, T_after)
+
+    def push_over(self, obs: BlockObservation, push: Push | None = None) -> pin.SE3:
+        """Tip a lying block onto its bottom by pushing its stud side (see :meth:`push_plan`):
+        close the gripper on the way, land behind the block, push, lift straight up.
+        Returns the predicted block pose."""
+        push = push or self.push_plan(obs)
+        self.motion.transfer(push.T_start, gripper_width=0.0)
+        try:
+            for T in push.ways:
+                self.motion.line(T, speed=self.s.push_speed)
+        finally:
+            self.motion.line(self._lifted(self.motion.tcp_pose(), self.s.approach_height))
+        return push.T_after
+
+    def _turned_up(self, T: pin.SE3, x: np.ndarray, theta: float) -> pin.SE3:
+        """The grasp pose ``T`` turned by ``theta`` about the closing axis ``x`` and lifted by
+        ``reorient_lift``."""
+        lift = np.array([0.0, 0.0, self.s.reorient_lift])
+        return pin.SE3(_rot(x, theta) @ T.rotation, T.translation + lift)
 
     def turn(self, obs: BlockObservation, turn: Turn, options: list | None = None) -> pin.SE3:
         """One re-orientation turn of an observed block (see the module docstring): tilted
@@ -416,8 +562,7 @@ class Skills:
             self.motion.line(T_pre)
             raise SkillError(f"grasp check: gripper reports {reported * 1e3:.1f} mm for a turn")
         T_tcp_block = T.inverse() * T_b
-        R_turn = _rot(x, theta)
-        T_up = pin.SE3(R_turn @ T.rotation, T.translation + np.array([0, 0, self.s.reorient_lift]))
+        T_up = self._turned_up(T, x, theta)
         self.motion.line(T_up)
         # Lower until the turned block (or a fingertip) is just above the table.
         T_block_up = T_up * T_tcp_block

@@ -29,7 +29,10 @@ __all__ = ["Measurement", "measure_block"]
 @dataclass(frozen=True)
 class Measurement:
     """T_world_block and resting face as measured; pos_err_mm, yaw_err_deg against the
-    target; fitness of the registration; n_points of the crop."""
+    target; fitness of the registration; n_points of the crop; top_err_mm: the top of the
+    crop (its 98th height percentile) above where the top of an upright block seated on
+    the target's bottom plane would be (a block resting on the studs below instead of on them
+    stands a few mm higher and tilted; the in-plane registration does not see that)."""
 
     T_world_block: pin.SE3
     face: str
@@ -37,6 +40,7 @@ class Measurement:
     yaw_err_deg: float
     fitness: float
     n_points: int
+    top_err_mm: float = 0.0
 
     def observation(self, class_name: str) -> BlockObservation:
         """The measurement as an observation of the block (confidence and fitness: the
@@ -72,13 +76,13 @@ def measure_block(
     rectangle at the guess plus 8 mm (upright), or a circle of half its largest extent plus
     10 mm (any face)."""
     pts, px = vision.points(frame, q_arm, gripper_width)
-    T_guess, res, n = T_target, None, 0
+    T_guess, res, n, top_err = T_target, None, 0, 0.0
     for _ in range(2):  # fit, then crop again around the fit (a block far off the target
         # is cut by a crop centred on the target, which biases the fit toward it)
         out = _fit(vision, frame, pts, px, class_name, T_target, T_guess, expect_upright, z_bottom)
         if out is None:
             break
-        res, n = out
+        res, n, top_err = out
         if np.linalg.norm(res.T_world_block.translation[:2] - T_guess.translation[:2]) < 0.003:
             break
         T_guess = pin.SE3(T_target.rotation, res.T_world_block.translation.copy())
@@ -94,6 +98,7 @@ def measure_block(
         float(np.rad2deg(BLOCK_CLASSES[class_name].yaw_error(T.rotation, T_target.rotation))),
         float(res.fitness),
         int(n),
+        top_err,
     )
 
 
@@ -132,4 +137,7 @@ def _fit(vision, frame, pts, px, class_name, T_target, T_guess, expect_upright, 
         local = register(seg, up, hyps, z_b, cam, reg, view=view, label=0)
         if res is None or local.score > res.score:
             res = local
-    return None if res is None else (res, len(seg))
+    if res is None:
+        return None
+    top_err = 1e3 * (float(np.percentile(seg[:, 2], 98.0)) - (z_b + block.height))
+    return res, len(seg), top_err

@@ -54,7 +54,9 @@ class TaskResult:
 
     @property
     def success(self) -> bool:
-        return bool(self.blocks) and all(b.status == "done" for b in self.blocks)
+        """Every target done (a target dropped as misidentified, re-planned, does not count)."""
+        live = [b for b in self.blocks if b.status != "dropped"]
+        return bool(live) and all(b.status == "done" for b in live)
 
 
 class Supervisor:
@@ -98,6 +100,7 @@ class Supervisor:
         self._moved_for_turn: set[int] = set()  # slots relocated once for a turn
         self._pushes: dict[int, int] = {}  # tip-over pushes per slot (two, then turns)
         self._targets: list[Target] = []
+        self._replanned: list[BlockObservation] = []  # blocks found misidentified
         self.measured: dict[int, pin.SE3] = {}  # placed slots: pose the camera accepted
 
     # -- perception ------------------------------------------------------------------------
@@ -147,16 +150,72 @@ class Supervisor:
             return found
         return None
 
+    def _misidentified(self, t: Target, last: BlockObservation | None):
+        """A1-A3 (targets from what was seen): ``t``'s block, not found as its class, seen now
+        as a class that no pending target waits for, where it was (within 25 mm; it was never
+        touched): the first perception misidentified it.  That observation, or None."""
+        if self.targets is not None or self.cfg.task.kind == "single" or last is None:
+            return None
+        wanted = self._wanted(t)
+        p = last.T_world_block.translation
+        for o in self.observations:
+            if o.class_name in wanted or self._dist(o, p) > 0.025:
+                continue
+            if o.class_name not in self.cfg.task.places:
+                continue
+            if self.cfg.task.kind == "per_class" and any(
+                x.class_name == o.class_name for x in self._targets
+            ):
+                continue
+            return o
+        return None
+
+    def _wanted(self, t: Target) -> set[str]:
+        """Classes of the targets other than ``t`` that are still pending."""
+        return {
+            x.class_name
+            for x, out in zip(self._targets, self.outcomes, strict=True)
+            if x is not t and out.status not in ("done", "failed", "dropped")
+        }
+
+    def _replan(self, dropped: Target, o: BlockObservation) -> Target:
+        """After ``dropped`` was found to be a block of another class ``o.class_name``: the
+        pending targets of the dropped class above it move down one (standing on what it
+        stood on), and a new target for ``o``'s class is appended (on top of its tower)."""
+        step = np.array([0.0, 0.0, BLOCK_CLASSES[dropped.class_name].size[2]])
+        for i, x in enumerate(self._targets):
+            if x.class_name != dropped.class_name or x.slot <= dropped.slot:
+                continue
+            if self.outcomes[i].status != "pending":
+                continue
+            T = x.T_world_block
+            sup = tuple(
+                v for s in x.supports for v in (dropped.supports if s == dropped.slot else (s,))
+            )
+            self._targets[i] = Target(
+                x.slot, x.class_name, pin.SE3(T.rotation, T.translation - step), sup, x.label
+            )
+        name = o.class_name
+        same = [
+            x
+            for x, out in zip(self._targets, self.outcomes, strict=True)
+            if x.class_name == name and out.status != "dropped"
+        ]
+        k = len(same)
+        T = task_targets(self.cfg.task, [name] * (k + 1), self.workcell)[-1].T_world_block
+        below = (same[-1].slot,) if same and self.cfg.task.kind == "towers" else ()
+        t = Target(len(self._targets), name, T, below, f"{name}#{k}")
+        self._targets.append(t)
+        self.outcomes.append(BlockOutcome(t.slot, t.label, name))
+        self.log("PLAN", t.label, f"re-planned: the block taken for {dropped.label} is a {name}")
+        return t
+
     def _reidentify_unclaimed(self, t: Target, last: BlockObservation | None):
         """No block of ``t``'s class in sight: the blocks seen as a class that no other
         target still waits for (a misidentified block; for a castle the scene holds exactly
         the design's blocks) are measured with ``t``'s class templates, nearest to where the
         block was last seen first."""
-        wanted = {
-            x.class_name
-            for x, out in zip(self._targets, self.outcomes, strict=True)
-            if x is not t and out.status not in ("done", "failed")
-        }
+        wanted = self._wanted(t)
         p = last.T_world_block.translation if last is not None else np.zeros(3)
         cands = [o for o in self.observations if o.class_name not in wanted]
         return self._remeasure_as(t.class_name, cands, p, t.label)
@@ -253,6 +312,12 @@ class Supervisor:
                 self.perceive(t.label)
                 o = self._pick_candidate(t, near=last) or self._reidentify_unclaimed(t, last)
                 if o is None:
+                    other = self._misidentified(t, last)
+                    if other is not None:
+                        out.status = "dropped"
+                        out.reason = f"misidentified: a {other.class_name} (re-planned)"
+                        self._replanned.append(other)
+                        return
                     out.status, out.reason = "failed", "no block of this class seen"
                     return
             last = o
@@ -568,9 +633,12 @@ class Supervisor:
         self._clear_build_area(targets)
         chosen = assign(targets, self.observations)
         self.outcomes = [BlockOutcome(t.slot, t.label, t.class_name) for t in targets]
-        self._targets = targets
+        self._targets = list(targets)
         failed: set[int] = set()
-        for t, out in zip(targets, self.outcomes, strict=True):
+        i = 0
+        while i < len(self._targets):  # re-planning may append targets
+            t, out = self._targets[i], self.outcomes[i]
+            i += 1
             if any(s in failed for s in t.supports):
                 out.status, out.reason = "failed", "a block below it failed"
                 failed.add(t.slot)
@@ -580,7 +648,10 @@ class Supervisor:
             if o is not None:
                 o = self._nearest(o.T_world_block.translation, 0.02, o.class_name) or o
             self._do_target(t, o, out)
-            if out.status != "done":
+            if out.status == "dropped":
+                self.log("FAILED", t.label, out.reason)
+                chosen[self._replan(t, self._replanned[-1]).slot] = self._replanned[-1]
+            elif out.status != "done":
                 failed.add(t.slot)
                 self.log("FAILED", t.label, out.reason)
         self.log("END")

@@ -286,16 +286,18 @@ def free_spot(
     step: float = 0.01,
     count: int | None = None,
     spacing: float = 0.06,
+    edge_margin: float = 0.05,
 ) -> np.ndarray | None:
     """The free spot (world xy, m) nearest to ``near_xy`` for a block of ``class_name``: at
-    least ``r_min`` from the shoulder axis, its footprint circle on the table with 2 cm to
-    spare, ``box_clearance`` from the box, ``clearance`` from the circles ``occupied``
-    ((centre xy, radius)), outside the ``keep_clear`` rectangles.  None if there is none.
+    least ``r_min`` from the shoulder axis, its footprint circle on the table with
+    ``edge_margin`` to spare (a turn moves a block a few cm; a failed grasp may push it),
+    ``box_clearance`` from the box, ``clearance`` from the circles ``occupied`` ((centre xy,
+    radius)), outside the ``keep_clear`` rectangles.  None if there is none.
     With ``count``: up to that many spots (K, 2), nearest first, ``spacing`` (m) apart."""
     t = workcell.table
     r = footprint_radius(class_name)
-    lo = np.array(t.min_xy) + r + 0.02
-    hi = np.array(t.max_xy) - r - 0.02
+    lo = np.array(t.min_xy) + r + edge_margin
+    hi = np.array(t.max_xy) - r - edge_margin
     xs = np.arange(lo[0], hi[0] + 1e-9, step)
     ys = np.arange(lo[1], hi[1] + 1e-9, step)
     P = np.array(np.meshgrid(xs, ys)).reshape(2, -1).T

@@ -30,9 +30,10 @@ __all__ = ["Measurement", "measure_block"]
 class Measurement:
     """T_world_block and resting face as measured; pos_err_mm, yaw_err_deg against the
     target; fitness of the registration; n_points of the crop; top_err_mm: the top of the
-    crop (its 98th height percentile) above where the top of an upright block seated on
-    the target's bottom plane would be (a block resting on the studs below instead of on them
-    stands a few mm higher and tilted; the in-plane registration does not see that)."""
+    crop (the 98th height percentile of the highest half of its footprint) above where the
+    top of an upright block seated on the target's bottom plane would be (a block resting
+    on the studs below instead of on them stands a few mm higher and tilted; the in-plane
+    registration does not see that)."""
 
     T_world_block: pin.SE3
     face: str
@@ -139,5 +140,14 @@ def _fit(vision, frame, pts, px, class_name, T_target, T_guess, expect_upright, 
             res = local
     if res is None:
         return None
-    top_err = 1e3 * (float(np.percentile(seg[:, 2], 98.0)) - (z_b + block.height))
-    return res, len(seg), top_err
+    # The top of each half of the footprint (split along x, then y): a block tilted on the
+    # studs below stands high on one side.
+    local = (seg[:, :2] - res.T_world_block.translation[:2]) @ res.T_world_block.rotation[:2, :2]
+    tops = [
+        float(np.percentile(seg[half, 2], 98.0))
+        for k in (0, 1)
+        for half in (local[:, k] >= 0.0, local[:, k] < 0.0)
+        if half.sum() >= 20
+    ]
+    top = max(tops) if tops else float(np.percentile(seg[:, 2], 98.0))
+    return res, len(seg), 1e3 * (top - (z_b + block.height))

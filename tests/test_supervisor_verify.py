@@ -63,3 +63,30 @@ def test_tilted_block_at_its_target_is_not_taken_for_upright():
     m = _measure(world, frame, cls, target)
     # the supervisor accepts only upright fits explaining at least 75 % of the points
     assert m is None or m.face != "upright" or m.fitness < 0.75
+
+
+@pytest.mark.parametrize("turned_deg, seated", [(0.0, True), (17.0, False)])
+def test_a_block_resting_on_the_studs_below_stands_high(turned_deg, seated):
+    """A block put on another: seated, its top is where it should be (within 3 mm); turned
+    17 deg, it rests on the studs below and its top stands a stud's height too high."""
+    cls, xy, yaw = "X2-Y2-Z2", np.array([0.79, 0.70]), np.pi / 2
+    block = BLOCK_CLASSES[cls]
+    p, R = resting_pose(cls, block.resting_face("upright"), yaw, xy, Z0)
+    lift = block.size[2] + 0.0005 + (0.0 if seated else 0.02)
+    R2 = pin.utils.rotate("z", np.deg2rad(turned_deg)) @ R
+    blocks = (
+        SceneBlock(cls, "upright", p, quat_wxyz(R)),
+        SceneBlock(cls, "upright", p + np.array([0.0, 0.0, lift]), quat_wxyz(R2)),
+    )
+    world = scene_world(Scene("towers", None, blocks, settled=False), ROBOT, drop_height=0.001)
+    settle(world)
+    cam = SimCamera(world, seed=3)
+    frame = cam.capture()
+    cam.close()
+    target = pin.SE3(pin.utils.rotate("z", yaw), np.r_[xy, Z0 + block.size[2]])
+    m = _measure(world, frame, cls, target)
+    assert m is not None
+    if seated:
+        assert -1.0 < m.top_err_mm < 3.0 and m.pos_err_mm < 2.0
+    else:
+        assert m.top_err_mm > 10.0

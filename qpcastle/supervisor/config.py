@@ -152,8 +152,8 @@ class SupervisorSettings(StrictModel):
         tilted block fitted with the upright template explains about 0.6 of them, an upright
         one 0.85); a located block needs that fitness too.
     verify_top_mm: and the top of the block at most this far above where a seated block's
-        top would be (a block resting on the studs below stands 3-5 mm higher; seated ones
-        measure -0.5 to +1.5 mm).
+        top would be (seated blocks measured -0.5 to +2.4 mm over 330 placements, a lintel
+        resting on the studs of its columns +5.1 mm).
     verify_support_pos_mm: a block that others will stand on must be measured this close
         (its studs must enter their cells).
     follow_support_mm: a block standing on placed blocks is put where their measured poses
@@ -170,7 +170,7 @@ class SupervisorSettings(StrictModel):
     verify_pos_mm: float = Field(4.0, gt=0)
     verify_yaw_deg: float = Field(4.0, gt=0)
     verify_min_fitness: float = Field(0.75, gt=0, le=1)
-    verify_top_mm: float = Field(2.5, gt=0)
+    verify_top_mm: float = Field(3.0, gt=0)
     verify_support_pos_mm: float = Field(2.0, gt=0)
     follow_support_mm: float = Field(3.0, ge=0)
     box_clearance: float = Field(0.08, ge=0)

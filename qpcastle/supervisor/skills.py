@@ -36,6 +36,7 @@ __all__ = [
     "SkillError",
     "SkillSettings",
     "Skills",
+    "askew_angle",
     "Turn",
     "reorientation_plan",
     "reorientation_plans",
@@ -195,6 +196,17 @@ def tipping_turns(block: BlockClass, R_world_block: np.ndarray, max_width: float
     return [t for _, t in sorted(out, key=lambda x: -x[0])]
 
 
+def askew_angle(reported: float, width: float, pad: float = 0.022) -> float:
+    """The angle (rad, >= 0) between the pads and the faces of a block ``width`` (m) wide
+    that they hold ``reported`` (m) apart.  Pads narrower than the faces touch them with
+    their edges, ``pad`` apart: reported = (width + pad sin(theta)) / cos(theta), solved by
+    fixed-point iteration (0 if reported <= width)."""
+    theta = 0.0
+    for _ in range(4):
+        theta = float(np.arcsin(np.clip((reported * np.cos(theta) - width) / pad, 0.0, 1.0)))
+    return theta
+
+
 def reorientation_plan(
     block: BlockClass, R_world_block: np.ndarray, max_width: float = 0.075, max_turns: int = 3
 ) -> list[Turn] | None:
@@ -295,10 +307,7 @@ class Skills:
         apart.  Open, turn the tcp by +theta about its z (then -theta), close again; the
         first grasp within ``square_tol`` of ``width`` is kept, else the narrowest.
         Returns the tcp pose and the reported width."""
-        pad = 0.022
-        theta = 0.0
-        for _ in range(3):  # fixed point of w cos(theta) = width + pad sin(theta)
-            theta = float(np.arcsin(np.clip((reported * np.cos(theta) - width) / pad, 0, 1)))
+        theta = askew_angle(reported, width)
         best = (reported, T)
         for sign in (1.0, -1.0):
             self.motion.gripper(self._opening(width))

@@ -1,0 +1,133 @@
+"""Skills that sense through the gripper and the physics: squaring an askew grasp by the width
+the gripper reports, and tipping a flat block lying on its long side over with a push."""
+
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+import pytest
+import yaml
+
+from qpcastle.ik import load_ik_settings, make_solver
+from qpcastle.model import RobotModel
+from qpcastle.model.blocks import BLOCK_CLASSES
+from qpcastle.perception.types import BlockObservation
+from qpcastle.run import RunOptions, run_task
+from qpcastle.sim import World
+from qpcastle.sim.robot_io import SimArm
+from qpcastle.supervisor import skills as skills_mod
+from qpcastle.supervisor.motion import Motion
+from qpcastle.supervisor.skills import SkillError, Skills, SkillSettings, askew_angle
+from qpcastle.traj import KinematicLimits
+from qpcastle.traj.settings import load_traj_settings
+
+ROBOT = RobotModel()
+Z0 = ROBOT.workcell.table.top_z
+
+
+@pytest.mark.parametrize("deg", [2.0, 5.0, 8.0, 12.0])
+def test_askew_angle_from_the_reported_width(deg):
+    """Pads 22 mm wide on the faces of a 31 mm block turned by theta touch them with their
+    edges: they stand (31 + 22 sin theta) / cos theta apart."""
+    t = np.deg2rad(deg)
+    reported = (0.031 + 0.022 * np.sin(t)) / np.cos(t)
+    assert abs(np.rad2deg(askew_angle(reported, 0.031)) - deg) < 0.2
+    assert askew_angle(0.0305, 0.031) == 0.0
+
+
+def _skills() -> Skills:
+    world = World(ROBOT)
+    ik = load_ik_settings()
+    motion = Motion(
+        ROBOT,
+        SimArm(world),
+        make_solver("qp", ROBOT, ik),
+        KinematicLimits.from_robot(ROBOT),
+        load_traj_settings(),
+        ik.keepout,
+    )
+    return Skills(motion, ROBOT.workcell, SkillSettings(), world.gripper.open_width)
+
+
+def _lying(cls: str, face: str, xy, yaw: float) -> BlockObservation:
+    f = BLOCK_CLASSES[cls].resting_face(face)
+    T = pin.SE3(pin.utils.rotate("z", yaw) @ f.R_face, np.r_[xy, Z0 + f.height])
+    return BlockObservation(cls, face, T, 1.0, 1.0, 1.0, 0.0, 0)
+
+
+def test_push_plan_tips_a_flat_block_over_its_open_side():
+    sk = _skills()
+    obs = _lying("X1-Y4-Z1", "tilted_2", (0.55, 0.72), 0.4)
+    push = sk.push_plan(obs)
+    zb = obs.T_world_block.rotation[:, 2]
+    d = -zb[:2] / np.linalg.norm(zb[:2])
+    assert np.allclose(push.d[:2], d, atol=1e-9)  # from the studs toward the open bottom
+    start, end = push.T_start.translation, push.ways[-1].translation
+    travel = (end - start)[:2] @ d
+    assert 0.02 < travel < 0.08  # m: past the tipping point, short of where it lands
+    assert np.linalg.norm(np.cross(np.r_[d, 0.0], end - start)[2]) < 1e-6  # along d only
+    z_after = push.T_after.rotation[:, 2]
+    assert z_after[2] > np.cos(np.deg2rad(10.0))  # predicted upright
+    assert abs(push.T_after.translation[2] - Z0) < 0.002  # on the table
+
+
+def test_push_plan_refuses_a_block_that_would_slide():
+    """X1-Y3-Z2 on its side: centre of mass 1.04 push heights behind the pivot (> mu = 1)."""
+    sk = _skills()
+    with pytest.raises(SkillError, match="slide"):
+        sk.push_plan(_lying("X1-Y3-Z2", "side_x+", (0.55, 0.72), 0.4))
+
+
+def _config(tmp_path, blocks):
+    sp = tmp_path / "scene.yaml"
+    sp.write_text(yaml.safe_dump({"kind": "single", "blocks": blocks}))
+    p = tmp_path / "run.yaml"
+    p.write_text(
+        yaml.safe_dump({"seed": 0, "task": {"kind": "single"}, "scene": {"file": str(sp)}})
+    )
+    return p
+
+
+def _run(tmp_path, cfg):
+    return run_task(RunOptions(config=str(cfg), out=str(tmp_path / "out"), video=False, quiet=True))
+
+
+def test_flat_block_on_its_long_side_is_pushed_over_then_placed(tmp_path):
+    blocks = [{"class": "X1-Y4-Z1", "posture": "tilted_3", "xy": [0.55, 0.75], "yaw": 2.0}]
+    rep, code = _run(tmp_path, _config(tmp_path, blocks))
+    assert code == 0, rep.to_dict()
+    sc = rep.score
+    assert sc["placed_ok"] == sc["required"] == 1
+    assert sc["max_pos_err_mm"] <= 5.0 and sc["max_yaw_err_deg"] <= 5.0
+    events = (tmp_path / "out" / "events.jsonl").read_text()
+    assert "tip-over push" in events
+
+
+def test_an_askew_grasp_is_squared_before_the_place(tmp_path, monkeypatch):
+    """The camera's yaw is made 7 deg wrong at the pick: the pads hold the small square block
+    askew, the width says so, and the regrasp squares it (placed within 3 deg)."""
+    original = skills_mod.Skills.pick
+    calls = {"square": 0}
+    square = skills_mod.Skills._square_up
+
+    def pick(self, obs, strict=True):
+        if strict and obs.face == "upright" and calls["square"] == 0:
+            T = obs.T_world_block
+            R = pin.utils.rotate("z", np.deg2rad(7.0)) @ T.rotation
+            obs = BlockObservation(
+                obs.class_name, obs.face, pin.SE3(R, T.translation), 1, 1, 1, 0, 0
+            )
+        return original(self, obs, strict)
+
+    def spy(self, *a, **k):
+        calls["square"] += 1
+        return square(self, *a, **k)
+
+    monkeypatch.setattr(skills_mod.Skills, "pick", pick)
+    monkeypatch.setattr(skills_mod.Skills, "_square_up", spy)
+    blocks = [{"class": "X1-Y1-Z2", "posture": "upright", "xy": [0.30, 0.62], "yaw": 0.3}]
+    rep, code = _run(tmp_path, _config(tmp_path, blocks))
+    assert calls["square"] >= 1
+    assert code == 0, rep.to_dict()
+    assert rep.score["placed_ok"] == 1
+    assert rep.score["max_yaw_err_deg"] <= 3.0

@@ -451,7 +451,7 @@ class Skills:
             # The approach, and the lift while turning: followable from the pre-grasp (a
             # failure there would drop the block half turned).
             q_pre = self.motion.goal_configuration(T_pre, None, 0.03)
-            if not self.motion.lines_followable(q_pre, [T, self._turned_up(T, x, theta)]):
+            if not self.motion.lines_followable(q_pre, [T, self._turned_up(T, x, theta, obs)]):
                 continue
             options.append((T_pre, T, theta, x))
         if not options:
@@ -542,11 +542,20 @@ class Skills:
             self.motion.line(self._lifted(self.motion.tcp_pose(), self.s.approach_height))
         return push.T_after
 
-    def _turned_up(self, T: pin.SE3, x: np.ndarray, theta: float) -> pin.SE3:
+    def _turned_up(self, T: pin.SE3, x: np.ndarray, theta: float, obs: BlockObservation):
         """The grasp pose ``T`` turned by ``theta`` about the closing axis ``x`` and lifted by
-        ``reorient_lift``."""
-        lift = np.array([0.0, 0.0, self.s.reorient_lift])
-        return pin.SE3(_rot(x, theta) @ T.rotation, T.translation + lift)
+        ``reorient_lift`` or more: the line turns and lifts together (fraction s of each), so
+        the lift L keeps the turning block 10 mm off the table all the way,
+        L >= max_s (table + 0.01 - lowest(s theta)) / s (a long block grasped at its middle
+        sweeps its end down by half its length)."""
+        block = BLOCK_CLASSES[obs.class_name]
+        pts = surface_points(block, 0.006) @ obs.T_world_block.rotation.T
+        pts += obs.T_world_block.translation - T.translation  # about the grasp point
+        need = self.s.reorient_lift
+        for s_ in np.linspace(0.1, 1.0, 10):
+            low = float((pts @ _rot(x, s_ * theta).T)[:, 2].min()) + T.translation[2]
+            need = max(need, (self.table_z + 0.01 - low) / s_)
+        return pin.SE3(_rot(x, theta) @ T.rotation, T.translation + np.array([0.0, 0.0, need]))
 
     def turn(self, obs: BlockObservation, turn: Turn, options: list | None = None) -> pin.SE3:
         """One re-orientation turn of an observed block (see the module docstring): tilted
@@ -571,7 +580,7 @@ class Skills:
             self.motion.line(T_pre)
             raise SkillError(f"grasp check: gripper reports {reported * 1e3:.1f} mm for a turn")
         T_tcp_block = T.inverse() * T_b
-        T_up = self._turned_up(T, x, theta)
+        T_up = self._turned_up(T, x, theta, obs)
         self.motion.line(T_up)
         # Lower until the turned block (or a fingertip) is just above the table.
         T_block_up = T_up * T_tcp_block

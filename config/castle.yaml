@@ -33,6 +33,6 @@ task:
     - {class: X1-Y2-Z2-TWINFILLET, x: 0.780, y: 0.620, z: 0.1125, yaw_deg: 90}
 supervisor:
   max_attempts: 5                  # grasp / place tries per block
-  max_turns: 4                     # re-orientation turns per block
+  max_turns: 6                     # re-orientation turns per block
   verify_pos_mm: 4.0               # the camera must see each placed block this close ...
   verify_yaw_deg: 4.0              # ... and this well aligned (scoring: 5 mm, 5 deg)

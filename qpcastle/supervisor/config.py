@@ -166,7 +166,7 @@ class SupervisorSettings(StrictModel):
     """
 
     max_attempts: int = Field(5, ge=1, le=10)
-    max_turns: int = Field(4, ge=1, le=8)
+    max_turns: int = Field(6, ge=1, le=8)
     verify_pos_mm: float = Field(4.0, gt=0)
     verify_yaw_deg: float = Field(4.0, gt=0)
     verify_min_fitness: float = Field(0.75, gt=0, le=1)

@@ -153,7 +153,8 @@ class Supervisor:
     def _misidentified(self, t: Target, last: BlockObservation | None):
         """A1-A3 (targets from what was seen): ``t``'s block, not found as its class, seen now
         as a class that no pending target waits for, where it was (within 25 mm; it was never
-        touched): the first perception misidentified it.  That observation, or None."""
+        touched): the first perception misidentified it.  That observation, or None.  (For
+        per_class, a block of a class that already has its target is simply not needed.)"""
         if self.targets is not None or self.cfg.task.kind == "single" or last is None:
             return None
         wanted = self._wanted(t)
@@ -162,10 +163,6 @@ class Supervisor:
             if o.class_name in wanted or self._dist(o, p) > 0.025:
                 continue
             if o.class_name not in self.cfg.task.places:
-                continue
-            if self.cfg.task.kind == "per_class" and any(
-                x.class_name == o.class_name for x in self._targets
-            ):
                 continue
             return o
         return None
@@ -650,7 +647,10 @@ class Supervisor:
             self._do_target(t, o, out)
             if out.status == "dropped":
                 self.log("FAILED", t.label, out.reason)
-                chosen[self._replan(t, self._replanned[-1]).slot] = self._replanned[-1]
+                other = self._replanned[-1]
+                has = any(x.class_name == other.class_name for x in self._targets)
+                if self.cfg.task.kind == "towers" or not has:
+                    chosen[self._replan(t, other).slot] = other
             elif out.status != "done":
                 failed.add(t.slot)
                 self.log("FAILED", t.label, out.reason)

@@ -42,6 +42,17 @@ from .verify import measure_block
 __all__ = ["Supervisor", "TaskResult"]
 
 
+def _distinct(obs: list[BlockObservation], d_min: float = 0.02) -> list[BlockObservation]:
+    """One observation per block: of two whose origins lie within ``d_min`` (m, xy) of each
+    other (one block taken for two classes), the more confident one."""
+    kept: list[BlockObservation] = []
+    for o in sorted(obs, key=lambda o: -o.confidence):
+        p = o.T_world_block.translation[:2]
+        if all(np.linalg.norm(p - x.T_world_block.translation[:2]) >= d_min for x in kept):
+            kept.append(o)
+    return [o for o in obs if any(o is x for x in kept)]  # in the order seen
+
+
 @dataclass
 class TaskResult:
     """Outcome of :meth:`Supervisor.run`: per-target outcomes and KPIs (s)."""
@@ -167,6 +178,19 @@ class Supervisor:
             return o
         return None
 
+    def _false_detection(self, t: Target, last: BlockObservation | None, out) -> bool:
+        """A1-A3: the block of ``t`` was seen once, never touched (no grasp, turn or
+        relocation), and a new frame finds no points where it was: the first perception saw a
+        block that is not there."""
+        if self.targets is not None or last is None:
+            return False
+        if out.attempts or out.turns or out.relocated:
+            return False
+        if self._nearest(last.T_world_block.translation, 0.04) is not None:
+            return False
+        table = float(self.workcell.table.top_z)
+        return self._measure(t.class_name, last.T_world_block, False, table) is None
+
     def _wanted(self, t: Target) -> set[str]:
         """Classes of the targets other than ``t`` that are still pending."""
         return {
@@ -241,7 +265,7 @@ class Supervisor:
         obs = self._timed(
             self.vision.observe, frame, self.arm.joint_positions(), self.arm.gripper_width()
         )
-        self.observations = [o for o in obs if not self._in_build(o)]
+        self.observations = _distinct([o for o in obs if not self._in_build(o)])
         self.log(
             "SEEN",
             label,
@@ -314,6 +338,10 @@ class Supervisor:
                         out.status = "dropped"
                         out.reason = f"misidentified: a {other.class_name} (re-planned)"
                         self._replanned.append(other)
+                        return
+                    if self._false_detection(t, last, out):
+                        out.status = "dropped"
+                        out.reason = "a false detection: nothing where it was seen"
                         return
                     out.status, out.reason = "failed", "no block of this class seen"
                     return

@@ -286,7 +286,7 @@ def free_spot(
     step: float = 0.01,
     count: int | None = None,
     spacing: float = 0.06,
-    edge_margin: float = 0.05,
+    edge_margin: float = 0.035,
 ) -> np.ndarray | None:
     """The free spot (world xy, m) nearest to ``near_xy`` for a block of ``class_name``: at
     least ``r_min`` from the shoulder axis, its footprint circle on the table with

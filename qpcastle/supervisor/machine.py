@@ -111,7 +111,6 @@ class Supervisor:
         self._moved_for_turn: set[int] = set()  # slots relocated once for a turn
         self._pushes: dict[int, int] = {}  # tip-over pushes per slot (two, then turns)
         self._targets: list[Target] = []
-        self._replanned: list[BlockObservation] = []  # blocks found misidentified
         self.measured: dict[int, pin.SE3] = {}  # placed slots: pose the camera accepted
 
     # -- perception ------------------------------------------------------------------------
@@ -324,7 +323,12 @@ class Supervisor:
         )
 
     # -- one target ------------------------------------------------------------------------
-    def _do_target(self, t: Target, o: BlockObservation | None, out: BlockOutcome) -> None:
+    def _do_target(
+        self, t: Target, o: BlockObservation | None, out: BlockOutcome
+    ) -> BlockObservation | None:
+        """Bring ``t``'s block to its target; ``out`` records how it ended.  Returns the
+        observation of the block when ``t`` is dropped as misidentified (it is another class:
+        the caller re-plans it), else None."""
         failures = 0
         last = o  # where this target's block was last seen
         while True:
@@ -337,19 +341,18 @@ class Supervisor:
                     if other is not None:
                         out.status = "dropped"
                         out.reason = f"misidentified: a {other.class_name} (re-planned)"
-                        self._replanned.append(other)
-                        return
+                        return other
                     if self._false_detection(t, last, out):
                         out.status = "dropped"
                         out.reason = "a false detection: nothing where it was seen"
-                        return
+                        return None
                     out.status, out.reason = "failed", "no block of this class seen"
-                    return
+                    return None
             last = o
             if out.attempts >= self.s.max_attempts or failures >= self.s.max_attempts:
                 out.status = "failed"
                 out.reason = out.reason or "out of attempts"
-                return
+                return None
             try:
                 if self._needs_relocation(o) and not out.relocated:
                     o = self._relocate(t, o, out)
@@ -357,7 +360,7 @@ class Supervisor:
                 if o.face != "upright":
                     if out.turns >= self.s.max_turns:
                         out.status, out.reason = "failed", "still not upright after the turns"
-                        return
+                        return None
                     o = self._turn(t, o, out)
                     continue
                 self.log(
@@ -396,7 +399,7 @@ class Supervisor:
                     t.label,
                     f"{m.pos_err_mm:.1f} mm, {m.yaw_err_deg:.1f} deg, top {m.top_err_mm:+.1f} mm",
                 )
-                return
+                return None
             failures += 1
             on_table = t.T_world_block.translation[2] <= self.workcell.table.top_z + 1e-3
             credible = m is not None and m.fitness >= self.s.verify_min_fitness
@@ -474,30 +477,16 @@ class Supervisor:
                 self._moved_for_turn.add(t.slot)
                 self.log("RELOCATE", t.label, "too near other blocks to turn it there")
                 return self._relocate_for_turn(t, o, out)
-        if self._push_first(o, plans) and self._pushes.get(t.slot, 0) < 2:
-            try:
-                push = self.skills.push_plan(o)
-            except SkillError:
-                push = None
-            if push is not None:
-                self.log("REORIENT", t.label, f"{o.face} -> upright: tip-over push")
-                out.turns += 1
-                self._pushes[t.slot] = self._pushes.get(t.slot, 0) + 1
-                T = self.skills.push_over(o, push)
-                return self.locate(o.class_name, T, t.label)
+        push = self._push(o, plans) if self._pushes.get(t.slot, 0) < 2 else None
+        if push is not None:
+            self.log("REORIENT", t.label, f"{o.face} -> upright: tip-over push")
+            out.turns += 1
+            self._pushes[t.slot] = self._pushes.get(t.slot, 0) + 1
+            T = self.skills.push_over(o, push)
+            return self.locate(o.class_name, T, t.label)
         if not plans:
             raise SkillError(f"no turn sequence from face {o.face}")
-        tried = set()
-        for plan in plans:
-            turn = plan[0]
-            key = (turn.axis, np.sign(turn.angle))
-            if key in tried:
-                continue
-            tried.add(key)
-            try:
-                options = self.skills.turn_poses(o, turn)
-            except SkillError:
-                continue
+        for turn, options in self._turn_options(o, plans):
             self.log(
                 "REORIENT",
                 t.label,
@@ -543,21 +532,36 @@ class Supervisor:
         w = self.s.skills.max_width
         return reorientation_plans(block, R, w) or [[x] for x in tipping_turns(block, R, w)]
 
-    def _turn_reachable(self, o: BlockObservation) -> bool:
-        plans = self._turn_plans(o)
-        if self._push_first(o, plans):
-            try:
-                self.skills.push_plan(o)
-                return True
-            except SkillError:
-                pass
+    def _push(self, o: BlockObservation, plans: list):
+        """The tip-over push to use instead of the turns (see :meth:`_push_first`), if one is
+        reachable; else None."""
+        if not self._push_first(o, plans):
+            return None
+        try:
+            return self.skills.push_plan(o)
+        except SkillError:
+            return None
+
+    def _turn_options(self, o: BlockObservation, plans: list):
+        """(first turn, its reachable tilted grasps) of each plan in order, one per turn axis
+        and direction."""
+        tried = set()
         for plan in plans:
+            turn = plan[0]
+            key = (turn.axis, np.sign(turn.angle))
+            if key in tried:
+                continue
+            tried.add(key)
             try:
-                self.skills.turn_poses(o, plan[0])
-                return True
+                yield turn, self.skills.turn_poses(o, turn)
             except SkillError:
                 continue
-        return False
+
+    def _turn_reachable(self, o: BlockObservation) -> bool:
+        plans = self._turn_plans(o)
+        return (
+            self._push(o, plans) is not None or next(self._turn_options(o, plans), None) is not None
+        )
 
     def _relocate_for_turn(self, t: Target, o: BlockObservation, out: BlockOutcome):
         """Move a block whose turn is out of reach to a free spot, turned about the vertical
@@ -672,12 +676,13 @@ class Supervisor:
             o = chosen.get(t.slot)
             if o is not None:
                 o = self._nearest(o.T_world_block.translation, 0.02, o.class_name) or o
-            self._do_target(t, o, out)
+            other = self._do_target(t, o, out)
             if out.status == "dropped":
                 self.log("FAILED", t.label, out.reason)
-                other = self._replanned[-1]
-                has = any(x.class_name == other.class_name for x in self._targets)
-                if self.cfg.task.kind == "towers" or not has:
+                has = other is not None and any(
+                    x.class_name == other.class_name for x in self._targets
+                )
+                if other is not None and (self.cfg.task.kind == "towers" or not has):
                     chosen[self._replan(t, other).slot] = other
             elif out.status != "done":
                 failed.add(t.slot)

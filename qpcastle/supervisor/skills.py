@@ -446,11 +446,11 @@ class Skills:
             if lack > 0:
                 T = self._lifted(T, lack)
             T_pre = pin.SE3(T.rotation, T.translation - self.s.reorient_approach * T.rotation[:, 2])
-            if any(self.motion.goal_configuration(P, None, 0.03) is None for P in (T, T_pre)):
+            q_pre = self.motion.goal_configuration(T_pre, None, 0.03)
+            if q_pre is None or self.motion.goal_configuration(T, None, 0.03) is None:
                 continue
             # The approach, and the lift while turning: followable from the pre-grasp (a
             # failure there would drop the block half turned).
-            q_pre = self.motion.goal_configuration(T_pre, None, 0.03)
             if not self.motion.lines_followable(q_pre, [T, self._turned_up(T, x, theta, obs)]):
                 continue
             options.append((T_pre, T, theta, x))

@@ -73,7 +73,7 @@ def _init_worker() -> None:
         pass
 
 
-def run_one(task: str, ik: str, seed: int, out_root: str) -> dict:
+def run_one(task: str, ik: str, seed: int, out_root: str, perception_s=None) -> dict:
     """One run in a worker; never raises (an exception becomes a failed run)."""
     _init_worker()
     t0 = time.perf_counter()
@@ -89,6 +89,7 @@ def run_one(task: str, ik: str, seed: int, out_root: str) -> dict:
                 out=f"{out_root}/{task}-{ik}-{seed}",
                 video=False,
                 quiet=True,
+                perception_s=perception_s,
             )
         )
     except Exception as exc:  # noqa: BLE001 - recorded, the sweep goes on
@@ -274,6 +275,13 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--json", type=Path, default=DEFAULT_JSON)
     p.add_argument("--md", type=Path, default=None, help="default: the JSON path with .md")
     p.add_argument("--keep-runs", type=Path, default=None, help="keep each run's folder here")
+    p.add_argument(
+        "--perception-s",
+        type=float,
+        default=None,
+        help="charge this many simulated s per camera frame, not the measured compute time "
+        "(repeatable runs; default: measured)",
+    )
     args = p.parse_args(argv)
     if args.seeds < 1 or args.seed_offset < 0 or args.workers < 1:
         p.error("--seeds and --workers must be >= 1 and --seed-offset >= 0")
@@ -286,6 +294,7 @@ def main(argv: list[str] | None = None) -> int:
         "seeds": args.seeds,
         "seed_offset": args.seed_offset,
         "workers": args.workers,
+        "perception_s": args.perception_s,
         "argv": sys.argv[1:] if argv is None else list(argv),
     }
     t0 = time.perf_counter()
@@ -307,7 +316,10 @@ def main(argv: list[str] | None = None) -> int:
         max_workers=args.workers, mp_context=get_context("spawn"), initializer=_init_worker
     )
     try:
-        futures = {pool.submit(run_one, t, ik, s, out_root): (t, ik, s) for t, ik, s in jobs}
+        futures = {
+            pool.submit(run_one, t, ik, s, out_root, args.perception_s): (t, ik, s)
+            for t, ik, s in jobs
+        }
         for fut in as_completed(futures):
             task, ik, seed = futures[fut]
             try:

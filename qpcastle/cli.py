@@ -179,6 +179,7 @@ def _cmd_run(args) -> int:
         video=not args.no_video,
         viewer=args.viewer,
         quiet=args.quiet,
+        perception_s=args.perception_s,
     )
     return main_run(opts)
 
@@ -239,6 +240,12 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("--no-video", action="store_true", help="no MP4 video or PNG snapshot")
     run.add_argument("--viewer", action="store_true", help="open the MuJoCo viewer (a display)")
     run.add_argument("--quiet", action="store_true", help="no progress lines")
+    run.add_argument(
+        "--perception-s",
+        type=float,
+        help="charge this many simulated seconds per camera frame instead of the measured "
+        "compute time (repeatable runs)",
+    )
     run.set_defaults(func=_cmd_run)
     return p
 

@@ -37,6 +37,7 @@ class RunOptions:
     video: bool = True
     viewer: bool = False
     quiet: bool = False
+    perception_s: float | None = None  # fixed perception charge (s): repeatable runs
 
 
 def _out_dir(opts: RunOptions, cfg: RunConfig | None) -> Path:
@@ -56,6 +57,11 @@ def _load(opts: RunOptions) -> RunConfig:
         update["seed"] = int(opts.seed)
     if opts.ik is not None:
         update["ik"] = cfg.ik.model_copy(update={"solver": opts.ik})
+    if opts.perception_s is not None:
+        if not 0.0 < opts.perception_s <= 10.0:
+            raise ConfigError(opts.config, "--perception-s", "seconds in (0, 10]")
+        sup = cfg.supervisor.model_copy(update={"perception_charge_s": float(opts.perception_s)})
+        update["supervisor"] = sup
     return cfg.model_copy(update=update) if update else cfg
 
 

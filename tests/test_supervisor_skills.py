@@ -10,14 +10,23 @@ import yaml
 
 from qpcastle.ik import load_ik_settings, make_solver
 from qpcastle.model import RobotModel
-from qpcastle.model.blocks import BLOCK_CLASSES
+from qpcastle.model.blocks import BLOCK_CLASSES, surface_points
+from qpcastle.model.mjcf import quat_wxyz
 from qpcastle.perception.types import BlockObservation
 from qpcastle.run import RunOptions, run_task
 from qpcastle.sim import World
 from qpcastle.sim.robot_io import SimArm
+from qpcastle.sim.scenes import Scene, SceneBlock, classify_posture, scene_world
+from qpcastle.sim.truth import block_poses
 from qpcastle.supervisor import skills as skills_mod
 from qpcastle.supervisor.motion import Motion
-from qpcastle.supervisor.skills import SkillError, Skills, SkillSettings, askew_angle
+from qpcastle.supervisor.skills import (
+    SkillError,
+    Skills,
+    SkillSettings,
+    askew_angle,
+    reorientation_plans,
+)
 from qpcastle.traj import KinematicLimits
 from qpcastle.traj.settings import load_traj_settings
 
@@ -131,3 +140,31 @@ def test_an_askew_grasp_is_squared_before_the_place(tmp_path, monkeypatch):
     assert code == 0, rep.to_dict()
     assert rep.score["placed_ok"] == 1
     assert rep.score["max_yaw_err_deg"] <= 3.0
+
+
+def _settled_face(cls: str, R: np.ndarray) -> str:
+    """Put a block with orientation R 1 mm above the table, at rest; its face after 1.5 s."""
+    low = float((surface_points(BLOCK_CLASSES[cls], 0.002) @ R.T)[:, 2].min())
+    p = np.array([0.55, 0.75, Z0 - low + 0.001])
+    world = scene_world(
+        Scene("towers", None, (SceneBlock(cls, "leaning", p, quat_wxyz(R)),), False), ROBOT
+    )
+    world.step(int(1.5 / world.model.opt.timestep))
+    return classify_posture(BLOCK_CLASSES[cls], next(iter(block_poses(world).values())).rotation)
+
+
+def test_an_upside_down_long_flat_block_is_turned_onto_its_leaning_end():
+    """An X1-Y4-Z1 stood exactly on its end topples back upside down (its centre of mass is
+    on the stud side of the end face); its end face leans 8 deg onto a stud rim, and the
+    first turn of the plan from upside down goes onto that face (81.7 deg, not 90), where it
+    stays."""
+    cls = "X1-Y4-Z1"
+    block = BLOCK_CLASSES[cls]
+    R0 = block.resting_face("upside_down").R_face
+    first = reorientation_plans(block, R0)[0][0]
+    assert first.axis == 0 and first.face in ("tilted_0", "tilted_1")
+    assert 80.0 < abs(np.rad2deg(first.angle)) < 84.0
+    R1 = pin.exp3(R0[:, 0] * first.angle) @ R0
+    assert _settled_face(cls, R1) == first.face
+    R90 = pin.exp3(R0[:, 0] * np.sign(first.angle) * np.pi / 2) @ R0
+    assert _settled_face(cls, R90) == "upside_down"

@@ -90,3 +90,19 @@ def test_a_block_resting_on_the_studs_below_stands_high(turned_deg, seated):
         assert -1.0 < m.top_err_mm < 3.0 and m.pos_err_mm < 2.0
     else:
         assert m.top_err_mm > 10.0
+
+
+def test_a_long_block_measured_as_a_short_one_is_told_apart_by_its_rival():
+    """An upright X1-Y4-Z2 fits an X1-Y2-Z2's templates over half its length well; measured
+    with the X1-Y4-Z2 as a rival on the same crop, the long block wins (re-identification
+    must not take it for the short one)."""
+    xy, yaw = (0.55, 0.72), 0.8
+    world, frame = _frame("X1-Y4-Z2", "upright", xy, yaw)
+    guess = pin.SE3(pin.utils.rotate("z", yaw), np.r_[xy, Z0])
+    vis = VisionService(ROBOT)
+    q = world.arm_qpos()
+    alone = measure_block(vis, frame, q, 0.09, "X1-Y2-Z2", guess, False, Z0)
+    assert alone is not None and alone.class_name == "X1-Y2-Z2" and alone.fitness > 0.75
+    both = measure_block(vis, frame, q, 0.09, "X1-Y2-Z2", guess, False, Z0, ("X1-Y4-Z2",))
+    assert both is not None and both.class_name == "X1-Y4-Z2"
+    assert both.pos_err_mm < 3.0 and both.face == "upright"

@@ -163,6 +163,9 @@ class SupervisorSettings(StrictModel):
         before they are turned (the arm must not tilt toward the box).
     spot_clearance: gap (m) kept between a relocated block's footprint and other blocks.
     keep_clear: rectangles (x0, y0, x1, y1) where no block is relocated to (the final stand).
+    perception_charge_s: simulated seconds charged for each perception call (the arm holds
+        still that long) instead of its measured compute time, which varies with the
+        machine's load: with it set, a seed's run is repeatable.  None: the measured time.
     """
 
     max_attempts: int = Field(5, ge=1, le=10)
@@ -176,6 +179,7 @@ class SupervisorSettings(StrictModel):
     box_clearance: float = Field(0.08, ge=0)
     spot_clearance: float = Field(0.04, ge=0)
     keep_clear: tuple[tuple[float, float, float, float], ...] = ((0.58, 0.48, 1.0, 0.8),)
+    perception_charge_s: float | None = Field(None, gt=0, le=10)
     skills: SkillSettings = SkillSettings()
 
 

@@ -16,7 +16,8 @@ States and transitions (one block after the other, bottom-up for a castle)::
     -> END (the task's time ends here) -> HOME
 
 Every perception's compute time is spent on the robot's clock too (the arm holds still while
-the camera frame is processed), so ``total_sim_s`` is what a run would take on a robot.
+the camera frame is processed), so ``total_sim_s`` is what a run would take on a robot
+(``perception_charge_s`` charges a fixed time per frame instead: repeatable runs).
 """
 
 from __future__ import annotations
@@ -112,6 +113,7 @@ class Supervisor:
         self._pushes: dict[int, int] = {}  # tip-over pushes per slot (two, then turns)
         self._targets: list[Target] = []
         self.measured: dict[int, pin.SE3] = {}  # placed slots: pose the camera accepted
+        self._last_seen: dict[int, np.ndarray] = {}  # slot: where its block was last seen
 
     # -- perception ------------------------------------------------------------------------
     def _frame(self):
@@ -120,7 +122,7 @@ class Supervisor:
     def _timed(self, fn, *args):
         w0 = time.perf_counter()
         out = fn(*args)
-        dt = time.perf_counter() - w0
+        dt = self.s.perception_charge_s or time.perf_counter() - w0
         self.arm.wait(dt)  # the arm holds still while the frame is processed
         self.perception_s += dt
         return out
@@ -142,16 +144,25 @@ class Supervisor:
         return self._remeasure_as(class_name, near, p, class_name)
 
     @staticmethod
+    def _xy(o: BlockObservation) -> str:
+        x, y = o.T_world_block.translation[:2]
+        return f"({x:.3f}, {y:.3f})"
+
+    @staticmethod
     def _dist(o: BlockObservation, p: np.ndarray) -> float:
         return float(np.linalg.norm(o.T_world_block.translation[:2] - p[:2]))
 
     def _remeasure_as(self, class_name: str, cands: list, p: np.ndarray, label: str):
         """The first of ``cands`` (nearest ``p`` first, three at most) that, measured with
-        ``class_name``'s templates in a new frame, fits well: it replaces its observation."""
+        ``class_name``'s templates in a new frame, fits well, and (seen as another class) at
+        better than with its own class's templates: it replaces its observation."""
+        table = float(self.workcell.table.top_z)
         for o in sorted(cands, key=lambda o: self._dist(o, p))[:3]:
             T = o.T_world_block
-            m = self._measure(class_name, T, False, float(self.workcell.table.top_z))
-            if m is None or m.fitness < self.s.verify_min_fitness:
+            # Against its own class too: an upright X1-Y4-Z2 fits X1-Y2-Z2's templates well.
+            rivals = (o.class_name,) if o.class_name != class_name else ()
+            m = self._measure(class_name, T, False, table, rivals)
+            if m is None or m.fitness < self.s.verify_min_fitness or m.class_name != class_name:
                 continue
             self.observations.remove(o)
             found = m.observation(class_name)
@@ -215,7 +226,15 @@ class Supervisor:
             self._targets[i] = Target(
                 x.slot, x.class_name, pin.SE3(T.rotation, T.translation - step), sup, x.label
             )
-        name = o.class_name
+        t = self._append_target(o.class_name)
+        self.log(
+            "PLAN", t.label, f"re-planned: the block taken for {dropped.label} is a {t.class_name}"
+        )
+        return t
+
+    def _append_target(self, name: str) -> Target:
+        """A new A1-A3 target for a block of class ``name``: its class's place (towers: on
+        top of its class's tower)."""
         same = [
             x
             for x, out in zip(self._targets, self.outcomes, strict=True)
@@ -227,8 +246,30 @@ class Supervisor:
         t = Target(len(self._targets), name, T, below, f"{name}#{k}")
         self._targets.append(t)
         self.outcomes.append(BlockOutcome(t.slot, t.label, name))
-        self.log("PLAN", t.label, f"re-planned: the block taken for {dropped.label} is a {name}")
         return t
+
+    def _unplanned(self) -> list[BlockObservation]:
+        """A1-A3 after the last target: the blocks seen now that no target accounts for (not
+        seen by the first perception: hidden or missed), to be planned.  A block lying within
+        6 cm of where a failed or dropped target's block was last seen is that block; for
+        per_class only classes without a target count."""
+        ended = [
+            self._last_seen[x.slot]
+            for x, out in zip(self._targets, self.outcomes, strict=True)
+            if out.status in ("failed", "dropped") and x.slot in self._last_seen
+        ]
+        have = {x.class_name for x in self._targets}
+        new = []
+        for o in self.observations:
+            if o.class_name not in self.cfg.task.places:
+                continue
+            if any(self._dist(o, p) < 0.06 for p in ended):
+                continue
+            if self.cfg.task.kind == "per_class" and o.class_name in have:
+                continue
+            have.add(o.class_name)
+            new.append(o)
+        return new
 
     def _reidentify_unclaimed(self, t: Target, last: BlockObservation | None):
         """No block of ``t``'s class in sight: the blocks seen as a class that no other
@@ -240,11 +281,12 @@ class Supervisor:
         cands = [o for o in self.observations if o.class_name not in wanted]
         return self._remeasure_as(t.class_name, cands, p, t.label)
 
-    def _measure(self, class_name, T, expect_upright=True, z_bottom=None):
-        """A new frame, and the block of ``class_name`` measured near ``T`` in it."""
+    def _measure(self, class_name, T, expect_upright=True, z_bottom=None, rivals=()):
+        """A new frame, and the block of ``class_name`` measured near ``T`` in it (see
+        :func:`measure_block`)."""
         frame = self._frame()
         q, w = self.arm.joint_positions(), self.arm.gripper_width()
-        args = (self.vision, frame, q, w, class_name, T, expect_upright, z_bottom)
+        args = (self.vision, frame, q, w, class_name, T, expect_upright, z_bottom, rivals)
         return self._timed(measure_block, *args)
 
     def _in_build(self, o: BlockObservation) -> bool:
@@ -349,6 +391,7 @@ class Supervisor:
                     out.status, out.reason = "failed", "no block of this class seen"
                     return None
             last = o
+            self._last_seen[t.slot] = o.T_world_block.translation.copy()
             if out.attempts >= self.s.max_attempts or failures >= self.s.max_attempts:
                 out.status = "failed"
                 out.reason = out.reason or "out of attempts"
@@ -363,12 +406,7 @@ class Supervisor:
                         return None
                     o = self._turn(t, o, out)
                     continue
-                self.log(
-                    "PICK",
-                    t.label,
-                    f"from ({o.T_world_block.translation[0]:.3f}, "
-                    f"{o.T_world_block.translation[1]:.3f})",
-                )
+                self.log("PICK", t.label, f"from {self._xy(o)}")
                 out.attempts += 1
                 held = self.skills.pick(o)
                 self.log("PLACE", t.label, f"gripper {held.width * 1e3:.1f} mm")
@@ -479,7 +517,7 @@ class Supervisor:
                 return self._relocate_for_turn(t, o, out)
         push = self._push(o, plans) if self._pushes.get(t.slot, 0) < 2 else None
         if push is not None:
-            self.log("REORIENT", t.label, f"{o.face} -> upright: tip-over push")
+            self.log("REORIENT", t.label, f"{o.face} -> upright: tip-over push at {self._xy(o)}")
             out.turns += 1
             self._pushes[t.slot] = self._pushes.get(t.slot, 0) + 1
             T = self.skills.push_over(o, push)
@@ -491,7 +529,7 @@ class Supervisor:
                 "REORIENT",
                 t.label,
                 f"{o.face} -> {turn.face}: {np.rad2deg(turn.angle):+.0f} deg about "
-                f"{'xyz'[turn.axis]}",
+                f"{'xyz'[turn.axis]} at {self._xy(o)}",
             )
             out.turns += 1
             T = self.skills.turn(o, turn, options)
@@ -664,8 +702,19 @@ class Supervisor:
         self.outcomes = [BlockOutcome(t.slot, t.label, t.class_name) for t in targets]
         self._targets = list(targets)
         failed: set[int] = set()
+        # A1-A3 (not single): one more look after the last target, for blocks the first
+        # perception did not see (hidden behind others, or missed).
+        looks = 0 if self.targets is None and self.cfg.task.kind != "single" else 1
         i = 0
-        while i < len(self._targets):  # re-planning may append targets
+        while i < len(self._targets) or looks < 1:  # re-planning may append targets
+            if i == len(self._targets):
+                looks += 1
+                self.perceive("after the last target")
+                for o in self._unplanned():
+                    t = self._append_target(o.class_name)
+                    chosen[t.slot] = o
+                    self.log("PLAN", t.label, f"a {o.class_name} not seen before, at {self._xy(o)}")
+                continue
             t, out = self._targets[i], self.outcomes[i]
             i += 1
             if any(s in failed for s in t.supports):

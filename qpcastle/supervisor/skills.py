@@ -130,21 +130,29 @@ def _turns(block: BlockClass, R: np.ndarray, max_width: float) -> list[tuple[Tur
                 continue
             for s in (1.0, -1.0):
                 v = s * R[:, j]
-                v = v - (v @ a) * a
-                if np.linalg.norm(v) < 0.5:
+                if np.linalg.norm(v - (v @ a) * a) < 0.5:
                     continue
-                v /= np.linalg.norm(v)
-                u = _UP - (_UP @ a) * a
-                u /= np.linalg.norm(u)
-                theta = float(np.arctan2(a @ np.cross(v, u), v @ u))
+                theta = _angle_about(a, v, _UP)  # block axis j (or -j) up
                 if not np.deg2rad(5.0) < abs(theta) <= np.deg2rad(100.0):
                     continue
-                R1 = _rot(a, theta) @ R
-                face = block.face_of(R1, 12.0)
+                face = block.face_of(_rot(a, theta) @ R, 12.0)
                 if face is None:
                     continue
-                out.append((Turn(k, theta, width, face.name), R1))
+                # Onto the face itself, not onto the nearest principal axis: a long Z1 block
+                # stood exactly on its end topples back (its face leans 8 deg on a stud rim).
+                theta = _angle_about(a, R @ face.down, -_UP)
+                if not np.deg2rad(5.0) < abs(theta) <= np.deg2rad(105.0):
+                    continue
+                out.append((Turn(k, theta, width, face.name), _rot(a, theta) @ R))
     return out
+
+
+def _angle_about(a: np.ndarray, v: np.ndarray, w: np.ndarray) -> float:
+    """The angle (rad) of the rotation about the unit axis ``a`` that brings the part of
+    ``v`` perpendicular to ``a`` onto that of ``w``."""
+    v = v - (v @ a) * a
+    w = w - (w @ a) * a
+    return float(np.arctan2(a @ np.cross(v, w), v @ w))
 
 
 def reorientation_plans(

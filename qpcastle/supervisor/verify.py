@@ -42,6 +42,7 @@ class Measurement:
     fitness: float
     n_points: int
     top_err_mm: float = 0.0
+    class_name: str = ""  # the class whose template fitted best (see ``rivals``)
 
     def observation(self, class_name: str) -> BlockObservation:
         """The measurement as an observation of the block (confidence and fitness: the
@@ -67,6 +68,7 @@ def measure_block(
     T_target: pin.SE3,
     expect_upright: bool = True,
     z_bottom: float | None = None,
+    rivals: tuple[str, ...] = (),
 ) -> Measurement | None:
     """The block of ``class_name`` measured near ``T_target`` on the plane ``z_bottom``
     (default the target's z): registered against every distinct resting face of its class
@@ -75,12 +77,15 @@ def measure_block(
     :class:`SceneView`, so template points hidden by the arm or other blocks do not count as
     missing.  None when too few points or no fit.  The crop is the block's footprint
     rectangle at the guess plus 8 mm (upright), or a circle of half its largest extent plus
-    10 mm (any face)."""
+    10 mm (any face).  ``rivals``: other classes registered on the same crop (the largest
+    class's, any face): :attr:`Measurement.class_name` says which class fits best."""
     pts, px = vision.points(frame, q_arm, gripper_width)
     T_guess, res, n, top_err = T_target, None, 0, 0.0
     for _ in range(2):  # fit, then crop again around the fit (a block far off the target
         # is cut by a crop centred on the target, which biases the fit toward it)
-        out = _fit(vision, frame, pts, px, class_name, T_target, T_guess, expect_upright, z_bottom)
+        out = _fit(
+            vision, frame, pts, px, class_name, T_target, T_guess, expect_upright, z_bottom, rivals
+        )
         if out is None:
             break
         res, n, top_err = out
@@ -100,12 +105,14 @@ def measure_block(
         float(res.fitness),
         int(n),
         top_err,
+        res.class_name,
     )
 
 
-def _fit(vision, frame, pts, px, class_name, T_target, T_guess, expect_upright, z_bottom):
+def _fit(vision, frame, pts, px, class_name, T_target, T_guess, expect_upright, z_bottom, rivals):
     """One crop around ``T_guess`` and its registration; (result, crop size) or None."""
     block = BLOCK_CLASSES[class_name]
+    classes = (class_name, *rivals)
     z_b = float(T_target.translation[2]) if z_bottom is None else float(z_bottom)
     if expect_upright:
         # the target's footprint rectangle, 8 mm wider each side: neighbours stay out
@@ -117,7 +124,7 @@ def _fit(vision, frame, pts, px, class_name, T_target, T_guess, expect_upright, 
         )
     else:
         c = T_guess.act(np.array([0.0, 0.0, 0.5 * block.height]))
-        top = max(block.size[0], block.size[1], block.height)
+        top = max(max(b.size[0], b.size[1], b.height) for b in map(BLOCK_CLASSES.get, classes))
         inside = np.linalg.norm(pts[:, :2] - c[:2], axis=1) <= 0.5 * top + 0.010
     sel = inside & (pts[:, 2] >= z_b + 0.004) & (pts[:, 2] <= z_b + top + 0.02)
     seg, seg_px = pts[sel], px[sel]
@@ -128,7 +135,7 @@ def _fit(vision, frame, pts, px, class_name, T_target, T_guess, expect_upright, 
     view = SceneView.from_frame(frame, labels, z_b + 0.004)
     cam = np.asarray(frame.T_world_camera.translation, dtype=float)
     reg = vision.settings.registration
-    res = identify(seg, z_b, distinct_templates((class_name,)), cam, reg, view=view, label=0)
+    res = identify(seg, z_b, distinct_templates(classes), cam, reg, view=view, label=0)
     if expect_upright:
         # From the guess too (yaw +-2 deg): on small square blocks the footprint hypotheses
         # leave the yaw loosely determined.

@@ -148,6 +148,13 @@ class VisionService:
                 )
                 claimed[inside[parts[0]]] = True
                 segments.append((inside[parts[0]], cands, tuple(map(float, bbox)), float(score)))
+                # Another cluster in the box, apart in depth, is another block (a small one
+                # hidden but for its top behind a long one shares its box): a segment of its
+                # own, any class, kept only if its registration scores well.
+                for part in parts[1:]:
+                    if len(part) >= 2 * s.min_points:
+                        claimed[inside[part]] = True
+                        segments.append((inside[part], None, None, float(score)))
         # which segment each pixel's point belongs to: template points behind another
         # segment (or behind the arm, the box: label -1) are occluded, not missing
         labels = np.full(np.shape(frame.depth), -1, dtype=np.int32)

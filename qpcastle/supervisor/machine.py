@@ -171,17 +171,22 @@ class Supervisor:
             return found
         return None
 
-    def _misidentified(self, t: Target, last: BlockObservation | None):
+    def _misidentified(self, t: Target, last: BlockObservation | None, out: BlockOutcome):
         """A1-A3 (targets from what was seen): ``t``'s block, not found as its class, seen now
-        as a class that no pending target waits for, where it was (within 25 mm; it was never
-        touched): the first perception misidentified it.  That observation, or None.  (For
-        per_class, a block of a class that already has its target is simply not needed.)"""
+        as a class that no pending target waits for, where it was (within 25 mm if it was
+        never touched; else within half that class's largest extent and 3 cm: a long block
+        turned on its end moves by half its length): the first perception misidentified it.
+        That observation, or None.  (For per_class, a block of a class that already has its
+        target is simply not needed.)"""
         if self.targets is not None or self.cfg.task.kind == "single" or last is None:
             return None
         wanted = self._wanted(t)
         p = last.T_world_block.translation
+        touched = bool(out.attempts or out.turns or out.relocated)
         for o in self.observations:
-            if o.class_name in wanted or self._dist(o, p) > 0.025:
+            size = BLOCK_CLASSES[o.class_name].size
+            r = 0.5 * max(size[0], size[1]) + 0.03 if touched else 0.025
+            if o.class_name in wanted or self._dist(o, p) > r:
                 continue
             if o.class_name not in self.cfg.task.places:
                 continue
@@ -379,7 +384,7 @@ class Supervisor:
                 self.perceive(t.label)
                 o = self._pick_candidate(t, near=last) or self._reidentify_unclaimed(t, last)
                 if o is None:
-                    other = self._misidentified(t, last)
+                    other = self._misidentified(t, last, out)
                     if other is not None:
                         out.status = "dropped"
                         out.reason = f"misidentified: a {other.class_name} (re-planned)"

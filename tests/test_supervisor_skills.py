@@ -168,3 +168,16 @@ def test_an_upside_down_long_flat_block_is_turned_onto_its_leaning_end():
     assert _settled_face(cls, R1) == first.face
     R90 = pin.exp3(R0[:, 0] * np.sign(first.angle) * np.pi / 2) @ R0
     assert _settled_face(cls, R90) == "upside_down"
+
+
+def test_a_fillet_block_on_its_side_is_turned_about_its_studs_on_its_stud_row(tmp_path):
+    """An X1-Y3-Z2-FILLET on its side turns only about its stud axis (across its length it
+    is too wide): the pads hold it on its stud cap, not on the fillet's slope (held at its
+    centre, the pad slid off the slope six times running); it stands on its end, then
+    turns upright and is placed."""
+    blocks = [{"class": "X1-Y3-Z2-FILLET", "posture": "side_x+", "xy": [0.55, 0.75], "yaw": 0.3}]
+    rep, code = _run(tmp_path, _config(tmp_path, blocks))
+    assert code == 0, rep.to_dict()
+    assert rep.score["placed_ok"] == 1 and rep.score["max_yaw_err_deg"] <= 5.0
+    events = (tmp_path / "out" / "events.jsonl").read_text()
+    assert events.count("about z") == 1  # one turn about the studs, not repeated

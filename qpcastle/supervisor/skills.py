@@ -147,6 +147,17 @@ def _turns(block: BlockClass, R: np.ndarray, max_width: float) -> list[tuple[Tur
     return out
 
 
+def _stud_row_y(block: BlockClass, turn: Turn) -> float:
+    """Where along the block's y the pads hold it for a turn: its centre; for a turn about
+    the stud axis of a shaped block (a pad on its top), the stud row nearest the centre of
+    mass, so that the pad presses a flat stud cap and not the slope (at the centre of an
+    X1-Y3-Z2-FILLET it slides off the fillet and the block stays lying)."""
+    if turn.axis != 2 or block.variant is None or not len(block.studs):
+        return 0.0
+    ys = block.studs[:, 1]
+    return float(ys[np.argmin(np.abs(ys - block.com[1]))])
+
+
 def _angle_about(a: np.ndarray, v: np.ndarray, w: np.ndarray) -> float:
     """The angle (rad) of the rotation about the unit axis ``a`` that brings the part of
     ``v`` perpendicular to ``a`` onto that of ``w``."""
@@ -435,7 +446,7 @@ class Skills:
         a = R[:, turn.axis].copy()
         a[2] = 0.0
         a /= np.linalg.norm(a)
-        centre = T_b.act(np.array([0.0, 0.0, 0.5 * block.height]))
+        centre = T_b.act(np.array([0.0, _stud_row_y(block, turn), 0.5 * block.height]))
         pts_block = surface_points(block, 0.004)
         # On a tall block grasp high (pads 13 mm below its top): the housing stays clear of it.
         top = float((pts_block @ R.T + T_b.translation)[:, 2].max())

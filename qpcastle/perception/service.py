@@ -26,6 +26,12 @@ from .visibility import SceneView
 __all__ = ["Detector", "VisionService", "VisionSettings"]
 
 
+def _in_box(px: np.ndarray, box) -> np.ndarray:
+    """Which pixels (N, 2: row, col) lie in the box (u0, v0, u1, v1)."""
+    u0, v0, u1, v1 = box
+    return (px[:, 1] >= u0) & (px[:, 1] <= u1) & (px[:, 0] >= v0) & (px[:, 0] <= v1)
+
+
 class VisionSettings(StrictModel):
     """Settings of :class:`VisionService` (lengths in m)."""
 
@@ -40,6 +46,9 @@ class VisionSettings(StrictModel):
         0.2, ge=0, le=1, description="results of a weaker registration score are dropped"
     )
     min_detector_score: float = Field(0.25, ge=0, le=1)
+    box_grow: float = Field(
+        0.15, ge=0, le=1, description="detector boxes grown by this fraction on each side"
+    )
     detector_class_hint: Literal["none", "same_size"] = Field(
         "none", description="restrict the templates to the detected class's size, or not"
     )
@@ -102,6 +111,12 @@ class VisionService:
             pts, px = pts[keep], px[keep]
         return pts, px
 
+    def _box_margin(self, bbox) -> tuple[float, float]:
+        """Pixels added on each side of a detector box (u, v): ``box_grow`` of its size,
+        at least 3 px."""
+        g = self.settings.box_grow
+        return max(3.0, g * (bbox[2] - bbox[0])), max(3.0, g * (bbox[3] - bbox[1]))
+
     def _cluster_eps(self, frame, pts: np.ndarray, cam: np.ndarray) -> float:
         # neighbouring pixels lie about range / f apart, more on surfaces seen at a slant
         rng = float(np.median(np.linalg.norm(pts - cam, axis=1)))
@@ -132,9 +147,11 @@ class VisionService:
                 bbox, name, score = det.bbox_xyxy, det.class_name, det.score
                 if score < s.min_detector_score or name not in BLOCK_CLASSES:
                     continue
-                u0, v0, u1, v1 = bbox
-                inside = (px[:, 1] >= u0) & (px[:, 1] <= u1) & (px[:, 0] >= v0) & (px[:, 0] <= v1)
-                inside = np.flatnonzero(inside & ~claimed)
+                # Boxes are often a few pixels short of a tall block's top: grow them.
+                mu, mv = self._box_margin(bbox)
+                grown = (bbox[0] - mu, bbox[1] - mv, bbox[2] + mu, bbox[3] + mv)
+                inside = np.flatnonzero(_in_box(px, grown) & ~claimed)
+                in_box = _in_box(px, bbox)
                 parts = cluster(pts[inside], eps, s.min_points, planar=True)
                 if not parts:
                     continue
@@ -152,7 +169,7 @@ class VisionService:
                 # hidden but for its top behind a long one shares its box): a segment of its
                 # own, any class, kept only if its registration scores well.
                 for part in parts[1:]:
-                    if len(part) >= 2 * s.min_points:
+                    if in_box[inside[part]].sum() >= 2 * s.min_points:
                         claimed[inside[part]] = True
                         segments.append((inside[part], None, None, float(score)))
         # which segment each pixel's point belongs to: template points behind another

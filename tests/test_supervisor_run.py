@@ -112,3 +112,39 @@ def test_single_with_the_reports_dls_solver(tmp_path, ik):
     )
     assert rep.ik == "dls"
     _assert_placed(rep, code)
+
+
+def test_a_block_taken_for_its_look_alike_is_replanned_before_the_pick(tmp_path, monkeypatch):
+    """The first perception is made to take an upright X2-Y2-Z2-FILLET for an X2-Y2-Z2 (as
+    it does for one lying on its side): before the pick the block is measured with its
+    class's look-alikes as rivals, found to be the fillet, and placed at the fillet's place
+    (the plain block's target is dropped, not failed)."""
+    from dataclasses import replace
+
+    from qpcastle.perception.service import VisionService
+
+    observe = VisionService.observe
+    calls = {"n": 0}
+
+    def mistaken(self, *a, **k):
+        out = observe(self, *a, **k)
+        calls["n"] += 1
+        if calls["n"] == 1:
+            out = [replace(o, class_name="X2-Y2-Z2") for o in out]
+        return out
+
+    monkeypatch.setattr(VisionService, "observe", mistaken)
+    scene = {
+        "kind": "single",
+        "blocks": [
+            {"class": "X2-Y2-Z2-FILLET", "posture": "upright", "xy": [0.45, 0.70], "yaw": 0.4}
+        ],
+    }
+    rep, code = _run(tmp_path, _config(tmp_path, scene))
+    assert code == 0 and rep.status == "success", rep.to_dict()
+    assert rep.score["placed_ok"] == rep.score["required"] == 1
+    assert rep.score["max_pos_err_mm"] <= 5.0
+    assert [(b.class_name, b.status) for b in rep.blocks] == [
+        ("X2-Y2-Z2", "dropped"),
+        ("X2-Y2-Z2-FILLET", "done"),
+    ]

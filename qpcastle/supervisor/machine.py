@@ -114,6 +114,7 @@ class Supervisor:
         self._targets: list[Target] = []
         self.measured: dict[int, pin.SE3] = {}  # placed slots: pose the camera accepted
         self._last_seen: dict[int, np.ndarray] = {}  # slot: where its block was last seen
+        self._confirmed: set[int] = set()  # slots whose block's class was checked upright
 
     # -- perception ------------------------------------------------------------------------
     def _frame(self):
@@ -192,6 +193,29 @@ class Supervisor:
                 continue
             return o
         return None
+
+    def _confirm_class(self, t: Target, o: BlockObservation) -> BlockObservation | None:
+        """A1-A3, before the first pick of an upright block whose class has look-alikes (the
+        classes of its box size: an X2-Y2-Z2-FILLET on its side looks like an X2-Y2-Z2):
+        measured again with them as rivals (every face of each, on one crop).  The
+        observation as the class that fits best, if that is another class; else None."""
+        if self.targets is not None:  # a castle scene holds the design's blocks only
+            return None
+        rivals = tuple(
+            n
+            for n, b in BLOCK_CLASSES.items()
+            if n != o.class_name
+            and n in self.cfg.task.places
+            and np.allclose(b.size, BLOCK_CLASSES[o.class_name].size, atol=1e-4)
+        )
+        if not rivals:
+            return None
+        table = float(self.workcell.table.top_z)
+        m = self._measure(o.class_name, o.T_world_block, False, table, rivals)
+        if m is None or m.class_name == o.class_name or m.fitness < self.s.verify_min_fitness:
+            return None
+        self.log("REIDENTIFY", t.label, f"{o.class_name}/{o.face} -> {m.class_name}/{m.face}")
+        return m.observation(m.class_name)
 
     def _false_detection(self, t: Target, last: BlockObservation | None, out) -> bool:
         """A1-A3: the block of ``t`` was seen once, never touched (no grasp, turn or
@@ -403,14 +427,22 @@ class Supervisor:
                 return None
             try:
                 if self._needs_relocation(o) and not out.relocated:
-                    o = self._relocate(t, o, out)
+                    o = self._track(o, self._relocate(t, o, out))
                     continue
                 if o.face != "upright":
                     if out.turns >= self.s.max_turns:
                         out.status, out.reason = "failed", "still not upright after the turns"
                         return None
-                    o = self._turn(t, o, out)
+                    o = self._track(o, self._turn(t, o, out))
                     continue
+                if out.attempts == 0 and t.slot not in self._confirmed:
+                    self._confirmed.add(t.slot)
+                    other = self._confirm_class(t, o)
+                    if other is not None:
+                        self._track(o, other)
+                        out.status = "dropped"
+                        out.reason = f"misidentified: a {other.class_name} (re-planned)"
+                        return other
                 self.log("PICK", t.label, f"from {self._xy(o)}")
                 out.attempts += 1
                 held = self.skills.pick(o)
@@ -459,6 +491,14 @@ class Supervisor:
             self.log("RETRY", t.label, out.reason)
             self.perceive(t.label)
             o = self._pick_candidate(t)
+
+    def _track(self, old: BlockObservation, new: BlockObservation | None):
+        """A block moved (or was measured again): its observation ``new`` replaces ``old``
+        among those seen (free spots and turning room keep clear of where it is now)."""
+        self.observations = [x for x in self.observations if x is not old]
+        if new is not None and not any(x is new for x in self.observations):
+            self.observations.append(new)
+        return new
 
     def _let_go(self, label: str) -> None:
         """After a failed skill: if the gripper still holds something, put it down where the
@@ -737,7 +777,9 @@ class Supervisor:
                     x.class_name == other.class_name for x in self._targets
                 )
                 if other is not None and (self.cfg.task.kind == "towers" or not has):
-                    chosen[self._replan(t, other).slot] = other
+                    new = self._replan(t, other)
+                    chosen[new.slot] = other
+                    self._confirmed.add(new.slot)  # measured as its class just now
             elif out.status != "done":
                 failed.add(t.slot)
                 self.log("FAILED", t.label, out.reason)

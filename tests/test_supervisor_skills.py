@@ -181,3 +181,15 @@ def test_a_fillet_block_on_its_side_is_turned_about_its_studs_on_its_stud_row(tm
     assert rep.score["placed_ok"] == 1 and rep.score["max_yaw_err_deg"] <= 5.0
     events = (tmp_path / "out" / "events.jsonl").read_text()
     assert events.count("about z") == 1  # one turn about the studs, not repeated
+
+
+def test_push_plan_refuses_to_tip_a_block_off_the_table():
+    """An X1-Y4-Z1 standing on its end 3.5 cm from the table's edge, its open bottom toward
+    the edge: tipped over it would land 12 cm long across the edge; in the middle of the
+    table the same push is planned."""
+    sk = _skills()
+    yaw = np.pi / 2  # the push direction (its -z) points to -x, toward the edge at x = 0
+    with pytest.raises(SkillError, match="off the table"):
+        sk.push_plan(_lying("X1-Y4-Z1", "tilted_0", (0.035, 0.40), yaw))
+    push = sk.push_plan(_lying("X1-Y4-Z1", "tilted_0", (0.45, 0.60), yaw))
+    assert push.d[0] < -0.99

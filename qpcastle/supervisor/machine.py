@@ -115,6 +115,7 @@ class Supervisor:
         self.measured: dict[int, pin.SE3] = {}  # placed slots: pose the camera accepted
         self._last_seen: dict[int, np.ndarray] = {}  # slot: where its block was last seen
         self._confirmed: set[int] = set()  # slots whose block's class was checked upright
+        self._turns_from: dict[tuple[int, str], int] = {}  # (slot, face): turns started there
 
     # -- perception ------------------------------------------------------------------------
     def _frame(self):
@@ -276,6 +277,26 @@ class Supervisor:
         self._targets.append(t)
         self.outcomes.append(BlockOutcome(t.slot, t.label, name))
         return t
+
+    def _lost_was(self, o: BlockObservation) -> None:
+        """A block no target accounts for, seen after the last target, while a turned target's
+        block was lost ("no block of this class seen"): that block, taken for another class
+        while it lay on a shaped face (the nearest such target is dropped as misidentified,
+        the new block is planned as what it is now)."""
+        lost = [
+            (x, out)
+            for x, out in zip(self._targets, self.outcomes, strict=True)
+            if out.status == "failed"
+            and out.reason == "no block of this class seen"
+            and out.turns
+            and x.slot in self._last_seen
+        ]
+        if not lost:
+            return
+        x, out = min(lost, key=lambda xo: self._dist(o, self._last_seen[xo[0].slot]))
+        out.status = "dropped"
+        out.reason = f"misidentified: a {o.class_name} (re-planned)"
+        self.log("PLAN", x.label, out.reason)
 
     def _unplanned(self) -> list[BlockObservation]:
         """A1-A3 after the last target: the blocks seen now that no target accounts for (not
@@ -552,7 +573,10 @@ class Supervisor:
     def _turn(self, t: Target, o: BlockObservation, out: BlockOutcome):
         """One re-orientation turn: the first turn of the shortest plans, in order, until one
         has a reachable tilted grasp; none: relocate (once) and plan again there."""
-        plans = self._turn_plans(o)
+        # The planned turn from this face left the block in it twice (it fell back: an
+        # X1-Y2-Z2-TWINFILLET put upside down rolls back onto its fillet): tip it instead.
+        key = (t.slot, o.face)
+        plans = self._turn_plans(o, tipping=self._turns_from.get(key, 0) >= 2)
         block = BLOCK_CLASSES[o.class_name]
         reach = 0.5 * max(block.size[0], block.size[1], block.height)
         if not self._landing_clear(o, o.T_world_block.translation[:2], reach):
@@ -560,15 +584,10 @@ class Supervisor:
                 self._moved_for_turn.add(t.slot)
                 self.log("RELOCATE", t.label, "too near other blocks to turn it there")
                 return self._relocate_for_turn(t, o, out)
-        push = self._push(o, plans) if self._pushes.get(t.slot, 0) < 2 else None
+        pushes_left = self._pushes.get(t.slot, 0) < 2
+        push = self._push(o, plans) if pushes_left else None
         if push is not None:
-            self.log("REORIENT", t.label, f"{o.face} -> upright: tip-over push at {self._xy(o)}")
-            out.turns += 1
-            self._pushes[t.slot] = self._pushes.get(t.slot, 0) + 1
-            T = self.skills.push_over(o, push)
-            return self.locate(o.class_name, T, t.label)
-        if not plans:
-            raise SkillError(f"no turn sequence from face {o.face}")
+            return self._push_over(t, o, out, push)
         for turn, options in self._turn_options(o, plans):
             self.log(
                 "REORIENT",
@@ -577,8 +596,16 @@ class Supervisor:
                 f"{'xyz'[turn.axis]} at {self._xy(o)}",
             )
             out.turns += 1
+            self._turns_from[key] = self._turns_from.get(key, 0) + 1
             T = self.skills.turn(o, turn, options)
             return self.locate(o.class_name, T, t.label)
+        # No turn within reach: a push still tips a block whose stud axis lies horizontal
+        # (a long block standing on its end, whose turn from there is out of reach).
+        push = self._push(o, plans, first_choice=False) if pushes_left else None
+        if push is not None:
+            return self._push_over(t, o, out, push)
+        if not plans:
+            raise SkillError(f"no turn sequence from face {o.face}")
         if t.slot not in self._moved_for_turn:
             self._moved_for_turn.add(t.slot)
             return self._relocate_for_turn(t, o, out)
@@ -607,18 +634,31 @@ class Supervisor:
         lying = abs(zb[2]) < np.sin(np.deg2rad(30.0))
         return lying and (not plans or any(turn.axis == 2 for turn in plans[0]))
 
-    def _turn_plans(self, o: BlockObservation) -> list:
-        """The shortest turn sequences to upright; if there is none, the tipping turns (one
-        each: the block settles by itself)."""
+    def _turn_plans(self, o: BlockObservation, tipping: bool = False) -> list:
+        """The shortest turn sequences to upright; if there is none (or with ``tipping``),
+        the tipping turns (one each: the block settles by itself)."""
         block = BLOCK_CLASSES[o.class_name]
         R = o.T_world_block.rotation
         w = self.s.skills.max_width
-        return reorientation_plans(block, R, w) or [[x] for x in tipping_turns(block, R, w)]
+        tips = [[x] for x in tipping_turns(block, R, w)]
+        return (
+            (tips or reorientation_plans(block, R, w))
+            if tipping
+            else (reorientation_plans(block, R, w) or tips)
+        )
 
-    def _push(self, o: BlockObservation, plans: list):
-        """The tip-over push to use instead of the turns (see :meth:`_push_first`), if one is
+    def _push_over(self, t: Target, o: BlockObservation, out: BlockOutcome, push):
+        self.log("REORIENT", t.label, f"{o.face} -> upright: tip-over push at {self._xy(o)}")
+        out.turns += 1
+        self._pushes[t.slot] = self._pushes.get(t.slot, 0) + 1
+        T = self.skills.push_over(o, push)
+        return self.locate(o.class_name, T, t.label)
+
+    def _push(self, o: BlockObservation, plans: list, first_choice: bool = True):
+        """The tip-over push to use instead of the turns (see :meth:`_push_first`; with
+        ``first_choice`` False, for any block whose stud axis lies horizontal), if one is
         reachable; else None."""
-        if not self._push_first(o, plans):
+        if first_choice and not self._push_first(o, plans):
             return None
         try:
             return self.skills.push_plan(o)
@@ -756,6 +796,7 @@ class Supervisor:
                 looks += 1
                 self.perceive("after the last target")
                 for o in self._unplanned():
+                    self._lost_was(o)
                     t = self._append_target(o.class_name)
                     chosen[t.slot] = o
                     self.log("PLAN", t.label, f"a {o.class_name} not seen before, at {self._xy(o)}")

@@ -544,9 +544,21 @@ class Skills:
         Rq = _rot(np.cross(_UP, d), np.pi / 2)
         t = Rq @ (T_b.translation - pivot) + pivot
         T_after = pin.SE3(Rq @ T_b.rotation, t)
-        lowest = float((pts @ Rq.T - Rq @ pivot + pivot)[:, 2].min())
-        T_after = self._lifted(T_after, self.table_z - lowest)
+        landed = pts @ Rq.T - Rq @ pivot + pivot
+        T_after = self._lifted(T_after, self.table_z - float(landed[:, 2].min()))
+        if not self._on_free_table(landed[:, :2], 0.005):
+            raise SkillError("the push would tip the block off the table or onto the box")
         return Push(T_start, tuple(ways), d, T_after)
+
+    def _on_free_table(self, xy: np.ndarray, margin: float) -> bool:
+        """Whether points (N, 2) lie on the table ``margin`` (m) inside its edges and that far
+        from the electronics box."""
+        table, box = self.workcell.table, self.workcell.box
+        lo, hi = np.array(table.min_xy) + margin, np.array(table.max_xy) - margin
+        if not (np.all(xy >= lo) and np.all(xy <= hi)):
+            return False
+        c, h = np.array(box.center[:2]), 0.5 * np.array(box.size[:2]) + margin
+        return not np.any(np.all(np.abs(xy - c) <= h, axis=1))
 
     def push_over(self, obs: BlockObservation, push: Push | None = None) -> pin.SE3:
         """Tip a lying block onto its bottom by pushing its stud side (see :meth:`push_plan`):
@@ -592,6 +604,12 @@ class Skills:
         )
         _, T, theta, x = next(o for o in options if o[0] is T_pre)
         self.motion.line(T)
+        T_up = self._turned_up(T, x, theta, obs)
+        # Checked again from where the arm is now (the plan's check started from the IK's
+        # pre-grasp configuration): a lift that fails midway drops the block half turned.
+        if not self.motion.lines_followable(self.motion.arm.joint_positions(), [T_up]):
+            self.motion.line(T_pre)
+            raise SkillError("the turn's lift is not followable from the grasp")
         # Holding it is enough for a turn (pads on studs or an open bottom report less).
         reported = self.motion.gripper(max(turn.width - self.s.squeeze, 0.0))
         if not 0.008 < reported <= turn.width + 2 * self.s.grasp_width_tol:
@@ -599,7 +617,6 @@ class Skills:
             self.motion.line(T_pre)
             raise SkillError(f"grasp check: gripper reports {reported * 1e3:.1f} mm for a turn")
         T_tcp_block = T.inverse() * T_b
-        T_up = self._turned_up(T, x, theta, obs)
         self.motion.line(T_up)
         # Lower until the turned block (or a fingertip) is just above the table.
         T_block_up = T_up * T_tcp_block

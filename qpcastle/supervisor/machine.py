@@ -278,6 +278,16 @@ class Supervisor:
         self.outcomes.append(BlockOutcome(t.slot, t.label, name))
         return t
 
+    def _never_there(self) -> None:
+        """A1-A3: the table shows no block outside the placed ones after the last target, so
+        a target whose block was not found ("no block of this class seen") had none: the
+        first perception saw a block that is not there (it is dropped, not failed)."""
+        for x, out in zip(self._targets, self.outcomes, strict=True):
+            if out.status == "failed" and out.reason == "no block of this class seen":
+                out.status = "dropped"
+                out.reason = "no such block: the table is clear after the last target"
+                self.log("PLAN", x.label, out.reason)
+
     def _lost_was(self, o: BlockObservation) -> None:
         """A block no target accounts for, seen after the last target, while a turned target's
         block was lost ("no block of this class seen"): that block, taken for another class
@@ -795,6 +805,8 @@ class Supervisor:
             if i == len(self._targets):
                 looks += 1
                 self.perceive("after the last target")
+                if not self.observations:
+                    self._never_there()
                 for o in self._unplanned():
                     self._lost_was(o)
                     t = self._append_target(o.class_name)

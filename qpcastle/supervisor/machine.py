@@ -156,8 +156,9 @@ class Supervisor:
 
     def _remeasure_as(self, class_name: str, cands: list, p: np.ndarray, label: str):
         """The first of ``cands`` (nearest ``p`` first, three at most) that, measured with
-        ``class_name``'s templates in a new frame, fits well, and (seen as another class) at
-        better than with its own class's templates: it replaces its observation."""
+        ``class_name``'s templates in a new frame, fits well and (if it was seen as another
+        class) better than its own class's templates on the same crop: it replaces its
+        observation."""
         table = float(self.workcell.table.top_z)
         for o in sorted(cands, key=lambda o: self._dist(o, p))[:3]:
             T = o.T_world_block
@@ -179,8 +180,8 @@ class Supervisor:
         never touched; else within half that class's largest extent and 3 cm: a long block
         turned on its end moves by half its length): the first perception misidentified it.
         That observation, or None.  (For per_class, a block of a class that already has its
-        target is simply not needed.)"""
-        if self.targets is not None or self.cfg.task.kind == "single" or last is None:
+        target is simply not needed; a single scene holds one block.)"""
+        if self.targets is not None or last is None:
             return None
         wanted = self._wanted(t)
         p = last.T_world_block.translation
@@ -280,10 +281,19 @@ class Supervisor:
 
     def _never_there(self) -> None:
         """A1-A3: the table shows no block outside the placed ones after the last target, so
-        a target whose block was not found ("no block of this class seen") had none: the
-        first perception saw a block that is not there (it is dropped, not failed)."""
+        a target whose block was not found ("no block of this class seen") and never picked
+        had none: the first perception saw a block that is not there, or took part of
+        another block for one (it is dropped, not failed).  A block that was picked or
+        relocated was carried, held within its width, so it exists: lost, it stays failed (it
+        may lie where the camera does not see it).  A turn's hold proves less (a turned
+        "block" of towers seed 134 was the end of another one)."""
         for x, out in zip(self._targets, self.outcomes, strict=True):
-            if out.status == "failed" and out.reason == "no block of this class seen":
+            touched = out.attempts or out.relocated
+            if (
+                out.status == "failed"
+                and out.reason == "no block of this class seen"
+                and not touched
+            ):
                 out.status = "dropped"
                 out.reason = "no such block: the table is clear after the last target"
                 self.log("PLAN", x.label, out.reason)
@@ -658,6 +668,7 @@ class Supervisor:
         )
 
     def _push_over(self, t: Target, o: BlockObservation, out: BlockOutcome, push):
+        """Tip ``o`` over with ``push`` (one of the slot's two pushes); the block located."""
         self.log("REORIENT", t.label, f"{o.face} -> upright: tip-over push at {self._xy(o)}")
         out.turns += 1
         self._pushes[t.slot] = self._pushes.get(t.slot, 0) + 1

@@ -81,9 +81,13 @@ class Motion:
         self.on_move = None
 
     # -- queries -----------------------------------------------------------------------------
+    def joint_positions(self) -> np.ndarray:
+        """The measured joint positions (rad)."""
+        return self.arm.joint_positions()
+
     def tcp_pose(self) -> pin.SE3:
         """The tcp pose of the measured joint positions."""
-        return self.robot.fk(self.arm.joint_positions())
+        return self.robot.fk(self.joint_positions())
 
     def _goal_ok(self, q: np.ndarray) -> bool:
         k, m = self.keepout, self.goal_margin

@@ -607,7 +607,7 @@ class Skills:
         T_up = self._turned_up(T, x, theta, obs)
         # Checked again from where the arm is now (the plan's check started from the IK's
         # pre-grasp configuration): a lift that fails midway drops the block half turned.
-        if not self.motion.lines_followable(self.motion.arm.joint_positions(), [T_up]):
+        if not self.motion.lines_followable(self.motion.joint_positions(), [T_up]):
             self.motion.line(T_pre)
             raise SkillError("the turn's lift is not followable from the grasp")
         # Holding it is enough for a turn (pads on studs or an open bottom report less).

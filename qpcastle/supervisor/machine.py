@@ -162,8 +162,9 @@ class Supervisor:
         table = float(self.workcell.table.top_z)
         for o in sorted(cands, key=lambda o: self._dist(o, p))[:3]:
             T = o.T_world_block
-            # Against its own class too: an upright X1-Y4-Z2 fits X1-Y2-Z2's templates well.
-            rivals = (o.class_name,) if o.class_name != class_name else ()
+            # Against its own class too (an upright X1-Y4-Z2 fits X1-Y2-Z2's templates well),
+            # unless that class cannot be in the scene (a castle scene holds the design's).
+            rivals = (o.class_name,) if o.class_name not in (class_name, *self._absent()) else ()
             m = self._measure(class_name, T, False, table, rivals)
             if m is None or m.fitness < self.s.verify_min_fitness or m.class_name != class_name:
                 continue
@@ -195,6 +196,13 @@ class Supervisor:
                 continue
             return o
         return None
+
+    def _absent(self) -> set[str]:
+        """Classes that cannot be in the scene: for a castle without distractors, every class
+        outside the design; else none."""
+        if self.targets is None or self.cfg.scene.distractors:
+            return set()
+        return set(BLOCK_CLASSES) - {t.class_name for t in self.targets}
 
     def _confirm_class(self, t: Target, o: BlockObservation) -> BlockObservation | None:
         """A1-A3, before the first pick of an upright block whose class has look-alikes (the

@@ -23,7 +23,7 @@ from .templates import distinct_templates
 from .types import BlockObservation
 from .visibility import SceneView
 
-__all__ = ["Detector", "VisionService", "VisionSettings"]
+__all__ = ["Detector", "VisionService", "VisionSettings", "similar_classes"]
 
 
 def _in_box(px: np.ndarray, box) -> np.ndarray:
@@ -69,7 +69,7 @@ class Detector(Protocol):
     def detect(self, rgb: np.ndarray) -> list[DetectionLike]: ...
 
 
-def _similar_classes(name: str) -> tuple[str, ...]:
+def similar_classes(name: str) -> tuple[str, ...]:
     """The detected class and those of the same box size (a detector may confuse them)."""
     ref = BLOCK_CLASSES[name]
     return tuple(n for n, b in BLOCK_CLASSES.items() if np.allclose(b.size, ref.size, atol=1e-4))
@@ -161,7 +161,7 @@ class VisionService:
                 cands = (
                     None
                     if s.detector_class_hint == "none"
-                    else distinct_templates(_similar_classes(name))
+                    else distinct_templates(similar_classes(name))
                 )
                 claimed[inside[parts[0]]] = True
                 segments.append((inside[parts[0]], cands, tuple(map(float, bbox)), float(score)))

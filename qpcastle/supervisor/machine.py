@@ -30,7 +30,7 @@ import pinocchio as pin
 
 from ..model.blocks import BLOCK_CLASSES
 from ..model.workcell import Workcell
-from ..perception.service import VisionService
+from ..perception.service import VisionService, similar_classes
 from ..perception.types import BlockObservation
 from .config import RunConfig
 from .interfaces import ArmInterface, CameraInterface
@@ -41,6 +41,8 @@ from .skills import SkillError, Skills, reorientation_plans, tipping_turns
 from .verify import measure_block
 
 __all__ = ["Supervisor", "TaskResult"]
+
+_NOT_SEEN = "no block of this class seen"  # a target's failure: its block was lost
 
 
 def _distinct(obs: list[BlockObservation], d_min: float = 0.02) -> list[BlockObservation]:
@@ -164,13 +166,12 @@ class Supervisor:
             T = o.T_world_block
             # Against its own class too (an upright X1-Y4-Z2 fits X1-Y2-Z2's templates well),
             # unless that class cannot be in the scene (a castle scene holds the design's).
-            rivals = (o.class_name,) if o.class_name not in (class_name, *self._absent()) else ()
+            own = o.class_name != class_name and self._possible(o.class_name)
+            rivals = (o.class_name,) if own else ()
             m = self._measure(class_name, T, False, table, rivals)
             if m is None or m.fitness < self.s.verify_min_fitness or m.class_name != class_name:
                 continue
-            self.observations.remove(o)
-            found = m.observation(class_name)
-            self.observations.append(found)
+            found = self._track(o, m.observation(class_name))
             self.log("REIDENTIFY", label, f"{o.class_name}/{o.face} -> {class_name}/{m.face}")
             return found
         return None
@@ -186,23 +187,20 @@ class Supervisor:
             return None
         wanted = self._wanted(t)
         p = last.T_world_block.translation
-        touched = bool(out.attempts or out.turns or out.relocated)
         for o in self.observations:
             size = BLOCK_CLASSES[o.class_name].size
-            r = 0.5 * max(size[0], size[1]) + 0.03 if touched else 0.025
-            if o.class_name in wanted or self._dist(o, p) > r:
-                continue
-            if o.class_name not in self.cfg.task.places:
+            r = 0.5 * max(size[0], size[1]) + 0.03 if out.touched else 0.025
+            if o.class_name in wanted or self._dist(o, p) > r or not self._possible(o.class_name):
                 continue
             return o
         return None
 
-    def _absent(self) -> set[str]:
-        """Classes that cannot be in the scene: for a castle without distractors, every class
-        outside the design; else none."""
-        if self.targets is None or self.cfg.scene.distractors:
-            return set()
-        return set(BLOCK_CLASSES) - {t.class_name for t in self.targets}
+    def _possible(self, name: str) -> bool:
+        """Whether a block of class ``name`` can be in the scene: A1-A3, a class with a place
+        on the final stand; a castle without distractors, a class of the design."""
+        if self.targets is None:
+            return name in self.cfg.task.places
+        return bool(self.cfg.scene.distractors) or any(t.class_name == name for t in self.targets)
 
     def _confirm_class(self, t: Target, o: BlockObservation) -> BlockObservation | None:
         """A1-A3, before the first pick of an upright block whose class has look-alikes (the
@@ -212,11 +210,7 @@ class Supervisor:
         if self.targets is not None:  # a castle scene holds the design's blocks only
             return None
         rivals = tuple(
-            n
-            for n, b in BLOCK_CLASSES.items()
-            if n != o.class_name
-            and n in self.cfg.task.places
-            and np.allclose(b.size, BLOCK_CLASSES[o.class_name].size, atol=1e-4)
+            n for n in similar_classes(o.class_name) if n != o.class_name and self._possible(n)
         )
         if not rivals:
             return None
@@ -233,7 +227,7 @@ class Supervisor:
         block that is not there."""
         if self.targets is not None or last is None:
             return False
-        if out.attempts or out.turns or out.relocated:
+        if out.touched:
             return False
         if self._nearest(last.T_world_block.translation, 0.04) is not None:
             return False
@@ -287,6 +281,14 @@ class Supervisor:
         self.outcomes.append(BlockOutcome(t.slot, t.label, name))
         return t
 
+    def _lost(self) -> list[tuple[Target, BlockOutcome]]:
+        """The targets that failed because their block was not found."""
+        return [
+            (x, out)
+            for x, out in zip(self._targets, self.outcomes, strict=True)
+            if out.status == "failed" and out.reason == _NOT_SEEN
+        ]
+
     def _never_there(self) -> None:
         """A1-A3: the table shows no block outside the placed ones after the last target, so
         a target whose block was not found ("no block of this class seen") and never picked
@@ -295,13 +297,8 @@ class Supervisor:
         relocated was carried, held within its width, so it exists: lost, it stays failed (it
         may lie where the camera does not see it).  A turn's hold proves less (a turned
         "block" of towers seed 134 was the end of another one)."""
-        for x, out in zip(self._targets, self.outcomes, strict=True):
-            touched = out.attempts or out.relocated
-            if (
-                out.status == "failed"
-                and out.reason == "no block of this class seen"
-                and not touched
-            ):
+        for x, out in self._lost():
+            if not out.carried:
                 out.status = "dropped"
                 out.reason = "no such block: the table is clear after the last target"
                 self.log("PLAN", x.label, out.reason)
@@ -311,14 +308,7 @@ class Supervisor:
         block was lost ("no block of this class seen"): that block, taken for another class
         while it lay on a shaped face (the nearest such target is dropped as misidentified,
         the new block is planned as what it is now)."""
-        lost = [
-            (x, out)
-            for x, out in zip(self._targets, self.outcomes, strict=True)
-            if out.status == "failed"
-            and out.reason == "no block of this class seen"
-            and out.turns
-            and x.slot in self._last_seen
-        ]
+        lost = [(x, out) for x, out in self._lost() if out.turns and x.slot in self._last_seen]
         if not lost:
             return
         x, out = min(lost, key=lambda xo: self._dist(o, self._last_seen[xo[0].slot]))
@@ -339,9 +329,7 @@ class Supervisor:
         have = {x.class_name for x in self._targets}
         new = []
         for o in self.observations:
-            if o.class_name not in self.cfg.task.places:
-                continue
-            if any(self._dist(o, p) < 0.06 for p in ended):
+            if not self._possible(o.class_name) or any(self._dist(o, p) < 0.06 for p in ended):
                 continue
             if self.cfg.task.kind == "per_class" and o.class_name in have:
                 continue
@@ -466,7 +454,7 @@ class Supervisor:
                         out.status = "dropped"
                         out.reason = "a false detection: nothing where it was seen"
                         return None
-                    out.status, out.reason = "failed", "no block of this class seen"
+                    out.status, out.reason = "failed", _NOT_SEEN
                     return None
             last = o
             self._last_seen[t.slot] = o.T_world_block.translation.copy()
@@ -584,10 +572,7 @@ class Supervisor:
             except (SkillError, MotionError) as exc:
                 self.log("CLEAR", label, f"failed: {str(exc)[:160]}")
                 continue
-            found = self.locate(o.class_name, T, label)
-            self.observations = [x for x in self.observations if x is not o]
-            if found is not None and found not in self.observations:
-                self.observations.append(found)
+            self._track(o, self.locate(o.class_name, T, label))
 
     def _relocate(self, t: Target, o: BlockObservation, out: BlockOutcome):
         spot = self._spot(o)
@@ -668,12 +653,9 @@ class Supervisor:
         block = BLOCK_CLASSES[o.class_name]
         R = o.T_world_block.rotation
         w = self.s.skills.max_width
+        plans = reorientation_plans(block, R, w)
         tips = [[x] for x in tipping_turns(block, R, w)]
-        return (
-            (tips or reorientation_plans(block, R, w))
-            if tipping
-            else (reorientation_plans(block, R, w) or tips)
-        )
+        return (tips or plans) if tipping else (plans or tips)
 
     def _push_over(self, t: Target, o: BlockObservation, out: BlockOutcome, push):
         """Tip ``o`` over with ``push`` (one of the slot's two pushes); the block located."""
@@ -818,11 +800,11 @@ class Supervisor:
         failed: set[int] = set()
         # A1-A3 (not single): one more look after the last target, for blocks the first
         # perception did not see (hidden behind others, or missed).
-        looks = 0 if self.targets is None and self.cfg.task.kind != "single" else 1
+        look_again = self.targets is None and self.cfg.task.kind != "single"
         i = 0
-        while i < len(self._targets) or looks < 1:  # re-planning may append targets
+        while i < len(self._targets) or look_again:  # re-planning may append targets
             if i == len(self._targets):
-                looks += 1
+                look_again = False
                 self.perceive("after the last target")
                 if not self.observations:
                     self._never_there()

@@ -55,6 +55,16 @@ class BlockOutcome:
     measured_pos_err_mm: float | None = None
     measured_yaw_err_deg: float | None = None
 
+    @property
+    def carried(self) -> bool:
+        """Whether its block was picked or relocated (held within its width and carried)."""
+        return bool(self.attempts or self.relocated)
+
+    @property
+    def touched(self) -> bool:
+        """Whether the arm acted on its block at all (carried or turned)."""
+        return self.carried or bool(self.turns)
+
 
 @dataclass
 class RunReport:

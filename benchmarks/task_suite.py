@@ -22,7 +22,8 @@ Output: one progress line per finished run on stderr; the JSON (written atomical
 finished run, so an interrupted sweep leaves what it did): per task and solver the number of
 runs, the success rate, means over all runs (``mean_total_sim_s`` also over the successful ones
 only, ``mean_total_sim_s_success``), the mean fraction of required blocks placed within
-tolerance, the total of arm collisions, the failures (seed, status, reasons) and every run's
+tolerance, the total of arm collisions, the largest |joint torque| / torque limit of any run
+(``max_torque_ratio``), the failures (seed, status, reasons) and every run's
 numbers (``per_run``); ``machine`` (benchmarks/common.py) and ``args``.  A Markdown table, one
 row per task and solver, with the seed project's time for the task and the target, is printed
 and written next to the JSON (``.md``) or to ``--md``.
@@ -164,6 +165,9 @@ def summarise(rows: list[dict]) -> dict:
         "mean_placed_ok_fraction": _mean(fractions),
         "collisions": sum(c for c in collisions if c is not None),
         "runs_with_collisions": sum(1 for c in collisions if c),
+        "max_torque_ratio": max(
+            (kpi(r, "max_torque_ratio") or 0.0 for r in rows), default=None
+        ),
         "failures": [
             {"seed": r["seed"], "status": r["status"], "reasons": r["reasons"]}
             for r in rows
@@ -176,7 +180,10 @@ def summarise(rows: list[dict]) -> dict:
                 "success": r["success"],
                 "placed_ok": r["placed_ok"],
                 "required": r["required"],
-                **{k: r["kpis"].get(k) for k in ("perception_s", "motion_s", "total_sim_s")},
+                **{
+                    k: r["kpis"].get(k)
+                    for k in ("perception_s", "motion_s", "total_sim_s", "max_torque_ratio")
+                },
                 "wall_s": r["kpis"].get("wall_s"),
                 "max_pos_err_mm": (r["score"] or {}).get("max_pos_err_mm"),
                 "max_yaw_err_deg": (r["score"] or {}).get("max_yaw_err_deg"),

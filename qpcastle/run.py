@@ -222,6 +222,8 @@ def _run(cfg, opts, out: Path, report_path: Path, rep: RunReport, wall0: float):
         if status != "interrupted":
             sup.go_home()
         log.close()
+    rep.kpis["max_tcp_err_mm"] = sup.motion.max_tcp_err_mm
+    rep.kpis["max_torque_ratio"] = sup.motion.max_torque_ratio
     # -- scoring (ground truth; the supervisor is done) --------------------------------------
     if targets is not None:
         score_targets = [(t.class_name, t.T_world_block) for t in targets]

@@ -29,7 +29,9 @@ def _config(tmp_path: Path, scene: dict | None, kind: str = "single", seed: int 
 
 def _run(tmp_path: Path, cfg: Path):
     rep, code = run_task(
-        RunOptions(config=str(cfg), out=str(tmp_path / "out"), video=False, quiet=True)
+        RunOptions(
+            config=str(cfg), out=str(tmp_path / "out"), video=False, quiet=True, perception_s=0.5
+        )
     )
     return rep, code
 
@@ -50,6 +52,8 @@ def test_single_block_end_to_end(tmp_path):
     k = rep.kpis
     assert 0 < k["perception_s"] < k["total_sim_s"]
     assert k["motion_s"] <= k["total_sim_s"] <= 12.0  # simulated seconds
+    assert 0.05 < k["max_torque_ratio"] < 0.9  # the drives worked, with margin to their limits
+    assert k["max_tcp_err_mm"] < 1.0
     report = json.loads((tmp_path / "out" / "report.json").read_text())
     assert report["status"] == "success" and report["config_hash"]
     states = [json.loads(x)["state"] for x in (tmp_path / "out" / "events.jsonl").open()]
@@ -108,7 +112,14 @@ def test_failed_grasp_is_detected_and_retried(tmp_path, monkeypatch):
 def test_single_with_the_reports_dls_solver(tmp_path, ik):
     cfg = _config(tmp_path, None, seed=1)
     rep, code = run_task(
-        RunOptions(config=str(cfg), ik=ik, out=str(tmp_path / "o"), video=False, quiet=True)
+        RunOptions(
+            config=str(cfg),
+            ik=ik,
+            out=str(tmp_path / "o"),
+            video=False,
+            quiet=True,
+            perception_s=0.5,
+        )
     )
     assert rep.ik == "dls"
     _assert_placed(rep, code)

@@ -98,7 +98,11 @@ def _config(tmp_path, blocks):
 
 
 def _run(tmp_path, cfg):
-    return run_task(RunOptions(config=str(cfg), out=str(tmp_path / "out"), video=False, quiet=True))
+    return run_task(
+        RunOptions(
+            config=str(cfg), out=str(tmp_path / "out"), video=False, quiet=True, perception_s=0.5
+        )
+    )
 
 
 def test_flat_block_on_its_long_side_is_pushed_over_then_placed(tmp_path):

@@ -77,8 +77,8 @@ class RobotSettings(StrictModel):
 
     urdf: str = DEFAULT_URDF
     tcp_frame: str = "tcp"
-    acceleration_limit: Vec6 = (8.0,) * 6
-    jerk_limit: Vec6 = (80.0,) * 6
+    acceleration_limit: Vec6 = (18.0,) * 6
+    jerk_limit: Vec6 = (400.0,) * 6
     control_rate_hz: float = Field(500.0, gt=0)
 
     def model_post_init(self, __context) -> None:

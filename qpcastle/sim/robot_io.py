@@ -45,7 +45,7 @@ class SimArm:
 
     def execute(self, traj: JointTrajectory, gripper_width: float | None = None) -> MotionOutcome:
         res = self.executor.execute(traj, gripper_width=gripper_width)
-        return MotionOutcome(res.duration_s, res.max_tcp_err_mm)
+        return MotionOutcome(res.duration_s, res.max_tcp_err_mm, res.max_torque_ratio)
 
     def move_gripper(self, width: float) -> float:
         return self.executor.move_gripper(width, timeout=self.gripper_timeout)

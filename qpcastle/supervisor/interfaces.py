@@ -23,10 +23,13 @@ class MotionOutcome:
 
     duration_s: time the motion (and any settling) took on the robot's clock (s).
     max_tcp_err_mm: largest tcp position tracking error during the motion (mm).
+    max_torque_ratio: largest |joint torque| / the joint's torque limit during the motion
+    (1.0: a drive saturated; a real UR5 reports its joint currents).
     """
 
     duration_s: float
     max_tcp_err_mm: float
+    max_torque_ratio: float = 0.0
 
 
 class ArmInterface(Protocol):

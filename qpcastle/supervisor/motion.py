@@ -77,6 +77,9 @@ class Motion:
         self._obstacles = [mujoco.mj_name2id(self._mj, geom, n) for n in OBSTACLE_GEOMS]
         self.motion_s = 0.0
         self.moves = 0
+        #: largest tcp tracking error (mm) and |torque| / torque limit over the executed moves
+        self.max_tcp_err_mm = 0.0
+        self.max_torque_ratio = 0.0
         #: Called with (move kind, note) for every executed move (e.g. an event log).
         self.on_move = None
 
@@ -137,6 +140,8 @@ class Motion:
         out = self.arm.execute(traj, gripper_width)
         self.motion_s += out.duration_s
         self.moves += 1
+        self.max_tcp_err_mm = max(self.max_tcp_err_mm, out.max_tcp_err_mm)
+        self.max_torque_ratio = max(self.max_torque_ratio, out.max_torque_ratio)
         if self.on_move is not None:
             self.on_move(kind, f"{out.duration_s:.2f} s{note}")
         return out

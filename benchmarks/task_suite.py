@@ -165,9 +165,7 @@ def summarise(rows: list[dict]) -> dict:
         "mean_placed_ok_fraction": _mean(fractions),
         "collisions": sum(c for c in collisions if c is not None),
         "runs_with_collisions": sum(1 for c in collisions if c),
-        "max_torque_ratio": max(
-            (kpi(r, "max_torque_ratio") or 0.0 for r in rows), default=None
-        ),
+        "max_torque_ratio": max((kpi(r, "max_torque_ratio") or 0.0 for r in rows), default=None),
         "failures": [
             {"seed": r["seed"], "status": r["status"], "reasons": r["reasons"]}
             for r in rows

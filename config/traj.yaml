@@ -4,6 +4,11 @@ path:
   step_ang: 0.05        # and of their orientation (rad)
   angle_weight: 0.1     # metres per radian in the path parameter s
   bezier_lift: 0.25     # Bezier control points lifted above start and end (m)
+  # A transfer tries these lower lifts first (m) and keeps the first whose curve holds the
+  # gripper and what it carries obstacle_clearance (m) above every block the supervisor knows of
+  # (qpcastle/supervisor/clearance.py)
+  low_lifts: [0.08, 0.12, 0.16, 0.20]
+  obstacle_clearance: 0.025
 constant_speed:
   # The seed report's law: t_i = t_{i-1} + max|dq_i| / v
   v_transfer: 2.0

@@ -71,15 +71,25 @@ def test_lying_block_is_turned_upright_then_placed(tmp_path):
     assert rep.blocks[0].turns >= 1 and not rep.blocks[0].relocated
 
 
-def test_block_in_the_inner_zone_is_relocated_first(tmp_path):
-    # 0.21 m from the shoulder axis: inside the 0.30 m vertical-only zone
+@pytest.mark.parametrize("posture", ["side_x+", "upright"])
+def test_lying_block_in_the_inner_zone_is_relocated_first(tmp_path, posture):
+    """0.21 m from the shoulder axis, inside the 0.30 m vertical-only zone: a lying block is
+    moved out before its turn (no tilted grasp there); an upright one is carried to its
+    target by the same vertical grasp."""
     scene = {
         "kind": "single",
-        "blocks": [{"class": "X1-Y2-Z2", "posture": "upright", "xy": [0.68, 0.46], "yaw": 0.3}],
+        "blocks": [{"class": "X1-Y2-Z2", "posture": posture, "xy": [0.68, 0.46], "yaw": 0.3}],
     }
     rep, code = _run(tmp_path, _config(tmp_path, scene))
     _assert_placed(rep, code)
-    assert rep.blocks[0].relocated
+    b = rep.blocks[0]
+    if posture == "upright":
+        assert not b.relocated and b.turns == 0
+    else:
+        assert b.relocated and b.turns >= 1
+    events = [json.loads(x) for x in (tmp_path / "out" / "events.jsonl").open()]
+    first_move = next(e for e in events if e["state"] in ("RELOCATE", "REORIENT", "PICK"))
+    assert first_move["state"] == ("PICK" if posture == "upright" else "RELOCATE")
 
 
 def test_failed_grasp_is_detected_and_retried(tmp_path, monkeypatch):

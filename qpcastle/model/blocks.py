@@ -287,6 +287,16 @@ class BlockClass:
         ):
             raise ValueError(f"{self.name}: symmetry_yaw must contain 0 and lie in [0, 2 pi)")
 
+    def box_points(self, T: pin.SE3, n: int = 2) -> np.ndarray:
+        """A grid of n x n x n points (n^3, 3) over the bounding box, studs included (the
+        block frame's origin is its bottom centre), at pose ``T`` (m, in T's frame); n = 2:
+        the corners."""
+        x, y = 0.5 * self.size[0], 0.5 * self.size[1]
+        g = np.meshgrid(
+            np.linspace(-x, x, n), np.linspace(-y, y, n), np.linspace(0.0, self.height, n)
+        )
+        return np.stack([a.ravel() for a in g], axis=1) @ T.rotation.T + T.translation
+
     def face_of(self, R_world_block: np.ndarray, tol_deg: float) -> RestingFace | None:
         """The resting face whose down direction (block frame) is nearest to the block's
         actual down direction (world -z in the block frame), if within ``tol_deg``."""

@@ -32,6 +32,7 @@ from ..model.blocks import BLOCK_CLASSES
 from ..model.workcell import Workcell
 from ..perception.service import VisionService, similar_classes
 from ..perception.types import BlockObservation
+from .clearance import Obstacle
 from .config import RunConfig
 from .interfaces import ArmInterface, CameraInterface
 from .motion import Motion, MotionError
@@ -102,6 +103,7 @@ class Supervisor:
         self.arm = arm
         self.camera = camera
         self.motion = motion
+        motion.obstacles = self._obstacles  # transfers lift only as high as the blocks need
         self.vision = vision
         self.skills = Skills(motion, workcell, self.s.skills, open_width)
         self.targets = targets
@@ -397,6 +399,9 @@ class Supervisor:
 
     # -- decisions -------------------------------------------------------------------------
     def _needs_relocation(self, o: BlockObservation) -> bool:
+        """A lying block in the inner zone (only vertical grasps there) or by the box (no room
+        for a tilted grasp) is moved out before it is turned.  An upright block is not: the
+        relocation's own vertical grasp can carry it to its target directly."""
         zones = self.workcell.zones
         c = o.T_world_block.translation[:2]
         axis = np.array(self.workcell.mount.position[:2])
@@ -405,7 +410,13 @@ class Supervisor:
             box.center[1] + box.size[1] / 2 + self.s.box_clearance
         )
         inner = np.linalg.norm(c - axis) < zones.r_vertical_only
-        return bool(inner or (near_box and o.face != "upright"))
+        return bool((inner or near_box) and o.face != "upright")
+
+    def _obstacles(self) -> list[Obstacle]:
+        """The blocks seen and the placed targets, as obstacles to the arm's transfers."""
+        known = [(o.class_name, o.T_world_block) for o in self.observations]
+        known += [(t.class_name, t.T_world_block) for t in self.placed]
+        return [Obstacle.of_block(name, T) for name, T in known]
 
     def _occupied(self, skip) -> list[tuple[np.ndarray, float]]:
         """Footprint circles (centre xy, radius; m) of the blocks seen (but those ``skip``

@@ -11,6 +11,8 @@ axis), lengths in m, angles in rad.
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import mujoco
 import numpy as np
 import pinocchio as pin
@@ -25,6 +27,7 @@ from ..traj.convert import PathInfeasible
 from ..traj.paths import transfer_path
 from ..traj.settings import TrajSettings
 from ..traj.timing import ruckig_joint_move, ruckig_path
+from .clearance import Carried, Obstacle, clears
 from .interfaces import ArmInterface
 
 __all__ = ["Motion", "MotionError"]
@@ -82,6 +85,9 @@ class Motion:
         self.max_torque_ratio = 0.0
         #: Called with (move kind, note) for every executed move (e.g. an event log).
         self.on_move = None
+        #: The blocks the supervisor knows of (:class:`Obstacle`), for transfers that try lower
+        #: lifts (``traj.path.low_lifts``); None: every transfer uses ``bezier_lift``.
+        self.obstacles: Callable[[], list[Obstacle]] | None = None
 
     # -- queries -----------------------------------------------------------------------------
     def joint_positions(self) -> np.ndarray:
@@ -186,18 +192,51 @@ class Motion:
         lim = self.robot.limits
         return float(np.min(np.minimum(q - lim.lower, lim.upper - q)))
 
+    def path_clear(
+        self,
+        path,
+        carried: Carried,
+        gap: float | None = None,
+        skip: Callable[[Obstacle], bool] | None = None,
+    ) -> bool:
+        """Whether ``path`` keeps ``carried`` ``gap`` (m; default ``obstacle_clearance``)
+        above the known obstacles but those ``skip`` accepts (:meth:`_clears`); True when the
+        supervisor gives none."""
+        if self.obstacles is None:
+            return True
+        gap = self.traj.path.obstacle_clearance if gap is None else gap
+        obstacles = [ob for ob in self.obstacles() if skip is None or not skip(ob)]
+        return self._clears(path, carried, obstacles, gap)
+
+    def _clears(self, path, carried: Carried, obstacles: list[Obstacle], gap: float) -> bool:
+        """:func:`~qpcastle.supervisor.clearance.clears` at samples of ``path`` 10 mm apart,
+        footprints grown by 5 mm; the samples within 3 mm (horizontally) of either end are
+        left out: there the tcp rises or lands vertically, as on any lift."""
+        _, poses = path.sample(0.01, 0.1, self.traj.path.angle_weight)
+        tcp = poses[:, :2, 3]
+        off = np.minimum(
+            np.linalg.norm(tcp - tcp[0], axis=1), np.linalg.norm(tcp - tcp[-1], axis=1)
+        )
+        return clears(poses[off > 0.003], carried, obstacles, gap, 0.005)
+
     def transfer(
         self,
         targets: pin.SE3 | list[pin.SE3],
         gripper_width: float | None = None,
         lift: float | None = None,
+        carried: Carried | None = None,
     ) -> pin.SE3:
         """A long move to ``targets`` (one pose, or equivalent poses to choose from, e.g. the
         two grasps of a symmetric gripper): the Bézier transfer that keeps the wrist centre out
-        of the shoulder zone and lands vertically.  Among the candidates whose curve the IK can
-        follow, the one ending farthest from the joint limits (wrist 3 winds up over many
-        moves) wins.  If no curve can be followed: straight up to the safe height, a joint move
-        there, straight down (:meth:`_high_joint_transfer`).  Returns the pose moved to.
+        of the shoulder zone and lands vertically.  Its lift is the lowest of
+        ``traj.path.low_lifts``, ``bezier_lift`` and 1.4 and 1.8 times that whose curve keeps
+        ``carried`` (default: the gripper opened to ``gripper_width``, or as it is) clear of
+        the known obstacles (:meth:`_clears`), else ``bezier_lift`` (``lift`` if given: that
+        one, unchecked).  Among the
+        candidates whose curve the IK can follow, the one ending farthest from the joint limits
+        (wrist 3 winds up over many moves) wins.  If no curve can be followed: straight up to
+        the safe height, a joint move there, straight down (:meth:`_high_joint_transfer`).
+        Returns the pose moved to.
 
         Raises:
             MotionError: no candidate can be reached either way (nothing has moved).
@@ -205,21 +244,39 @@ class Motion:
         cands = [targets] if isinstance(targets, pin.SE3) else list(targets)
         T0 = self.tcp_pose()
         h = self.traj.path.bezier_lift if lift is None else lift
+        lifts = [(h, False)]  # (lift, whether it must clear the obstacles)
+        if lift is None and self.obstacles is not None:
+            higher = (h, 1.4 * h, 1.8 * h)  # over a tall structure in the way
+            lifts = [(k, True) for k in (*sorted(self.traj.path.low_lifts), *higher)]
+            lifts.append((h, False))  # nothing clears: as without obstacles
+            obstacles = self.obstacles()
+            if carried is None:
+                w = self.arm.gripper_width() if gripper_width is None else gripper_width
+                carried = Carried.gripper(max(w, self.arm.gripper_width()))
+            gap = self.traj.path.obstacle_clearance
         plans, notes = [], []
         for T in cands:
-            try:
-                path = transfer_path(self.robot, T0, T, h, self.keepout.r_shoulder)
-                traj = self._convert(path)
-            except (MotionError, ValueError) as exc:
-                notes.append(str(exc))
+            traj, err = None, ""
+            for k, check in lifts:  # the lowest that clears and can be followed
+                try:
+                    path = transfer_path(self.robot, T0, T, k, self.keepout.r_shoulder)
+                    if check and not self._clears(path, carried, obstacles, gap):
+                        continue
+                    traj = self._convert(path)
+                    break
+                except (MotionError, ValueError) as exc:
+                    err = str(exc)
+            if traj is None:
+                notes.append(err)
                 continue
-            plans.append((self._limit_margin(traj.q[-1]), traj.duration, T, traj))
+            plans.append((self._limit_margin(traj.q[-1]), traj.duration, T, traj, k))
             if plans[-1][0] >= 1.0:
                 break
         if plans:
             good = [p for p in plans if p[0] >= 1.0]
-            margin, _, T, traj = min(good, key=lambda p: p[1]) if good else max(plans)[:4]
-            self._run(traj, gripper_width, "transfer")
+            best = min(good, key=lambda p: p[1]) if good else max(plans, key=lambda p: p[0])
+            _, _, T, traj, k = best
+            self._run(traj, gripper_width, "transfer", f" (lift {k:.2f} m)")
             return T
         last: Exception | None = None
         for T in cands:

@@ -28,6 +28,8 @@ from ..model.config_io import StrictModel
 from ..model.workcell import Workcell
 from ..perception.types import BlockObservation
 from ..traj.grasps import plan_vertical_grasp
+from ..traj.paths import LinePath
+from .clearance import Carried, Obstacle
 from .motion import Motion
 
 __all__ = [
@@ -398,7 +400,8 @@ class Skills:
             T_b = T_world_block * pin.SE3(pin.utils.rotate("z", yaw), np.zeros(3))
             T_b = self._lifted(T_b, self.s.place_clearance)
             cands.append(T_b * held.T_tcp_block.inverse())
-        T = self.motion.transfer(self._reachable(cands))
+        carried = Carried.gripper(held.width).holding(held.class_name, held.T_tcp_block)
+        T = self.motion.transfer(self._reachable(cands), carried=carried)
         now = self.motion.arm.gripper_width()
         if abs(now - held.width) > self.s.grasp_width_tol:
             self._release_and_retreat(held.width, self.s.retreat_height)
@@ -452,6 +455,12 @@ class Skills:
         top = float((pts_block @ R.T + T_b.translation)[:, 2].max())
         centre[2] = max(centre[2], top - 0.013)
         options = []
+        open_ = Carried.gripper(self._opening(turn.width))
+        mine = Obstacle.of_block(obs.class_name, T_b)
+
+        def itself(ob: Obstacle) -> bool:
+            return bool(np.allclose(ob.xy, mine.xy) and ob.top == mine.top)
+
         for sign in (1.0, -1.0):  # the closing axis may point either way along a
             x = sign * a
             theta = sign * turn.angle  # the same world rotation about x
@@ -471,6 +480,10 @@ class Skills:
             # The approach, and the lift while turning: followable from the pre-grasp (a
             # failure there would drop the block half turned).
             if not self.motion.lines_followable(q_pre, [T, self._turned_up(T, x, theta, obs)]):
+                continue
+            # The tilted gripper's approach passes no other block it knows of (the housing
+            # had hit a finished tower beside a long block turned about z).
+            if not self.motion.path_clear(LinePath(T_pre, T), open_, 0.005, itself):
                 continue
             options.append((T_pre, T, theta, x))
         if not options:

@@ -27,6 +27,17 @@ class PathSettings(StrictModel):
     step_ang: float = Field(0.05, gt=0, description="sampling step, orientation (rad)")
     angle_weight: float = Field(0.1, gt=0, description="m per rad in the path parameter s")
     bezier_lift: float = Field(0.25, ge=0, description="control points lifted above ends (m)")
+    low_lifts: tuple[float, ...] = Field(
+        (0.08, 0.12, 0.16, 0.20),
+        description="lower lifts (m) a transfer tries first where it knows the obstacles",
+    )
+    obstacle_clearance: float = Field(
+        0.025, gt=0, description="what a low-lift transfer keeps over known obstacles (m)"
+    )
+
+    def model_post_init(self, __context) -> None:
+        if any(not 0.0 <= h < self.bezier_lift for h in self.low_lifts):
+            raise ValueError("low_lifts must lie in [0, bezier_lift)")
 
 
 class ConstantSpeedSettings(StrictModel):

@@ -1,0 +1,95 @@
+"""Clearance of the gripper, and of the block it holds, from the blocks the supervisor knows of.
+
+A transfer may fly lower than its default Bézier lift where nothing it knows of is in the way
+(:meth:`qpcastle.supervisor.motion.Motion.transfer`).  What is in the way is described here in
+the simplest terms that are still tight around a block:
+
+- an :class:`Obstacle` is a block seen by the camera or placed by the supervisor, as a box
+  standing on the table: its footprint is a rectangle in a frame turned by the block's yaw
+  (the bounding rectangle of its corners), up to the height of its highest corner;
+- :class:`Carried` is a cloud of points in the tcp frame (z the approach axis, x the closing
+  axis): the pads and fingers at the gripper's opening, the housing (0.13 x 0.06 m, 0.06 to
+  0.15 m behind the tcp) and, when holding one, a 3 x 3 x 3 grid over the held block's box.
+
+A pose of the tcp clears an obstacle when no point of :class:`Carried` lies over the obstacle's
+footprint grown by ``margin`` lower than ``gap`` above its top.  Lengths in m, world frame.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pinocchio as pin
+
+from ..model.blocks import BLOCK_CLASSES
+
+__all__ = ["Carried", "Obstacle", "clears"]
+
+#: Pads 4 mm thick (their centres 2 mm outside the opening), 22 mm wide, tips 12 mm past the
+#: tcp; the finger bars reach up into the housing, 0.06 m behind the tcp.
+_PAD_Y = (-0.011, 0.0, 0.011)
+_FINGER_Z = (0.012, -0.02, -0.06)
+_HOUSING = [
+    (x, y, z) for x in (-0.065, 0.0, 0.065) for y in (-0.03, 0.0, 0.03) for z in (-0.06, -0.15)
+]
+
+
+@dataclass(frozen=True)
+class Obstacle:
+    """A block standing on the table: footprint centre ``xy`` (2,), footprint axes ``axes``
+    (2, 2; columns, unit, horizontal), half extents ``half`` (2,) along them, and ``top``
+    (world z of its highest point)."""
+
+    xy: np.ndarray
+    axes: np.ndarray
+    half: np.ndarray
+    top: float
+
+    @classmethod
+    def of_block(cls, class_name: str, T_world_block: pin.SE3) -> Obstacle:
+        """The box of a block of ``class_name`` at ``T_world_block``, footprint axes along
+        its x axis seen from above (its y axis where x points up or down)."""
+        c = BLOCK_CLASSES[class_name].box_points(T_world_block, 2)
+        R = T_world_block.rotation
+        u = R[:2, 0] if np.linalg.norm(R[:2, 0]) > 0.3 else R[:2, 1]
+        u = u / np.linalg.norm(u)
+        axes = np.column_stack([u, [-u[1], u[0]]])
+        local = c[:, :2] @ axes
+        lo, hi = local.min(axis=0), local.max(axis=0)
+        return cls(axes @ (0.5 * (lo + hi)), axes, 0.5 * (hi - lo), float(c[:, 2].max()))
+
+
+@dataclass(frozen=True)
+class Carried:
+    """Points (N, 3) in the tcp frame of the gripper and what it holds."""
+
+    points: np.ndarray
+
+    @classmethod
+    def gripper(cls, opening: float) -> Carried:
+        """The empty gripper open to ``opening`` (m between the pads)."""
+        x = 0.5 * opening + 0.002
+        fingers = [(s * x, y, z) for s in (-1.0, 1.0) for y in _PAD_Y for z in _FINGER_Z]
+        return cls(np.array(fingers + _HOUSING, dtype=float))
+
+    def holding(self, class_name: str, T_tcp_block: pin.SE3) -> Carried:
+        """With a block of ``class_name`` held at ``T_tcp_block``."""
+        block = BLOCK_CLASSES[class_name].box_points(T_tcp_block, 3)
+        return Carried(np.vstack([self.points, block]))
+
+
+def clears(
+    poses: np.ndarray, carried: Carried, obstacles: list[Obstacle], gap: float, margin: float
+) -> bool:
+    """Whether at every tcp pose of ``poses`` (M, 4, 4) each point of ``carried`` that lies
+    over an obstacle's footprint grown by ``margin`` is at least ``gap`` above its top."""
+    if not obstacles or len(poses) == 0:
+        return True
+    pts = np.einsum("mij,nj->mni", poses[:, :3, :3], carried.points) + poses[:, None, :3, 3]
+    for ob in obstacles:
+        local = (pts[..., :2] - ob.xy) @ ob.axes
+        over = np.all(np.abs(local) < ob.half + margin, axis=-1)
+        if np.any(over & (pts[..., 2] < ob.top + gap)):
+            return False
+    return True

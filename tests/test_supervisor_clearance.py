@@ -1,0 +1,107 @@
+"""Low transfers: what the gripper and a held block must clear, and the lift a transfer picks
+over the blocks the supervisor knows of (lengths in m)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from qpcastle.ik import load_ik_settings, make_solver
+from qpcastle.model import RobotModel
+from qpcastle.model.blocks import BLOCK_CLASSES
+from qpcastle.sim import World
+from qpcastle.sim.robot_io import SimArm
+from qpcastle.supervisor.clearance import Carried, Obstacle, clears
+from qpcastle.supervisor.motion import Motion
+from qpcastle.traj import KinematicLimits
+from qpcastle.traj.paths import grasp_pose, transfer_path
+from qpcastle.traj.settings import load_traj_settings
+
+ROBOT = RobotModel()
+Z0 = ROBOT.workcell.table.top_z
+
+
+def _upright(name: str, x: float, y: float, yaw: float = 0.0, z: float = Z0) -> pin.SE3:
+    return pin.SE3(pin.utils.rotate("z", yaw), np.array([x, y, z]))
+
+
+def test_obstacle_footprint_and_top_follow_the_block():
+    b = BLOCK_CLASSES["X1-Y4-Z2"]
+    ob = Obstacle.of_block("X1-Y4-Z2", _upright("X1-Y4-Z2", 0.6, 0.7, np.deg2rad(30)))
+    assert np.allclose(np.sort(ob.half), np.sort(0.5 * np.array(b.size[:2])), atol=1e-9)
+    assert np.allclose(ob.xy, [0.6, 0.7], atol=1e-9)
+    assert ob.top == pytest.approx(Z0 + b.height)
+    # lying on its side: the 57 mm height becomes a footprint extent, the top 31 mm up
+    R = pin.utils.rotate("x", np.pi / 2)
+    side = Obstacle.of_block("X1-Y1-Z2", pin.SE3(R, np.array([0.6, 0.7, Z0 + 0.0155])))
+    assert max(side.half) == pytest.approx(0.5 * BLOCK_CLASSES["X1-Y1-Z2"].height)
+    assert side.top == pytest.approx(Z0 + 0.031, abs=1e-9)
+
+
+def test_the_pads_must_pass_above_a_tower_top_not_beside_it():
+    """An X2-Y2-Z2 tower 64 mm wide, the gripper open to 55 mm: its pads pass over it."""
+    tower = Obstacle(np.array([0.6, 0.7]), np.eye(2), np.array([0.032, 0.032]), Z0 + 0.15)
+    grip = Carried.gripper(0.055)
+
+    def tcp_at(x, y, z):  # vertical tcp (z down), pad tips 12 mm below it
+        return grasp_pose(x, y, z, 0.0).homogeneous[None]
+
+    over = Z0 + 0.15 + 0.012  # pad tips level with the tower top
+    assert not clears(tcp_at(0.6, 0.7, over + 0.02), grip, [tower], 0.025, 0.005)
+    assert clears(tcp_at(0.6, 0.7, over + 0.03), grip, [tower], 0.025, 0.005)
+    # beside it (housing 65 mm half width, footprint 32 mm, margin 5 mm): clear at any height
+    assert clears(tcp_at(0.6 + 0.105, 0.7, Z0 + 0.05), grip, [tower], 0.025, 0.005)
+    assert not clears(tcp_at(0.6 + 0.10, 0.7, Z0 + 0.05), grip, [tower], 0.025, 0.005)
+    # a held X1-Y1-Z2 hangs 45 mm below the tcp: the same pose no longer clears
+    held = grip.holding("X1-Y1-Z2", pin.SE3(pin.utils.rotate("x", np.pi), np.array([0, 0, 0.045])))
+    assert not clears(tcp_at(0.6, 0.7, over + 0.03), held, [tower], 0.025, 0.005)
+
+
+@pytest.fixture(scope="module")
+def motion():
+    ik = load_ik_settings()
+    return Motion(
+        ROBOT,
+        SimArm(World(ROBOT)),
+        make_solver("qp", ROBOT, ik),
+        KinematicLimits.from_robot(ROBOT),
+        load_traj_settings(),
+        ik.keepout,
+    )
+
+
+@pytest.mark.parametrize("tower_height", [0.0, 0.075, 0.1125])
+def test_transfer_lift_clears_what_stands_between(motion, tower_height):
+    """From above a block at (0.45, 0.75) to a place at (0.85, 0.65) over a tower of
+    X1-Y1-Z2 halfway: the lowest lift whose curve keeps the held block 25 mm over the tower."""
+    T0 = grasp_pose(0.45, 0.75, Z0 + 0.03, 0.0)
+    T1 = grasp_pose(0.85, 0.65, Z0 + 0.03, 0.0)
+    held = Carried.gripper(0.031).holding(
+        "X1-Y1-Z2", pin.SE3(pin.utils.rotate("x", np.pi), np.array([0.0, 0.0, 0.045]))
+    )
+    obstacles = []
+    if tower_height > 0:
+        n = int(round(tower_height / 0.0375))
+        obstacles = [
+            Obstacle.of_block("X1-Y1-Z2", _upright("X1-Y1-Z2", 0.65, 0.70, z=Z0 + 0.0375 * k))
+            for k in range(n)
+        ]
+    s = motion.traj.path
+    ok = [
+        h
+        for h in (*s.low_lifts, s.bezier_lift)
+        if motion._clears(transfer_path(ROBOT, T0, T1, h), held, obstacles, s.obstacle_clearance)
+    ]
+    lowest = min(ok)
+    if tower_height == 0.0:
+        assert lowest == min(s.low_lifts)
+        return
+    assert lowest > min(s.low_lifts)
+    # where the curve passes over the tower's centre, the held block's bottom (45 mm below
+    # the tcp) is 25 mm above the tower's top (its studs)
+    _, poses = transfer_path(ROBOT, T0, T1, lowest).sample(0.002, 0.05)
+    p = poses[:, :3, 3]
+    k = np.argmin(np.linalg.norm(p[:, :2] - [0.65, 0.70], axis=1))
+    top = max(ob.top for ob in obstacles)
+    assert p[k, 2] - 0.045 >= top + s.obstacle_clearance - 1e-6

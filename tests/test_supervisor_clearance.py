@@ -39,6 +39,18 @@ def test_obstacle_footprint_and_top_follow_the_block():
     assert side.top == pytest.approx(Z0 + 0.031, abs=1e-9)
 
 
+@pytest.mark.parametrize(("dx", "overlap"), [(0.020, True), (0.026, False), (0.040, False)])
+def test_footprints_overlap_only_by_more_than_the_shrink(dx, overlap):
+    """Two X1-Y1-Z2 (31 mm) side by side, the second turned 45 deg: with 5 mm taken off each
+    side they overlap while their centres are less than 21 mm (+ the turned half diagonal)
+    apart."""
+    a = Obstacle.of_block("X1-Y1-Z2", _upright("X1-Y1-Z2", 0.6, 0.7))
+    b = Obstacle.of_block("X1-Y1-Z2", _upright("X1-Y1-Z2", 0.6 + dx, 0.7, np.pi / 4))
+    # a's side at 15.5 - 5 mm, b's corner at dx - (15.5 - 5) sqrt(2)
+    assert a.overlaps(b, 0.005) == (0.0105 > dx - 0.0105 * np.sqrt(2))
+    assert a.overlaps(b, 0.005) == overlap
+
+
 def test_the_pads_must_pass_above_a_tower_top_not_beside_it():
     """An X2-Y2-Z2 tower 64 mm wide, the gripper open to 55 mm: its pads pass over it."""
     tower = Obstacle(np.array([0.6, 0.7]), np.eye(2), np.array([0.032, 0.032]), Z0 + 0.15)

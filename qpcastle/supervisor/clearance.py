@@ -59,6 +59,22 @@ class Obstacle:
         lo, hi = local.min(axis=0), local.max(axis=0)
         return cls(axes @ (0.5 * (lo + hi)), axes, 0.5 * (hi - lo), float(c[:, 2].max()))
 
+    def corners_xy(self, shrink: float = 0.0) -> np.ndarray:
+        """The footprint's corners (4, 2), each side moved in by ``shrink`` (m)."""
+        h = np.maximum(self.half - shrink, 0.0)
+        signs = np.array([[-1, -1], [1, -1], [1, 1], [-1, 1]], dtype=float)
+        return self.xy + (signs * h) @ self.axes.T
+
+    def overlaps(self, other: Obstacle, shrink: float = 0.0) -> bool:
+        """Whether the two footprints, each shrunk by ``shrink`` (m), overlap (separating
+        axes: the sides of both rectangles)."""
+        a, b = self.corners_xy(shrink), other.corners_xy(shrink)
+        for n in (*self.axes.T, *other.axes.T):
+            pa, pb = a @ n, b @ n
+            if pa.max() <= pb.min() or pb.max() <= pa.min():
+                return False
+        return True
+
 
 @dataclass(frozen=True)
 class Carried:

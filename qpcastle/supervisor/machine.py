@@ -358,14 +358,15 @@ class Supervisor:
         return self._timed(measure_block, *args)
 
     def _in_build(self, o: BlockObservation) -> bool:
-        """Whether an observation lies on a placed target's footprint (its rectangle)."""
-        p = o.T_world_block.translation[:2]
-        for t in self.placed:
-            size = BLOCK_CLASSES[t.class_name].size
-            d = (p - t.T_world_block.translation[:2]) @ t.T_world_block.rotation[:2, :2]
-            if abs(d[0]) <= 0.5 * size[0] and abs(d[1]) <= 0.5 * size[1]:
-                return True
-        return False
+        """Whether an observation's footprint overlaps a placed target's by more than 5 mm
+        on each side: no other block can stand there, so it is that block, or a part of the
+        build taken for another class (towers 109: an X1-Y3-Z2 on its place was seen as an
+        X2-Y2-Z2-FILLET centred 21 mm off it, and the arm went to pick it)."""
+        seen = Obstacle.of_block(o.class_name, o.T_world_block)
+        return any(
+            seen.overlaps(Obstacle.of_block(t.class_name, t.T_world_block), 0.005)
+            for t in self.placed
+        )
 
     def perceive(self, label: str = "") -> list[BlockObservation]:
         """Look at the table; the blocks outside the placed targets."""

@@ -106,3 +106,26 @@ def test_a_long_block_measured_as_a_short_one_is_told_apart_by_its_rival():
     both = measure_block(vis, frame, q, 0.09, "X1-Y2-Z2", guess, False, Z0, ("X1-Y4-Z2",))
     assert both is not None and both.class_name == "X1-Y4-Z2"
     assert both.pos_err_mm < 3.0 and both.face == "upright"
+
+
+def test_a_far_block_the_perception_misses_is_found_by_measuring_its_segments():
+    """An upside-down X2-Y2-Z2 at the table's far end, seen from its open side: the
+    perception (geometric mode) does not find it, but leaves its points as segments no block
+    was accepted for; measured as an X2-Y2-Z2 (what a castle search does), they fit within a
+    few mm of where it lies."""
+    xy = np.array([0.72, 0.45])
+    world, frame = _frame("X2-Y2-Z2", "upside_down", xy, 0.0)
+    vis = VisionService(ROBOT)
+    q = world.arm_qpos()
+    obs, rejected = vis.observe_all(frame, q, 0.09)
+    assert not any(
+        o.class_name == "X2-Y2-Z2" and np.linalg.norm(o.T_world_block.translation[:2] - xy) < 0.01
+        for o in obs
+    )
+    near = [c for c in rejected if np.linalg.norm(c[:2] - xy) < 0.06]
+    assert near
+    for c in near:
+        guess = pin.SE3(np.eye(3), np.array([c[0], c[1], Z0]))
+        m = measure_block(vis, frame, q, 0.09, "X2-Y2-Z2", guess, False, Z0)
+        assert m is not None and m.face == "upside_down" and m.fitness > 0.75
+        assert np.linalg.norm(m.T_world_block.translation[:2] - xy) < 0.005

@@ -127,10 +127,17 @@ class VisionService:
         """Every block seen in ``frame`` (anything with depth, intrinsics, T_world_camera and,
         with a detector, rgb).  ``q_arm`` (rad) and ``gripper_width`` (m): the joint state at
         the capture, to remove the arm; None when the arm is out of view."""
+        return self.observe_all(frame, q_arm, gripper_width)[0]
+
+    def observe_all(
+        self, frame, q_arm=None, gripper_width=None
+    ) -> tuple[list[BlockObservation], list[np.ndarray]]:
+        """:meth:`observe`, and the centroids (world, m) of the segments no block was accepted
+        for (too few points or too poor a fit for any class: a far block seen from one side)."""
         s = self.settings
         pts, px = self.points(frame, q_arm, gripper_width)
         if len(pts) < s.min_points:
-            return []
+            return [], []
         table_z = self.workcell.table.top_z
         cam = np.asarray(frame.T_world_camera.translation, dtype=float)
         # (point indices, candidate templates, detector box, detector score) per segment
@@ -178,14 +185,13 @@ class VisionService:
         for k, (idx, *_) in enumerate(segments):
             labels[px[idx, 0], px[idx, 1]] = k
         view = SceneView.from_frame(frame, labels, table_z + s.min_height)
-        out = []
+        out, rejected = [], []
         for k, (idx, cands, bbox, det_score) in enumerate(segments):
             r = identify(pts[idx], table_z, cands, cam, s.registration, view=view, label=k)
-            if r is None:
-                continue
             # the geometric evidence decides whether the block is there; the detector's score
             # only scales the reported confidence (its box has already passed its threshold)
-            if r.score < s.min_confidence:
+            if r is None or r.score < s.min_confidence:
+                rejected.append(pts[idx].mean(axis=0))
                 continue
             confidence = float(np.clip(r.score * det_score, 0.0, 1.0))
             out.append(
@@ -201,4 +207,4 @@ class VisionService:
                     bbox_px=bbox,
                 )
             )
-        return out
+        return out, rejected

@@ -159,6 +159,8 @@ class SupervisorSettings(StrictModel):
     follow_support_mm: a block standing on placed blocks is put where their measured poses
         say it fits (their mean offset from the design, at most this far), not at the
         design pose: the studs below must enter its cells.
+    search_min_fitness: a castle block not seen is searched for among the segments no block
+        was accepted for; it is moved nearer the camera if one fits its class this well.
     box_clearance: blocks closer than this to the electronics box (m, in y) are relocated
         before they are turned (the arm must not tilt toward the box).
     spot_clearance: gap (m) kept between a relocated block's footprint and other blocks.
@@ -176,6 +178,7 @@ class SupervisorSettings(StrictModel):
     verify_top_mm: float = Field(3.0, gt=0)
     verify_support_pos_mm: float = Field(2.0, gt=0)
     follow_support_mm: float = Field(3.0, ge=0)
+    search_min_fitness: float = Field(0.55, gt=0, le=1)
     box_clearance: float = Field(0.08, ge=0)
     spot_clearance: float = Field(0.04, ge=0)
     keep_clear: tuple[tuple[float, float, float, float], ...] = ((0.58, 0.48, 1.0, 0.8),)

@@ -119,6 +119,7 @@ class Supervisor:
         self.measured: dict[int, pin.SE3] = {}  # placed slots: pose the camera accepted
         self._last_seen: dict[int, np.ndarray] = {}  # slot: where its block was last seen
         self._confirmed: set[int] = set()  # slots whose block's class was checked upright
+        self._searched: set[int] = set()  # castle slots whose block was searched for
         self._turns_from: dict[tuple[int, str], int] = {}  # (slot, face): turns started there
 
     # -- perception ------------------------------------------------------------------------
@@ -222,6 +223,51 @@ class Supervisor:
             return None
         self.log("REIDENTIFY", t.label, f"{o.class_name}/{o.face} -> {m.class_name}/{m.face}")
         return m.observation(m.class_name)
+
+    def _search(self, t: Target) -> BlockObservation | None:
+        """A castle target whose block is not seen (once per target).  The scene holds
+        exactly the design's blocks, so a segment the perception identified as no block (a
+        far one seen from a few points: an upside-down X2-Y2-Z2 at the table's far end fits
+        its template with fitness 0.66, 16 mm short) is measured as ``t``'s class.  A rough
+        fit (``search_min_fitness``) is enough to carry it with a vertical grasp to a free
+        spot 0.3 m nearer the camera, where it is located as usual.  None if nothing fits or
+        the move fails (the arm has let go)."""
+        if self.targets is None or t.slot in self._searched:
+            return None
+        self._searched.add(t.slot)
+        frame = self._frame()
+        q, w = self.arm.joint_positions(), self.arm.gripper_width()
+        _, rejected = self._timed(self.vision.observe_all, frame, q, w)
+        table = float(self.workcell.table.top_z)
+        cam = np.asarray(frame.T_world_camera.translation, dtype=float)
+        for c in sorted(rejected, key=lambda c: -np.linalg.norm(c - cam)):
+            T = pin.SE3(np.eye(3), np.array([c[0], c[1], table]))
+            m = self._measure(t.class_name, T, False, table)
+            if m is None or m.fitness < self.s.search_min_fitness:
+                continue
+            o = m.observation(t.class_name)
+            if np.linalg.norm(o.T_world_block.translation[:2] - c[:2]) > 0.06:
+                continue
+            near = o.T_world_block.translation[:2] + 0.3 * (cam[:2] - c[:2]) / np.linalg.norm(
+                cam[:2] - c[:2]
+            )
+            spot = self._spot(o, near=near)
+            if spot is None:
+                return None
+            self.log(
+                "SEARCH",
+                t.label,
+                f"{t.class_name} ({o.face}) at {self._xy(o)}, fitness "
+                f"{m.fitness:.2f}: moved to ({spot[0]:.3f}, {spot[1]:.3f})",
+            )
+            try:
+                T_put = self.skills.relocate(o, spot)
+            except (SkillError, MotionError) as exc:
+                self.log("SEARCH", t.label, f"failed: {str(exc)[:160]}")
+                self._let_go(t.label)
+                return None
+            return self.locate(t.class_name, T_put, t.label)
+        return None
 
     def _false_detection(self, t: Target, last: BlockObservation | None, out) -> bool:
         """A1-A3: the block of ``t`` was seen once, never touched (no grasp, turn or
@@ -428,11 +474,13 @@ class Supervisor:
             if not skip(x)
         ] + [(t.T_world_block.translation[:2], footprint_radius(t.class_name)) for t in self.placed]
 
-    def _spot(self, o: BlockObservation, count: int | None = None) -> np.ndarray | None:
+    def _spot(
+        self, o: BlockObservation, count: int | None = None, near: np.ndarray | None = None
+    ) -> np.ndarray | None:
         occupied = self._occupied(lambda x: x is o)
         return free_spot(
             o.class_name,
-            o.T_world_block.translation[:2],
+            o.T_world_block.translation[:2] if near is None else near,
             occupied,
             self.workcell,
             self.workcell.zones.r_relocate_min,
@@ -466,6 +514,9 @@ class Supervisor:
                         out.status = "dropped"
                         out.reason = "a false detection: nothing where it was seen"
                         return None
+                    o = self._search(t)
+                    if o is not None:
+                        continue
                     out.status, out.reason = "failed", _NOT_SEEN
                     return None
             last = o

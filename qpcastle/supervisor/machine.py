@@ -227,8 +227,8 @@ class Supervisor:
     def _search(self, t: Target) -> BlockObservation | None:
         """A castle target whose block is not seen (once per target).  The scene holds
         exactly the design's blocks, so a segment the perception identified as no block (a
-        far one seen from a few points: an upside-down X2-Y2-Z2 at the table's far end fits
-        its template with fitness 0.66, 16 mm short) is measured as ``t``'s class.  A rough
+        far one seen from its open side: castle 104's upside-down X2-Y2-Z2 at (0.716, 0.449),
+        measured from its segment's centroid at fitness 0.92) is measured as ``t``'s class.  A rough
         fit (``search_min_fitness``) is enough to carry it with a vertical grasp to a free
         spot 0.3 m nearer the camera, where it is located as usual.  None if nothing fits or
         the move fails (the arm has let go)."""

@@ -232,11 +232,10 @@ class Motion:
         ``traj.path.low_lifts``, ``bezier_lift`` and 1.4 and 1.8 times that whose curve keeps
         ``carried`` (default: the gripper opened to ``gripper_width``, or as it is) clear of
         the known obstacles (:meth:`_clears`), else ``bezier_lift`` (``lift`` if given: that
-        one, unchecked).  Among the
-        candidates whose curve the IK can follow, the one ending farthest from the joint limits
-        (wrist 3 winds up over many moves) wins.  If no curve can be followed: straight up to
-        the safe height, a joint move there, straight down (:meth:`_high_joint_transfer`).
-        Returns the pose moved to.
+        one, unchecked).  Among the candidates whose curve the IK can follow, the one ending
+        farthest from the joint limits (wrist 3 winds up over many moves) wins.  If no curve
+        can be followed: straight up to the safe height, a joint move there, straight down
+        (:meth:`_high_joint_transfer`).  Returns the pose moved to.
 
         Raises:
             MotionError: no candidate can be reached either way (nothing has moved).

@@ -67,6 +67,9 @@ class SkillSettings(StrictModel):
     push_gap: float = Field(0.008, gt=0, description="pad behind the block before a tip push")
     push_over_deg: float = Field(15.0, gt=0, lt=45, description="tip push past tipping point")
     push_speed: float = Field(0.15, gt=0, le=1, description="tip push, of the joint speed limits")
+    backoff_speed: float = Field(
+        0.4, gt=0, le=1, description="back-off after a turn's release, of the joint speed limits"
+    )
     push_max_lever: float = Field(0.8, gt=0, description="tip push: COM lever / push height")
 
 
@@ -649,5 +652,7 @@ class Skills:
             T_down.rotation,
             T_down.translation - 0.05 * T_down.rotation[:, 2] + np.array([0, 0, 0.10]),
         )
-        self.motion.line(back)
+        # Backed off slowly: at full speed the fingers leaving a long block stood on its end
+        # tipped it over (towers 128, off the table's edge)
+        self.motion.line(back, speed=self.s.backoff_speed)
         return T_down * T_tcp_block

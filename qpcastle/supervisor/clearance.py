@@ -24,7 +24,21 @@ import pinocchio as pin
 
 from ..model.blocks import BLOCK_CLASSES
 
-__all__ = ["Carried", "Obstacle", "clears"]
+__all__ = ["Carried", "Obstacle", "clears", "polygons_overlap"]
+
+
+def polygons_overlap(a: np.ndarray, b: np.ndarray) -> bool:
+    """Whether two convex polygons (K, 2) overlap (separating axis test; touching is not
+    overlapping)."""
+    for poly in (a, b):
+        for i in range(len(poly)):
+            e = poly[(i + 1) % len(poly)] - poly[i]
+            n = np.array([-e[1], e[0]])
+            pa, pb = a @ n, b @ n
+            if pa.max() <= pb.min() or pb.max() <= pa.min():
+                return False
+    return True
+
 
 #: Pads 4 mm thick (their centres 2 mm outside the opening), 22 mm wide, tips 12 mm past the
 #: tcp; the finger bars reach up into the housing, 0.06 m behind the tcp.
@@ -66,14 +80,8 @@ class Obstacle:
         return self.xy + (signs * h) @ self.axes.T
 
     def overlaps(self, other: Obstacle, shrink: float = 0.0) -> bool:
-        """Whether the two footprints, each shrunk by ``shrink`` (m), overlap (separating
-        axes: the sides of both rectangles)."""
-        a, b = self.corners_xy(shrink), other.corners_xy(shrink)
-        for n in (*self.axes.T, *other.axes.T):
-            pa, pb = a @ n, b @ n
-            if pa.max() <= pb.min() or pb.max() <= pa.min():
-                return False
-        return True
+        """Whether the two footprints, each shrunk by ``shrink`` (m), overlap."""
+        return polygons_overlap(self.corners_xy(shrink), other.corners_xy(shrink))
 
 
 @dataclass(frozen=True)

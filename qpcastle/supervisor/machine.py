@@ -228,9 +228,9 @@ class Supervisor:
         """A castle target whose block is not seen (once per target).  The scene holds
         exactly the design's blocks, so a segment the perception identified as no block (a
         far one seen from its open side: castle 104's upside-down X2-Y2-Z2 at (0.716, 0.449),
-        measured from its segment's centroid at fitness 0.92) is measured as ``t``'s class.  A rough
-        fit (``search_min_fitness``) is enough to carry it with a vertical grasp to a free
-        spot 0.3 m nearer the camera, where it is located as usual.  None if nothing fits or
+        measured from its segment's centroid at fitness 0.92) is measured as ``t``'s class.
+        A rough fit (``search_min_fitness``) is enough to carry it with a vertical grasp to a
+        free spot 0.3 m nearer the camera, where it is located as usual.  None if nothing fits or
         the move fails (the arm has let go)."""
         if self.targets is None or t.slot in self._searched:
             return None
@@ -248,10 +248,8 @@ class Supervisor:
             o = m.observation(t.class_name)
             if np.linalg.norm(o.T_world_block.translation[:2] - c[:2]) > 0.06:
                 continue
-            near = o.T_world_block.translation[:2] + 0.3 * (cam[:2] - c[:2]) / np.linalg.norm(
-                cam[:2] - c[:2]
-            )
-            spot = self._spot(o, near=near)
+            toward = (cam[:2] - c[:2]) / np.linalg.norm(cam[:2] - c[:2])
+            spot = self._spot(o, near=o.T_world_block.translation[:2] + 0.3 * toward)
             if spot is None:
                 return None
             self.log(

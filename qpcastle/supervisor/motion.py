@@ -243,24 +243,25 @@ class Motion:
         cands = [targets] if isinstance(targets, pin.SE3) else list(targets)
         T0 = self.tcp_pose()
         h = self.traj.path.bezier_lift if lift is None else lift
-        lifts = [(h, False)]  # (lift, whether it must clear the obstacles)
+        checked: tuple[float, ...] = ()  # lifts whose curve must clear the obstacles
         if lift is None and self.obstacles is not None:
-            higher = (h, 1.4 * h, 1.8 * h)  # over a tall structure in the way
-            lifts = [(k, True) for k in (*sorted(self.traj.path.low_lifts), *higher)]
-            lifts.append((h, False))  # nothing clears: as without obstacles
+            checked = (*sorted(self.traj.path.low_lifts), h, 1.4 * h, 1.8 * h)
             obstacles = self.obstacles()
             if carried is None:
-                w = self.arm.gripper_width() if gripper_width is None else gripper_width
-                carried = Carried.gripper(max(w, self.arm.gripper_width()))
+                carried = Carried.gripper(max(gripper_width or 0.0, self.arm.gripper_width()))
             gap = self.traj.path.obstacle_clearance
         plans, notes = [], []
         for T in cands:
-            traj, err = None, ""
-            for k, check in lifts:  # the lowest that clears and can be followed
+            traj, err, h_tried = None, "", False
+            # the lowest that clears and can be followed; none clears: h, as without obstacles
+            for k, check in [*((k, True) for k in checked), (h, False)]:
+                if not check and h_tried:
+                    break  # h cleared and could not be followed
                 try:
                     path = transfer_path(self.robot, T0, T, k, self.keepout.r_shoulder)
                     if check and not self._clears(path, carried, obstacles, gap):
                         continue
+                    h_tried = h_tried or k == h
                     traj = self._convert(path)
                     break
                 except (MotionError, ValueError) as exc:

@@ -30,6 +30,7 @@ from ..model.config_io import ConfigError
 from ..model.workcell import Workcell
 from ..perception.types import BlockObservation
 from ..traj.grasps import plan_vertical_grasp
+from .clearance import polygons_overlap
 from .config import DesignBlock, TaskConfig
 
 __all__ = [
@@ -70,18 +71,6 @@ def _corners_xy(block: BlockClass, T: pin.SE3, shrink: float = 0.0) -> np.ndarra
     return (local @ T.rotation.T + T.translation)[:, :2]
 
 
-def _sat_overlap(a: np.ndarray, b: np.ndarray) -> bool:
-    """Whether two convex polygons (K, 2) overlap (separating axis test)."""
-    for poly in (a, b):
-        for i in range(len(poly)):
-            e = poly[(i + 1) % len(poly)] - poly[i]
-            n = np.array([-e[1], e[0]])
-            pa, pb = a @ n, b @ n
-            if pa.max() <= pb.min() or pb.max() <= pa.min():
-                return False
-    return True
-
-
 def footprint_radius(class_name: str) -> float:
     """Half the diagonal of the class's footprint (m)."""
     X, Y, _ = BLOCK_CLASSES[class_name].size
@@ -115,7 +104,7 @@ def design_targets(design: tuple[DesignBlock, ...], table_z: float) -> list[Targ
         supports = []
         for j, (b2, T2, d2) in enumerate(poses):
             if j != i and abs(d2.z + b2.size[2] - d.z) <= _Z_TOL:
-                if _sat_overlap(_corners_xy(block, T), _corners_xy(b2, T2)):
+                if polygons_overlap(_corners_xy(block, T), _corners_xy(b2, T2)):
                     supports.append(j)
         out.append((d.z, i, block, T, tuple(supports), d))
     order = sorted(out, key=lambda r: (r[0], r[1]))
@@ -176,7 +165,7 @@ def validate_design(
             zb = b.T_world_block.translation[2]
             if za + ba.size[2] - _Z_TOL <= zb or zb + bb.size[2] - _Z_TOL <= za:
                 continue
-            if _sat_overlap(
+            if polygons_overlap(
                 _corners_xy(ba, a.T_world_block, 0.0005), _corners_xy(bb, b.T_world_block, 0.0005)
             ):
                 raise err(

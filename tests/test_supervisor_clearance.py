@@ -10,9 +10,11 @@ import pytest
 from qpcastle.ik import load_ik_settings, make_solver
 from qpcastle.model import RobotModel
 from qpcastle.model.blocks import BLOCK_CLASSES
+from qpcastle.perception.types import BlockObservation
 from qpcastle.sim import World
 from qpcastle.sim.robot_io import SimArm
-from qpcastle.supervisor.clearance import Carried, Obstacle, clears
+from qpcastle.supervisor.clearance import Carried, Obstacle, clears, shared_volume
+from qpcastle.supervisor.machine import _distinct
 from qpcastle.supervisor.motion import Motion
 from qpcastle.traj import KinematicLimits
 from qpcastle.traj.paths import grasp_pose, transfer_path
@@ -117,3 +119,69 @@ def test_transfer_lift_clears_what_stands_between(motion, tower_height):
     k = np.argmin(np.linalg.norm(p[:, :2] - [0.65, 0.70], axis=1))
     top = max(ob.top for ob in obstacles)
     assert p[k, 2] - 0.045 >= top + s.obstacle_clearance - 1e-6
+
+
+def _tilted(x: float, y: float, shift: float = 0.0) -> pin.SE3:
+    """A block tilted 40 deg about its x axis, moved ``shift`` along its own y (its length)."""
+    R = pin.utils.rotate("x", np.deg2rad(40.0))
+    return pin.SE3(R, np.array([x, y, Z0 + 0.01]) + shift * R[:, 1])
+
+
+@pytest.mark.parametrize(
+    "shift, shared",
+    [(0.0, True), (0.033, True), (0.070, False)],
+)
+def test_two_fits_of_one_block_share_its_volume(shift, shared):
+    """Towers 130: a far tilted X1-Y2-Z2-TWINFILLET fitted twice, 33 mm apart along its 63 mm
+    length: the two poses share a large part of the body; 70 mm apart they share none."""
+    name = "X1-Y2-Z2-TWINFILLET"
+    a, b = _tilted(0.9, 0.5), _tilted(0.9, 0.5, shift)
+    f = shared_volume(name, a, name, b)
+    assert (f >= 0.2) == shared, f
+    if shift == 0.0:
+        assert f == 1.0
+
+
+def test_a_stack_and_neighbours_share_no_volume():
+    """Bodies only: the block stacked on another (studs nested in its body) and two blocks
+    side by side, touching, share nothing."""
+    lower = _upright("X1-Y2-Z2", 0.6, 0.6)
+    upper = _upright("X1-Y2-Z2", 0.6, 0.6, z=Z0 + BLOCK_CLASSES["X1-Y2-Z2"].size[2])
+    beside = _upright("X1-Y2-Z2", 0.6 + BLOCK_CLASSES["X1-Y2-Z2"].size[0], 0.6)
+    for other in (upper, beside):
+        assert shared_volume("X1-Y2-Z2", lower, "X1-Y2-Z2", other) == 0.0
+        assert shared_volume("X1-Y2-Z2", other, "X1-Y2-Z2", lower) == 0.0
+
+
+def test_one_block_seen_twice_is_kept_once():
+    """The two observations of towers 130's far block (33 mm apart): the more confident one
+    is kept, and so is a third block 0.2 m away."""
+    name = "X1-Y2-Z2-TWINFILLET"
+
+    def seen(T, conf):
+        return BlockObservation(name, "tilted_0", T, conf, 0.9, 0.5, 1.0, 300)
+
+    a, b = seen(_tilted(0.9, 0.5), 0.10), seen(_tilted(0.9, 0.5, 0.033), 0.17)
+    far = seen(_tilted(0.7, 0.5), 0.05)
+    kept = _distinct([a, b, far])
+    assert len(kept) == 2 and kept[0] is b and kept[1] is far
+
+
+def test_a_joint_move_must_clear_the_table_and_the_box(motion):
+    """The fallback transfer's joint move is checked against the table top and the box (top
+    149 mm above the table) as obstacles: the open gripper's pad tips (12 mm past the tcp)
+    must stay 25 mm above each."""
+    cell = motion._cell_obstacles()
+    grip = Carried.gripper(0.055)
+    gap = motion.traj.path.obstacle_clearance
+    box = ROBOT.workcell.box
+    box_top = box.center[2] + 0.5 * box.size[2]
+
+    def tcp_at(x, y, z):
+        return grasp_pose(x, y, z, 0.0).homogeneous[None]
+
+    assert not clears(tcp_at(0.6, 0.6, Z0 + 0.012 + gap - 0.003), grip, cell, gap, 0.005)
+    assert clears(tcp_at(0.6, 0.6, Z0 + 0.012 + gap + 0.003), grip, cell, gap, 0.005)
+    x, y = box.center[0], box.center[1]
+    assert not clears(tcp_at(x, y, box_top + 0.012 + gap - 0.003), grip, cell, gap, 0.005)
+    assert clears(tcp_at(x, y, box_top + 0.012 + gap + 0.003), grip, cell, gap, 0.005)

@@ -92,6 +92,26 @@ def test_lying_block_in_the_inner_zone_is_relocated_first(tmp_path, posture):
     assert first_move["state"] == ("PICK" if posture == "upright" else "RELOCATE")
 
 
+def test_lying_block_near_the_table_edge_is_moved_in_before_its_turn(tmp_path):
+    """An X1-Y2-Z2 on its side, its body's centre 40 mm from the table's edge (x = 0): turned
+    upright in the gripper it would stand 31.5 mm (half its length) either side of that
+    centre, so it is first relocated to a free spot at least that far (and 10 mm) in."""
+    scene = {
+        "kind": "single",
+        "blocks": [{"class": "X1-Y2-Z2", "posture": "side_x+", "xy": [0.04, 0.60], "yaw": 1.5708}],
+    }
+    rep, code = _run(tmp_path, _config(tmp_path, scene))
+    _assert_placed(rep, code)
+    b = rep.blocks[0]
+    assert b.relocated and b.turns >= 1
+    events = [json.loads(x) for x in (tmp_path / "out" / "events.jsonl").open()]
+    moves = [e for e in events if e["state"] in ("RELOCATE", "REORIENT", "PICK")]
+    assert moves[0]["state"] == "RELOCATE" and "table's edge" in moves[0]["detail"]
+    spot = next(e["detail"] for e in moves if e["detail"].startswith("to ("))
+    x, y = (float(v) for v in spot[4 : spot.index(")")].split(","))
+    assert min(x, y, 1.0 - x, 0.8 - y) >= 0.0315 + 0.01 - 1e-9
+
+
 def test_failed_grasp_is_detected_and_retried(tmp_path, monkeypatch):
     """The block is pushed 8 cm away just before the first close: the gripper closes on air,
     reports it, and the supervisor perceives again and picks the block where it now is."""
@@ -116,6 +136,7 @@ def test_failed_grasp_is_detected_and_retried(tmp_path, monkeypatch):
     assert state["pushed"]
     _assert_placed(rep, code)
     assert rep.blocks[0].attempts == 2
+    assert rep.blocks[0].held == 1  # the grasp on air held nothing
 
 
 @pytest.mark.parametrize("ik", ["dls"])

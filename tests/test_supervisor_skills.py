@@ -179,7 +179,7 @@ def test_a_fillet_block_on_its_side_is_turned_about_its_studs_on_its_stud_row(tm
     is too wide): the pads hold it on its stud cap, not on the fillet's slope (held at its
     centre, the pad slid off the slope six times running); it stands on its end, then
     turns upright and is placed."""
-    blocks = [{"class": "X1-Y3-Z2-FILLET", "posture": "side_x+", "xy": [0.55, 0.75], "yaw": 0.3}]
+    blocks = [{"class": "X1-Y3-Z2-FILLET", "posture": "side_x+", "xy": [0.56, 0.67], "yaw": 0.3}]
     rep, code = _run(tmp_path, _config(tmp_path, blocks))
     assert code == 0, rep.to_dict()
     assert rep.score["placed_ok"] == 1 and rep.score["max_yaw_err_deg"] <= 5.0

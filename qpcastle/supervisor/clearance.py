@@ -24,7 +24,7 @@ import pinocchio as pin
 
 from ..model.blocks import BLOCK_CLASSES
 
-__all__ = ["Carried", "Obstacle", "clears", "polygons_overlap"]
+__all__ = ["Carried", "Obstacle", "clears", "polygons_overlap", "shared_volume"]
 
 
 def polygons_overlap(a: np.ndarray, b: np.ndarray) -> bool:
@@ -117,3 +117,22 @@ def clears(
         if np.any(over & (pts[..., 2] < ob.top + gap)):
             return False
     return True
+
+
+def shared_volume(
+    a: str, T_a: pin.SE3, b: str, T_b: pin.SE3, shrink: float = 0.002, n: int = 5
+) -> float:
+    """The fraction of block ``a``'s body (at ``T_a``) inside block ``b``'s body (at ``T_b``)
+    shrunk by ``shrink`` on every side: of the centres of an n x n x n grid of cells over it.
+    Bodies only: the studs of a block nest inside the body stacked on it, so a stack shares no
+    body volume.  Two solid blocks cannot share volume: two observations that do are one
+    block seen twice."""
+    sa, sb = np.asarray(BLOCK_CLASSES[a].size), np.asarray(BLOCK_CLASSES[b].size)
+    c = (np.arange(n) + 0.5) / n - 0.5
+    g = np.meshgrid(c, c, c + 0.5, indexing="ij")
+    body = np.stack([x.ravel() for x in g], axis=1) * sa
+    world = body @ T_a.rotation.T + T_a.translation
+    local = (world - T_b.translation) @ T_b.rotation  # in b's frame
+    lo = np.array([-0.5 * sb[0], -0.5 * sb[1], 0.0]) + shrink
+    hi = np.array([0.5 * sb[0], 0.5 * sb[1], sb[2]]) - shrink
+    return float(np.mean(np.all((local > lo) & (local < hi), axis=1)))

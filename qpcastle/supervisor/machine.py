@@ -32,27 +32,43 @@ from ..model.blocks import BLOCK_CLASSES
 from ..model.workcell import Workcell
 from ..perception.service import VisionService, similar_classes
 from ..perception.types import BlockObservation
-from .clearance import Obstacle
+from .clearance import Obstacle, shared_volume
 from .config import RunConfig
 from .interfaces import ArmInterface, CameraInterface
 from .motion import Motion, MotionError
 from .planner import Target, assign, footprint_radius, free_spot, task_targets
 from .report import BlockOutcome, EventLog
-from .skills import SkillError, Skills, reorientation_plans, tipping_turns
+from .skills import SkillError, Skills, Unreachable, reorientation_plans, tipping_turns
 from .verify import measure_block
 
 __all__ = ["Supervisor", "TaskResult"]
 
 _NOT_SEEN = "no block of this class seen"  # a target's failure: its block was lost
+# A block that may fall or roll when turned where it lies (a long block stood on its end falls
+# to either side; a tipping turn lets it roll) moves by up to its largest extent: it is turned
+# only this far (m) further from the table's edges (towers 133: an X1-Y3-Z2 on its end 75 mm
+# from the edge landed 11 mm from it, a tilted X2-Y2-Z2-FILLET tipped 74 mm toward the edge,
+# then off it; see Supervisor._turn_edge).
+_EDGE_MARGIN = 0.035
 
 
 def _distinct(obs: list[BlockObservation], d_min: float = 0.02) -> list[BlockObservation]:
     """One observation per block: of two whose origins lie within ``d_min`` (m, xy) of each
-    other (one block taken for two classes), the more confident one."""
+    other, or whose bodies share a fifth of either's volume (one block taken for two classes,
+    or seen twice: towers 130, a far tilted X1-Y2-Z2-TWINFILLET fitted at two places 33 mm
+    apart along its length), the more confident one."""
     kept: list[BlockObservation] = []
     for o in sorted(obs, key=lambda o: -o.confidence):
         p = o.T_world_block.translation[:2]
-        if all(np.linalg.norm(p - x.T_world_block.translation[:2]) >= d_min for x in kept):
+        if all(
+            np.linalg.norm(p - x.T_world_block.translation[:2]) >= d_min
+            and max(
+                shared_volume(o.class_name, o.T_world_block, x.class_name, x.T_world_block),
+                shared_volume(x.class_name, x.T_world_block, o.class_name, o.T_world_block),
+            )
+            < 0.2
+            for x in kept
+        ):
             kept.append(o)
     return [o for o in obs if any(o is x for x in kept)]  # in the order seen
 
@@ -114,6 +130,7 @@ class Supervisor:
         self.placed: list[Target] = []
         self.outcomes: list[BlockOutcome] = []
         self._moved_for_turn: set[int] = set()  # slots relocated once for a turn
+        self._stays: set[int] = set()  # slots whose block cannot be relocated: turned in place
         self._pushes: dict[int, int] = {}  # tip-over pushes per slot (two, then turns)
         self._targets: list[Target] = []
         self.measured: dict[int, pin.SE3] = {}  # placed slots: pose the camera accepted
@@ -162,14 +179,21 @@ class Supervisor:
     def _remeasure_as(self, class_name: str, cands: list, p: np.ndarray, label: str):
         """The first of ``cands`` (nearest ``p`` first, three at most) that, measured with
         ``class_name``'s templates in a new frame, fits well and (if it was seen as another
-        class) better than its own class's templates on the same crop: it replaces its
-        observation."""
+        class) better than its own class's templates on the same crop, unless more blocks
+        are seen as that class than there are targets for it: it replaces its observation."""
         table = float(self.workcell.table.top_z)
         for o in sorted(cands, key=lambda o: self._dist(o, p))[:3]:
             T = o.T_world_block
             # Against its own class too (an upright X1-Y4-Z2 fits X1-Y2-Z2's templates well),
-            # unless that class cannot be in the scene (a castle scene holds the design's).
-            own = o.class_name != class_name and self._possible(o.class_name)
+            # unless that class cannot be in the scene (a castle scene holds the design's) or
+            # one block seen as it is not (towers 133: an X1-Y3-Z2 turned upright beside the
+            # robot's base, partly hidden, fits the X1-Y2-Z2 templates better; the only
+            # X1-Y2-Z2 is seen where it was).
+            own = (
+                o.class_name != class_name
+                and self._possible(o.class_name)
+                and not self._surplus(o.class_name)
+            )
             rivals = (o.class_name,) if own else ()
             m = self._measure(class_name, T, False, table, rivals)
             if m is None or m.fitness < self.s.verify_min_fitness or m.class_name != class_name:
@@ -178,6 +202,19 @@ class Supervisor:
             self.log("REIDENTIFY", label, f"{o.class_name}/{o.face} -> {class_name}/{m.face}")
             return found
         return None
+
+    def _surplus(self, name: str) -> bool:
+        """Whether more blocks are seen as class ``name`` than there are targets for it not
+        done (a failed one's block still lies there; a castle without distractors or an
+        A1-A3 task, whose targets come from what was seen, has no more blocks)."""
+        if self.targets is not None and self.cfg.scene.distractors:
+            return False
+        open_ = [
+            x
+            for x, out in zip(self._targets, self.outcomes, strict=True)
+            if x.class_name == name and out.status not in ("done", "dropped")
+        ]
+        return sum(o.class_name == name for o in self.observations) > len(open_)
 
     def _misidentified(self, t: Target, last: BlockObservation | None, out: BlockOutcome):
         """A1-A3 (targets from what was seen): ``t``'s block, not found as its class, seen now
@@ -350,11 +387,24 @@ class Supervisor:
                 self.log("PLAN", x.label, out.reason)
 
     def _lost_was(self, o: BlockObservation) -> None:
-        """A block no target accounts for, seen after the last target, while a turned target's
-        block was lost ("no block of this class seen"): that block, taken for another class
-        while it lay on a shaped face (the nearest such target is dropped as misidentified,
-        the new block is planned as what it is now)."""
-        lost = [(x, out) for x, out in self._lost() if out.turns and x.slot in self._last_seen]
+        """A block no target accounts for, seen after the last target, while a target's block
+        was lost ("no block of this class seen"): that block, taken for another class.  Of
+        the lost targets that were turned (while it lay on a shaped face), or never held nor
+        turned and last seen within half the two blocks' largest extents and 2 cm of it (towers
+        137: the end of a lying X1-Y2-Z2-CHAMFER, seen as an upright X1-Y1-Z2 whose grasp
+        closed at 45.7 mm), the nearest is dropped as misidentified; the new block is planned
+        as what it is now."""
+        near = self._extent(o) + 0.02
+        lost = [
+            (x, out)
+            for x, out in self._lost()
+            if x.slot in self._last_seen
+            and (
+                out.turns
+                or not out.carried
+                and self._dist(o, self._last_seen[x.slot]) <= near + self._extent(x)
+            )
+        ]
         if not lost:
             return
         x, out = min(lost, key=lambda xo: self._dist(o, self._last_seen[xo[0].slot]))
@@ -362,15 +412,23 @@ class Supervisor:
         out.reason = f"misidentified: a {o.class_name} (re-planned)"
         self.log("PLAN", x.label, out.reason)
 
+    @staticmethod
+    def _extent(x: BlockObservation | Target) -> float:
+        """Half the largest extent of a block of ``x``'s class (m)."""
+        return 0.5 * float(max(BLOCK_CLASSES[x.class_name].size))
+
     def _unplanned(self) -> list[BlockObservation]:
         """A1-A3 after the last target: the blocks seen now that no target accounts for (not
         seen by the first perception: hidden or missed), to be planned.  A block lying within
-        6 cm of where a failed or dropped target's block was last seen is that block; for
-        per_class only classes without a target count."""
+        6 cm of where a failed or dropped target's block was last seen is that block (not
+        where a lost one, never held nor turned, was: that "block" may have been part of this
+        one, see :meth:`_lost_was`); for per_class only classes without a target count."""
         ended = [
             self._last_seen[x.slot]
             for x, out in zip(self._targets, self.outcomes, strict=True)
-            if out.status in ("failed", "dropped") and x.slot in self._last_seen
+            if out.status in ("failed", "dropped")
+            and x.slot in self._last_seen
+            and not (out.reason == _NOT_SEEN and not out.carried and not out.turns)
         ]
         have = {x.class_name for x in self._targets}
         new = []
@@ -383,14 +441,20 @@ class Supervisor:
             new.append(o)
         return new
 
-    def _reidentify_unclaimed(self, t: Target, last: BlockObservation | None):
+    def _reidentify_unclaimed(self, t: Target, last: BlockObservation | None, out: BlockOutcome):
         """No block of ``t``'s class in sight: the blocks seen as a class that no other
         target still waits for (a misidentified block; for a castle the scene holds exactly
-        the design's blocks) are measured with ``t``'s class templates, nearest to where the
-        block was last seen first."""
+        the design's blocks), and, after the arm turned ``t``'s block, those lying within
+        half its largest extent and 3 cm of where it was last seen (towers 133: an X1-Y3-Z2
+        turned upright, seen as an X1-Y2-Z2 while an X1-Y2-Z2 target was pending), are
+        measured with ``t``'s class templates, nearest to where the block was last seen
+        first."""
         wanted = self._wanted(t)
         p = last.T_world_block.translation if last is not None else np.zeros(3)
-        cands = [o for o in self.observations if o.class_name not in wanted]
+        near = self._extent(t) + 0.03 if last is not None and out.turns else -1.0
+        cands = [
+            o for o in self.observations if o.class_name not in wanted or self._dist(o, p) <= near
+        ]
         return self._remeasure_as(t.class_name, cands, p, t.label)
 
     def _measure(self, class_name, T, expect_upright=True, z_bottom=None, rivals=()):
@@ -473,9 +537,17 @@ class Supervisor:
         ] + [(t.T_world_block.translation[:2], footprint_radius(t.class_name)) for t in self.placed]
 
     def _spot(
-        self, o: BlockObservation, count: int | None = None, near: np.ndarray | None = None
+        self,
+        o: BlockObservation,
+        count: int | None = None,
+        near: np.ndarray | None = None,
+        edge: float | None = None,
     ) -> np.ndarray | None:
+        """Free spots for ``o`` (see :func:`free_spot`), ``edge`` (m; default its footprint
+        radius and 35 mm) from the table's edges."""
         occupied = self._occupied(lambda x: x is o)
+        r = footprint_radius(o.class_name)
+        margin = {} if edge is None else {"edge_margin": max(edge - r, 0.0)}
         return free_spot(
             o.class_name,
             o.T_world_block.translation[:2] if near is None else near,
@@ -486,6 +558,7 @@ class Supervisor:
             self.s.spot_clearance,
             self.s.keep_clear,
             count=count,
+            **margin,
         )
 
     # -- one target ------------------------------------------------------------------------
@@ -501,7 +574,7 @@ class Supervisor:
             if o is None:
                 self.motion.home(self.q_home)
                 self.perceive(t.label)
-                o = self._pick_candidate(t, near=last) or self._reidentify_unclaimed(t, last)
+                o = self._pick_candidate(t, near=last) or self._reidentify_unclaimed(t, last, out)
                 if o is None:
                     other = self._misidentified(t, last, out)
                     if other is not None:
@@ -524,8 +597,15 @@ class Supervisor:
                 out.reason = out.reason or "out of attempts"
                 return None
             try:
-                if self._needs_relocation(o) and not out.relocated:
-                    o = self._track(o, self._relocate(t, o, out))
+                if self._needs_relocation(o) and not out.relocated and t.slot not in self._stays:
+                    try:
+                        o = self._track(o, self._relocate(t, o, out))
+                    except Unreachable as exc:
+                        # Its vertical grasp is out of reach (castle 147: by the box, the
+                        # housing of a grasp across a lying X2-Y2-Z2 would touch the box):
+                        # a tilted grasp may still turn it where it is.
+                        self._stays.add(t.slot)
+                        self.log("RELOCATE", t.label, f"not possible: {exc}; turned where it is")
                     continue
                 if o.face != "upright":
                     if out.turns >= self.s.max_turns:
@@ -544,6 +624,7 @@ class Supervisor:
                 self.log("PICK", t.label, f"from {self._xy(o)}")
                 out.attempts += 1
                 held = self.skills.pick(o)
+                out.held += 1
                 self.log("PLACE", t.label, f"gripper {held.width * 1e3:.1f} mm")
                 self.skills.place(held, self._place_pose(t))
             except (SkillError, MotionError) as exc:
@@ -636,7 +717,11 @@ class Supervisor:
             self._track(o, self.locate(o.class_name, T, label))
 
     def _relocate(self, t: Target, o: BlockObservation, out: BlockOutcome):
-        spot = self._spot(o)
+        """Move a lying block out of the inner zone or away from the box, to a free spot far
+        enough from the table's edges to turn it there if there is one."""
+        spot = self._spot(o, edge=self._turn_edge(o, self._turn_plans(o)))
+        if spot is None:
+            spot = self._spot(o)
         if spot is None:
             raise SkillError("no free spot to relocate to")
         self.log("RELOCATE", t.label, f"to ({spot[0]:.3f}, {spot[1]:.3f})")
@@ -653,11 +738,15 @@ class Supervisor:
         plans = self._turn_plans(o, tipping=self._turns_from.get(key, 0) >= 2)
         block = BLOCK_CLASSES[o.class_name]
         reach = 0.5 * max(block.size[0], block.size[1], block.height)
-        if not self._landing_clear(o, o.T_world_block.translation[:2], reach):
-            if t.slot not in self._moved_for_turn:
-                self._moved_for_turn.add(t.slot)
-                self.log("RELOCATE", t.label, "too near other blocks to turn it there")
-                return self._relocate_for_turn(t, o, out)
+        xy = o.T_world_block.translation[:2]
+        crowded = not self._landing_clear(o, xy, reach)
+        if (crowded or self._edge_distance(Skills.centre_xy(o)) < self._turn_edge(o, plans)) and (
+            t.slot not in self._moved_for_turn
+        ):
+            self._moved_for_turn.add(t.slot)
+            why = "other blocks" if crowded else "the table's edge"
+            self.log("RELOCATE", t.label, f"too near {why} to turn it there")
+            return self._relocate_for_turn(t, o, out)
         pushes_left = self._pushes.get(t.slot, 0) < 2
         push = self._push(o, plans) if pushes_left else None
         if push is not None:
@@ -684,6 +773,24 @@ class Supervisor:
             self._moved_for_turn.add(t.slot)
             return self._relocate_for_turn(t, o, out)
         raise SkillError("no reachable tilted grasp for any turn")
+
+    @staticmethod
+    def _turn_edge(o: BlockObservation, plans: list) -> float:
+        """How far (m) from the table's edges a block is turned where it lies: half its
+        largest extent and 10 mm for a turn in the gripper between two faces it rests on (it
+        is put down where it was held); its largest extent and ``_EDGE_MARGIN`` where it may
+        fall or roll (from or onto an end: a long block stood on its end falls either way; or
+        tipped, settling by itself)."""
+        block = BLOCK_CLASSES[o.class_name]
+        extent = float(max(block.size[0], block.size[1], block.height))
+        first = plans[0][0] if plans else None
+        risky = first is None or first.face == "unstable" or "end" in (o.face[:3], first.face[:3])
+        return extent + _EDGE_MARGIN if risky else 0.5 * extent + 0.01
+
+    def _edge_distance(self, xy: np.ndarray) -> float:
+        """Distance (m) from ``xy`` to the nearest edge of the table top."""
+        t = self.workcell.table
+        return float(min(np.min(xy - np.asarray(t.min_xy)), np.min(np.asarray(t.max_xy) - xy)))
 
     def _landing_clear(self, o: BlockObservation, xy: np.ndarray, r: float) -> bool:
         """Whether a disc of radius ``r`` (m) at ``xy`` keeps 10 mm from every other block seen
@@ -761,7 +868,11 @@ class Supervisor:
     def _relocate_for_turn(self, t: Target, o: BlockObservation, out: BlockOutcome):
         """Move a block whose turn is out of reach to a free spot, turned about the vertical
         if need be, where the turn's tilted grasp is reachable and clear of the box."""
-        for xy in self._spot(o, count=8):
+        far = self._spot(o, count=8, edge=self._turn_edge(o, self._turn_plans(o)))
+        here = Skills.centre_xy(o)
+        for xy in np.vstack([far, self._spot(o, count=8)]):  # far from the edges first
+            if np.linalg.norm(xy - here) < 0.02:
+                continue  # where it is
             for dyaw in (0.0, np.pi / 2, -np.pi / 2, np.pi):
                 T = self.skills.relocated_pose(o, xy, dyaw)
                 moved = BlockObservation(o.class_name, o.face, T, 1.0, 1.0, 1.0, 0.0, 0)

@@ -281,33 +281,56 @@ class Motion:
         last: Exception | None = None
         for T in cands:
             try:
-                self._high_joint_transfer(T, gripper_width, f" (curve refused: {notes[-1]})")
+                note = f" (curve refused: {notes[-1]})"
+                self._high_joint_transfer(T, gripper_width, note, carried)
                 return T
             except MotionError as exc:
                 last = exc
         raise MotionError(f"no transfer to the target: {last}")
 
-    def _high_joint_transfer(self, T: pin.SE3, gripper_width, note: str):
+    def _high_joint_transfer(self, T: pin.SE3, gripper_width, note: str, carried=None):
         """Fallback transfer: straight up to the safe height, a joint move there to above
-        ``T`` (refused unless every sampled tcp position stays within 0.10 m of the safe
-        height or above), straight down."""
+        ``T`` (in the IK branch nearest the arm's that reaches ``T``), straight down.  The
+        joint move is refused unless, at its samples, ``carried``
+        (default: the gripper as it is) keeps ``obstacle_clearance`` above the table, the box
+        and the known obstacles (a joint move dips between its ends: towers 144 and per_class
+        126, 0.10 m below the safe height, where nothing was)."""
         T0 = self.tcp_pose()
         up = pin.SE3(T0.rotation, np.r_[T0.translation[:2], max(T0.translation[2], self.safe_z)])
         above = pin.SE3(T.rotation, np.r_[T.translation[:2], max(T.translation[2], self.safe_z)])
+        # Above ``T`` in the branch that reaches ``T`` itself (per_class 126, towers 112: from
+        # the branch the arm was in, a far place lay beyond the elbow's keep-out).
         q_up = self.goal_configuration(up)
-        q_above = None if q_up is None else self.goal_configuration(above, q_up)
+        q_goal = None if q_up is None else self.goal_configuration(T, q_up)
+        q_above = None if q_goal is None else self.goal_configuration(above, q_goal)
         if q_up is None or q_above is None:
             raise MotionError(f"no IK solution outside the keep-outs at the safe height{note}")
         if np.max(np.abs(q_above - q_up)) > 1e-6:
             traj = ruckig_joint_move(q_up, q_above, self.limits, self.traj.ruckig.control_rate_hz)
-            z = np.array([self.robot.fk(q).translation[2] for q in traj.q[::10]])
-            if z.min() < self.safe_z - 0.10:
+            poses = np.array([self.robot.fk(q).homogeneous for q in traj.q[::10]])
+            if carried is None:
+                carried = Carried.gripper(max(gripper_width or 0.0, self.arm.gripper_width()))
+            gap = self.traj.path.obstacle_clearance
+            if not clears(poses, carried, self._cell_obstacles(), gap, 0.005):
+                z = poses[:, 2, 3].min()
                 raise MotionError(
-                    f"joint move at the safe height dips to z = {z.min():.3f} m{note}"
+                    f"joint move at the safe height dips to z = {z:.3f} m, too near the table, "
+                    f"the box or a known block{note}"
                 )
         self.line(up, gripper_width)
         self.joint_move(q_above, gripper_width, note)
         return self.line(T, gripper_width)
+
+    def _cell_obstacles(self) -> list[Obstacle]:
+        """The table top, the box and the known obstacles, as obstacles."""
+        cell = self.robot.workcell
+        t, b = cell.table, cell.box
+        lo, hi = np.asarray(t.min_xy, dtype=float), np.asarray(t.max_xy, dtype=float)
+        table = Obstacle(0.5 * (lo + hi), np.eye(2), 0.5 * (hi - lo), float(t.top_z))
+        c, size = np.asarray(b.center, dtype=float), np.asarray(b.size, dtype=float)
+        box = Obstacle(c[:2], np.eye(2), 0.5 * size[:2], float(c[2] + 0.5 * size[2]))
+        known = self.obstacles() if self.obstacles is not None else []
+        return [table, box, *known]
 
     def home(self, q_home: np.ndarray, gripper_width: float | None = None):
         """Straight up to the safe height if below it, then a joint move to ``q_home`` (this

@@ -40,15 +40,16 @@ def write_json_atomic(path: str | Path, data: Any) -> Path:
 @dataclass
 class BlockOutcome:
     """One target of the task: slot, label, class; status ``done`` or ``failed`` (or
-    ``pending`` if the run stopped first); attempts (grasp/place tries), turns (re-orientation
-    turns), relocated; reason of a failure; the camera's last measurement of the placed block
-    against its target (mm, degrees)."""
+    ``pending`` if the run stopped first); attempts (grasp/place tries), held (grasps whose
+    width check passed), turns (re-orientation turns), relocated; reason of a failure; the
+    camera's last measurement of the placed block against its target (mm, degrees)."""
 
     slot: int
     label: str
     class_name: str
     status: str = "pending"
     attempts: int = 0
+    held: int = 0
     turns: int = 0
     relocated: bool = False
     reason: str = ""
@@ -57,13 +58,14 @@ class BlockOutcome:
 
     @property
     def carried(self) -> bool:
-        """Whether its block was picked or relocated (held within its width and carried)."""
-        return bool(self.attempts or self.relocated)
+        """Whether its block was picked or relocated (held within its width and carried): a
+        grasp whose width check failed held something else, or nothing."""
+        return bool(self.held or self.relocated)
 
     @property
     def touched(self) -> bool:
-        """Whether the arm acted on its block at all (carried or turned)."""
-        return self.carried or bool(self.turns)
+        """Whether the arm acted on its block at all (a grasp tried, carried or turned)."""
+        return self.carried or bool(self.attempts or self.turns)
 
 
 @dataclass

@@ -36,6 +36,7 @@ __all__ = [
     "Held",
     "Push",
     "SkillError",
+    "Unreachable",
     "SkillSettings",
     "Skills",
     "askew_angle",
@@ -75,6 +76,10 @@ class SkillSettings(StrictModel):
 
 class SkillError(RuntimeError):
     """A skill that failed on the robot (e.g. the gripper closed on nothing)."""
+
+
+class Unreachable(SkillError):
+    """A skill refused before the arm moved: none of its grasp poses is reachable."""
 
 
 @dataclass(frozen=True)
@@ -292,6 +297,22 @@ class Skills:
             plans.sort(key=lambda p: abs(p.T_world_tcp.rotation[:, 0] @ T_b.rotation[:, 0]) < 0.9)
         return plans
 
+    def _shifted(self, obs: BlockObservation, T: pin.SE3) -> list[pin.SE3]:
+        """A vertical grasp ``T`` moved along the pads (tcp y) by 16 and 32 mm each way, as far
+        as the 22 mm pads stay 5 mm inside the block's ends there; none on a block whose top
+        is shaped (chamfer, fillets: its faces are not full height along its length)."""
+        block = BLOCK_CLASSES[obs.class_name]
+        if block.variant is not None:
+            return []
+        pts = block.box_points(obs.T_world_block, 2)
+        e = (pts - T.translation) @ T.rotation[:, 1]
+        room = min(-e.min(), e.max()) - 0.011 - 0.005
+        return [
+            pin.SE3(T.rotation, T.translation + d * T.rotation[:, 1])
+            for d in (0.016, -0.016, 0.032, -0.032)
+            if abs(d) <= room
+        ]
+
     def _reachable(self, candidates: list[pin.SE3], clearance: float = 0.012) -> list[pin.SE3]:
         """The candidate tcp poses with a closed-form solution outside the keep-outs whose arm
         stays ``clearance`` (m) off the table and the box (the QP keeps 0.01 m: a goal closer
@@ -300,7 +321,7 @@ class Skills:
             T for T in candidates if self.motion.goal_configuration(T, None, clearance) is not None
         ]
         if not ok:
-            raise SkillError("no reachable grasp pose outside the keep-outs and clear of the box")
+            raise Unreachable("no reachable grasp pose outside the keep-outs and clear of the box")
         return ok
 
     def _nominal_width(self, obs: BlockObservation, T_tcp: pin.SE3) -> float:
@@ -362,10 +383,16 @@ class Skills:
         The block is lifted by the next move (:meth:`place` leaves vertically)."""
         plans = self._grasp_plans(obs)
         flip = pin.SE3(pin.utils.rotate("z", np.pi), np.zeros(3))
-        poses = [T for p in plans for T in (p.T_world_tcp, p.T_world_tcp * flip)]
-        cands = self._reachable(poses)
+        options = [(T, p) for p in plans for T in (p.T_world_tcp, p.T_world_tcp * flip)]
+        try:
+            cands = self._reachable([T for T, _ in options])
+        except Unreachable:
+            # Off the middle along the block (castle 131: the housing of a grasp across an
+            # upright X1-Y4-Z2 by the box comes 11 mm from it; 32 mm along, it clears).
+            options = [(T, p) for T0, p in options for T in self._shifted(obs, T0)]
+            cands = self._reachable([T for T, _ in options])
         T = self.motion.transfer(cands, gripper_width=self._opening(plans[0].width))
-        plan = plans[poses.index(T) // 2]
+        plan = next(p for T_, p in options if T_ is T)
         try:
             if strict:
                 reported = self._close(plan.width, self._nominal_width(obs, T))
@@ -415,7 +442,7 @@ class Skills:
     def relocated_pose(self, obs: BlockObservation, xy: np.ndarray, dyaw: float = 0.0):
         """The block pose after :meth:`relocate` to ``xy`` turned by ``dyaw`` about world z."""
         T = obs.T_world_block
-        c = np.r_[self._centre_xy(obs), 0.0]
+        c = np.r_[self.centre_xy(obs), 0.0]
         Rz = pin.utils.rotate("z", float(dyaw))
         p = Rz @ (T.translation - c) + np.r_[np.asarray(xy, dtype=float), 0.0]
         return pin.SE3(Rz @ T.rotation, p)
@@ -426,7 +453,10 @@ class Skills:
         held = self.pick(obs, strict=False)
         return self.place(held, self.relocated_pose(obs, xy, dyaw), symmetric=False)
 
-    def _centre_xy(self, obs: BlockObservation) -> np.ndarray:
+    @staticmethod
+    def centre_xy(obs: BlockObservation) -> np.ndarray:
+        """World xy of the centre of the block's box, studs included (where it is relocated
+        to)."""
         block = BLOCK_CLASSES[obs.class_name]
         c = obs.T_world_block.act(np.array([0.0, 0.0, 0.5 * block.height]))
         return c[:2]

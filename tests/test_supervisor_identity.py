@@ -1,0 +1,89 @@
+"""Which block is which after the last target (A1-A3): a target whose block was lost is that of
+a block seen later only if nothing proves its own block exists.  The supervisor's bookkeeping
+alone (no simulation): observations, outcomes and where each target's block was last seen."""
+
+from __future__ import annotations
+
+from types import SimpleNamespace
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from qpcastle.model import RobotModel
+from qpcastle.perception.types import BlockObservation
+from qpcastle.supervisor.config import DEFAULT_PLACES
+from qpcastle.supervisor.machine import _NOT_SEEN, Supervisor
+from qpcastle.supervisor.planner import Target
+from qpcastle.supervisor.report import BlockOutcome
+
+Z0 = RobotModel().workcell.table.top_z
+
+
+def _seen(name: str, face: str, x: float, y: float) -> BlockObservation:
+    return BlockObservation(
+        name, face, pin.SE3(np.eye(3), np.array([x, y, Z0])), 0.9, 0.9, 0.9, 1.0, 500
+    )
+
+
+def _supervisor(outcome: BlockOutcome, last_xy, seen: list[BlockObservation]) -> Supervisor:
+    """A towers supervisor after its last target: one target (X1-Y1-Z2) whose block was not
+    found, last seen at ``last_xy``; ``seen``: the blocks the camera sees now."""
+    sup = object.__new__(Supervisor)
+    sup.cfg = SimpleNamespace(task=SimpleNamespace(kind="towers", places=dict(DEFAULT_PLACES)))
+    sup.targets = None
+    t = Target(0, "X1-Y1-Z2", pin.SE3.Identity(), (), "X1-Y1-Z2#0")
+    sup._targets, sup.outcomes = [t], [outcome]
+    sup._last_seen = {0: np.array([*last_xy, Z0])}
+    sup.observations = seen
+    sup.log = lambda *a: None
+    return sup
+
+
+def _lost(**kw) -> BlockOutcome:
+    return BlockOutcome(0, "X1-Y1-Z2#0", "X1-Y1-Z2", status="failed", reason=_NOT_SEEN, **kw)
+
+
+@pytest.mark.parametrize(
+    "outcome, chamfer_xy, planned, dropped",
+    [
+        # towers 137: its grasp closed at 45.7 mm (not 31): it held something else
+        (dict(attempts=1, held=0), (0.586, 0.755), True, True),
+        (dict(attempts=1, held=0), (0.580, 0.745), True, True),  # within 6 cm: still new
+        (dict(attempts=0, held=0), (0.580, 0.745), True, True),
+        # held within its width and carried: it exists; a block within 6 cm is that block
+        (dict(attempts=1, held=1), (0.580, 0.745), False, False),
+        (dict(attempts=1, held=1), (0.586, 0.755), True, False),
+        # never held, but the new block lies 0.2 m away: not where it was seen
+        (dict(attempts=1, held=0), (0.572, 0.495), True, False),
+    ],
+)
+def test_a_lost_block_never_held_was_part_of_the_block_seen_where_it_was(
+    outcome, chamfer_xy, planned, dropped
+):
+    """Towers 137: an "upright X1-Y1-Z2" seen at (0.572, 0.695) was the end of a lying
+    X1-Y2-Z2-CHAMFER centred 62 mm away, seen only after the last target."""
+    out = _lost(**outcome)
+    chamfer = _seen("X1-Y2-Z2-CHAMFER", "side_x-", *chamfer_xy)
+    sup = _supervisor(out, (0.572, 0.695), [chamfer])
+    new = sup._unplanned()
+    assert new == ([chamfer] if planned else [])
+    for o in new:
+        sup._lost_was(o)
+    assert (out.status == "dropped") == dropped
+    if dropped:
+        assert out.reason.startswith("misidentified: a X1-Y2-Z2-CHAMFER")
+
+
+def test_more_blocks_seen_as_a_class_than_its_targets_is_a_surplus():
+    """Towers 133: two blocks seen as X1-Y2-Z2, one X1-Y2-Z2 target open: one of them is
+    another class (it is measured as the lost block's class without its own as a rival)."""
+    out = BlockOutcome(0, "X1-Y1-Z2#0", "X1-Y1-Z2")  # pending: the X1-Y1-Z2 target itself
+    sup = _supervisor(out, (0.3, 0.3), [_seen("X1-Y2-Z2", "upright", 0.3, 0.3)])
+    sup._targets[0] = Target(0, "X1-Y2-Z2", pin.SE3.Identity(), (), "X1-Y2-Z2#0")
+    assert not sup._surplus("X1-Y2-Z2")
+    sup.observations.append(_seen("X1-Y2-Z2", "upright", 0.5, 0.6))
+    assert sup._surplus("X1-Y2-Z2")
+    out.status = "done"  # its block placed: both seen are another class
+    sup.observations.pop()
+    assert sup._surplus("X1-Y2-Z2")

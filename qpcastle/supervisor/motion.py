@@ -288,13 +288,15 @@ class Motion:
                 last = exc
         raise MotionError(f"no transfer to the target: {last}")
 
-    def _high_joint_transfer(self, T: pin.SE3, gripper_width, note: str, carried=None):
+    def _high_joint_transfer(
+        self, T: pin.SE3, gripper_width, note: str, carried: Carried | None = None
+    ):
         """Fallback transfer: straight up to the safe height, a joint move there to above
         ``T`` (in the IK branch nearest the arm's that reaches ``T``), straight down.  The
-        joint move is refused unless, at its samples, ``carried``
-        (default: the gripper as it is) keeps ``obstacle_clearance`` above the table, the box
-        and the known obstacles (a joint move dips between its ends: towers 144 and per_class
-        126, 0.10 m below the safe height, where nothing was)."""
+        joint move is refused unless, at its samples, ``carried`` (default: the gripper as it
+        is) keeps ``obstacle_clearance`` above the table, the box and the known obstacles (a
+        joint move dips between its ends; it was refused when it dipped 0.10 m below the safe
+        height: towers 144, 0.104 m, where nothing was)."""
         T0 = self.tcp_pose()
         up = pin.SE3(T0.rotation, np.r_[T0.translation[:2], max(T0.translation[2], self.safe_z)])
         above = pin.SE3(T.rotation, np.r_[T.translation[:2], max(T.translation[2], self.safe_z)])

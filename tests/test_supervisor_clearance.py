@@ -171,7 +171,7 @@ def test_a_joint_move_must_clear_the_table_and_the_box(motion):
     """The fallback transfer's joint move is checked against the table top and the box (top
     149 mm above the table) as obstacles: the open gripper's pad tips (12 mm past the tcp)
     must stay 25 mm above each."""
-    cell = motion._cell_obstacles()
+    cell = list(motion._cell)
     grip = Carried.gripper(0.055)
     gap = motion.traj.path.obstacle_clearance
     box = ROBOT.workcell.box

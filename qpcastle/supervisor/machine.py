@@ -395,15 +395,16 @@ class Supervisor:
         closed at 45.7 mm), the nearest is dropped as misidentified; the new block is planned
         as what it is now."""
         near = self._extent(o) + 0.02
-        lost = [
-            (x, out)
-            for x, out in self._lost()
-            if x.slot in self._last_seen
-            and (
-                out.turns
-                or not out.carried
-                and self._dist(o, self._last_seen[x.slot]) <= near + self._extent(x)
+
+        def could_be(x: Target, out: BlockOutcome) -> bool:
+            if out.turns:
+                return True
+            return self._unproven(out) and self._dist(o, self._last_seen[x.slot]) <= (
+                near + self._extent(x)
             )
+
+        lost = [
+            (x, out) for x, out in self._lost() if x.slot in self._last_seen and could_be(x, out)
         ]
         if not lost:
             return
@@ -413,9 +414,23 @@ class Supervisor:
         self.log("PLAN", x.label, out.reason)
 
     @staticmethod
+    def _unproven(out: BlockOutcome) -> bool:
+        """Whether a target's block was lost ("no block of this class seen") with nothing to
+        show it existed: never held within its width, never turned (its "block" may have been
+        part of another one)."""
+        lost = out.status == "failed" and out.reason == _NOT_SEEN
+        return lost and not out.carried and not out.turns
+
+    @staticmethod
     def _extent(x: BlockObservation | Target) -> float:
-        """Half the largest extent of a block of ``x``'s class (m)."""
+        """Half the largest extent of a block of ``x``'s class, body only (m)."""
         return 0.5 * float(max(BLOCK_CLASSES[x.class_name].size))
+
+    @staticmethod
+    def _reach(name: str) -> float:
+        """Half the largest extent of a block of class ``name``, studs included (m)."""
+        block = BLOCK_CLASSES[name]
+        return 0.5 * float(max(block.size[0], block.size[1], block.height))
 
     def _unplanned(self) -> list[BlockObservation]:
         """A1-A3 after the last target: the blocks seen now that no target accounts for (not
@@ -428,7 +443,7 @@ class Supervisor:
             for x, out in zip(self._targets, self.outcomes, strict=True)
             if out.status in ("failed", "dropped")
             and x.slot in self._last_seen
-            and not (out.reason == _NOT_SEEN and not out.carried and not out.turns)
+            and not self._unproven(out)
         ]
         have = {x.class_name for x in self._targets}
         new = []
@@ -695,8 +710,7 @@ class Supervisor:
     def _clear_build_area(self, targets: list[Target]) -> None:
         """Move every block lying where a target will stand to a free spot first."""
         for o in list(self.observations):
-            block = BLOCK_CLASSES[o.class_name]
-            r = 0.5 * max(block.size[0], block.size[1], block.height)
+            r = self._reach(o.class_name)
             p = o.T_world_block.translation[:2]
             if not any(
                 np.linalg.norm(p - t.T_world_block.translation[:2])
@@ -736,8 +750,7 @@ class Supervisor:
         # X1-Y2-Z2-TWINFILLET put upside down rolls back onto its fillet): tip it instead.
         key = (t.slot, o.face)
         plans = self._turn_plans(o, tipping=self._turns_from.get(key, 0) >= 2)
-        block = BLOCK_CLASSES[o.class_name]
-        reach = 0.5 * max(block.size[0], block.size[1], block.height)
+        reach = self._reach(o.class_name)
         xy = o.T_world_block.translation[:2]
         crowded = not self._landing_clear(o, xy, reach)
         if (crowded or self._edge_distance(Skills.centre_xy(o)) < self._turn_edge(o, plans)) and (
@@ -774,15 +787,14 @@ class Supervisor:
             return self._relocate_for_turn(t, o, out)
         raise SkillError("no reachable tilted grasp for any turn")
 
-    @staticmethod
-    def _turn_edge(o: BlockObservation, plans: list) -> float:
+    @classmethod
+    def _turn_edge(cls, o: BlockObservation, plans: list) -> float:
         """How far (m) from the table's edges a block is turned where it lies: half its
         largest extent and 10 mm for a turn in the gripper between two faces it rests on (it
         is put down where it was held); its largest extent and ``_EDGE_MARGIN`` where it may
         fall or roll (from or onto an end: a long block stood on its end falls either way; or
         tipped, settling by itself)."""
-        block = BLOCK_CLASSES[o.class_name]
-        extent = float(max(block.size[0], block.size[1], block.height))
+        extent = 2.0 * cls._reach(o.class_name)
         first = plans[0][0] if plans else None
         risky = first is None or first.face == "unstable" or "end" in (o.face[:3], first.face[:3])
         return extent + _EDGE_MARGIN if risky else 0.5 * extent + 0.01

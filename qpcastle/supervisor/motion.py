@@ -78,6 +78,14 @@ class Motion:
         geom = mujoco.mjtObj.mjOBJ_GEOM
         self._arm_geoms = [mujoco.mj_name2id(self._mj, geom, n) for n in arm_geom_names(self._mj)]
         self._obstacles = [mujoco.mj_name2id(self._mj, geom, n) for n in OBSTACLE_GEOMS]
+        # The table top and the box as footprints with tops, for the fallback joint move.
+        t, b = robot.workcell.table, robot.workcell.box
+        lo, hi = np.asarray(t.min_xy, dtype=float), np.asarray(t.max_xy, dtype=float)
+        c, size = np.asarray(b.center, dtype=float), np.asarray(b.size, dtype=float)
+        self._cell = (
+            Obstacle(0.5 * (lo + hi), np.eye(2), 0.5 * (hi - lo), float(t.top_z)),
+            Obstacle(c[:2], np.eye(2), 0.5 * size[:2], float(c[2] + 0.5 * size[2])),
+        )
         self.motion_s = 0.0
         self.moves = 0
         #: largest tcp tracking error (mm) and |torque| / torque limit over the executed moves
@@ -247,8 +255,7 @@ class Motion:
         if lift is None and self.obstacles is not None:
             checked = (*sorted(self.traj.path.low_lifts), h, 1.4 * h, 1.8 * h)
             obstacles = self.obstacles()
-            if carried is None:
-                carried = Carried.gripper(max(gripper_width or 0.0, self.arm.gripper_width()))
+            carried = carried or self._open_gripper(gripper_width)
             gap = self.traj.path.obstacle_clearance
         plans, notes = [], []
         for T in cands:
@@ -310,10 +317,10 @@ class Motion:
         if np.max(np.abs(q_above - q_up)) > 1e-6:
             traj = ruckig_joint_move(q_up, q_above, self.limits, self.traj.ruckig.control_rate_hz)
             poses = np.array([self.robot.fk(q).homogeneous for q in traj.q[::10]])
-            if carried is None:
-                carried = Carried.gripper(max(gripper_width or 0.0, self.arm.gripper_width()))
+            carried = carried or self._open_gripper(gripper_width)
+            known = self.obstacles() if self.obstacles is not None else []
             gap = self.traj.path.obstacle_clearance
-            if not clears(poses, carried, self._cell_obstacles(), gap, 0.005):
+            if not clears(poses, carried, [*self._cell, *known], gap, 0.005):
                 z = poses[:, 2, 3].min()
                 raise MotionError(
                     f"joint move at the safe height dips to z = {z:.3f} m, too near the table, "
@@ -323,16 +330,10 @@ class Motion:
         self.joint_move(q_above, gripper_width, note)
         return self.line(T, gripper_width)
 
-    def _cell_obstacles(self) -> list[Obstacle]:
-        """The table top, the box and the known obstacles, as obstacles."""
-        cell = self.robot.workcell
-        t, b = cell.table, cell.box
-        lo, hi = np.asarray(t.min_xy, dtype=float), np.asarray(t.max_xy, dtype=float)
-        table = Obstacle(0.5 * (lo + hi), np.eye(2), 0.5 * (hi - lo), float(t.top_z))
-        c, size = np.asarray(b.center, dtype=float), np.asarray(b.size, dtype=float)
-        box = Obstacle(c[:2], np.eye(2), 0.5 * size[:2], float(c[2] + 0.5 * size[2]))
-        known = self.obstacles() if self.obstacles is not None else []
-        return [table, box, *known]
+    def _open_gripper(self, gripper_width: float | None) -> Carried:
+        """The empty gripper as a transfer carries it: opened to ``gripper_width`` on the way,
+        or as it is if wider."""
+        return Carried.gripper(max(gripper_width or 0.0, self.arm.gripper_width()))
 
     def home(self, q_home: np.ndarray, gripper_width: float | None = None):
         """Straight up to the safe height if below it, then a joint move to ``q_home`` (this

@@ -129,3 +129,64 @@ def test_a_far_block_the_perception_misses_is_found_by_measuring_its_segments():
         m = measure_block(vis, frame, q, 0.09, "X2-Y2-Z2", guess, False, Z0)
         assert m is not None and m.face == "upside_down" and m.fitness > 0.75
         assert np.linalg.norm(m.T_world_block.translation[:2] - xy) < 0.005
+
+
+# -- a yaw reading that re-placing does not change --------------------------------------------
+
+
+def _yaw_supervisor():
+    """The supervisor's verification bookkeeping alone: one castle target, an X1-Y1-Z2 on the
+    table at yaw 0 that nothing stands on."""
+    from types import SimpleNamespace
+
+    from qpcastle.supervisor.config import SupervisorSettings
+    from qpcastle.supervisor.machine import Supervisor
+    from qpcastle.supervisor.planner import Target
+
+    sup = object.__new__(Supervisor)
+    sup.s = SupervisorSettings()
+    z0 = RobotModel().workcell.table.top_z
+    t = Target(0, "X1-Y1-Z2", pin.SE3(np.eye(3), np.array([0.828, 0.62, z0])), (), "col")
+    sup._targets, sup._yaw_read = [SimpleNamespace(supports=())], {}
+    return sup, t
+
+
+def _read(t, yaw_deg: float, pos_mm: float = 0.6, top_mm: float = 0.5):
+    """A measurement of ``t``'s block at ``yaw_deg`` (world), ``pos_mm`` off along x."""
+    from qpcastle.supervisor.verify import Measurement
+
+    T = pin.SE3(
+        pin.utils.rotate("z", np.deg2rad(yaw_deg)),
+        t.T_world_block.translation + np.r_[pos_mm * 1e-3, 0.0, 0.0],
+    )
+    err = min(abs((yaw_deg + 45.0) % 90.0 - 45.0), 45.0)  # X1-Y1-Z2: 90-degree symmetric
+    return Measurement(T, "upright", pos_mm, err, 0.85, 400, top_mm, "X1-Y1-Z2")
+
+
+@pytest.mark.parametrize(
+    "readings, accepted",
+    [
+        ([4.6, 4.9], [False, True]),  # castle 135: read alike twice, the camera's bias
+        ([4.6, 94.2], [False, True]),  # the same reading, a quarter turn on (symmetric)
+        ([4.6, -4.6], [False, False]),  # it moved 9.2 deg: the block, not the camera
+        ([4.6, 6.4, 6.8], [False, False, True]),  # 4.6 -> 6.4 differs; 6.4 -> 6.8 alike
+        ([8.0, 8.0], [False, False]),  # beyond 4 + 3 deg: never taken for a bias
+        ([4.6, 8.0, 4.6], [False, False, False]),  # a reading out of bounds forgets the last
+    ],
+)
+def test_a_yaw_reading_that_re_placing_does_not_change_is_accepted(readings, accepted):
+    sup, t = _yaw_supervisor()
+    got = []
+    for yaw in readings:
+        m = _read(t, yaw)
+        assert not sup._accepted(m, t)  # each is over the 4-degree tolerance
+        got.append(sup._yaw_repeats(t, m))
+    assert got == accepted
+
+
+def test_a_repeated_yaw_reading_does_not_excuse_a_placement_off_in_position_or_height():
+    sup, t = _yaw_supervisor()
+    assert not sup._yaw_repeats(t, _read(t, 4.6, pos_mm=5.0))
+    assert not sup._yaw_repeats(t, _read(t, 4.7, pos_mm=5.0))  # 5 mm > the 4 mm tolerance
+    assert not sup._yaw_repeats(t, _read(t, 4.6, top_mm=4.0))
+    assert not sup._yaw_repeats(t, _read(t, 4.7, top_mm=4.0))  # resting on a stud

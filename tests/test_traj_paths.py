@@ -220,6 +220,39 @@ def test_transfer_far_from_the_axis_is_the_plain_lifted_cubic(robot):
     assert np.allclose(path.control_polygon[1], [0.1, 0.7, z + 0.25])
 
 
+@pytest.mark.parametrize("lift", [0.08, 0.25])
+def test_a_transfer_lands_straight_down_onto_studs(robot, lift):
+    """A held block's cells take the studs below over their last 19.5 mm: the plain cubic
+    still moves sideways there (more, the lower its lift), the landing line does not, and the
+    tcp is at its final orientation all the way down."""
+    z = robot.workcell.table.top_z + 0.08
+    T0, T1 = grasp_pose(0.18, 0.64, z, 0.0), grasp_pose(0.78, 0.62, z, np.pi / 2)
+
+    def sideways_mm(path, dz: float) -> tuple[float, float]:
+        """Largest horizontal distance from T1 (mm) and rotation from it (deg) over the
+        samples lower than ``dz`` above T1."""
+        _, poses = path.sample(0.001, 0.01)
+        low = poses[poses[:, 2, 3] < z + dz]
+        low = low[np.linalg.norm(low[:, :2, 3] - T1.translation[:2], axis=1) < 0.1]
+        off = np.linalg.norm(low[:, :2, 3] - T1.translation[:2], axis=1).max()
+        ang = max(np.linalg.norm(pin.log3(T1.rotation.T @ P[:3, :3])) for P in low)
+        return 1e3 * off, np.rad2deg(ang)
+
+    plain = transfer_path(robot, T0, T1, lift)
+    off, ang = sideways_mm(plain, 0.02)
+    assert off > (1.0 if lift > 0.1 else 8.0)  # 0.6 m D z^2 / (3 lift^2): 1.3 / 12.5 mm
+    assert ang > 0.5
+    landed = transfer_path(robot, T0, T1, lift, rise=0.025, land=0.025)
+    off, ang = sideways_mm(landed, 0.025)
+    assert off < 1e-6 and ang < 1e-6
+    _, poses = landed.sample(0.001, 0.01)
+    start = poses[np.linalg.norm(poses[:, :3, 3] - T0.translation, axis=1) < 0.025]
+    assert np.allclose(start[:, :2, 3], T0.translation[:2], atol=1e-9)  # straight up first
+    assert np.allclose(landed.joint_angles(), 0.0, atol=1e-9)  # tangent-continuous
+    with pytest.raises(ValueError, match="land must be a non-negative length"):
+        transfer_path(robot, T0, T1, lift, land=-0.01)
+
+
 # -- composition ---------------------------------------------------------------------------
 def test_composite_of_retreat_transfer_approach_is_continuous(robot, across):
     up0 = retreat_path(across[0], 0.05)

@@ -151,6 +151,12 @@ class SupervisorSettings(StrictModel):
         least ``verify_min_fitness`` of its cropped points explained by the template (a
         tilted block fitted with the upright template explains about 0.6 of them, an upright
         one 0.85); a located block needs that fitness too.
+    verify_yaw_repeat_deg, verify_yaw_bias_deg: a placement off in yaw only, by at most
+        ``verify_yaw_deg + verify_yaw_bias_deg``, is accepted when the placement before it
+        was off in yaw only too and the camera read the block's yaw within
+        ``verify_yaw_repeat_deg`` of the same: re-placing by a squared grasp at the target's
+        yaw did not change the reading, which is then the camera's (the yaw of a small
+        square block is biased by up to 3.5 degrees beside its neighbours: castle 135).
     verify_top_mm: and the top of the block at most this far above where a seated block's
         top would be (seated blocks measured -0.5 to +2.4 mm over 330 placements, a lintel
         resting on the studs of its columns +5.1 mm).
@@ -174,6 +180,8 @@ class SupervisorSettings(StrictModel):
     max_turns: int = Field(6, ge=1, le=8)
     verify_pos_mm: float = Field(4.0, gt=0)
     verify_yaw_deg: float = Field(4.0, gt=0)
+    verify_yaw_repeat_deg: float = Field(1.5, ge=0)
+    verify_yaw_bias_deg: float = Field(3.0, ge=0)
     verify_min_fitness: float = Field(0.75, gt=0, le=1)
     verify_top_mm: float = Field(3.0, gt=0)
     verify_support_pos_mm: float = Field(2.0, gt=0)

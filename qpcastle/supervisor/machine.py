@@ -131,6 +131,7 @@ class Supervisor:
         self.outcomes: list[BlockOutcome] = []
         self._moved_for_turn: set[int] = set()  # slots relocated once for a turn
         self._stays: set[int] = set()  # slots whose block cannot be relocated: turned in place
+        self._yaw_read: dict[int, float] = {}  # slot: yaw (rad) read at a placement off in yaw only
         self._pushes: dict[int, int] = {}  # tip-over pushes per slot (two, then turns)
         self._targets: list[Target] = []
         self.measured: dict[int, pin.SE3] = {}  # placed slots: pose the camera accepted
@@ -658,7 +659,8 @@ class Supervisor:
             if m is not None:
                 out.measured_pos_err_mm = m.pos_err_mm
                 out.measured_yaw_err_deg = m.yaw_err_deg
-            if m is not None and self._accepted(m, t):
+            repeated = m is not None and not self._accepted(m, t) and self._yaw_repeats(t, m)
+            if m is not None and (repeated or self._accepted(m, t)):
                 out.status = "done"
                 out.reason = ""
                 self.placed.append(t)
@@ -666,7 +668,8 @@ class Supervisor:
                 self.log(
                     "DONE",
                     t.label,
-                    f"{m.pos_err_mm:.1f} mm, {m.yaw_err_deg:.1f} deg, top {m.top_err_mm:+.1f} mm",
+                    f"{m.pos_err_mm:.1f} mm, {m.yaw_err_deg:.1f} deg, top {m.top_err_mm:+.1f} mm"
+                    + (" (the yaw read as before re-placing: taken as the camera's)" * repeated),
                 )
                 return None
             failures += 1
@@ -791,12 +794,15 @@ class Supervisor:
     def _turn_edge(cls, o: BlockObservation, plans: list) -> float:
         """How far (m) from the table's edges a block is turned where it lies: half its
         largest extent and 10 mm for a turn in the gripper between two faces it rests on (it
-        is put down where it was held); its largest extent and ``_EDGE_MARGIN`` where it may
-        fall or roll (from or onto an end: a long block stood on its end falls either way; or
-        tipped, settling by itself)."""
+        is put down where it was held, also onto an end); its largest extent and
+        ``_EDGE_MARGIN`` where it may fall or roll (standing on an end: a long block stood on
+        its end falls either way when the turn lifts it; or tipped, settling by itself).  A
+        block turned onto an end is checked again before its next turn, from there (castle
+        138: a lying X1-Y4-Z2 to be turned onto its end was sent 162 mm from the edges, and
+        the relocation's grasp of the lying long block missed)."""
         extent = 2.0 * cls._reach(o.class_name)
         first = plans[0][0] if plans else None
-        risky = first is None or first.face == "unstable" or "end" in (o.face[:3], first.face[:3])
+        risky = first is None or first.face == "unstable" or o.face.startswith("end")
         return extent + _EDGE_MARGIN if risky else 0.5 * extent + 0.01
 
     def _edge_distance(self, xy: np.ndarray) -> float:
@@ -920,9 +926,9 @@ class Supervisor:
         T = t.T_world_block
         return pin.SE3(T.rotation, T.translation + np.r_[off, 0.0])
 
-    def _accepted(self, m, t: Target | None = None) -> bool:
+    def _accepted(self, m, t: Target | None = None, yaw_deg: float | None = None) -> bool:
         """Whether a measured placement of ``t`` passes (a block others stand on: within
-        ``verify_support_pos_mm``)."""
+        ``verify_support_pos_mm``), its yaw within ``yaw_deg`` (default ``verify_yaw_deg``)."""
         carries = t is not None and any(t.slot in x.supports for x in self._targets)
         pos_mm = self.s.verify_pos_mm
         if carries:
@@ -931,9 +937,30 @@ class Supervisor:
             m.face == "upright"
             and m.fitness >= self.s.verify_min_fitness
             and m.pos_err_mm <= pos_mm
-            and m.yaw_err_deg <= self.s.verify_yaw_deg
+            and m.yaw_err_deg <= (self.s.verify_yaw_deg if yaw_deg is None else yaw_deg)
             and m.top_err_mm <= self.s.verify_top_mm
         )
+
+    def _yaw_repeats(self, t: Target, m) -> bool:
+        """Whether a placement off in yaw only is read as the one before it: both within
+        ``verify_yaw_deg + verify_yaw_bias_deg``, their world yaws ``verify_yaw_repeat_deg``
+        apart at most (modulo the class's symmetry).  Each placement is made by a squared
+        grasp (:meth:`Skills.pick`) at the target's yaw, so a reading that re-placing does
+        not change is the camera's bias, not the block's pose (castle 135: the camera read
+        4.4-4.9 deg three times at an X1-Y1-Z2 the ground truth had within 1.3 deg).  Any
+        other reading forgets the last one."""
+        if not self._accepted(m, t, self.s.verify_yaw_deg + self.s.verify_yaw_bias_deg):
+            self._yaw_read.pop(t.slot, None)
+            return False
+        R = m.T_world_block.rotation
+        yaw = float(np.arctan2(R[1, 0], R[0, 0]))
+        before = self._yaw_read.get(t.slot)
+        self._yaw_read[t.slot] = yaw
+        if before is None:
+            return False
+        sym = BLOCK_CLASSES[t.class_name].symmetry_yaw
+        d = min(abs(np.angle(np.exp(1j * (yaw - before - a)))) for a in sym)
+        return bool(np.rad2deg(d) <= self.s.verify_yaw_repeat_deg)
 
     def _measure_target(self, t: Target, frames: int = 5):
         """The placed block measured at its target; when the first frame finds it out of

@@ -590,9 +590,19 @@ def transfer_path(
     lift: float = 0.25,
     r_keepout: float | None = None,
     margin: float = 0.05,
-) -> BezierPath:
+    rise: float = 0.0,
+    land: float = 0.0,
+) -> BezierPath | CompositePath:
     r"""A long move from T0 to T1 (``T_world_tcp``) as a Bézier curve that keeps the wrist
-    centre out of the shoulder keep-out.
+    centre out of the shoulder keep-out; with ``rise`` or ``land``, between vertical lines.
+
+    Near its end the cubic (below) lands at p1 with a horizontal offset of about
+    D z^2 / (3 lift^2) at height z above it (D: the horizontal distance travelled), while the
+    slerp still turns the tcp: with a 0.08 m lift over 0.6 m, 12 mm over the last 20 mm.  A
+    held block whose cells take the studs below (19.5 mm tall) must come down straight:
+    ``land`` (m) ends the move with a vertical line of that length at T1's orientation, and
+    ``rise`` starts it with one at T0's (a block lifted off studs comes straight up).  Both
+    lines are tangent-continuous with the curve.
 
     Control points: p0, p0 + lift e_z, [via points], p1 + lift e_z, p1 (e_z world up), so that
     the curve leaves p0 and lands on p1 vertically (tangent-continuous with
@@ -614,12 +624,25 @@ def transfer_path(
         r_keepout: keep-out radius (m); default the IK's shoulder keep-out
             (:class:`qpcastle.ik.KeepoutSettings`, 0.15 m; pass the configured value).
         margin: clearance (m) added to r_keepout for the via points, > 0.
+        rise, land: lengths (m, >= 0) of the vertical lines at the start and the end.
 
     Raises:
         ValueError: bad poses or arguments, an end whose wrist centre is inside the keep-out,
             or no curve found within R <= 3 (r_keepout + margin).
     """
     P0, P1 = _as_pose(T0, "transfer start pose"), _as_pose(T1, "transfer end pose")
+    for name, v in (("rise", rise), ("land", land)):
+        if not (np.isfinite(v) and v >= 0.0):
+            raise ValueError(f"transfer_path: {name} must be a non-negative length (m), got {v}")
+    if rise > 0.0 or land > 0.0:
+        top0 = _lifted(P0, rise, "rise")[1] if rise > 0.0 else P0
+        top1 = _lifted(P1, land, "land")[1] if land > 0.0 else P1
+        curve = transfer_path(robot, top0, top1, lift, r_keepout, margin)
+        pieces = [LinePath(P0, top0)] if rise > 0.0 else []
+        pieces.append(curve)
+        if land > 0.0:
+            pieces.append(LinePath(top1, P1))
+        return CompositePath(pieces)
     r_keep = KeepoutSettings().r_shoulder if r_keepout is None else r_keepout
     if not (np.isfinite(lift) and lift >= 0.0):
         raise ValueError(f"transfer_path: lift must be a non-negative length (m), got {lift}")

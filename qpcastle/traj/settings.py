@@ -34,6 +34,11 @@ class PathSettings(StrictModel):
     obstacle_clearance: float = Field(
         0.025, gt=0, description="what a low-lift transfer keeps over known obstacles (m)"
     )
+    landing: float = Field(
+        0.025,
+        ge=0,
+        description="vertical line (m) a transfer lands on, and a carried block rises on",
+    )
 
     def model_post_init(self, __context) -> None:
         if any(not 0.0 <= h < self.bezier_lift for h in self.low_lifts):

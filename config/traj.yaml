@@ -9,8 +9,8 @@ path:
   # (qpcastle/supervisor/clearance.py)
   low_lifts: [0.08, 0.12, 0.16, 0.20]
   obstacle_clearance: 0.025
-  # A transfer lands on a vertical line this long (m), at the target's orientation, and one that
-  # carries a block rises on one: a held block's cells take the 19.5 mm studs below straight
+  # A block put onto blocks lands on a vertical line this long (m), at its final orientation,
+  # and one picked off blocks rises on one: its cells take the 19.5 mm studs below straight
   landing: 0.025
 constant_speed:
   # The seed report's law: t_i = t_{i-1} + max|dq_i| / v

@@ -87,3 +87,16 @@ def test_more_blocks_seen_as_a_class_than_its_targets_is_a_surplus():
     out.status = "done"  # its block placed: both seen are another class
     sup.observations.pop()
     assert sup._surplus("X1-Y2-Z2")
+
+
+@pytest.mark.parametrize("touch, false", [({}, True), ({"relocations": 1}, False)])
+def test_a_block_a_relocation_lost_is_no_false_detection(touch, false):
+    """Towers 137: a relocation's grasp lost the block (it was never carried); where it was
+    seen the camera now finds nothing.  A block never touched is a false detection there; one
+    the arm tried to relocate existed."""
+    out = BlockOutcome(0, "X1-Y1-Z2#0", "X1-Y1-Z2", **touch)
+    sup = _supervisor(out, (0.572, 0.695), [])
+    sup.workcell = RobotModel().workcell
+    sup._measure = lambda *a, **k: None  # no points where it was
+    last = _seen("X1-Y1-Z2", "side_x+", 0.572, 0.695)
+    assert sup._false_detection(sup._targets[0], last, out) == false

@@ -25,6 +25,7 @@ from qpcastle.supervisor.skills import (
     Skills,
     SkillSettings,
     askew_angle,
+    askew_width,
     reorientation_plans,
 )
 from qpcastle.traj import KinematicLimits
@@ -42,6 +43,7 @@ def test_askew_angle_from_the_reported_width(deg):
     reported = (0.031 + 0.022 * np.sin(t)) / np.cos(t)
     assert abs(np.rad2deg(askew_angle(reported, 0.031)) - deg) < 0.2
     assert askew_angle(0.0305, 0.031) == 0.0
+    assert askew_width(0.031, t) == pytest.approx(reported)
 
 
 def _skills() -> Skills:
@@ -116,9 +118,12 @@ def test_flat_block_on_its_long_side_is_pushed_over_then_placed(tmp_path):
     assert "tip-over push" in events
 
 
-def test_an_askew_grasp_is_squared_before_the_place(tmp_path, monkeypatch):
-    """The camera's yaw is made 7 deg wrong at the pick: the pads hold the small square block
-    askew, the width says so, and the regrasp squares it (placed within 3 deg)."""
+@pytest.mark.parametrize("deg", [7.0, 14.0])
+def test_an_askew_grasp_is_squared_before_the_place(tmp_path, monkeypatch, deg):
+    """The camera's yaw is made ``deg`` wrong at the pick: the pads hold the small square
+    block askew, the width says so, and the regrasp squares it (placed within 3 deg).  At 14
+    deg (castle 110) the pads stand about 37 mm apart on the 31 mm block, beyond the 5 mm of
+    the width check: still squared, not failed."""
     original = skills_mod.Skills.pick
     calls = {"square": 0}
     square = skills_mod.Skills._square_up
@@ -126,7 +131,7 @@ def test_an_askew_grasp_is_squared_before_the_place(tmp_path, monkeypatch):
     def pick(self, obs, strict=True):
         if strict and obs.face == "upright" and calls["square"] == 0:
             T = obs.T_world_block
-            R = pin.utils.rotate("z", np.deg2rad(7.0)) @ T.rotation
+            R = pin.utils.rotate("z", np.deg2rad(deg)) @ T.rotation
             obs = BlockObservation(
                 obs.class_name, obs.face, pin.SE3(R, T.translation), 1, 1, 1, 0, 0
             )

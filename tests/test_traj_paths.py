@@ -253,6 +253,27 @@ def test_a_transfer_lands_straight_down_onto_studs(robot, lift):
         transfer_path(robot, T0, T1, lift, land=-0.01)
 
 
+def test_an_eased_turn_starts_and_ends_at_zero_rate(robot):
+    """Slerped by 3u^2 - 2u^3, a 90-degree turn has done 0.12 % of itself 2 % along the path
+    (by arc length u, 2 %), half of it at the middle, and all of it at the end."""
+    z = robot.workcell.table.top_z + 0.08
+    T0, T1 = grasp_pose(0.18, 0.64, z, 0.0), grasp_pose(0.78, 0.62, z, np.pi / 2)
+
+    def turned(path, u: float) -> float:
+        return np.linalg.norm(pin.log3(T0.rotation.T @ path.pose(u).rotation)) / (np.pi / 2)
+
+    plain, eased = transfer_path(robot, T0, T1), transfer_path(robot, T0, T1, eased=True)
+    assert turned(plain, 0.02) == pytest.approx(0.02, abs=1e-6)
+    assert turned(eased, 0.02) == pytest.approx(3 * 0.02**2 - 2 * 0.02**3, abs=1e-6)
+    assert turned(eased, 0.5) == pytest.approx(0.5, abs=1e-6)
+    assert 1.0 - turned(eased, 0.98) == pytest.approx(turned(eased, 0.02), abs=1e-6)
+    assert np.allclose(eased.pose(1.0).rotation, T1.rotation)
+    _, poses = eased.sample(0.005, 0.05)  # sampled 1.5 times as finely in angle
+    R = poses[:, :3, :3]
+    steps = [np.linalg.norm(pin.log3(R[k].T @ R[k + 1])) for k in range(len(R) - 1)]
+    assert max(steps) <= 0.05 + 1e-9
+
+
 # -- composition ---------------------------------------------------------------------------
 def test_composite_of_retreat_transfer_approach_is_continuous(robot, across):
     up0 = retreat_path(across[0], 0.05)

@@ -742,7 +742,20 @@ class Supervisor:
         if spot is None:
             raise SkillError("no free spot to relocate to")
         self.log("RELOCATE", t.label, f"to ({spot[0]:.3f}, {spot[1]:.3f})")
-        T = self.skills.relocate(o, spot)
+        return self._carry(t, o, spot, 0.0, out)
+
+    def _carry(self, t: Target, o: BlockObservation, xy, dyaw: float, out: BlockOutcome):
+        """:meth:`Skills.relocate` of ``t``'s block, counted in ``out.relocations`` unless
+        its grasp was out of reach (nothing moved); the block located where it was put.  A
+        relocation that lost its block touched it: it is no false detection (towers 137)."""
+        try:
+            T = self.skills.relocate(o, xy, dyaw)
+        except Unreachable:
+            raise
+        except (SkillError, MotionError):
+            out.relocations += 1
+            raise
+        out.relocations += 1
         out.relocated = True
         return self.locate(o.class_name, T, t.label)
 
@@ -902,9 +915,7 @@ class Supervisor:
                     f"to ({xy[0]:.3f}, {xy[1]:.3f}), turned {np.rad2deg(dyaw):+.0f} deg, "
                     "where the turn is reachable",
                 )
-                T = self.skills.relocate(o, xy, dyaw)
-                out.relocated = True
-                return self.locate(o.class_name, T, t.label)
+                return self._carry(t, o, xy, dyaw, out)
         raise SkillError("no reachable tilted grasp for any turn, nor a spot where there is one")
 
     def _place_pose(self, t: Target) -> pin.SE3:

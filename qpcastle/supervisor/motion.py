@@ -233,11 +233,15 @@ class Motion:
         gripper_width: float | None = None,
         lift: float | None = None,
         carried: Carried | None = None,
+        rise: float = 0.0,
+        land: float = 0.0,
     ) -> pin.SE3:
         """A long move to ``targets`` (one pose, or equivalent poses to choose from, e.g. the
         two grasps of a symmetric gripper): the Bézier transfer that keeps the wrist centre out
-        of the shoulder zone and lands on a vertical line ``traj.path.landing`` long (rising
-        on one too when ``carried`` is given).  Its lift is the lowest of
+        of the shoulder zone and lands vertically; ``rise`` and ``land`` (m): on vertical
+        lines that long at the start and the end (:func:`~qpcastle.traj.paths.transfer_path`:
+        a block stood on studs comes off them, and goes onto them, straight; they cost about
+        0.5 s).  Its lift is the lowest of
         ``traj.path.low_lifts``, ``bezier_lift`` and 1.4 and 1.8 times that whose curve keeps
         ``carried`` (default: the gripper opened to ``gripper_width``, or as it is) clear of
         the known obstacles (:meth:`_clears`), else ``bezier_lift`` (``lift`` if given: that
@@ -251,11 +255,6 @@ class Motion:
         """
         cands = [targets] if isinstance(targets, pin.SE3) else list(targets)
         T0 = self.tcp_pose()
-        # Straight down onto the target, and straight up with a held block (a block's cells
-        # take the studs below: castle 146, the curve's last 20 mm slid a lintel 1.3 mm
-        # sideways and turned it, which tipped a column 9.6 deg).
-        land = self.traj.path.landing
-        rise = land if carried is not None else 0.0
         h = self.traj.path.bezier_lift if lift is None else lift
         checked: tuple[float, ...] = ()  # lifts whose curve must clear the obstacles
         if lift is None and self.obstacles is not None:

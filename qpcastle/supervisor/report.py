@@ -41,7 +41,8 @@ def write_json_atomic(path: str | Path, data: Any) -> Path:
 class BlockOutcome:
     """One target of the task: slot, label, class; status ``done`` or ``failed`` (or
     ``pending`` if the run stopped first); attempts (grasp/place tries), held (grasps whose
-    width check passed), turns (re-orientation turns), relocated; reason of a failure; the
+    width check passed), turns (re-orientation turns), relocations (relocation grasps tried),
+    relocated (one of them carried it); reason of a failure; the
     camera's last measurement of the placed block against its target (mm, degrees)."""
 
     slot: int
@@ -51,6 +52,7 @@ class BlockOutcome:
     attempts: int = 0
     held: int = 0
     turns: int = 0
+    relocations: int = 0
     relocated: bool = False
     reason: str = ""
     measured_pos_err_mm: float | None = None
@@ -64,8 +66,9 @@ class BlockOutcome:
 
     @property
     def touched(self) -> bool:
-        """Whether the arm acted on its block at all (a grasp tried, carried or turned)."""
-        return self.carried or bool(self.attempts or self.turns)
+        """Whether the arm acted on its block at all (a grasp tried, for a relocation too,
+        carried or turned)."""
+        return self.carried or bool(self.attempts or self.turns or self.relocations)
 
 
 @dataclass

@@ -40,6 +40,7 @@ __all__ = [
     "SkillSettings",
     "Skills",
     "askew_angle",
+    "askew_width",
     "Turn",
     "reorientation_plan",
     "reorientation_plans",
@@ -65,6 +66,9 @@ class SkillSettings(StrictModel):
     finger_clearance: float = Field(0.005, ge=0, description="fingertips above the table")
     drop_clearance: float = Field(0.003, ge=0, description="turned block released this high")
     square_tol: float = Field(0.0006, gt=0, description="upright grasp wider: regrasp square")
+    square_max_deg: float = Field(
+        20.0, ge=0, lt=45, description="upright grasp this far askew (deg): squared, not failed"
+    )
     push_gap: float = Field(0.008, gt=0, description="pad behind the block before a tip push")
     push_over_deg: float = Field(15.0, gt=0, lt=45, description="tip push past tipping point")
     push_speed: float = Field(0.15, gt=0, le=1, description="tip push, of the joint speed limits")
@@ -84,11 +88,13 @@ class Unreachable(SkillError):
 
 @dataclass(frozen=True)
 class Held:
-    """A block in the gripper: class, T_tcp_block, the width the gripper reports (m)."""
+    """A block in the gripper: class, T_tcp_block, the width the gripper reports (m);
+    on_blocks: it was picked off other blocks (their studs in its cells)."""
 
     class_name: str
     T_tcp_block: pin.SE3
     width: float
+    on_blocks: bool = False
 
 
 @dataclass(frozen=True)
@@ -225,6 +231,13 @@ def tipping_turns(block: BlockClass, R_world_block: np.ndarray, max_width: float
     return [t for _, t in sorted(out, key=lambda x: -x[0])]
 
 
+def askew_width(width: float, theta: float, pad: float = 0.022) -> float:
+    """How far apart (m) pads ``pad`` wide hold the faces of a block ``width`` (m) wide
+    when turned by ``theta`` (rad) against them: (width + pad sin(theta)) / cos(theta) (the
+    inverse of :func:`askew_angle`)."""
+    return (width + pad * np.sin(theta)) / np.cos(theta)
+
+
 def askew_angle(reported: float, width: float, pad: float = 0.022) -> float:
     """The angle (rad, >= 0) between the pads and the faces of a block ``width`` (m) wide
     that they hold ``reported`` (m) apart.  Pads narrower than the faces touch them with
@@ -330,10 +343,20 @@ class Skills:
         k = int(np.argmax(np.abs(obs.T_world_block.rotation.T @ T_tcp.rotation[:, 0])))
         return _extent(block, k)
 
-    def _close(self, width: float, nominal: float | None = None) -> float:
+    def _close(self, width: float, nominal: float | None = None, askew: bool = False) -> float:
         """Close on a block expected ``width`` wide (or ``nominal``: its box extent, when the
-        planned slice came out wider, e.g. from a slightly tilted pose estimate)."""
+        planned slice came out wider, e.g. from a slightly tilted pose estimate).  With
+        ``askew`` (an upright block, squared next by the caller), a width up to that of pads
+        ``square_max_deg`` askew on its faces passes too (castle 110: an X1-Y1-Z2 in the far
+        corner whose yaw the camera read about 14 deg off, held 36.5-37.6 mm apart four
+        times, failed)."""
         reported = self.motion.gripper(max(min(width, nominal or width) - self.s.squeeze, 0.0))
+        if askew and width < reported <= askew_width(width, np.deg2rad(self.s.square_max_deg)):
+            return reported
+        self._check_width(reported, width, nominal)
+        return reported
+
+    def _check_width(self, reported: float, width: float, nominal: float | None = None) -> None:
         ok = abs(reported - width) <= self.s.grasp_width_tol
         if nominal is not None:
             ok = ok or abs(reported - nominal) <= self.s.grasp_width_tol
@@ -342,7 +365,6 @@ class Skills:
                 f"grasp check: gripper reports {reported * 1e3:.1f} mm, expected "
                 f"{width * 1e3:.1f} mm"
             )
-        return reported
 
     def _square_up(self, T: pin.SE3, width: float, reported: float) -> tuple[pin.SE3, float]:
         """An upright block held askew: the pads (22 mm wide, narrower than the block's
@@ -394,14 +416,16 @@ class Skills:
         T = self.motion.transfer(cands, gripper_width=self._opening(plans[0].width))
         plan = next(p for T_, p in options if T_ is T)
         try:
+            nominal = self._nominal_width(obs, T)
             if strict:
-                reported = self._close(plan.width, self._nominal_width(obs, T))
+                reported = self._close(plan.width, nominal, askew=obs.face == "upright")
             else:  # holding it at all is enough (a lying block picked to be moved elsewhere)
                 reported = self.motion.gripper(max(plan.width - self.s.squeeze, 0.0))
                 if not 0.008 < reported <= plan.width + self.s.grasp_width_tol:
                     raise SkillError(f"grasp check: gripper reports {reported * 1e3:.1f} mm")
             if strict and obs.face == "upright" and reported - plan.width > self.s.square_tol:
                 T, reported = self._square_up(T, plan.width, reported)
+                self._check_width(reported, plan.width, nominal)
         except SkillError:
             self._release_and_retreat(plan.width, self.s.approach_height)
             raise
@@ -417,12 +441,21 @@ class Skills:
             M = flip.T @ R
             phi = np.arctan2(M[1, 0], M[0, 0])
             R = flip @ pin.utils.rotate("z", float(np.round(phi / (np.pi / 2)) * (np.pi / 2)))
-        return Held(obs.class_name, pin.SE3(R, p), reported)
+        on_blocks = obs.face == "upright" and self._above_table(obs.T_world_block)
+        return Held(obs.class_name, pin.SE3(R, p), reported, on_blocks)
+
+    def _above_table(self, T_world_block: pin.SE3) -> bool:
+        """Whether an upright block's bottom (its frame's origin) is above the table top:
+        it stands on other blocks."""
+        return bool(T_world_block.translation[2] > self.workcell.table.top_z + 0.005)
 
     def place(self, held: Held, T_world_block: pin.SE3, symmetric: bool = True) -> pin.SE3:
         """Put the held block at ``T_world_block`` (its bottom ``place_clearance`` above the
-        support), release and retreat.  ``symmetric``: any yaw of the class's symmetry will do
-        (the one nearest the wrist is used).  Returns the block pose commanded."""
+        support), release and retreat.  The transfer rises on a vertical line off the blocks
+        it was picked from, and lands on one onto the blocks it is put on
+        (``traj.path.landing``; see :func:`~qpcastle.traj.paths.transfer_path`).
+        ``symmetric``: any yaw of the class's symmetry will do (the one nearest the wrist is
+        used).  Returns the block pose commanded."""
         block = BLOCK_CLASSES[held.class_name]
         yaws = block.symmetry_yaw if symmetric else (0.0,)
         cands = []
@@ -431,7 +464,14 @@ class Skills:
             T_b = self._lifted(T_b, self.s.place_clearance)
             cands.append(T_b * held.T_tcp_block.inverse())
         carried = Carried.gripper(held.width).holding(held.class_name, held.T_tcp_block)
-        T = self.motion.transfer(self._reachable(cands), carried=carried)
+        # Straight up off the studs it stood on, straight down onto the studs it will stand on.
+        straight = self.motion.traj.path.landing
+        T = self.motion.transfer(
+            self._reachable(cands),
+            carried=carried,
+            rise=straight if held.on_blocks else 0.0,
+            land=straight if self._above_table(T_world_block) else 0.0,
+        )
         now = self.motion.arm.gripper_width()
         if abs(now - held.width) > self.s.grasp_width_tol:
             self._release_and_retreat(held.width, self.s.retreat_height)

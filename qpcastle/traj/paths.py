@@ -190,7 +190,15 @@ class CartesianPath(ABC):
 
 
 class _SlerpPiece(CartesianPath):
-    """One piece: a position curve by arc length, the orientation slerped along it."""
+    """One piece: a position curve by arc length, the orientation slerped along it: by the
+    arc length u itself, or (``eased``) by 3u^2 - 2u^3, which starts and ends the turn at zero
+    rate (a piece between straight lines at constant orientation joins them without a kink
+    in the orientation's rate, where the timing would have to stop the arm)."""
+
+    eased = False
+
+    def _turned(self, u: np.ndarray) -> np.ndarray:
+        return u * u * (3.0 - 2.0 * u) if self.eased else u
 
     def __init__(self, T0: pin.SE3 | np.ndarray, T1: pin.SE3 | np.ndarray):
         self._T0 = _as_pose(T0, f"{self.kind} start pose")
@@ -229,13 +237,15 @@ class _SlerpPiece(CartesianPath):
             return self.start
         if u == 1.0:
             return self.end
-        return pin.SE3(slerp(self._R0, self._R1, u), self._positions(np.array([u]))[0])
+        r = float(self._turned(np.array([u]))[0])
+        return pin.SE3(slerp(self._R0, self._R1, r), self._positions(np.array([u]))[0])
 
     def sample(
         self, step_pos: float = 0.005, step_ang: float = 0.05, angle_weight: float = 0.1
     ) -> tuple[np.ndarray, np.ndarray]:
         _check_steps(step_pos, step_ang, angle_weight)
-        n_float = max(1.0, np.ceil(self.length / step_pos), np.ceil(self._angle / step_ang))
+        rate = 1.5 if self.eased else 1.0  # the eased turn's peak rate, per mean rate
+        n_float = max(1.0, np.ceil(self.length / step_pos), np.ceil(rate * self._angle / step_ang))
         if not n_float + 1 <= MAX_SAMPLES:  # also catches an overflow to inf
             raise ValueError(
                 f"{self.kind}: steps ({step_pos} m, {step_ang} rad) need {n_float + 1:.3g} "
@@ -245,7 +255,7 @@ class _SlerpPiece(CartesianPath):
         u = np.arange(n + 1) / n
         poses = np.zeros((n + 1, 4, 4))
         poses[:, 3, 3] = 1.0
-        poses[:, :3, :3] = slerp(self._R0, self._R1, u)
+        poses[:, :3, :3] = slerp(self._R0, self._R1, self._turned(u))
         poses[:, :3, 3] = self._positions(u)
         poses[0] = self._T0.homogeneous
         poses[-1] = self._T1.homogeneous
@@ -300,6 +310,7 @@ class BezierPath(_SlerpPiece):
     Args:
         T0, T1: end poses ``T_world_tcp``.
         control_points: (K, 3) interior control points (m, world), K >= 0.
+        eased: the orientation turns at zero rate at both ends (see :class:`_SlerpPiece`).
 
     Raises:
         ValueError: bad poses or control points (shape, NaN), or a curve that neither moves nor
@@ -313,8 +324,10 @@ class BezierPath(_SlerpPiece):
         T0: pin.SE3 | np.ndarray,
         T1: pin.SE3 | np.ndarray,
         control_points: np.ndarray | Sequence[Sequence[float]] = (),
+        eased: bool = False,
     ):
         super().__init__(T0, T1)
+        self.eased = bool(eased)
         C = np.asarray(control_points, dtype=float)
         if C.size == 0:
             C = np.zeros((0, 3))
@@ -592,6 +605,7 @@ def transfer_path(
     margin: float = 0.05,
     rise: float = 0.0,
     land: float = 0.0,
+    eased: bool = False,
 ) -> BezierPath | CompositePath:
     r"""A long move from T0 to T1 (``T_world_tcp``) as a Bézier curve that keeps the wrist
     centre out of the shoulder keep-out; with ``rise`` or ``land``, between vertical lines.
@@ -602,7 +616,8 @@ def transfer_path(
     held block whose cells take the studs below (19.5 mm tall) must come down straight:
     ``land`` (m) ends the move with a vertical line of that length at T1's orientation, and
     ``rise`` starts it with one at T0's (a block lifted off studs comes straight up).  Both
-    lines are tangent-continuous with the curve.
+    lines are tangent-continuous with the curve, whose orientation is then ``eased``: it
+    turns at zero rate where it meets them.
 
     Control points: p0, p0 + lift e_z, [via points], p1 + lift e_z, p1 (e_z world up), so that
     the curve leaves p0 and lands on p1 vertically (tangent-continuous with
@@ -625,6 +640,8 @@ def transfer_path(
             (:class:`qpcastle.ik.KeepoutSettings`, 0.15 m; pass the configured value).
         margin: clearance (m) added to r_keepout for the via points, > 0.
         rise, land: lengths (m, >= 0) of the vertical lines at the start and the end.
+        eased: the curve's orientation starts and ends turning at zero rate (with ``rise``
+            or ``land``, always).
 
     Raises:
         ValueError: bad poses or arguments, an end whose wrist centre is inside the keep-out,
@@ -637,7 +654,7 @@ def transfer_path(
     if rise > 0.0 or land > 0.0:
         top0 = _lifted(P0, rise, "rise")[1] if rise > 0.0 else P0
         top1 = _lifted(P1, land, "land")[1] if land > 0.0 else P1
-        curve = transfer_path(robot, top0, top1, lift, r_keepout, margin)
+        curve = transfer_path(robot, top0, top1, lift, r_keepout, margin, eased=True)
         pieces = [LinePath(P0, top0)] if rise > 0.0 else []
         pieces.append(curve)
         if land > 0.0:
@@ -668,7 +685,7 @@ def transfer_path(
         _, poses = path.sample(0.005, 0.05, 0.1)
         return bool(_wrist_radii(poses, offset, o, a).min() >= r_req)
 
-    plain = BezierPath(P0, P1, np.stack([A, B]))
+    plain = BezierPath(P0, P1, np.stack([A, B]), eased)
     if ok(plain):
         return plain
 
@@ -705,7 +722,7 @@ def transfer_path(
     R = r_keep + margin
     while R <= 3.0 * (r_keep + margin):
         via = o + axial * a + R * radial_dir
-        path = BezierPath(P0, P1, np.vstack([A, via, B]))
+        path = BezierPath(P0, P1, np.vstack([A, via, B]), eased)
         if ok(path):
             return path
         R *= 1.1

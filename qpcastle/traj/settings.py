@@ -37,7 +37,7 @@ class PathSettings(StrictModel):
     landing: float = Field(
         0.025,
         ge=0,
-        description="vertical line (m) a transfer lands on, and a carried block rises on",
+        description="vertical line (m) a block lands on onto blocks, and rises on off them",
     )
 
     def model_post_init(self, __context) -> None:

@@ -100,3 +100,29 @@ def test_a_block_a_relocation_lost_is_no_false_detection(touch, false):
     sup._measure = lambda *a, **k: None  # no points where it was
     last = _seen("X1-Y1-Z2", "side_x+", 0.572, 0.695)
     assert sup._false_detection(sup._targets[0], last, out) == false
+
+
+def test_a_tower_goes_on_without_a_block_that_never_reached_it():
+    """Towers 140: the bottom X1-Y3-Z2-FILLET's turns were out of reach.  The two above it
+    move down one block (37.5 mm) each and stand on what it stood on (the stand), not on it."""
+    from qpcastle.supervisor.config import TaskConfig
+    from qpcastle.supervisor.planner import task_targets
+
+    name = "X1-Y3-Z2-FILLET"
+    task = TaskConfig(kind="towers")
+    workcell = RobotModel().workcell
+    targets = task_targets(task, [name] * 3, workcell)
+    assert [t.supports for t in targets] == [(), (targets[0].slot,), (targets[1].slot,)]
+    sup = object.__new__(Supervisor)
+    sup._targets = list(targets)
+    sup.outcomes = [BlockOutcome(t.slot, t.label, name) for t in targets]
+    sup.outcomes[0].status = "failed"
+    z = [t.T_world_block.translation[2] for t in targets]
+    sup._lower_above(targets[0])
+    new = sup._targets
+    assert new[0] is targets[0]
+    assert [1e3 * (new[k].T_world_block.translation[2] - z[k - 1]) for k in (1, 2)] == (
+        pytest.approx([0.0, 0.0], abs=1e-9)
+    )
+    assert new[1].T_world_block.translation[2] == pytest.approx(Z0)
+    assert new[1].supports == () and new[2].supports == (targets[1].slot,)

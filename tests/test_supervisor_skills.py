@@ -202,3 +202,43 @@ def test_push_plan_refuses_to_tip_a_block_off_the_table():
         sk.push_plan(_lying("X1-Y4-Z1", "tilted_0", (0.035, 0.40), yaw))
     push = sk.push_plan(_lying("X1-Y4-Z1", "tilted_0", (0.45, 0.60), yaw))
     assert push.d[0] < -0.99
+
+
+@pytest.mark.parametrize(
+    "from_z, to_z, rise, land",
+    [(0.0, 0.0375, 0.0, 0.025), (0.0375, 0.0, 0.025, 0.0), (0.0, 0.0, 0.0, 0.0)],
+)
+def test_a_block_goes_onto_and_off_studs_on_vertical_lines(from_z, to_z, rise, land):
+    """A place transfer lands on a 25 mm vertical line onto blocks (their 19.5 mm studs enter
+    its cells) and rises on one off the blocks it was picked from; on the table, neither."""
+    from types import SimpleNamespace
+
+    from qpcastle.supervisor.skills import Held
+
+    got = {}
+
+    class Motion_:
+        traj = load_traj_settings()
+        arm = SimpleNamespace(gripper_width=lambda: 0.031)
+
+        def transfer(self, cands, carried=None, rise=0.0, land=0.0):
+            got.update(rise=rise, land=land)
+            return cands[0]
+
+        def gripper(self, w):
+            return w
+
+        def tcp_pose(self):
+            return pin.SE3.Identity()
+
+        def line(self, T, *a):
+            pass
+
+    skills = Skills(Motion_(), ROBOT.workcell, SkillSettings(), 0.085)
+    skills._reachable = lambda cands, clearance=0.012: cands
+    seen = BlockObservation(
+        "X1-Y1-Z2", "upright", pin.SE3(np.eye(3), np.array([0.5, 0.6, Z0 + from_z])), 1, 1, 1, 0, 0
+    )
+    held = Held("X1-Y1-Z2", pin.SE3.Identity(), 0.031, skills._above_table(seen.T_world_block))
+    skills.place(held, pin.SE3(np.eye(3), np.array([0.8, 0.62, Z0 + to_z])))
+    assert got == {"rise": rise, "land": land}

@@ -330,24 +330,27 @@ class Supervisor:
         """After ``dropped`` was found to be a block of another class ``o.class_name``: the
         pending targets of the dropped class above it move down one (standing on what it
         stood on), and a new target for ``o``'s class is appended (on top of its tower)."""
-        step = np.array([0.0, 0.0, BLOCK_CLASSES[dropped.class_name].size[2]])
-        for i, x in enumerate(self._targets):
-            if x.class_name != dropped.class_name or x.slot <= dropped.slot:
-                continue
-            if self.outcomes[i].status != "pending":
-                continue
-            T = x.T_world_block
-            sup = tuple(
-                v for s in x.supports for v in (dropped.supports if s == dropped.slot else (s,))
-            )
-            self._targets[i] = Target(
-                x.slot, x.class_name, pin.SE3(T.rotation, T.translation - step), sup, x.label
-            )
+        self._lower_above(dropped)
         t = self._append_target(o.class_name)
         self.log(
             "PLAN", t.label, f"re-planned: the block taken for {dropped.label} is a {t.class_name}"
         )
         return t
+
+    def _lower_above(self, gone: Target) -> None:
+        """The pending targets of ``gone``'s class above it move down one, standing on what it
+        stood on (towers: its place stays empty)."""
+        step = np.array([0.0, 0.0, BLOCK_CLASSES[gone.class_name].size[2]])
+        for i, x in enumerate(self._targets):
+            if x.class_name != gone.class_name or x.slot <= gone.slot:
+                continue
+            if self.outcomes[i].status != "pending":
+                continue
+            T = x.T_world_block
+            sup = tuple(v for s in x.supports for v in (gone.supports if s == gone.slot else (s,)))
+            self._targets[i] = Target(
+                x.slot, x.class_name, pin.SE3(T.rotation, T.translation - step), sup, x.label
+            )
 
     def _append_target(self, name: str) -> Target:
         """A new A1-A3 target for a block of class ``name``: its class's place (towers: on
@@ -1057,8 +1060,15 @@ class Supervisor:
                     chosen[new.slot] = other
                     self._confirmed.add(new.slot)  # measured as its class just now
             elif out.status != "done":
-                failed.add(t.slot)
                 self.log("FAILED", t.label, out.reason)
+                if self.cfg.task.kind == "towers" and not out.held:
+                    # Nothing of it reached its place: its class's next blocks stand where it
+                    # would have (towers 140: a lying X1-Y3-Z2-FILLET whose turns were out of
+                    # reach failed the two above it too).
+                    self._lower_above(t)
+                    self.log("PLAN", t.label, "its tower goes on without it")
+                else:
+                    failed.add(t.slot)
         self.log("END")
         return TaskResult(
             self.outcomes,

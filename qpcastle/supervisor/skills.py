@@ -73,7 +73,10 @@ class SkillSettings(StrictModel):
     push_over_deg: float = Field(15.0, gt=0, lt=45, description="tip push past tipping point")
     push_speed: float = Field(0.15, gt=0, le=1, description="tip push, of the joint speed limits")
     backoff_speed: float = Field(
-        0.4, gt=0, le=1, description="back-off after a turn's release, of the joint speed limits"
+        0.4,
+        gt=0,
+        le=1,
+        description="back-off from a block turned onto an end, of the joint speed limits",
     )
     push_max_lever: float = Field(0.8, gt=0, description="tip push: COM lever / push height")
 
@@ -722,7 +725,9 @@ class Skills:
             T_down.rotation,
             T_down.translation - 0.05 * T_down.rotation[:, 2] + np.array([0, 0, 0.10]),
         )
-        # Backed off slowly: at full speed the fingers leaving a long block stood on its end
-        # tipped it over (towers 128, off the table's edge)
-        self.motion.line(back, speed=self.s.backoff_speed)
+        # Backed off slowly from a block left on its end (or to settle by itself): at full
+        # speed the fingers leaving a long block stood on its end tipped it over (towers 128,
+        # off the table's edge).  A block on a face it rests on stays as it is put.
+        slow = turn.face.startswith("end") or turn.face == "unstable"
+        self.motion.line(back, speed=self.s.backoff_speed if slow else 1.0)
         return T_down * T_tcp_block

@@ -131,7 +131,7 @@ class Supervisor:
         self.outcomes: list[BlockOutcome] = []
         self._moved_for_turn: set[int] = set()  # slots relocated once for a turn
         self._stays: set[int] = set()  # slots whose block cannot be relocated: turned in place
-        self._yaw_read: dict[int, float] = {}  # slot: yaw (rad) read at a placement off in yaw only
+        self._yaw_read: dict[int, np.ndarray] = {}  # slot: rotation read, off in yaw only
         self._pushes: dict[int, int] = {}  # tip-over pushes per slot (two, then turns)
         self._targets: list[Target] = []
         self.measured: dict[int, pin.SE3] = {}  # placed slots: pose the camera accepted
@@ -662,8 +662,9 @@ class Supervisor:
             if m is not None:
                 out.measured_pos_err_mm = m.pos_err_mm
                 out.measured_yaw_err_deg = m.yaw_err_deg
-            repeated = m is not None and not self._accepted(m, t) and self._yaw_repeats(t, m)
-            if m is not None and (repeated or self._accepted(m, t)):
+            accepted = m is not None and self._accepted(m, t)
+            repeated = m is not None and not accepted and self._yaw_repeats(t, m)
+            if accepted or repeated:
                 out.status = "done"
                 out.reason = ""
                 self.placed.append(t)
@@ -967,13 +968,11 @@ class Supervisor:
             self._yaw_read.pop(t.slot, None)
             return False
         R = m.T_world_block.rotation
-        yaw = float(np.arctan2(R[1, 0], R[0, 0]))
         before = self._yaw_read.get(t.slot)
-        self._yaw_read[t.slot] = yaw
+        self._yaw_read[t.slot] = R
         if before is None:
             return False
-        sym = BLOCK_CLASSES[t.class_name].symmetry_yaw
-        d = min(abs(np.angle(np.exp(1j * (yaw - before - a)))) for a in sym)
+        d = BLOCK_CLASSES[t.class_name].yaw_error(R, before)
         return bool(np.rad2deg(d) <= self.s.verify_yaw_repeat_deg)
 
     def _measure_target(self, t: Target, frames: int = 5):

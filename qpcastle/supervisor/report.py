@@ -42,8 +42,8 @@ class BlockOutcome:
     """One target of the task: slot, label, class; status ``done`` or ``failed`` (or
     ``pending`` if the run stopped first); attempts (grasp/place tries), held (grasps whose
     width check passed), turns (re-orientation turns), relocations (relocation grasps tried),
-    relocated (one of them carried it); reason of a failure; the
-    camera's last measurement of the placed block against its target (mm, degrees)."""
+    relocated (one of them carried it); reason of a failure; the camera's last measurement
+    of the placed block against its target (mm, degrees)."""
 
     slot: int
     label: str

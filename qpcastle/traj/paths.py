@@ -197,7 +197,7 @@ class _SlerpPiece(CartesianPath):
 
     eased = False
 
-    def _turned(self, u: np.ndarray) -> np.ndarray:
+    def _turned(self, u: float | np.ndarray) -> float | np.ndarray:
         return u * u * (3.0 - 2.0 * u) if self.eased else u
 
     def __init__(self, T0: pin.SE3 | np.ndarray, T1: pin.SE3 | np.ndarray):
@@ -237,8 +237,9 @@ class _SlerpPiece(CartesianPath):
             return self.start
         if u == 1.0:
             return self.end
-        r = float(self._turned(np.array([u]))[0])
-        return pin.SE3(slerp(self._R0, self._R1, r), self._positions(np.array([u]))[0])
+        return pin.SE3(
+            slerp(self._R0, self._R1, self._turned(u)), self._positions(np.array([u]))[0]
+        )
 
     def sample(
         self, step_pos: float = 0.005, step_ang: float = 0.05, angle_weight: float = 0.1
@@ -652,14 +653,12 @@ def transfer_path(
         if not (np.isfinite(v) and v >= 0.0):
             raise ValueError(f"transfer_path: {name} must be a non-negative length (m), got {v}")
     if rise > 0.0 or land > 0.0:
-        top0 = _lifted(P0, rise, "rise")[1] if rise > 0.0 else P0
-        top1 = _lifted(P1, land, "land")[1] if land > 0.0 else P1
+        up = [retreat_path(P0, rise)] if rise > 0.0 else []
+        down = [approach_path(P1, land)] if land > 0.0 else []
+        top0 = up[0].end if up else P0
+        top1 = down[0].start if down else P1
         curve = transfer_path(robot, top0, top1, lift, r_keepout, margin, eased=True)
-        pieces = [LinePath(P0, top0)] if rise > 0.0 else []
-        pieces.append(curve)
-        if land > 0.0:
-            pieces.append(LinePath(top1, P1))
-        return CompositePath(pieces)
+        return CompositePath([*up, curve, *down])
     r_keep = KeepoutSettings().r_shoulder if r_keepout is None else r_keepout
     if not (np.isfinite(lift) and lift >= 0.0):
         raise ValueError(f"transfer_path: lift must be a non-negative length (m), got {lift}")

@@ -185,3 +185,52 @@ def test_a_joint_move_must_clear_the_table_and_the_box(motion):
     x, y = box.center[0], box.center[1]
     assert not clears(tcp_at(x, y, box_top + 0.012 + gap - 0.003), grip, cell, gap, 0.005)
     assert clears(tcp_at(x, y, box_top + 0.012 + gap + 0.003), grip, cell, gap, 0.005)
+
+
+def _planned_lift(motion, monkeypatch, T0, T1, obstacles, **kw) -> float:
+    """The lift of the transfer ``motion`` would run from ``T0`` to ``T1`` holding an
+    X1-Y1-Z2 45 mm below the tcp, with ``obstacles`` known (nothing is executed)."""
+    from qpcastle.ik.analytic import solve_all
+
+    Q, valid = solve_all(ROBOT, T0)
+    q0 = next(Q[0, k] for k in range(8) if valid[0, k] and motion._goal_ok(Q[0, k]))
+    motion.arm.world.set_arm_qpos(q0)
+    got = {}
+    monkeypatch.setattr(motion, "_run", lambda traj, gw, kind, note="": got.update(note=note))
+    monkeypatch.setattr(motion, "obstacles", lambda: obstacles)
+    held = Carried.gripper(0.031).holding(
+        "X1-Y1-Z2", pin.SE3(pin.utils.rotate("x", np.pi), np.array([0.0, 0.0, 0.045]))
+    )
+    motion.transfer(T1, carried=held, **kw)
+    return float(got["note"].split("lift ")[1].split(" m")[0])
+
+
+def test_the_carried_block_where_it_was_seen_is_left_out(motion, monkeypatch):
+    """The supervisor still knows the held block where it was picked: as an obstacle it
+    holds every curve from there at the default lift (the held block starts inside it),
+    unless the transfer leaves it out; another block beside the curve does not."""
+    T0 = grasp_pose(0.45, 0.75, Z0 + 0.03, 0.0)
+    T1 = grasp_pose(0.85, 0.65, Z0 + 0.03, 0.0)
+    itself = Obstacle.of_block("X1-Y1-Z2", _upright("X1-Y1-Z2", 0.45, 0.75))
+    aside = Obstacle.of_block("X1-Y1-Z2", _upright("X1-Y1-Z2", 0.45, 0.55))
+    s = motion.traj.path
+    known = [itself, aside]
+    assert _planned_lift(motion, monkeypatch, T0, T1, known) == pytest.approx(s.bezier_lift)
+    low = _planned_lift(motion, monkeypatch, T0, T1, known, skip=itself.matches)
+    assert low == pytest.approx(min(s.low_lifts))
+
+
+def test_a_landing_line_takes_the_faster_of_low_and_default_lift(motion, monkeypatch):
+    """0.6 m onto a 25 mm landing line: the 0.08 m curve bends sharply onto the line, which it
+    meets at speed, and takes 1.33 s against 0.98 s at 0.25 m; 0.1 m onto one, the low curve
+    is the faster (0.65 against 0.91 s).  Without the line the lowest lift that clears."""
+    s = motion.traj.path
+    z = Z0 + 0.06
+    far = grasp_pose(0.30, 0.70, z, 0.0), grasp_pose(0.78, 0.62, z + 0.04, 0.0)
+    near = grasp_pose(0.50, 0.75, z, 0.0), grasp_pose(0.60, 0.70, z + 0.04, 0.0)
+    land = s.landing
+    assert _planned_lift(motion, monkeypatch, *far, [], land=land) == pytest.approx(s.bezier_lift)
+    assert _planned_lift(motion, monkeypatch, *near, [], land=land) == pytest.approx(
+        min(s.low_lifts)
+    )
+    assert _planned_lift(motion, monkeypatch, *far, []) == pytest.approx(min(s.low_lifts))

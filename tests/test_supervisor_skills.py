@@ -19,6 +19,7 @@ from qpcastle.sim.robot_io import SimArm
 from qpcastle.sim.scenes import Scene, SceneBlock, classify_posture, scene_world
 from qpcastle.sim.truth import block_poses
 from qpcastle.supervisor import skills as skills_mod
+from qpcastle.supervisor.clearance import Obstacle
 from qpcastle.supervisor.motion import Motion
 from qpcastle.supervisor.skills import (
     SkillError,
@@ -221,8 +222,8 @@ def test_a_block_goes_onto_and_off_studs_on_vertical_lines(from_z, to_z, rise, l
         traj = load_traj_settings()
         arm = SimpleNamespace(gripper_width=lambda: 0.031)
 
-        def transfer(self, cands, carried=None, rise=0.0, land=0.0):
-            got.update(rise=rise, land=land)
+        def transfer(self, cands, carried=None, rise=0.0, land=0.0, skip=None):
+            got.update(rise=rise, land=land, skip=skip)
             return cands[0]
 
         def gripper(self, w):
@@ -239,6 +240,16 @@ def test_a_block_goes_onto_and_off_studs_on_vertical_lines(from_z, to_z, rise, l
     seen = BlockObservation(
         "X1-Y1-Z2", "upright", pin.SE3(np.eye(3), np.array([0.5, 0.6, Z0 + from_z])), 1, 1, 1, 0, 0
     )
-    held = Held("X1-Y1-Z2", pin.SE3.Identity(), 0.031, skills._above_table(seen.T_world_block))
+    source = Obstacle.of_block("X1-Y1-Z2", seen.T_world_block)
+    held = Held(
+        "X1-Y1-Z2", pin.SE3.Identity(), 0.031, skills._above_table(seen.T_world_block), source
+    )
     skills.place(held, pin.SE3(np.eye(3), np.array([0.8, 0.62, Z0 + to_z])))
+    skip = got.pop("skip")
     assert got == {"rise": rise, "land": land}
+    # The transfer's clearance leaves out the block itself where it was seen, and only it: a
+    # block of the same class 40 mm beside it still counts.
+    beside = Obstacle.of_block(
+        "X1-Y1-Z2", pin.SE3(np.eye(3), seen.T_world_block.translation + np.array([0.04, 0.0, 0.0]))
+    )
+    assert skip(source) and not skip(beside)

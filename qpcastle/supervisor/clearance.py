@@ -79,6 +79,11 @@ class Obstacle:
         signs = np.array([[-1, -1], [1, -1], [1, 1], [-1, 1]], dtype=float)
         return self.xy + (signs * h) @ self.axes.T
 
+    def matches(self, other: Obstacle) -> bool:
+        """Whether ``other`` is this obstacle: the same footprint centre and top (the same
+        block seen or put at the same pose)."""
+        return bool(np.allclose(self.xy, other.xy) and np.isclose(self.top, other.top))
+
     def overlaps(self, other: Obstacle, shrink: float = 0.0) -> bool:
         """Whether the two footprints, each shrunk by ``shrink`` (m), overlap."""
         return polygons_overlap(self.corners_xy(shrink), other.corners_xy(shrink))

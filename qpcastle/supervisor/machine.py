@@ -45,10 +45,10 @@ __all__ = ["Supervisor", "TaskResult"]
 
 _NOT_SEEN = "no block of this class seen"  # a target's failure: its block was lost
 # A block that may fall or roll when turned where it lies (a long block stood on its end falls
-# to either side; a tipping turn lets it roll) moves by up to its largest extent: it is turned
-# only this far (m) further from the table's edges (towers 133: an X1-Y3-Z2 on its end 75 mm
-# from the edge landed 11 mm from it, a tilted X2-Y2-Z2-FILLET tipped 74 mm toward the edge,
-# then off it; see Supervisor._turn_edge).
+# to either side; a tipping turn lets it roll) is turned only this far (m) further from the
+# table's edges than the half (from an end) or the whole (tipping) of its largest extent
+# (towers 133: an X1-Y3-Z2 on its end 75 mm from the edge landed 11 mm from it, a tilted
+# X2-Y2-Z2-FILLET tipped 74 mm toward the edge, then off it; see Supervisor._turn_edge).
 _EDGE_MARGIN = 0.035
 
 
@@ -811,16 +811,19 @@ class Supervisor:
     def _turn_edge(cls, o: BlockObservation, plans: list) -> float:
         """How far (m) from the table's edges a block is turned where it lies: half its
         largest extent and 10 mm for a turn in the gripper between two faces it rests on (it
-        is put down where it was held, also onto an end); its largest extent and
-        ``_EDGE_MARGIN`` where it may fall or roll (standing on an end: a long block stood on
-        its end falls either way when the turn lifts it; or tipped, settling by itself).  A
-        block turned onto an end is checked again before its next turn, from there (castle
-        138: a lying X1-Y4-Z2 to be turned onto its end was sent 162 mm from the edges, and
-        the relocation's grasp of the lying long block missed)."""
+        is put down where it was held, also onto an end); half its largest extent and
+        ``_EDGE_MARGIN`` from an end (a long block stood on its end falls either way when the
+        turn lifts it, about a lower edge: its centre lands half its length from there, on
+        the table; towers 133: an X1-Y3-Z2 on its end 75 mm from the edge fell and lay 11 mm
+        from it); its largest extent and ``_EDGE_MARGIN`` for a tipping turn, after which it
+        rolls by itself.  A block turned onto an end is checked again before its next turn,
+        from there (castle 138: a lying X1-Y4-Z2 to be turned onto its end was sent 162 mm
+        from the edges, and the relocation's grasp of the lying long block missed)."""
         extent = 2.0 * cls._reach(o.class_name)
         first = plans[0][0] if plans else None
-        risky = first is None or first.face == "unstable" or o.face.startswith("end")
-        return extent + _EDGE_MARGIN if risky else 0.5 * extent + 0.01
+        if first is None or first.face == "unstable":
+            return extent + _EDGE_MARGIN
+        return 0.5 * extent + (_EDGE_MARGIN if o.face.startswith("end") else 0.01)
 
     def _edge_distance(self, xy: np.ndarray) -> float:
         """Distance (m) from ``xy`` to the nearest edge of the table top."""

@@ -235,6 +235,7 @@ class Motion:
         carried: Carried | None = None,
         rise: float = 0.0,
         land: float = 0.0,
+        skip: Callable[[Obstacle], bool] | None = None,
     ) -> pin.SE3:
         """A long move to ``targets`` (one pose, or equivalent poses to choose from, e.g. the
         two grasps of a symmetric gripper): the Bézier transfer that keeps the wrist centre out
@@ -244,8 +245,13 @@ class Motion:
         0.5 s).  Its lift is the lowest of
         ``traj.path.low_lifts``, ``bezier_lift`` and 1.4 and 1.8 times that whose curve keeps
         ``carried`` (default: the gripper opened to ``gripper_width``, or as it is) clear of
-        the known obstacles (:meth:`_clears`), else ``bezier_lift`` (``lift`` if given: that
-        one, unchecked).  Among the candidates whose curve the IK can follow, the one ending
+        the known obstacles but those ``skip`` accepts (:meth:`_clears`; the block being
+        carried, where it was seen before it was picked), else ``bezier_lift`` (``lift`` if
+        given: that one, unchecked).  With a vertical line at an end, ``bezier_lift`` is timed
+        too when it clears and the faster kept: a low curve bends sharply onto the line, which
+        it meets at speed (0.6 m with the 25 mm landing: 1.33 s at 0.08 m, 0.98 s at 0.25 m;
+        without the line 0.82 and 0.95 s).  Among the candidates whose curve the IK can
+        follow, the one ending
         farthest from the joint limits (wrist 3 winds up over many moves) wins.  If no curve
         can be followed: straight up to the safe height, a joint move there, straight down
         (:meth:`_high_joint_transfer`).  Returns the pose moved to.
@@ -259,16 +265,18 @@ class Motion:
         checked: tuple[float, ...] = ()  # lifts whose curve must clear the obstacles
         if lift is None and self.obstacles is not None:
             checked = (*sorted(self.traj.path.low_lifts), h, 1.4 * h, 1.8 * h)
-            obstacles = self.obstacles()
+            obstacles = [ob for ob in self.obstacles() if skip is None or not skip(ob)]
             carried = carried or self._open_gripper(gripper_width)
             gap = self.traj.path.obstacle_clearance
         plans, notes = [], []
+        lines = rise > 0.0 or land > 0.0
         for T in cands:
-            traj, err, h_tried = None, "", False
-            # the lowest that clears and can be followed; none clears: h, as without obstacles
+            found, err, h_tried = [], "", False
+            # the lowest that clears and can be followed (and h, with lines); none clears: h,
+            # as without obstacles
             for k, check in [*((k, True) for k in checked), (h, False)]:
-                if not check and h_tried:
-                    break  # h cleared and could not be followed
+                if (not check and (h_tried or found)) or (found and k != h):
+                    continue  # h cleared and could not be followed; or only h is left to time
                 try:
                     path = transfer_path(
                         self.robot, T0, T, k, self.keepout.r_shoulder, rise=rise, land=land
@@ -276,13 +284,15 @@ class Motion:
                     if check and not self._clears(path, carried, obstacles, gap):
                         continue
                     h_tried = h_tried or k == h
-                    traj = self._convert(path)
-                    break
+                    found.append((self._convert(path), k))
+                    if not lines or k >= h:
+                        break
                 except (MotionError, ValueError) as exc:
                     err = str(exc)
-            if traj is None:
+            if not found:
                 notes.append(err)
                 continue
+            traj, k = min(found, key=lambda f: f[0].duration)
             plans.append((self._limit_margin(traj.q[-1]), traj.duration, T, traj, k))
             if plans[-1][0] >= 1.0:
                 break

@@ -92,12 +92,15 @@ class Unreachable(SkillError):
 @dataclass(frozen=True)
 class Held:
     """A block in the gripper: class, T_tcp_block, the width the gripper reports (m);
-    on_blocks: it was picked off other blocks (their studs in its cells)."""
+    on_blocks: it was picked off other blocks (their studs in its cells); source: the obstacle
+    it was where it was picked (the supervisor's view of it stays there until it is seen
+    again: a transfer's clearance leaves it out)."""
 
     class_name: str
     T_tcp_block: pin.SE3
     width: float
     on_blocks: bool = False
+    source: Obstacle | None = None
 
 
 @dataclass(frozen=True)
@@ -445,7 +448,8 @@ class Skills:
             phi = np.arctan2(M[1, 0], M[0, 0])
             R = flip @ pin.utils.rotate("z", float(np.round(phi / (np.pi / 2)) * (np.pi / 2)))
         on_blocks = obs.face == "upright" and self._above_table(obs.T_world_block)
-        return Held(obs.class_name, pin.SE3(R, p), reported, on_blocks)
+        source = Obstacle.of_block(obs.class_name, obs.T_world_block)
+        return Held(obs.class_name, pin.SE3(R, p), reported, on_blocks, source)
 
     def _above_table(self, T_world_block: pin.SE3) -> bool:
         """Whether an upright block's bottom (its frame's origin) is above the table top:
@@ -467,13 +471,17 @@ class Skills:
             T_b = self._lifted(T_b, self.s.place_clearance)
             cands.append(T_b * held.T_tcp_block.inverse())
         carried = Carried.gripper(held.width).holding(held.class_name, held.T_tcp_block)
-        # Straight up off the studs it stood on, straight down onto the studs it will stand on.
+        # Straight up off the studs it stood on, straight down onto the studs it will stand on;
+        # clear of the blocks known but itself where it was (its own box there had held every
+        # place's transfer at the default lift).
         straight = self.motion.traj.path.landing
+        src = held.source
         T = self.motion.transfer(
             self._reachable(cands),
             carried=carried,
             rise=straight if held.on_blocks else 0.0,
             land=straight if self._above_table(T_world_block) else 0.0,
+            skip=None if src is None else src.matches,
         )
         now = self.motion.arm.gripper_width()
         if abs(now - held.width) > self.s.grasp_width_tol:
@@ -534,9 +542,6 @@ class Skills:
         open_ = Carried.gripper(self._opening(turn.width))
         mine = Obstacle.of_block(obs.class_name, T_b)
 
-        def itself(ob: Obstacle) -> bool:
-            return bool(np.allclose(ob.xy, mine.xy) and ob.top == mine.top)
-
         for sign in (1.0, -1.0):  # the closing axis may point either way along a
             x = sign * a
             theta = sign * turn.angle  # the same world rotation about x
@@ -559,7 +564,7 @@ class Skills:
                 continue
             # The tilted gripper's approach passes no other block it knows of (the housing
             # had hit a finished tower beside a long block turned about z).
-            if not self.motion.path_clear(LinePath(T_pre, T), open_, 0.005, itself):
+            if not self.motion.path_clear(LinePath(T_pre, T), open_, 0.005, mine.matches):
                 continue
             options.append((T_pre, T, theta, x))
         if not options:

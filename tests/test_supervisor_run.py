@@ -112,6 +112,27 @@ def test_lying_block_near_the_table_edge_is_moved_in_before_its_turn(tmp_path):
     assert min(x, y, 1.0 - x, 0.8 - y) >= 0.0315 + 0.01 - 1e-9
 
 
+def test_flat_block_by_the_edge_is_pushed_over_where_it_lies(tmp_path):
+    """An X1-Y4-Z1 on its long side, 55 mm from the table's edge (y = 0.8), its open bottom
+    toward the table's middle: nearer the edge than half its length and 10 mm, but the
+    tip-over push lands it on the table (its own check), so it is pushed there and not first
+    relocated by a grasp across its studs (towers 139: such a grasp slipped and the retreat
+    dragged the block off the table)."""
+    scene = {
+        "kind": "single",
+        "blocks": [
+            {"class": "X1-Y4-Z1", "posture": "tilted_2", "xy": [0.55, 0.745], "yaw": -1.5708}
+        ],
+    }
+    rep, code = _run(tmp_path, _config(tmp_path, scene))
+    _assert_placed(rep, code)
+    b = rep.blocks[0]
+    assert not b.relocated and b.turns >= 1
+    events = [json.loads(x) for x in (tmp_path / "out" / "events.jsonl").open()]
+    first = next(e for e in events if e["state"] in ("RELOCATE", "REORIENT", "PICK"))
+    assert first["state"] == "REORIENT" and "tip-over push" in first["detail"]
+
+
 def test_failed_grasp_is_detected_and_retried(tmp_path, monkeypatch):
     """The block is pushed 8 cm away just before the first close: the gripper closes on air,
     reports it, and the supervisor perceives again and picks the block where it now is."""

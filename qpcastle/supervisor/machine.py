@@ -773,15 +773,18 @@ class Supervisor:
         reach = self._reach(o.class_name)
         xy = o.T_world_block.translation[:2]
         crowded = not self._landing_clear(o, xy, reach)
-        if (crowded or self._edge_distance(Skills.centre_xy(o)) < self._turn_edge(o, plans)) and (
-            t.slot not in self._moved_for_turn
-        ):
+        pushes_left = self._pushes.get(t.slot, 0) < 2
+        push = self._push(o, plans) if pushes_left else None
+        # A push checks its own landing on the table: by the edge it tips the block there,
+        # rather than a relocation's grasp across its studs and open bottom (towers 139: a
+        # lying X1-Y4-Z2 31 mm from the edge, relocated so, slipped in the grasp and was
+        # dragged off the table by the retreat).
+        edge = push is None and self._edge_distance(Skills.centre_xy(o)) < self._turn_edge(o, plans)
+        if (crowded or edge) and t.slot not in self._moved_for_turn:
             self._moved_for_turn.add(t.slot)
             why = "other blocks" if crowded else "the table's edge"
             self.log("RELOCATE", t.label, f"too near {why} to turn it there")
             return self._relocate_for_turn(t, o, out)
-        pushes_left = self._pushes.get(t.slot, 0) < 2
-        push = self._push(o, plans) if pushes_left else None
         if push is not None:
             return self._push_over(t, o, out, push)
         for turn, options in self._turn_options(o, plans):

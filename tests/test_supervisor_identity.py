@@ -126,3 +126,48 @@ def test_a_tower_goes_on_without_a_block_that_never_reached_it():
     )
     assert new[1].T_world_block.translation[2] == pytest.approx(Z0)
     assert new[1].supports == () and new[2].supports == (targets[1].slot,)
+
+
+def _turn_mover(reachable) -> tuple[Supervisor, list]:
+    """A supervisor whose free spots are three fixed points and whose turn is in reach where
+    ``reachable(x, y, yaw_deg)`` says; ``carried``: the relocations it made (x, y, yaw)."""
+    sup = object.__new__(Supervisor)
+    sup.log = lambda *a: None
+    spots = np.array([[0.10, 0.30], [0.50, 0.70], [0.70, 0.60]])
+    sup._spot = lambda o, count=None, near=None, edge=None: spots
+    sup._turn_plans = lambda o, tipping=False: []
+    sup._turn_edge = lambda o, plans: 0.05
+    carried = []
+
+    def relocated_pose(o, xy, dyaw):
+        return pin.SE3(pin.utils.rotate("z", float(dyaw)), np.r_[xy, Z0])
+
+    sup.skills = SimpleNamespace(relocated_pose=relocated_pose)
+
+    def turn_reachable(o):
+        R = o.T_world_block.rotation
+        yaw = np.rad2deg(np.arctan2(R[1, 0], R[0, 0]))
+        return reachable(*o.T_world_block.translation[:2], yaw)
+
+    sup._turn_reachable = turn_reachable
+    sup._carry = lambda t, o, xy, dyaw, out: carried.append((*xy, np.rad2deg(dyaw)))
+    return sup, carried
+
+
+def test_a_block_is_relocated_where_its_turn_stays_in_reach_a_few_degrees_off():
+    """Castle 134: put where its turn was just in reach, an X1-Y1-Z2 landed a few degrees off
+    and the turn was out of reach.  The first spot here is in reach only at exactly 0 deg, the
+    second within 10 deg: the second is chosen; with no spot like that, the first."""
+    t = Target(0, "X1-Y1-Z2", pin.SE3.Identity(), (), "X1-Y1-Z2#0")
+    o = _seen("X1-Y1-Z2", "side_x+", 0.90, 0.20)
+    out = BlockOutcome(0, t.label, t.class_name)
+
+    def tolerant(x, y, yaw):
+        return (x < 0.2 and abs(yaw) < 0.5) or (0.4 < x < 0.6 and abs(yaw) < 10.0)
+
+    sup, carried = _turn_mover(tolerant)
+    sup._relocate_for_turn(t, o, out)
+    assert carried == [pytest.approx((0.50, 0.70, 0.0))]
+    sup, carried = _turn_mover(lambda x, y, yaw: x < 0.2 and abs(yaw) < 0.5)
+    sup._relocate_for_turn(t, o, out)
+    assert carried == [pytest.approx((0.10, 0.30, 0.0))]

@@ -50,6 +50,8 @@ _NOT_SEEN = "no block of this class seen"  # a target's failure: its block was l
 # (towers 133: an X1-Y3-Z2 on its end 75 mm from the edge landed 11 mm from it, a tilted
 # X2-Y2-Z2-FILLET tipped 74 mm toward the edge, then off it; see Supervisor._turn_edge).
 _EDGE_MARGIN = 0.035
+_REACH_MOVES = 2  # relocations of a block where its turn is in reach
+_REACH_YAW_DEG = 6.0  # and the yaw error (deg) it is to stay in reach with
 
 
 def _distinct(obs: list[BlockObservation], d_min: float = 0.02) -> list[BlockObservation]:
@@ -129,7 +131,9 @@ class Supervisor:
         self.observations: list[BlockObservation] = []
         self.placed: list[Target] = []
         self.outcomes: list[BlockOutcome] = []
-        self._moved_for_turn: set[int] = set()  # slots relocated once for a turn
+        self._moved_for_turn: set[int] = set()  # slots relocated once off an edge or crowd
+        # slots relocated where their turn is in reach, how often (at most _REACH_MOVES)
+        self._moved_for_reach: dict[int, int] = {}
         self._stays: set[int] = set()  # slots whose block cannot be relocated: turned in place
         self._yaw_read: dict[int, np.ndarray] = {}  # slot: rotation read, off in yaw only
         self._pushes: dict[int, int] = {}  # tip-over pushes per slot (two, then turns)
@@ -805,8 +809,11 @@ class Supervisor:
             return self._push_over(t, o, out, push)
         if not plans:
             raise SkillError(f"no turn sequence from face {o.face}")
-        if t.slot not in self._moved_for_turn:
-            self._moved_for_turn.add(t.slot)
+        # Twice: a spot where the turn is just in reach may not be once the block is put
+        # there a few mm and degrees off (castle 134: an X1-Y1-Z2 put in the far corner, its
+        # turn then out of reach, failed the castle's upper levels).
+        if self._moved_for_reach.get(t.slot, 0) < _REACH_MOVES:
+            self._moved_for_reach[t.slot] = self._moved_for_reach.get(t.slot, 0) + 1
             return self._relocate_for_turn(t, o, out)
         raise SkillError("no reachable tilted grasp for any turn")
 
@@ -908,25 +915,39 @@ class Supervisor:
 
     def _relocate_for_turn(self, t: Target, o: BlockObservation, out: BlockOutcome):
         """Move a block whose turn is out of reach to a free spot, turned about the vertical
-        if need be, where the turn's tilted grasp is reachable and clear of the box."""
+        if need be, where the turn's tilted grasp is reachable and clear of the box; first
+        choice a spot where it stays so with the block put ``_REACH_YAW_DEG`` either way
+        about the vertical (a block put down lands a few degrees off: castle 134)."""
         far = self._spot(o, count=8, edge=self._turn_edge(o, self._turn_plans(o)))
         here = Skills.centre_xy(o)
+        fallback = None
         for xy in np.vstack([far, self._spot(o, count=8)]):  # far from the edges first
             if np.linalg.norm(xy - here) < 0.02:
                 continue  # where it is
             for dyaw in (0.0, np.pi / 2, -np.pi / 2, np.pi):
-                T = self.skills.relocated_pose(o, xy, dyaw)
-                moved = BlockObservation(o.class_name, o.face, T, 1.0, 1.0, 1.0, 0.0, 0)
-                if not self._turn_reachable(moved):
+                if not self._turn_reachable(self._put(o, xy, dyaw)):
                     continue
-                self.log(
-                    "RELOCATE",
-                    t.label,
-                    f"to ({xy[0]:.3f}, {xy[1]:.3f}), turned {np.rad2deg(dyaw):+.0f} deg, "
-                    "where the turn is reachable",
-                )
-                return self._carry(t, o, xy, dyaw, out)
+                fallback = fallback or (xy, dyaw)
+                off = np.deg2rad(_REACH_YAW_DEG)
+                if all(self._turn_reachable(self._put(o, xy, dyaw + d)) for d in (-off, off)):
+                    return self._carry_for_turn(t, o, out, xy, dyaw)
+        if fallback is not None:
+            return self._carry_for_turn(t, o, out, *fallback)
         raise SkillError("no reachable tilted grasp for any turn, nor a spot where there is one")
+
+    def _put(self, o: BlockObservation, xy: np.ndarray, dyaw: float) -> BlockObservation:
+        """``o`` as it would lie relocated to ``xy`` turned by ``dyaw`` (a prediction)."""
+        T = self.skills.relocated_pose(o, xy, dyaw)
+        return BlockObservation(o.class_name, o.face, T, 1.0, 1.0, 1.0, 0.0, 0)
+
+    def _carry_for_turn(self, t: Target, o: BlockObservation, out: BlockOutcome, xy, dyaw):
+        self.log(
+            "RELOCATE",
+            t.label,
+            f"to ({xy[0]:.3f}, {xy[1]:.3f}), turned {np.rad2deg(dyaw):+.0f} deg, "
+            "where the turn is reachable",
+        )
+        return self._carry(t, o, xy, dyaw, out)
 
     def _place_pose(self, t: Target) -> pin.SE3:
         """Where to put ``t``'s block: its design pose, shifted in xy by the mean offset of

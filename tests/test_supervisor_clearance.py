@@ -234,3 +234,21 @@ def test_a_landing_line_takes_the_faster_of_low_and_default_lift(motion, monkeyp
         min(s.low_lifts)
     )
     assert _planned_lift(motion, monkeypatch, *far, []) == pytest.approx(min(s.low_lifts))
+
+
+def test_the_fallback_joint_move_is_refused_where_it_sweeps_the_arm_into_the_table(motion):
+    """Castle 111: from above a block turned near the table's corner, to a tilted grasp at
+    (0.016, 0.482): the only joint move at the safe height flips the shoulder and the elbow
+    (2.6 rad of the base) and sweeps wrist 1 through the table (26 contacts in the run).  The
+    tcp's cloud cleared the table; the arm's links did not.  It is refused before it runs."""
+    from qpcastle.supervisor.motion import MotionError
+
+    q_start = np.array([0.5784, -1.8905, -1.0167, 1.3365, 1.5708, 5.6131])
+    R = np.array([[0.0849, -0.7046, 0.7046], [-0.9964, -0.06, 0.06], [0.0, -0.7071, -0.7071]])
+    U, _, Vt = np.linalg.svd(R)  # the logged rotation, rounded: made orthonormal again
+    T = pin.SE3(U @ Vt, np.array([0.0155, 0.4821, 0.958]))
+    motion.arm.world.set_arm_qpos(q_start)
+    moves_before = motion.moves
+    with pytest.raises(MotionError, match="from the table or the box"):
+        motion._high_joint_transfer(T, 0.055, "")
+    assert motion.moves == moves_before  # nothing ran

@@ -32,6 +32,10 @@ from .interfaces import ArmInterface
 
 __all__ = ["Motion", "MotionError"]
 
+#: The least distance (m) of the arm's links from the table and the box along the fallback
+#: transfer's joint move (its ends are at the safe height; the branches between may dip).
+_SWEEP_CLEARANCE = 0.02
+
 
 class MotionError(RuntimeError):
     """A move that cannot be planned (no IK solution outside the keep-outs, a path the IK
@@ -320,7 +324,9 @@ class Motion:
         joint move is refused unless, at its samples, ``carried`` (default: the gripper as it
         is) keeps ``obstacle_clearance`` above the table, the box and the known obstacles (a
         joint move dips between its ends; it was refused when it dipped 0.10 m below the safe
-        height: towers 144, 0.104 m, where nothing was)."""
+        height: towers 144, 0.104 m, where nothing was), and unless the arm's links keep
+        ``_SWEEP_CLEARANCE`` from the table and the box all along (castle 111: a joint move
+        between two branches swept wrist 1 through the table)."""
         T0 = self.tcp_pose()
         up = pin.SE3(T0.rotation, np.r_[T0.translation[:2], max(T0.translation[2], self.safe_z)])
         above = pin.SE3(T.rotation, np.r_[T.translation[:2], max(T.translation[2], self.safe_z)])
@@ -342,6 +348,12 @@ class Motion:
                 raise MotionError(
                     f"joint move at the safe height dips to z = {z:.3f} m, too near the table, "
                     f"the box or a known block{note}"
+                )
+            low = min(self.clearance(q) for q in traj.q[::10])
+            if low < _SWEEP_CLEARANCE:
+                raise MotionError(
+                    f"joint move at the safe height brings the arm {1e3 * low:.0f} mm from the "
+                    f"table or the box{note}"
                 )
         self.line(up, gripper_width)
         self.joint_move(q_above, gripper_width, note)

@@ -136,7 +136,7 @@ def _turn_mover(reachable) -> tuple[Supervisor, list]:
     spots = np.array([[0.10, 0.30], [0.50, 0.70], [0.70, 0.60]])
     sup._spot = lambda o, count=None, near=None, edge=None: spots
     sup._turn_plans = lambda o, tipping=False: []
-    sup._turn_edge = lambda o, plans: 0.05
+    sup._turn_edge = lambda o, plans, put=False: 0.05
     carried = []
 
     def relocated_pose(o, xy, dyaw):
@@ -171,3 +171,23 @@ def test_a_block_is_relocated_where_its_turn_stays_in_reach_a_few_degrees_off():
     sup, carried = _turn_mover(lambda x, y, yaw: x < 0.2 and abs(yaw) < 0.5)
     sup._relocate_for_turn(t, o, out)
     assert carried == [pytest.approx((0.10, 0.30, 0.0))]
+
+
+def test_edge_margins_of_turns_and_of_relocations_for_them():
+    """X1-Y3-Z2 (largest extent 95 mm): turned where it lies on a side from 57.5 mm of the
+    edge (half its extent + 10 mm), from an end 82.5 mm (half + 35 mm: its centre lands on
+    the table if it falls); put down on an end by a relocation, or tipped, 130 mm (whole
+    extent + 35 mm: it may roll once fallen)."""
+    from qpcastle.supervisor.skills import Turn
+
+    side = _seen("X1-Y3-Z2", "side_x+", 0.5, 0.4)
+    end = _seen("X1-Y3-Z2", "end_y+", 0.5, 0.4)
+    plain = [[Turn(0, np.pi / 2, 0.0318, "upright")]]
+    tipping = [[Turn(0, np.pi / 2, 0.0318, "unstable")]]
+    ext = 2.0 * Supervisor._reach("X1-Y3-Z2")
+    assert ext == pytest.approx(0.095, abs=0.001)
+    assert Supervisor._turn_edge(side, plain) == pytest.approx(0.5 * ext + 0.01)
+    assert Supervisor._turn_edge(side, plain, put=True) == pytest.approx(0.5 * ext + 0.01)
+    assert Supervisor._turn_edge(end, plain) == pytest.approx(0.5 * ext + 0.035)
+    assert Supervisor._turn_edge(end, plain, put=True) == pytest.approx(ext + 0.035)
+    assert Supervisor._turn_edge(side, tipping) == pytest.approx(ext + 0.035)

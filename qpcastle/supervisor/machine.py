@@ -744,7 +744,7 @@ class Supervisor:
     def _relocate(self, t: Target, o: BlockObservation, out: BlockOutcome):
         """Move a lying block out of the inner zone or away from the box, to a free spot far
         enough from the table's edges to turn it there if there is one."""
-        spot = self._spot(o, edge=self._turn_edge(o, self._turn_plans(o)))
+        spot = self._spot(o, edge=self._turn_edge(o, self._turn_plans(o), put=True))
         if spot is None:
             spot = self._spot(o)
         if spot is None:
@@ -818,8 +818,12 @@ class Supervisor:
         raise SkillError("no reachable tilted grasp for any turn")
 
     @classmethod
-    def _turn_edge(cls, o: BlockObservation, plans: list) -> float:
-        """How far (m) from the table's edges a block is turned where it lies: half its
+    def _turn_edge(cls, o: BlockObservation, plans: list, put: bool = False) -> float:
+        """How far (m) from the table's edges a block is turned where it lies (``put``: where
+        a relocation puts it to be turned: a block put down on its end, a FILLET's arc or
+        not, may fall and roll; its largest extent and ``_EDGE_MARGIN``, as for a tipping
+        turn: towers 140, an X1-Y3-Z2-FILLET put on its end 98 mm from the edge went off
+        the table): half its
         largest extent and 10 mm for a turn in the gripper between two faces it rests on (it
         is put down where it was held, also onto an end); half its largest extent and
         ``_EDGE_MARGIN`` from an end (a long block stood on its end falls either way when the
@@ -833,7 +837,9 @@ class Supervisor:
         first = plans[0][0] if plans else None
         if first is None or first.face == "unstable":
             return extent + _EDGE_MARGIN
-        return 0.5 * extent + (_EDGE_MARGIN if o.face.startswith("end") else 0.01)
+        if o.face.startswith("end"):
+            return (extent if put else 0.5 * extent) + _EDGE_MARGIN
+        return 0.5 * extent + 0.01
 
     def _edge_distance(self, xy: np.ndarray) -> float:
         """Distance (m) from ``xy`` to the nearest edge of the table top."""
@@ -918,7 +924,7 @@ class Supervisor:
         if need be, where the turn's tilted grasp is reachable and clear of the box; first
         choice a spot where it stays so with the block put ``_REACH_YAW_DEG`` either way
         about the vertical (a block put down lands a few degrees off: castle 134)."""
-        far = self._spot(o, count=8, edge=self._turn_edge(o, self._turn_plans(o)))
+        far = self._spot(o, count=8, edge=self._turn_edge(o, self._turn_plans(o), put=True))
         here = Skills.centre_xy(o)
         fallback = None
         for xy in np.vstack([far, self._spot(o, count=8)]):  # far from the edges first

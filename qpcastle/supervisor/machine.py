@@ -819,20 +819,21 @@ class Supervisor:
 
     @classmethod
     def _turn_edge(cls, o: BlockObservation, plans: list, put: bool = False) -> float:
-        """How far (m) from the table's edges a block is turned where it lies (``put``: where
-        a relocation puts it to be turned: a block put down on its end, a FILLET's arc or
-        not, may fall and roll; its largest extent and ``_EDGE_MARGIN``, as for a tipping
-        turn: towers 140, an X1-Y3-Z2-FILLET put on its end 98 mm from the edge went off
-        the table): half its
-        largest extent and 10 mm for a turn in the gripper between two faces it rests on (it
-        is put down where it was held, also onto an end); half its largest extent and
-        ``_EDGE_MARGIN`` from an end (a long block stood on its end falls either way when the
-        turn lifts it, about a lower edge: its centre lands half its length from there, on
-        the table; towers 133: an X1-Y3-Z2 on its end 75 mm from the edge fell and lay 11 mm
-        from it); its largest extent and ``_EDGE_MARGIN`` for a tipping turn, after which it
-        rolls by itself.  A block turned onto an end is checked again before its next turn,
-        from there (castle 138: a lying X1-Y4-Z2 to be turned onto its end was sent 162 mm
-        from the edges, and the relocation's grasp of the lying long block missed)."""
+        """How far (m) from the table's edges a block is turned where it lies:
+
+        - half its largest extent and 10 mm for a turn in the gripper between two faces it
+          rests on (it is put down where it was held, also onto an end; a block turned onto
+          an end is checked again before its next turn, from there: castle 138, a lying
+          X1-Y4-Z2 to be turned onto its end was sent 162 mm from the edges, and the
+          relocation's grasp of the lying long block missed);
+        - half its largest extent and ``_EDGE_MARGIN`` from an end: a long block stood on its
+          end falls either way when the turn lifts it, about a lower edge, and its centre
+          lands half its length from there, on the table (towers 133: an X1-Y3-Z2 on its end
+          75 mm from the edge fell and lay 11 mm from it);
+        - its largest extent and ``_EDGE_MARGIN`` for a tipping turn (it rolls by itself), and,
+          with ``put``, for the spot a relocation puts a block on its end down on (it may fall
+          there and roll: towers 140, an X1-Y3-Z2-FILLET put on its end 98 mm from the edge
+          went off the table)."""
         extent = 2.0 * cls._reach(o.class_name)
         first = plans[0][0] if plans else None
         if first is None or first.face == "unstable":
@@ -947,6 +948,7 @@ class Supervisor:
         return BlockObservation(o.class_name, o.face, T, 1.0, 1.0, 1.0, 0.0, 0)
 
     def _carry_for_turn(self, t: Target, o: BlockObservation, out: BlockOutcome, xy, dyaw):
+        """:meth:`_carry` of ``o`` to ``xy`` turned by ``dyaw``, logged as a move for reach."""
         self.log(
             "RELOCATE",
             t.label,

@@ -255,10 +255,10 @@ class Motion:
         too when it clears and the faster kept: a low curve bends sharply onto the line, which
         it meets at speed (0.6 m with the 25 mm landing: 1.33 s at 0.08 m, 0.98 s at 0.25 m;
         without the line 0.82 and 0.95 s).  Among the candidates whose curve the IK can
-        follow, the one ending
-        farthest from the joint limits (wrist 3 winds up over many moves) wins.  If no curve
-        can be followed: straight up to the safe height, a joint move there, straight down
-        (:meth:`_high_joint_transfer`).  Returns the pose moved to.
+        follow, the one ending farthest from the joint limits (wrist 3 winds up over many
+        moves) wins.  If no curve can be followed: straight up to the safe height, a joint
+        move there, straight down (:meth:`_high_joint_transfer`).  Returns the pose moved
+        to.
 
         Raises:
             MotionError: no candidate can be reached either way (nothing has moved).

@@ -744,7 +744,7 @@ class Supervisor:
     def _relocate(self, t: Target, o: BlockObservation, out: BlockOutcome):
         """Move a lying block out of the inner zone or away from the box, to a free spot far
         enough from the table's edges to turn it there if there is one."""
-        spot = self._spot(o, edge=self._turn_edge(o, self._turn_plans(o), put=True))
+        spot = self._turn_spots(o)
         if spot is None:
             spot = self._spot(o)
         if spot is None:
@@ -925,7 +925,7 @@ class Supervisor:
         if need be, where the turn's tilted grasp is reachable and clear of the box; first
         choice a spot where it stays so with the block put ``_REACH_YAW_DEG`` either way
         about the vertical (a block put down lands a few degrees off: castle 134)."""
-        far = self._spot(o, count=8, edge=self._turn_edge(o, self._turn_plans(o), put=True))
+        far = self._turn_spots(o, count=8)
         here = Skills.centre_xy(o)
         fallback = None
         for xy in np.vstack([far, self._spot(o, count=8)]):  # far from the edges first
@@ -941,6 +941,11 @@ class Supervisor:
         if fallback is not None:
             return self._carry_for_turn(t, o, out, *fallback)
         raise SkillError("no reachable tilted grasp for any turn, nor a spot where there is one")
+
+    def _turn_spots(self, o: BlockObservation, count: int | None = None):
+        """Free spots for ``o`` (:meth:`_spot`) as far from the table's edges as a
+        relocation puts a block to be turned (:meth:`_turn_edge` with ``put``)."""
+        return self._spot(o, count=count, edge=self._turn_edge(o, self._turn_plans(o), put=True))
 
     def _put(self, o: BlockObservation, xy: np.ndarray, dyaw: float) -> BlockObservation:
         """``o`` as it would lie relocated to ``xy`` turned by ``dyaw`` (a prediction)."""

@@ -217,8 +217,13 @@ class Motion:
         if self.obstacles is None:
             return True
         gap = self.traj.path.obstacle_clearance if gap is None else gap
-        obstacles = [ob for ob in self.obstacles() if skip is None or not skip(ob)]
-        return self._clears(path, carried, obstacles, gap)
+        return self._clears(path, carried, self._known(skip), gap)
+
+    def _known(self, skip: Callable[[Obstacle], bool] | None = None) -> list[Obstacle]:
+        """The obstacles the supervisor gives (none if it gives none), but those ``skip``
+        accepts."""
+        known = self.obstacles() if self.obstacles is not None else []
+        return [ob for ob in known if skip is None or not skip(ob)]
 
     def _clears(self, path, carried: Carried, obstacles: list[Obstacle], gap: float) -> bool:
         """:func:`~qpcastle.supervisor.clearance.clears` at samples of ``path`` 10 mm apart,
@@ -269,7 +274,7 @@ class Motion:
         checked: tuple[float, ...] = ()  # lifts whose curve must clear the obstacles
         if lift is None and self.obstacles is not None:
             checked = (*sorted(self.traj.path.low_lifts), h, 1.4 * h, 1.8 * h)
-            obstacles = [ob for ob in self.obstacles() if skip is None or not skip(ob)]
+            obstacles = self._known(skip)
             carried = carried or self._open_gripper(gripper_width)
             gap = self.traj.path.obstacle_clearance
         plans, notes = [], []
@@ -279,8 +284,10 @@ class Motion:
             # the lowest that clears and can be followed (and h, with lines); none clears: h,
             # as without obstacles
             for k, check in [*((k, True) for k in checked), (h, False)]:
-                if (not check and (h_tried or found)) or (found and k != h):
-                    continue  # h cleared and could not be followed; or only h is left to time
+                if found and k != h:
+                    continue  # with lines, h is still timed; no other lift
+                if not check and (h_tried or found):
+                    break  # the unchecked h only when no lift that clears could be followed
                 try:
                     path = transfer_path(
                         self.robot, T0, T, k, self.keepout.r_shoulder, rise=rise, land=land
@@ -341,9 +348,8 @@ class Motion:
             traj = ruckig_joint_move(q_up, q_above, self.limits, self.traj.ruckig.control_rate_hz)
             poses = np.array([self.robot.fk(q).homogeneous for q in traj.q[::10]])
             carried = carried or self._open_gripper(gripper_width)
-            known = self.obstacles() if self.obstacles is not None else []
             gap = self.traj.path.obstacle_clearance
-            if not clears(poses, carried, [*self._cell, *known], gap, 0.005):
+            if not clears(poses, carried, [*self._cell, *self._known()], gap, 0.005):
                 z = poses[:, 2, 3].min()
                 raise MotionError(
                     f"joint move at the safe height dips to z = {z:.3f} m, too near the table, "

@@ -110,3 +110,18 @@ def test_one_block_taken_for_two_classes_is_kept_once():
     a, b, c = obs("X1-Y4-Z2", 0.300, 0.9), obs("X1-Y4-Z1", 0.310, 0.6), obs("X2-Y2-Z2", 0.4, 0.8)
     assert _distinct([b, a, c]) == [a, c]  # 10 mm apart: the more confident; order kept
     assert _distinct([a, c]) == [a, c]
+
+
+def test_free_spot_keeps_clear_of_points_no_block_accounts_for():
+    """Castle 130: a block relocated onto an upside-down X1-Y2-Z2-TWINFILLET that no detector
+    box held pushed it off the table.  What the camera saw standing on the table keeps the
+    spot's footprint ``clearance`` away, seen as a block or not."""
+    near = np.array([0.90, 0.31])
+    args = ("X1-Y1-Z2", near, [], WORKCELL, 0.40, 0.08, 0.04, ())
+    assert np.linalg.norm(free_spot(*args) - near) < 0.01  # nothing there: where asked (grid)
+    g = np.linspace(-0.015, 0.015, 7)
+    unseen = np.array([(0.90 + a, 0.30 + b) for a in g for b in g])  # 31 mm square of points
+    p = free_spot(*args, points_xy=unseen)
+    r = footprint_radius("X1-Y1-Z2")
+    d = np.min(np.linalg.norm(unseen - p, axis=1))
+    assert r + 0.04 - 1e-9 <= d <= r + 0.04 + 0.015

@@ -186,17 +186,17 @@ def test_a_block_taken_for_its_look_alike_is_replanned_before_the_pick(tmp_path,
 
     from qpcastle.perception.service import VisionService
 
-    observe = VisionService.observe
+    observe = VisionService.observe_scene
     calls = {"n": 0}
 
     def mistaken(self, *a, **k):
-        out = observe(self, *a, **k)
+        out, rejected, pts = observe(self, *a, **k)
         calls["n"] += 1
         if calls["n"] == 1:
             out = [replace(o, class_name="X2-Y2-Z2") for o in out]
-        return out
+        return out, rejected, pts
 
-    monkeypatch.setattr(VisionService, "observe", mistaken)
+    monkeypatch.setattr(VisionService, "observe_scene", mistaken)
     scene = {
         "kind": "single",
         "blocks": [
@@ -211,3 +211,21 @@ def test_a_block_taken_for_its_look_alike_is_replanned_before_the_pick(tmp_path,
         ("X2-Y2-Z2", "dropped"),
         ("X2-Y2-Z2-FILLET", "done"),
     ]
+
+
+def test_twinfillet_on_its_fillet_is_tipped_upright_in_one_turn(tmp_path):
+    """An X1-Y2-Z2-TWINFILLET resting on a fillet is three turns from upright, the first onto
+    its stud tops, from which it rolls back (castles 105 and 134 lost their top block so).  A
+    quarter tip leaves it 33 deg from upright and it settles there: one turn."""
+    scene = {
+        "kind": "single",
+        "blocks": [
+            {"class": "X1-Y2-Z2-TWINFILLET", "posture": "tilted_0", "xy": [0.45, 0.70], "yaw": 3.0}
+        ],
+    }
+    rep, code = _run(tmp_path, _config(tmp_path, scene))
+    _assert_placed(rep, code)
+    assert rep.blocks[0].turns == 1
+    events = [json.loads(x) for x in (tmp_path / "out" / "events.jsonl").open()]
+    turn = next(e for e in events if e["state"] == "REORIENT")
+    assert turn["detail"].startswith("tilted_0 -> unstable")

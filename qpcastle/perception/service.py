@@ -134,10 +134,18 @@ class VisionService:
     ) -> tuple[list[BlockObservation], list[np.ndarray]]:
         """:meth:`observe`, and the centroids (world, m) of the segments no block was accepted
         for (too few points or too poor a fit for any class: a far block seen from one side)."""
+        return self.observe_scene(frame, q_arm, gripper_width)[:2]
+
+    def observe_scene(
+        self, frame, q_arm=None, gripper_width=None
+    ) -> tuple[list[BlockObservation], list[np.ndarray], np.ndarray]:
+        """:meth:`observe_all`, and the world points (N, 3) of :meth:`points`: all that
+        stands on the table, seen or not as a block (a block outside every detector box, or
+        rejected, still takes room)."""
         s = self.settings
         pts, px = self.points(frame, q_arm, gripper_width)
         if len(pts) < s.min_points:
-            return [], []
+            return [], [], pts
         table_z = self.workcell.table.top_z
         cam = np.asarray(frame.T_world_camera.translation, dtype=float)
         # (point indices, candidate templates, detector box, detector score) per segment
@@ -207,4 +215,4 @@ class VisionService:
                     bbox_px=bbox,
                 )
             )
-        return out, rejected
+        return out, rejected, pts

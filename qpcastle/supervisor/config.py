@@ -167,6 +167,11 @@ class SupervisorSettings(StrictModel):
         design pose: the studs below must enter its cells.
     search_min_fitness: a castle block not seen is searched for among the segments no block
         was accepted for; it is moved nearer the camera if one fits its class this well.
+    search_tolerance: the search prunes its class's faces by footprint, height and overhang
+        this loosely (m; perception's own: 10-12 mm).  A far block looks wider than it is:
+        depth noise spreads its points along the camera's rays (castles 105 and 130: a
+        TWINFILLET 1.3 m from the camera stuck out of its templates' footprints by 10.8 and
+        11.7 mm, and was never found).
     box_clearance: blocks closer than this to the electronics box (m, in y) are relocated
         before they are turned (the arm must not tilt toward the box).
     spot_clearance: gap (m) kept between a relocated block's footprint and other blocks.
@@ -187,6 +192,7 @@ class SupervisorSettings(StrictModel):
     verify_support_pos_mm: float = Field(2.0, gt=0)
     follow_support_mm: float = Field(3.0, ge=0)
     search_min_fitness: float = Field(0.55, gt=0, le=1)
+    search_tolerance: float = Field(0.02, gt=0, le=0.05)
     box_clearance: float = Field(0.08, ge=0)
     spot_clearance: float = Field(0.04, ge=0)
     keep_clear: tuple[tuple[float, float, float, float], ...] = ((0.58, 0.48, 1.0, 0.8),)

@@ -51,7 +51,26 @@ _NOT_SEEN = "no block of this class seen"  # a target's failure: its block was l
 # X2-Y2-Z2-FILLET tipped 74 mm toward the edge, then off it; see Supervisor._turn_edge).
 _EDGE_MARGIN = 0.035
 _REACH_MOVES = 2  # relocations of a block where its turn is in reach
-_REACH_YAW_DEG = 6.0  # and the yaw error (deg) it is to stay in reach with
+# turn sequences this long are replaced by a tipping turn (see Supervisor._turn_plans)
+_TIP_TURNS = 3
+# a block's own points lie within its footprint circle and this much (m): depth noise
+_OWN_POINTS = 0.015
+# what stands on the table, for free spots: xy cells (m) and the points one must hold
+_CELL = 0.005
+_CELL_POINTS = 3
+_REACH_YAW_DEG = 6.0
+# moves a castle block not seen is searched for with (the first one's grasp may miss)
+_SEARCHES = 2  # and the yaw error (deg) it is to stay in reach with
+
+
+def _occupied_cells(pts: np.ndarray) -> np.ndarray:
+    """Centres (K, 2) of the ``_CELL``-square xy cells holding at least ``_CELL_POINTS`` of
+    the world points ``pts`` (N, 3) that stand on the table (lone noisy points do not)."""
+    if not len(pts):
+        return np.zeros((0, 2))
+    ij = np.floor(pts[:, :2] / _CELL).astype(np.int64)
+    cells, counts = np.unique(ij, axis=0, return_counts=True)
+    return (cells[counts >= _CELL_POINTS] + 0.5) * _CELL
 
 
 def _distinct(obs: list[BlockObservation], d_min: float = 0.02) -> list[BlockObservation]:
@@ -143,6 +162,7 @@ class Supervisor:
         self._confirmed: set[int] = set()  # slots whose block's class was checked upright
         self._searched: set[int] = set()  # castle slots whose block was searched for
         self._turns_from: dict[tuple[int, str], int] = {}  # (slot, face): turns started there
+        self._scene_xy = np.zeros((0, 2))  # what stood on the table at the last perception
 
     # -- perception ------------------------------------------------------------------------
     def _frame(self):
@@ -270,21 +290,44 @@ class Supervisor:
         """A castle target whose block is not seen (once per target).  The scene holds
         exactly the design's blocks, so a segment the perception identified as no block (a
         far one seen from its open side: castle 104's upside-down X2-Y2-Z2 at (0.716, 0.449),
-        measured from its segment's centroid at fitness 0.92) is measured as ``t``'s class.
+        measured from its segment's centroid at fitness 0.92) is measured as ``t``'s class,
+        its faces pruned ``search_tolerance`` loosely (a far block looks wider than it is).
         A rough fit (``search_min_fitness``) is enough to carry it with a vertical grasp to a
-        free spot 0.3 m nearer the camera, where it is located as usual.  None if nothing fits or
-        the move fails (the arm has let go)."""
+        free spot 0.3 m nearer the camera, where it is located as usual.  A move that fails
+        (the arm lets go) is tried again from a new frame, ``_SEARCHES`` times in all (its
+        grasp may miss and push the block).  None if nothing fits or every move failed."""
         if self.targets is None or t.slot in self._searched:
             return None
         self._searched.add(t.slot)
+        for _ in range(_SEARCHES):
+            o, spot = self._sought(t)
+            if o is None:
+                return None
+            try:
+                T_put = self.skills.relocate(o, spot)
+            except (SkillError, MotionError) as exc:
+                self.log("SEARCH", t.label, f"failed: {str(exc)[:160]}")
+                self._let_go(t.label)
+                self.motion.home(self.q_home)
+                continue
+            return self.locate(t.class_name, T_put, t.label)
+        return None
+
+    def _sought(self, t: Target):
+        """One look for :meth:`_search`: ``t``'s block in a new frame and the spot to move it
+        to, or (None, None)."""
         frame = self._frame()
         q, w = self.arm.joint_positions(), self.arm.gripper_width()
         _, rejected = self._timed(self.vision.observe_all, frame, q, w)
         table = float(self.workcell.table.top_z)
         cam = np.asarray(frame.T_world_camera.translation, dtype=float)
+        tol = self.s.search_tolerance
+        loose = self.vision.settings.registration.model_copy(
+            update={"extent_tolerance": tol, "overhang_tolerance": tol}
+        )
         for c in sorted(rejected, key=lambda c: -np.linalg.norm(c - cam)):
             T = pin.SE3(np.eye(3), np.array([c[0], c[1], table]))
-            m = self._measure(t.class_name, T, False, table)
+            m = self._measure(t.class_name, T, False, table, reg=loose)
             if m is None or m.fitness < self.s.search_min_fitness:
                 continue
             o = m.observation(t.class_name)
@@ -293,21 +336,15 @@ class Supervisor:
             toward = (cam[:2] - c[:2]) / np.linalg.norm(cam[:2] - c[:2])
             spot = self._spot(o, near=o.T_world_block.translation[:2] + 0.3 * toward)
             if spot is None:
-                return None
+                return None, None
             self.log(
                 "SEARCH",
                 t.label,
                 f"{t.class_name} ({o.face}) at {self._xy(o)}, fitness "
                 f"{m.fitness:.2f}: moved to ({spot[0]:.3f}, {spot[1]:.3f})",
             )
-            try:
-                T_put = self.skills.relocate(o, spot)
-            except (SkillError, MotionError) as exc:
-                self.log("SEARCH", t.label, f"failed: {str(exc)[:160]}")
-                self._let_go(t.label)
-                return None
-            return self.locate(t.class_name, T_put, t.label)
-        return None
+            return o, spot
+        return None, None
 
     def _false_detection(self, t: Target, last: BlockObservation | None, out) -> bool:
         """A1-A3: the block of ``t`` was seen once, never touched (no grasp, turn or
@@ -480,12 +517,12 @@ class Supervisor:
         ]
         return self._remeasure_as(t.class_name, cands, p, t.label)
 
-    def _measure(self, class_name, T, expect_upright=True, z_bottom=None, rivals=()):
+    def _measure(self, class_name, T, expect_upright=True, z_bottom=None, rivals=(), reg=None):
         """A new frame, and the block of ``class_name`` measured near ``T`` in it (see
-        :func:`measure_block`)."""
+        :func:`measure_block`; ``reg``: its registration settings)."""
         frame = self._frame()
         q, w = self.arm.joint_positions(), self.arm.gripper_width()
-        args = (self.vision, frame, q, w, class_name, T, expect_upright, z_bottom, rivals)
+        args = (self.vision, frame, q, w, class_name, T, expect_upright, z_bottom, rivals, reg)
         return self._timed(measure_block, *args)
 
     def _in_build(self, o: BlockObservation) -> bool:
@@ -500,13 +537,15 @@ class Supervisor:
         )
 
     def perceive(self, label: str = "") -> list[BlockObservation]:
-        """Look at the table; the blocks outside the placed targets."""
+        """Look at the table; the blocks outside the placed targets.  What stands on the table
+        is kept too (:func:`_occupied_cells`), seen as a block or not, for free spots."""
         self.log("PERCEIVE", label)
         frame = self._frame()
-        obs = self._timed(
-            self.vision.observe, frame, self.arm.joint_positions(), self.arm.gripper_width()
+        obs, _, pts = self._timed(
+            self.vision.observe_scene, frame, self.arm.joint_positions(), self.arm.gripper_width()
         )
         self.observations = _distinct([o for o in obs if not self._in_build(o)])
+        self._scene_xy = _occupied_cells(pts)
         self.log(
             "SEEN",
             label,
@@ -567,9 +606,15 @@ class Supervisor:
         edge: float | None = None,
     ) -> np.ndarray | None:
         """Free spots for ``o`` (see :func:`free_spot`), ``edge`` (m; default its footprint
-        radius and 35 mm) from the table's edges."""
+        radius and 35 mm) from the table's edges, clear also of what the last perception saw
+        standing on the table but ``o`` (castle 130: a block relocated onto an upside-down
+        X1-Y2-Z2-TWINFILLET that no detector box held pushed it off the table)."""
         occupied = self._occupied(lambda x: x is o)
         r = footprint_radius(o.class_name)
+        cells = self._scene_xy
+        if len(cells):
+            own = np.linalg.norm(cells - Skills.centre_xy(o), axis=1) <= r + _OWN_POINTS
+            cells = cells[~own]
         margin = {} if edge is None else {"edge_margin": max(edge - r, 0.0)}
         return free_spot(
             o.class_name,
@@ -581,6 +626,7 @@ class Supervisor:
             self.s.spot_clearance,
             self.s.keep_clear,
             count=count,
+            points_xy=cells,
             **margin,
         )
 
@@ -871,13 +917,23 @@ class Supervisor:
         return lying and (not plans or any(turn.axis == 2 for turn in plans[0]))
 
     def _turn_plans(self, o: BlockObservation, tipping: bool = False) -> list:
-        """The shortest turn sequences to upright; if there is none (or with ``tipping``),
-        the tipping turns (one each: the block settles by itself)."""
+        """The shortest turn sequences to upright; if there is none, if they need
+        ``_TIP_TURNS`` turns or more, or with ``tipping``: the tipping turns (one each: the
+        block settles by itself).
+
+        An X1-Y2-Z2-TWINFILLET on a fillet (``tilted_0``/``tilted_1``) is three turns from
+        upright, the first onto its stud tops (``upside_down``, 9 mm of support margin),
+        from which it rolls back onto the fillet: castles 105 and 134 lost their top block
+        so.  A quarter tip about its x axis leaves it 33 deg from upright, inside
+        its 51 deg tipping angle about that axis: it settles upright.  Single runs at 0.2 s
+        per frame from six spots: 6/6 upright by one tip in 10.8 s mean (three turns:
+        6/6, 16.9 s)."""
         block = BLOCK_CLASSES[o.class_name]
         R = o.T_world_block.rotation
         w = self.s.skills.max_width
         plans = reorientation_plans(block, R, w)
         tips = [[x] for x in tipping_turns(block, R, w)]
+        tipping = tipping or bool(plans and len(plans[0]) >= _TIP_TURNS)
         return (tips or plans) if tipping else (plans or tips)
 
     def _push_over(self, t: Target, o: BlockObservation, out: BlockOutcome, push):

@@ -23,7 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import pinocchio as pin
-from scipy.spatial import ConvexHull
+from scipy.spatial import ConvexHull, cKDTree
 
 from ..model.blocks import BLOCK_CLASSES, BlockClass
 from ..model.config_io import ConfigError
@@ -276,12 +276,14 @@ def free_spot(
     count: int | None = None,
     spacing: float = 0.06,
     edge_margin: float = 0.035,
+    points_xy: np.ndarray | None = None,
 ) -> np.ndarray | None:
     """The free spot (world xy, m) nearest to ``near_xy`` for a block of ``class_name``: at
     least ``r_min`` from the shoulder axis, its footprint circle on the table with
     ``edge_margin`` to spare (a turn moves a block a few cm; a failed grasp may push it),
     ``box_clearance`` from the box, ``clearance`` from the circles ``occupied`` ((centre xy,
-    radius)), outside the ``keep_clear`` rectangles.  None if there is none.
+    radius)) and from the points ``points_xy`` ((N, 2): what else was seen standing on the
+    table), outside the ``keep_clear`` rectangles.  None if there is none.
     With ``count``: up to that many spots (K, 2), nearest first, ``spacing`` (m) apart."""
     t = workcell.table
     r = footprint_radius(class_name)
@@ -299,6 +301,9 @@ def free_spot(
         ok &= ~((P[:, 0] + r > x0) & (P[:, 0] - r < x1) & (P[:, 1] + r > y0) & (P[:, 1] - r < y1))
     for c, rc in occupied:
         ok &= np.linalg.norm(P - np.asarray(c)[:2], axis=1) >= r + rc + clearance
+    if points_xy is not None and len(points_xy) and ok.any():
+        d, _ = cKDTree(np.asarray(points_xy, dtype=float)).query(P[ok])
+        ok[np.flatnonzero(ok)[d < r + clearance]] = False
     if not ok.any():
         return None if count is None else np.zeros((0, 2))
     P = P[ok]

@@ -17,7 +17,7 @@ import numpy as np
 import pinocchio as pin
 
 from ..model.blocks import BLOCK_CLASSES
-from ..perception.registration import identify, register
+from ..perception.registration import RegistrationSettings, identify, register
 from ..perception.service import VisionService
 from ..perception.templates import distinct_templates, get_template
 from ..perception.types import BlockObservation
@@ -69,6 +69,7 @@ def measure_block(
     expect_upright: bool = True,
     z_bottom: float | None = None,
     rivals: tuple[str, ...] = (),
+    registration: RegistrationSettings | None = None,
 ) -> Measurement | None:
     """The block of ``class_name`` measured near ``T_target`` on the plane ``z_bottom``
     (default the target's z): registered against every distinct resting face of its class
@@ -78,13 +79,24 @@ def measure_block(
     missing.  None when too few points or no fit.  The crop is the block's footprint
     rectangle at the guess plus 8 mm (upright), or a circle of half its largest extent plus
     10 mm (any face).  ``rivals``: other classes registered on the same crop (the largest
-    class's, any face): :attr:`Measurement.class_name` says which class fits best."""
+    class's, any face): :attr:`Measurement.class_name` says which class fits best.
+    ``registration``: instead of the vision's registration settings."""
     pts, px = vision.points(frame, q_arm, gripper_width)
     T_guess, res, n, top_err = T_target, None, 0, 0.0
     for _ in range(2):  # fit, then crop again around the fit (a block far off the target
         # is cut by a crop centred on the target, which biases the fit toward it)
         out = _fit(
-            vision, frame, pts, px, class_name, T_target, T_guess, expect_upright, z_bottom, rivals
+            vision,
+            frame,
+            pts,
+            px,
+            class_name,
+            T_target,
+            T_guess,
+            expect_upright,
+            z_bottom,
+            rivals,
+            registration or vision.settings.registration,
         )
         if out is None:
             break
@@ -109,7 +121,9 @@ def measure_block(
     )
 
 
-def _fit(vision, frame, pts, px, class_name, T_target, T_guess, expect_upright, z_bottom, rivals):
+def _fit(
+    vision, frame, pts, px, class_name, T_target, T_guess, expect_upright, z_bottom, rivals, reg
+):
     """One crop around ``T_guess`` and its registration; (result, crop size) or None."""
     block = BLOCK_CLASSES[class_name]
     classes = (class_name, *rivals)
@@ -134,7 +148,6 @@ def _fit(vision, frame, pts, px, class_name, T_target, T_guess, expect_upright, 
     labels[seg_px[:, 0], seg_px[:, 1]] = 0
     view = SceneView.from_frame(frame, labels, z_b + 0.004)
     cam = np.asarray(frame.T_world_camera.translation, dtype=float)
-    reg = vision.settings.registration
     res = identify(seg, z_b, distinct_templates(classes), cam, reg, view=view, label=0)
     if expect_upright:
         # From the guess too (yaw +-2 deg): on small square blocks the footprint hypotheses

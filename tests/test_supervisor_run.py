@@ -229,3 +229,17 @@ def test_twinfillet_on_its_fillet_is_tipped_upright_in_one_turn(tmp_path):
     events = [json.loads(x) for x in (tmp_path / "out" / "events.jsonl").open()]
     turn = next(e for e in events if e["state"] == "REORIENT")
     assert turn["detail"].startswith("tilted_0 -> unstable")
+
+
+def test_a_block_by_the_box_whose_grasp_keeps_less_than_the_usual_margin_is_picked(tmp_path):
+    """per_class 117: an upright X1-Y1-Z2 in the inner zone, 60 mm from the box; its best
+    vertical grasp keeps the housing 10.4-11.3 mm from the box (the yaw read varies), short
+    of the usual 12 mm but outside the QP's 10 mm, and the block is too short to shift the
+    grasp along: it is picked so, at the first attempt (five failed before)."""
+    scene = {
+        "kind": "single",
+        "blocks": [{"class": "X1-Y1-Z2", "posture": "upright", "xy": [0.33, 0.231], "yaw": -0.868}],
+    }
+    rep, code = _run(tmp_path, _config(tmp_path, scene))
+    _assert_placed(rep, code)
+    assert rep.blocks[0].attempts == 1 and not rep.blocks[0].relocated

@@ -253,3 +253,42 @@ def test_a_block_goes_onto_and_off_studs_on_vertical_lines(from_z, to_z, rise, l
         "X1-Y1-Z2", pin.SE3(np.eye(3), seen.T_world_block.translation + np.array([0.04, 0.0, 0.0]))
     )
     assert skip(source) and not skip(beside)
+
+
+def _housing_hits(sk: Skills, obs: BlockObservation, turn, option, ob: Obstacle) -> bool:
+    """Whether the flange's housing box (0.13 x 0.06 x 0.09 m, 0.06-0.15 m behind the tcp),
+    sampled 10 mm apart, passes over ``ob`` below its top on any leg of the turn ``option``."""
+    from qpcastle.supervisor.clearance import Carried, clears
+    from qpcastle.traj.paths import LinePath
+
+    g = [np.linspace(-0.065, 0.065, 14), np.linspace(-0.03, 0.03, 7), np.linspace(-0.15, -0.06, 10)]
+    box = Carried(np.array(np.meshgrid(*g)).reshape(3, -1).T)
+    T_pre, T, theta, x = option
+    T_up = sk._turned_up(T, x, theta, obs)
+    T_down, back = sk._put_down(T_up, T.inverse() * obs.T_world_block, obs, turn.width)
+    for a, b in ((T_pre, T), (T, T_up), (T_up, T_down), (T_down, back)):
+        _, poses = LinePath(a, b).sample(0.005, 0.05, 0.1)
+        if not clears(poses, box, [ob], 0.0, 0.0):
+            return True
+    return False
+
+
+@pytest.mark.parametrize("yaw, hazard", [(1.108, True), (0.0, False)])
+def test_a_turn_keeps_the_housing_off_a_block_stood_on_its_end(yaw, hazard):
+    """Castle 125: turning an upside-down X1-Y1-Z2 0.13 m from an X1-Y4-Z2 stood on its end
+    (127 mm tall, as the supervisor knew it), the housing hit that one on the put-down and
+    knocked it off the table.  Turned that way, both grasps of the turn pass over the tall
+    block: with it known, none is offered; turned another way the turn stays."""
+    sk = _skills()
+    axes = np.array([[0.9672, 0.2539], [-0.2539, 0.9672]])
+    tall = Obstacle(np.array([0.0524, 0.6161]), axes, np.array([0.0155, 0.0285]), 0.993)
+    obs = _lying("X1-Y1-Z2", "upside_down", (0.178, 0.589), yaw)
+    turn = reorientation_plans(BLOCK_CLASSES["X1-Y1-Z2"], obs.T_world_block.rotation, 0.075)[0][0]
+    free = sk.turn_poses(obs, turn)
+    assert free and [_housing_hits(sk, obs, turn, o, tall) for o in free] == [hazard] * len(free)
+    sk.motion.obstacles = lambda: [tall]
+    if hazard:
+        with pytest.raises(SkillError):
+            sk.turn_poses(obs, turn)
+    else:
+        assert len(sk.turn_poses(obs, turn)) == len(free)

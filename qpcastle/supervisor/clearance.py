@@ -41,11 +41,17 @@ def polygons_overlap(a: np.ndarray, b: np.ndarray) -> bool:
 
 
 #: Pads 4 mm thick (their centres 2 mm outside the opening), 22 mm wide, tips 12 mm past the
-#: tcp; the finger bars reach up into the housing, 0.06 m behind the tcp.
+#: tcp; the finger bars reach up into the housing, 0.06 m behind the tcp.  The housing (the
+#: flange's 0.13 x 0.06 x 0.09 m box, 0.06-0.15 m behind the tcp) is sampled at most 33 mm
+#: apart: narrower than any block's footprint grown by the 5 mm margin (with 65 mm between
+#: its samples a block stood on its end, 31 mm wide, fitted between them: castle 125).
 _PAD_Y = (-0.011, 0.0, 0.011)
 _FINGER_Z = (0.012, -0.02, -0.06)
 _HOUSING = [
-    (x, y, z) for x in (-0.065, 0.0, 0.065) for y in (-0.03, 0.0, 0.03) for z in (-0.06, -0.15)
+    (x, y, z)
+    for x in np.linspace(-0.065, 0.065, 5)
+    for y in (-0.03, 0.0, 0.03)
+    for z in (-0.06, -0.105, -0.15)
 ]
 
 

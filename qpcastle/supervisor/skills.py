@@ -48,6 +48,9 @@ __all__ = [
 ]
 
 _UP = np.array([0.0, 0.0, 1.0])
+# the arm's clearance (m) from the table and the box a grasp may keep when none keeps the usual
+# 12 mm: the QP IK holds 10 mm (ik.yaml collision_min_distance)
+_TIGHT_CLEARANCE = 0.0102
 
 
 class SkillSettings(StrictModel):
@@ -417,8 +420,16 @@ class Skills:
         except Unreachable:
             # Off the middle along the block (castle 131: the housing of a grasp across an
             # upright X1-Y4-Z2 by the box comes 11 mm from it; 32 mm along, it clears).
-            options = [(T, p) for T0, p in options for T in self._shifted(obs, T0)]
-            cands = self._reachable([T for T, _ in options])
+            shifted = [(T, p) for T0, p in options for T in self._shifted(obs, T0)]
+            try:
+                cands = self._reachable([T for T, _ in shifted])
+                options = shifted
+            except Unreachable:
+                # Closer to the box than the usual margin, still outside the QP's 10 mm
+                # (per_class 117: an upright X1-Y1-Z2 in the inner zone, 60 mm from the
+                # box, whose best grasp keeps the housing 10.4-11.3 mm from it as the yaw
+                # read varies by 2 deg between frames; too short to shift the grasp).
+                cands = self._reachable([T for T, _ in options], _TIGHT_CLEARANCE)
         T = self.motion.transfer(cands, gripper_width=self._opening(plans[0].width))
         plan = next(p for T_, p in options if T_ is T)
         try:
@@ -539,7 +550,6 @@ class Skills:
         top = float((pts_block @ R.T + T_b.translation)[:, 2].max())
         centre[2] = max(centre[2], top - 0.013)
         options = []
-        open_ = Carried.gripper(self._opening(turn.width))
         mine = Obstacle.of_block(obs.class_name, T_b)
 
         for sign in (1.0, -1.0):  # the closing axis may point either way along a
@@ -563,8 +573,10 @@ class Skills:
             if not self.motion.lines_followable(q_pre, [T, self._turned_up(T, x, theta, obs)]):
                 continue
             # The tilted gripper's approach passes no other block it knows of (the housing
-            # had hit a finished tower beside a long block turned about z).
-            if not self.motion.path_clear(LinePath(T_pre, T), open_, 0.005, mine.matches):
+            # had hit a finished tower beside a long block turned about z), nor do the turn,
+            # the put-down and the back-off (castle 125: the housing, turning an X1-Y1-Z2
+            # 0.17 m from an X1-Y4-Z2 stood on its end, knocked that one off the table).
+            if not self._turn_clear(obs, turn, T_pre, T, x, theta, mine):
                 continue
             options.append((T_pre, T, theta, x))
         if not options:
@@ -667,6 +679,40 @@ class Skills:
             self.motion.line(self._lifted(self.motion.tcp_pose(), self.s.approach_height))
         return push.T_after
 
+    def _turn_clear(self, obs, turn: Turn, T_pre, T, x, theta, mine: Obstacle) -> bool:
+        """Whether a turn from the grasp ``T`` passes the known blocks but ``mine`` (the one
+        turned) 5 mm above their tops: the approach from ``T_pre`` with the gripper open, the
+        turning lift and the put-down holding the block, the back-off open."""
+        open_ = Carried.gripper(self._opening(turn.width))
+        held = Carried.gripper(turn.width).holding(obs.class_name, T.inverse() * obs.T_world_block)
+        T_up = self._turned_up(T, x, theta, obs)
+        T_down, back = self._put_down(T_up, T.inverse() * obs.T_world_block, obs, turn.width)
+        legs = ((T_pre, T, open_), (T, T_up, held), (T_up, T_down, held), (T_down, back, open_))
+        return all(
+            self.motion.path_clear(LinePath(a, b), c, 0.005, mine.matches) for a, b, c in legs
+        )
+
+    def _put_down(self, T_up: pin.SE3, T_tcp_block: pin.SE3, obs, width: float):
+        """The tcp poses that put a turned block down from ``T_up``: lowered until the block
+        (or a fingertip, pads ``width`` apart) is just above the table; backed off 50 mm along
+        the tool axis and 0.10 m up after the release."""
+        block = BLOCK_CLASSES[obs.class_name]
+        pts_block = surface_points(block, 0.004)
+        T_block_up = T_up * T_tcp_block
+        low_block = (pts_block @ T_block_up.rotation.T + T_block_up.translation)[:, 2].min()
+        low_tips = self._fingertips(T_up, width)[:, 2].min()
+        dz = min(
+            low_block - (self.table_z + self.s.drop_clearance),
+            low_tips - (self.table_z + self.s.finger_clearance),
+        )
+        dz = min(dz, T_up.translation[2] - self.tcp_min_z)
+        T_down = self._lifted(T_up, -max(dz, 0.0))
+        back = pin.SE3(
+            T_down.rotation,
+            T_down.translation - 0.05 * T_down.rotation[:, 2] + np.array([0, 0, 0.10]),
+        )
+        return T_down, back
+
     def _turned_up(self, T: pin.SE3, x: np.ndarray, theta: float, obs: BlockObservation):
         """The grasp pose ``T`` turned by ``theta`` about the closing axis ``x`` and lifted by
         ``reorient_lift`` or more: the line turns and lifts together (fraction s of each), so
@@ -688,9 +734,7 @@ class Skills:
         ``turn.angle`` about the closing axis, lower until the block is ``drop_clearance``
         above the table, release, back off.  ``options``: from :meth:`turn_poses`.  Returns
         the predicted block pose."""
-        block = BLOCK_CLASSES[obs.class_name]
         T_b = obs.T_world_block
-        pts_block = surface_points(block, 0.004)
         if options is None:
             options = self.turn_poses(obs, turn)
         T_pre = self.motion.transfer(
@@ -713,23 +757,11 @@ class Skills:
         T_tcp_block = T.inverse() * T_b
         self.motion.line(T_up)
         # Lower until the turned block (or a fingertip) is just above the table.
-        T_block_up = T_up * T_tcp_block
-        low_block = (pts_block @ T_block_up.rotation.T + T_block_up.translation)[:, 2].min()
-        low_tips = self._fingertips(T_up, reported)[:, 2].min()
-        dz = min(
-            low_block - (self.table_z + self.s.drop_clearance),
-            low_tips - (self.table_z + self.s.finger_clearance),
-        )
-        dz = min(dz, T_up.translation[2] - self.tcp_min_z)
-        T_down = self._lifted(T_up, -max(dz, 0.0))
+        T_down, back = self._put_down(T_up, T_tcp_block, obs, reported)
         try:
             self.motion.line(T_down)
         finally:  # put it down (or drop it from where the arm stopped)
             self.motion.gripper(self._opening(turn.width))
-        back = pin.SE3(
-            T_down.rotation,
-            T_down.translation - 0.05 * T_down.rotation[:, 2] + np.array([0, 0, 0.10]),
-        )
         # Backed off slowly from a block left on its end (or to settle by itself): at full
         # speed the fingers leaving a long block stood on its end tipped it over (towers 128,
         # off the table's edge).  A block on a face it rests on stays as it is put.

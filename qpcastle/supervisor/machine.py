@@ -51,6 +51,7 @@ _NOT_SEEN = "no block of this class seen"  # a target's failure: its block was l
 # X2-Y2-Z2-FILLET tipped 74 mm toward the edge, then off it; see Supervisor._turn_edge).
 _EDGE_MARGIN = 0.035
 _REACH_MOVES = 2  # relocations of a block where its turn is in reach
+_REACH_YAW_DEG = 6.0  # and the yaw error (deg) it is to stay in reach with
 # turn sequences this long are replaced by a tipping turn (see Supervisor._turn_plans)
 _TIP_TURNS = 3
 # a block's own points lie within its footprint circle and this much (m): depth noise
@@ -58,9 +59,8 @@ _OWN_POINTS = 0.015
 # what stands on the table, for free spots: xy cells (m) and the points one must hold
 _CELL = 0.005
 _CELL_POINTS = 3
-_REACH_YAW_DEG = 6.0
 # moves a castle block not seen is searched for with (the first one's grasp may miss)
-_SEARCHES = 2  # and the yaw error (deg) it is to stay in reach with
+_SEARCHES = 2
 
 
 def _occupied_cells(pts: np.ndarray) -> np.ndarray:

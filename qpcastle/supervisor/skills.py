@@ -575,7 +575,7 @@ class Skills:
             # The tilted gripper's approach passes no other block it knows of (the housing
             # had hit a finished tower beside a long block turned about z), nor do the turn,
             # the put-down and the back-off (castle 125: the housing, turning an X1-Y1-Z2
-            # 0.17 m from an X1-Y4-Z2 stood on its end, knocked that one off the table).
+            # 0.13 m from an X1-Y4-Z2 stood on its end, knocked that one off the table).
             if not self._turn_clear(obs, turn, T_pre, T, x, theta, mine):
                 continue
             options.append((T_pre, T, theta, x))
@@ -683,10 +683,11 @@ class Skills:
         """Whether a turn from the grasp ``T`` passes the known blocks but ``mine`` (the one
         turned) 5 mm above their tops: the approach from ``T_pre`` with the gripper open, the
         turning lift and the put-down holding the block, the back-off open."""
+        T_tcp_block = T.inverse() * obs.T_world_block
         open_ = Carried.gripper(self._opening(turn.width))
-        held = Carried.gripper(turn.width).holding(obs.class_name, T.inverse() * obs.T_world_block)
+        held = Carried.gripper(turn.width).holding(obs.class_name, T_tcp_block)
         T_up = self._turned_up(T, x, theta, obs)
-        T_down, back = self._put_down(T_up, T.inverse() * obs.T_world_block, obs, turn.width)
+        T_down, back = self._put_down(T_up, T_tcp_block, obs, turn.width)
         legs = ((T_pre, T, open_), (T, T_up, held), (T_up, T_down, held), (T_down, back, open_))
         return all(
             self.motion.path_clear(LinePath(a, b), c, 0.005, mine.matches) for a, b, c in legs

@@ -131,9 +131,10 @@ def _run(cfg, opts, out: Path, report_path: Path, rep: RunReport, wall0: float):
     from .sim.scenes import scene_world
     from .sim.settings import load_sim_settings
     from .supervisor.machine import Supervisor
-    from .supervisor.motion import Motion
+    from .supervisor.motion import Motion, MotionError
     from .supervisor.planner import task_targets, validate_design
     from .supervisor.report import EventLog
+    from .supervisor.skills import SkillError
     from .traj import KinematicLimits
     from .traj.settings import load_traj_settings
 
@@ -208,6 +209,16 @@ def _run(cfg, opts, out: Path, report_path: Path, rep: RunReport, wall0: float):
             "total_sim_s": result.total_sim_s,
             "wall_s": time.perf_counter() - wall0,
             "supervisor_wall_s": result.wall_s,
+        }
+    except (MotionError, SkillError) as exc:
+        # A move or skill the supervisor did not handle: the run failed; its report says why.
+        status, message = "failed", f"stopped: {type(exc).__name__}: {exc}"[:400]
+        rep.blocks = sup.outcomes or [BlockOutcome(-1, "", "")]
+        rep.kpis = {
+            "perception_s": sup.perception_s,
+            "motion_s": sup.motion.motion_s,
+            "total_sim_s": arm.time(),
+            "wall_s": time.perf_counter() - wall0,
         }
     except KeyboardInterrupt:
         status, message = "interrupted", "interrupted by the user (Ctrl-C)"

@@ -191,3 +191,26 @@ def test_edge_margins_of_turns_and_of_relocations_for_them():
     assert Supervisor._turn_edge(end, plain) == pytest.approx(0.5 * ext + 0.035)
     assert Supervisor._turn_edge(end, plain, put=True) == pytest.approx(ext + 0.035)
     assert Supervisor._turn_edge(side, tipping) == pytest.approx(ext + 0.035)
+
+
+def test_a_turn_onto_a_face_the_block_barely_stands_on_keeps_the_falling_margin():
+    """Towers 128: an X1-Y4-Z1 on its narrow long side, 73 mm from the edge, was turned onto
+    its leaning end (tilted_0: it tips over past 3.7 deg) and was not seen again.  A turn
+    from or onto that face keeps half its extent + 35 mm (the margin of a block that may
+    fall), not + 10 mm.  No other resting face of any class tips over so easily."""
+    from qpcastle.model.blocks import BLOCK_CLASSES
+    from qpcastle.supervisor.machine import _barely_stands
+    from qpcastle.supervisor.skills import Turn
+
+    barely = {(n, f.name) for n, b in BLOCK_CLASSES.items() for f in b.resting_faces}
+    barely = {x for x in barely if _barely_stands(*x)}
+    assert barely == {("X1-Y4-Z1", "tilted_0"), ("X1-Y4-Z1", "tilted_1")}
+    ext = 2.0 * Supervisor._reach("X1-Y4-Z1")
+    side = _seen("X1-Y4-Z1", "tilted_2", 0.5, 0.4)
+    leaning = _seen("X1-Y4-Z1", "tilted_0", 0.5, 0.4)
+    onto = [[Turn(2, -np.pi / 2, 0.019, "tilted_0"), Turn(0, -np.pi / 2, 0.031, "upright")]]
+    onto_side = [[Turn(2, np.pi / 2, 0.019, "tilted_3")]]
+    assert Supervisor._turn_edge(side, onto) == pytest.approx(0.5 * ext + 0.035)
+    assert Supervisor._turn_edge(side, onto_side) == pytest.approx(0.5 * ext + 0.01)
+    up = [[Turn(0, -np.pi / 2, 0.031, "upright")]]
+    assert Supervisor._turn_edge(leaning, up) == pytest.approx(0.5 * ext + 0.035)

@@ -243,3 +243,41 @@ def test_a_block_by_the_box_whose_grasp_keeps_less_than_the_usual_margin_is_pick
     rep, code = _run(tmp_path, _config(tmp_path, scene))
     _assert_placed(rep, code)
     assert rep.blocks[0].attempts == 1 and not rep.blocks[0].relocated
+
+
+def test_an_arm_that_cannot_go_home_fails_its_target_and_the_run_reports(tmp_path, monkeypatch):
+    """Towers 103: after a turn's line was refused at the shoulder keep-out's boundary the way
+    home was refused too, and the MotionError ended the run with no report.  Here the pick is
+    made to fail, the camera then to see nothing, and every move home to be refused: the
+    target fails with that reason, and the report (status failed, exit 1) is written."""
+    from qpcastle.perception.service import VisionService
+    from qpcastle.supervisor.motion import Motion, MotionError
+    from qpcastle.supervisor.skills import SkillError, Skills
+
+    observe = VisionService.observe_scene
+    calls = {"n": 0}
+
+    def first_only(self, *a, **k):
+        out, rejected, pts = observe(self, *a, **k)
+        calls["n"] += 1
+        return (out if calls["n"] == 1 else []), rejected, pts
+
+    def no_pick(self, obs, strict=True):
+        raise SkillError("grasp check: made to fail")
+
+    def no_home(self, q_home, gripper_width=None):
+        raise MotionError("path not followable (made to fail)")
+
+    monkeypatch.setattr(VisionService, "observe_scene", first_only)
+    monkeypatch.setattr(Skills, "pick", no_pick)
+    monkeypatch.setattr(Motion, "home", no_home)
+    scene = {
+        "kind": "single",
+        "blocks": [{"class": "X1-Y2-Z2", "posture": "upright", "xy": [0.45, 0.70], "yaw": 0.4}],
+    }
+    rep, code = _run(tmp_path, _config(tmp_path, scene))
+    assert code == 1 and rep.status == "failed"
+    assert rep.blocks[0].status == "failed"
+    assert rep.blocks[0].reason.startswith("the arm cannot go home")
+    report = json.loads((tmp_path / "out" / "report.json").read_text())
+    assert report["status"] == "failed" and report["kpis"]["total_sim_s"] > 0

@@ -59,8 +59,22 @@ _OWN_POINTS = 0.015
 # what stands on the table, for free spots: xy cells (m) and the points one must hold
 _CELL = 0.005
 _CELL_POINTS = 3
+# a resting face a block tips off at less tilt than this (deg) counts as an end (it may fall)
+_FALL_DEG = 5.0
 # moves a castle block not seen is searched for with (the first one's grasp may miss)
 _SEARCHES = 2
+
+
+def _barely_stands(class_name: str, face: str) -> bool:
+    """Whether a block resting on ``face`` tips over at less than ``_FALL_DEG`` of tilt:
+    atan(support margin / height of its centre of mass) (X1-Y4-Z1 leaning on its end, 3.7
+    deg; every other resting face of every class, 7.4 deg or more)."""
+    block = BLOCK_CLASSES[class_name]
+    f = next((x for x in block.resting_faces if x.name == face), None)
+    if f is None:
+        return False
+    h = float(f.R_face[2] @ block.com + f.height)
+    return bool(np.degrees(np.arctan2(f.margin, h)) < _FALL_DEG)
 
 
 def _occupied_cells(pts: np.ndarray) -> np.ndarray:
@@ -641,7 +655,14 @@ class Supervisor:
         last = o  # where this target's block was last seen
         while True:
             if o is None:
-                self.motion.home(self.q_home)
+                try:
+                    self.motion.home(self.q_home)
+                except MotionError as exc:
+                    # Stuck where it stopped (towers 103: a turn's line refused at the
+                    # shoulder keep-out's boundary, then the way up too): this target fails,
+                    # and the run goes on to its end (its report is written).
+                    out.status, out.reason = "failed", f"the arm cannot go home: {exc}"[:300]
+                    return None
                 self.perceive(t.label)
                 o = self._pick_candidate(t, near=last) or self._reidentify_unclaimed(t, last, out)
                 if o is None:
@@ -875,7 +896,9 @@ class Supervisor:
         - half its largest extent and ``_EDGE_MARGIN`` from an end: a long block stood on its
           end falls either way when the turn lifts it, about a lower edge, and its centre
           lands half its length from there, on the table (towers 133: an X1-Y3-Z2 on its end
-          75 mm from the edge fell and lay 11 mm from it);
+          75 mm from the edge fell and lay 11 mm from it); so too from, or onto, a face it
+          barely stands on (:func:`_barely_stands`; towers 128: an X1-Y4-Z1 turned onto its
+          leaning end 73 mm from the edge was not seen again);
         - its largest extent and ``_EDGE_MARGIN`` for a tipping turn (it rolls by itself), and,
           with ``put``, for the spot a relocation puts a block on its end down on (it may fall
           there and roll: towers 140, an X1-Y3-Z2-FILLET put on its end 98 mm from the edge
@@ -884,8 +907,10 @@ class Supervisor:
         first = plans[0][0] if plans else None
         if first is None or first.face == "unstable":
             return extent + _EDGE_MARGIN
-        if o.face.startswith("end"):
+        if o.face.startswith("end") or _barely_stands(o.class_name, o.face):
             return (extent if put else 0.5 * extent) + _EDGE_MARGIN
+        if _barely_stands(o.class_name, first.face):
+            return 0.5 * extent + _EDGE_MARGIN
         return 0.5 * extent + 0.01
 
     def _edge_distance(self, xy: np.ndarray) -> float:

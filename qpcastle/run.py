@@ -210,18 +210,13 @@ def _run(cfg, opts, out: Path, report_path: Path, rep: RunReport, wall0: float):
             "wall_s": time.perf_counter() - wall0,
             "supervisor_wall_s": result.wall_s,
         }
-    except (MotionError, SkillError) as exc:
-        # A move or skill the supervisor did not handle: the run failed; its report says why.
-        status, message = "failed", f"stopped: {type(exc).__name__}: {exc}"[:400]
-        rep.blocks = sup.outcomes or [BlockOutcome(-1, "", "")]
-        rep.kpis = {
-            "perception_s": sup.perception_s,
-            "motion_s": sup.motion.motion_s,
-            "total_sim_s": arm.time(),
-            "wall_s": time.perf_counter() - wall0,
-        }
-    except KeyboardInterrupt:
-        status, message = "interrupted", "interrupted by the user (Ctrl-C)"
+    except (MotionError, SkillError, KeyboardInterrupt) as exc:
+        # Ctrl-C, or a move or skill the supervisor did not handle (the run failed): the
+        # report keeps the outcomes so far and says why.
+        if isinstance(exc, KeyboardInterrupt):
+            status, message = "interrupted", "interrupted by the user (Ctrl-C)"
+        else:
+            status, message = "failed", f"stopped: {type(exc).__name__}: {exc}"[:400]
         rep.blocks = sup.outcomes or [BlockOutcome(-1, "", "")]
         rep.kpis = {
             "perception_s": sup.perception_s,

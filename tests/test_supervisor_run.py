@@ -281,3 +281,19 @@ def test_an_arm_that_cannot_go_home_fails_its_target_and_the_run_reports(tmp_pat
     assert rep.blocks[0].reason.startswith("the arm cannot go home")
     report = json.loads((tmp_path / "out" / "report.json").read_text())
     assert report["status"] == "failed" and report["kpis"]["total_sim_s"] > 0
+
+
+def test_ctrl_c_midway_writes_an_interrupted_report_with_the_outcomes_so_far(tmp_path, monkeypatch):
+    """Ctrl-C during the first place: the report is written (status interrupted, exit 1),
+    with the block's outcome so far and the simulated time spent."""
+    from qpcastle.supervisor.skills import Skills
+
+    def ctrl_c(self, *a, **k):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(Skills, "place", ctrl_c)
+    rep, code = _run(tmp_path, _config(tmp_path, None, seed=0))
+    assert code == 1 and rep.status == "interrupted"
+    report = json.loads((tmp_path / "out" / "report.json").read_text())
+    assert report["status"] == "interrupted" and report["blocks"][0]["held"] == 1
+    assert 0.5 < report["kpis"]["total_sim_s"] < 12.0

@@ -214,3 +214,38 @@ def test_a_turn_onto_a_face_the_block_barely_stands_on_keeps_the_falling_margin(
     assert Supervisor._turn_edge(side, onto_side) == pytest.approx(0.5 * ext + 0.01)
     up = [[Turn(0, -np.pi / 2, 0.031, "upright")]]
     assert Supervisor._turn_edge(leaning, up) == pytest.approx(0.5 * ext + 0.035)
+
+
+def test_the_castle_search_looks_where_a_block_of_no_design_class_was_seen():
+    """Castle seed 0: an upside-down TWINFILLET in the far corner was seen as an X1-Y2-Z1 (no
+    design class), later not segmented at all, and its target failed unsearched.  The search
+    now also measures where such a block was seen (not inside the build), farthest first."""
+    from qpcastle.perception.registration import RegistrationSettings
+    from qpcastle.supervisor.skills import Skills
+
+    sup = object.__new__(Supervisor)
+    frame = SimpleNamespace(T_world_camera=pin.SE3(np.eye(3), np.array([-0.4, 0.475, 1.45])))
+    sup._frame = lambda: frame
+    sup.arm = SimpleNamespace(joint_positions=lambda: np.zeros(6), gripper_width=lambda: 0.05)
+    sup._timed = lambda fn, *a: fn(*a)
+    settings = SimpleNamespace(registration=RegistrationSettings())
+    sup.vision = SimpleNamespace(observe_all=lambda *a: ([], []), settings=settings)
+    sup.workcell = RobotModel().workcell
+    sup.s = SimpleNamespace(search_tolerance=0.02, search_min_fitness=0.55)
+    twin = "X1-Y2-Z2-TWINFILLET"
+    t = Target(7, twin, pin.SE3(np.eye(3), np.array([0.78, 0.62, Z0 + 0.1125])), (), "top")
+    sup.placed = [Target(0, "X2-Y2-Z2", pin.SE3(np.eye(3), np.array([0.64, 0.62, Z0])), (), "b")]
+    sup._misfits = [
+        _seen("X1-Y2-Z1", "tilted_0", 0.913, 0.474),
+        _seen("X1-Y2-Z1", "tilted_0", 0.64, 0.62),
+    ]
+    measured = []
+
+    def measure(name, T, upright, z, rivals=(), reg=None):
+        measured.append((name, *np.round(T.translation[:2], 2), reg.overhang_tolerance))
+        return None
+
+    sup._measure = measure
+    assert sup._sought(t) == (None, None)
+    centre = np.round(Skills.centre_xy(sup._misfits[0]), 2)
+    assert measured == [(twin, centre[0], centre[1], 0.02)]  # not the one in the build

@@ -177,6 +177,7 @@ class Supervisor:
         self._searched: set[int] = set()  # castle slots whose block was searched for
         self._turns_from: dict[tuple[int, str], int] = {}  # (slot, face): turns started there
         self._scene_xy = np.zeros((0, 2))  # what stood on the table at the last perception
+        self._misfits: list[BlockObservation] = []  # castle: blocks seen as no design class
 
     # -- perception ------------------------------------------------------------------------
     def _frame(self):
@@ -329,7 +330,9 @@ class Supervisor:
 
     def _sought(self, t: Target):
         """One look for :meth:`_search`: ``t``'s block in a new frame and the spot to move it
-        to, or (None, None)."""
+        to, or (None, None).  Looked for at the segments no block was accepted for, and where
+        a block of a class the design does not have was seen (:attr:`_misfits`), farthest
+        from the camera first."""
         frame = self._frame()
         q, w = self.arm.joint_positions(), self.arm.gripper_width()
         _, rejected = self._timed(self.vision.observe_all, frame, q, w)
@@ -339,7 +342,12 @@ class Supervisor:
         loose = self.vision.settings.registration.model_copy(
             update={"extent_tolerance": tol, "overhang_tolerance": tol}
         )
-        for c in sorted(rejected, key=lambda c: -np.linalg.norm(c - cam)):
+        # Where a block of no design class was once seen (castle seed 0: an upside-down
+        # TWINFILLET in the far corner seen as an X1-Y2-Z1, later not segmented at all).
+        rejected = list(rejected) + [
+            np.r_[Skills.centre_xy(x), table] for x in self._misfits if not self._in_build(x)
+        ]
+        for c in sorted(rejected, key=lambda c: -np.linalg.norm(c[:2] - cam[:2])):
             T = pin.SE3(np.eye(3), np.array([c[0], c[1], table]))
             m = self._measure(t.class_name, T, False, table, reg=loose)
             if m is None or m.fitness < self.s.search_min_fitness:
@@ -560,6 +568,12 @@ class Supervisor:
         )
         self.observations = _distinct([o for o in obs if not self._in_build(o)])
         self._scene_xy = _occupied_cells(pts)
+        if self.targets is not None:  # a castle: a class it has no place for is a misreading
+            for o in self.observations:
+                if not self._possible(o.class_name):
+                    p = o.T_world_block.translation
+                    self._misfits = [x for x in self._misfits if self._dist(x, p) > 0.03]
+                    self._misfits.append(o)
         self.log(
             "SEEN",
             label,

@@ -415,21 +415,23 @@ class Skills:
         plans = self._grasp_plans(obs)
         flip = pin.SE3(pin.utils.rotate("z", np.pi), np.zeros(3))
         options = [(T, p) for p in plans for T in (p.T_world_tcp, p.T_world_tcp * flip)]
-        try:
-            cands = self._reachable([T for T, _ in options])
-        except Unreachable:
-            # Off the middle along the block (castle 131: the housing of a grasp across an
-            # upright X1-Y4-Z2 by the box comes 11 mm from it; 32 mm along, it clears).
-            shifted = [(T, p) for T0, p in options for T in self._shifted(obs, T0)]
+        shifted = [(T, p) for T0, p in options for T in self._shifted(obs, T0)]
+        # In this order: the usual 12 mm from the table and the box; off the middle along the
+        # block (castle 131: the housing of a grasp across an upright X1-Y4-Z2 by the box
+        # comes 11 mm from it; 32 mm along, it clears); closer to the box, still outside the
+        # QP's 10 mm (per_class 117: an upright X1-Y1-Z2 in the inner zone, 60 mm from the
+        # box, whose best grasp keeps the housing 10.4-11.3 mm from it as the yaw read varies
+        # by 2 deg between frames; too short to shift the grasp).
+        tries = ((options, 0.012), (shifted, 0.012), (options, _TIGHT_CLEARANCE))
+        for i, (opts, clearance) in enumerate(tries):
             try:
-                cands = self._reachable([T for T, _ in shifted])
-                options = shifted
+                cands = self._reachable([T for T, _ in opts], clearance)
             except Unreachable:
-                # Closer to the box than the usual margin, still outside the QP's 10 mm
-                # (per_class 117: an upright X1-Y1-Z2 in the inner zone, 60 mm from the
-                # box, whose best grasp keeps the housing 10.4-11.3 mm from it as the yaw
-                # read varies by 2 deg between frames; too short to shift the grasp).
-                cands = self._reachable([T for T, _ in options], _TIGHT_CLEARANCE)
+                if i == len(tries) - 1:
+                    raise
+                continue
+            options = opts
+            break
         T = self.motion.transfer(cands, gripper_width=self._opening(plans[0].width))
         plan = next(p for T_, p in options if T_ is T)
         try:
@@ -570,13 +572,14 @@ class Skills:
                 continue
             # The approach, and the lift while turning: followable from the pre-grasp (a
             # failure there would drop the block half turned).
-            if not self.motion.lines_followable(q_pre, [T, self._turned_up(T, x, theta, obs)]):
+            T_up = self._turned_up(T, x, theta, obs)
+            if not self.motion.lines_followable(q_pre, [T, T_up]):
                 continue
             # The tilted gripper's approach passes no other block it knows of (the housing
             # had hit a finished tower beside a long block turned about z), nor do the turn,
             # the put-down and the back-off (castle 125: the housing, turning an X1-Y1-Z2
             # 0.13 m from an X1-Y4-Z2 stood on its end, knocked that one off the table).
-            if not self._turn_clear(obs, turn, T_pre, T, x, theta, mine):
+            if not self._turn_clear(obs, turn, T_pre, T, T_up, mine):
                 continue
             options.append((T_pre, T, theta, x))
         if not options:
@@ -679,14 +682,13 @@ class Skills:
             self.motion.line(self._lifted(self.motion.tcp_pose(), self.s.approach_height))
         return push.T_after
 
-    def _turn_clear(self, obs, turn: Turn, T_pre, T, x, theta, mine: Obstacle) -> bool:
+    def _turn_clear(self, obs, turn: Turn, T_pre, T, T_up, mine: Obstacle) -> bool:
         """Whether a turn from the grasp ``T`` passes the known blocks but ``mine`` (the one
         turned) 5 mm above their tops: the approach from ``T_pre`` with the gripper open, the
-        turning lift and the put-down holding the block, the back-off open."""
+        turning lift to ``T_up`` and the put-down holding the block, the back-off open."""
         T_tcp_block = T.inverse() * obs.T_world_block
         open_ = Carried.gripper(self._opening(turn.width))
         held = Carried.gripper(turn.width).holding(obs.class_name, T_tcp_block)
-        T_up = self._turned_up(T, x, theta, obs)
         T_down, back = self._put_down(T_up, T_tcp_block, obs, turn.width)
         legs = ((T_pre, T, open_), (T, T_up, held), (T_up, T_down, held), (T_down, back, open_))
         return all(

@@ -22,12 +22,14 @@ from qpcastle.supervisor import skills as skills_mod
 from qpcastle.supervisor.clearance import Obstacle
 from qpcastle.supervisor.motion import Motion
 from qpcastle.supervisor.skills import (
+    Missed,
     SkillError,
     Skills,
     SkillSettings,
     askew_angle,
     askew_width,
     reorientation_plans,
+    tipping_turns,
 )
 from qpcastle.traj import KinematicLimits
 from qpcastle.traj.settings import load_traj_settings
@@ -178,6 +180,48 @@ def test_an_upside_down_long_flat_block_is_turned_onto_its_leaning_end():
     assert _settled_face(cls, R1) == first.face
     R90 = pin.exp3(R0[:, 0] * np.sign(first.angle) * np.pi / 2) @ R0
     assert _settled_face(cls, R90) == "upside_down"
+
+
+@pytest.mark.parametrize(
+    "cls, face",
+    [
+        ("X1-Y2-Z2-CHAMFER", "tilted_0"),
+        ("X1-Y2-Z2-TWINFILLET", "tilted_0"),
+        ("X1-Y2-Z2-TWINFILLET", "tilted_1"),
+        ("X1-Y3-Z2-FILLET", "tilted_0"),
+        ("X2-Y2-Z2-FILLET", "tilted_0"),
+    ],
+)
+def test_a_tipping_turn_leaves_a_block_on_its_slope_where_it_settles_upright(cls, face):
+    """Every resting face with no short turn sequence: the first tipping turn, about the
+    block's centre of mass, put down 1 mm above the table: it settles upright.  An
+    X2-Y2-Z2-FILLET on its fillet turned only a quarter falls back onto the fillet (towers
+    143: six such turns, then failed)."""
+    block = BLOCK_CLASSES[cls]
+    R0 = block.resting_face(face).R_face
+    tip = tipping_turns(block, R0)[0]
+    a = R0[:, tip.axis]
+    a = np.r_[a[:2], 0.0] / np.linalg.norm(a[:2])
+    assert _settled_face(cls, pin.exp3(a * tip.angle) @ R0) == "upright"
+    if cls == "X2-Y2-Z2-FILLET":
+        quarter = pin.exp3(a * np.sign(tip.angle) * np.pi / 2) @ R0
+        assert _settled_face(cls, quarter) == face
+
+
+def test_a_grasp_that_closes_on_nothing_is_a_miss():
+    """No block where the camera said (towers 143: an upside-down X1-Y4-Z1 read as a lying
+    X1-Y4-Z2 26 mm off, "turned" six times with nothing between the pads): the pads reach
+    the commanded width; a turn and a pick raise :class:`Missed`, with the gripper open."""
+    sk = _skills()
+    lying = _lying("X1-Y2-Z2", "side_x+", (0.45, 0.60), 0.3)
+    turn = reorientation_plans(BLOCK_CLASSES["X1-Y2-Z2"], lying.T_world_block.rotation)[0][0]
+    with pytest.raises(Missed):
+        sk.turn(lying, turn)
+    assert sk.motion.arm.gripper_width() > turn.width
+    with pytest.raises(Missed):
+        sk.pick(_lying("X1-Y2-Z2", "upright", (0.40, 0.55), 0.2))
+    with pytest.raises(Missed):
+        sk.relocate(lying, np.array([0.30, 0.60]))
 
 
 def test_a_fillet_block_on_its_side_is_turned_about_its_studs_on_its_stud_row(tmp_path):

@@ -963,10 +963,10 @@ class Supervisor:
         An X1-Y2-Z2-TWINFILLET on a fillet (``tilted_0``/``tilted_1``) is three turns from
         upright, the first onto its stud tops (``upside_down``, 9 mm of support margin),
         from which it rolls back onto the fillet: castles 105 and 134 lost their top block
-        so.  A quarter tip about its x axis leaves it 33 deg from upright, inside
-        its 51 deg tipping angle about that axis: it settles upright.  Single runs at 0.2 s
-        per frame from six spots: 6/6 upright by one tip in 10.8 s mean (three turns:
-        6/6, 16.9 s)."""
+        so.  A tip about its x axis (105 deg, :func:`tipping_turns`) leaves it 18 deg from
+        upright, inside its 51 deg tipping angle about that axis: it settles upright.  Single
+        runs at 0.2 s per frame from six spots, with a quarter tip (33 deg from upright): 6/6
+        upright by one tip in 10.8 s mean (three turns: 6/6, 16.9 s)."""
         block = BLOCK_CLASSES[o.class_name]
         R = o.T_world_block.rotation
         w = self.s.skills.max_width

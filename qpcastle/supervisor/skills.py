@@ -12,7 +12,11 @@ by theta about a, the tcp tilting from -theta/2 to +theta/2 about its closing ax
 for a quarter turn), so that another block axis comes vertical and the block lands on a stable
 resting face.  :func:`reorientation_plan` searches the shortest sequence of such turns to the
 upright posture over the class's resting faces (the turn axis must fit the gripper); one turn is
-executed per call and the block is perceived again after it.
+executed per call and the block is perceived again after it.  A block on a slope with no such
+sequence is tipped instead (:func:`tipping_turns`), and settles by itself.
+
+Every grasp checks the width the gripper reports: pads that reach the commanded width
+(``squeeze`` inside the block's) met nothing (:class:`Missed`).
 """
 
 from __future__ import annotations
@@ -35,6 +39,7 @@ from .motion import Motion
 __all__ = [
     "Held",
     "Push",
+    "Missed",
     "SkillError",
     "Unreachable",
     "SkillSettings",
@@ -51,6 +56,12 @@ _UP = np.array([0.0, 0.0, 1.0])
 # the arm's clearance (m) from the table and the box a grasp may keep when none keeps the usual
 # 12 mm: the QP IK holds 10 mm (ik.yaml collision_min_distance)
 _TIGHT_CLEARANCE = 0.0102
+# A grasp holds something when the pads stop this far (m) or more short of the commanded
+# width (``squeeze`` inside the block): 26 turns that held their block (towers 105 and 143,
+# castles 101-103) stopped 11.0-12.4 mm short, the 6 that missed (towers 143: an upside-down
+# X1-Y4-Z1 read as a lying X1-Y4-Z2, 26 mm off) 0.0-0.2 mm.
+_HELD_MIN = 0.002
+_TURN_MAX_DEG = 105.0  # the largest turn (deg) a tilted grasp takes, onto a face or tipping
 
 
 class SkillSettings(StrictModel):
@@ -90,6 +101,11 @@ class SkillError(RuntimeError):
 
 class Unreachable(SkillError):
     """A skill refused before the arm moved: none of its grasp poses is reachable."""
+
+
+class Missed(SkillError):
+    """A grasp that closed on nothing: the pads reached the commanded width (nothing stopped
+    them), so the block is not where, or not what, the camera said."""
 
 
 @dataclass(frozen=True)
@@ -166,7 +182,7 @@ def _turns(block: BlockClass, R: np.ndarray, max_width: float) -> list[tuple[Tur
                 # Onto the face itself, not onto the nearest principal axis: a long Z1 block
                 # stood exactly on its end topples back (its face leans 8 deg on a stud rim).
                 theta = _angle_about(a, R @ face.down, -_UP)
-                if not np.deg2rad(5.0) < abs(theta) <= np.deg2rad(105.0):
+                if not np.deg2rad(5.0) < abs(theta) <= np.deg2rad(_TURN_MAX_DEG):
                     continue
                 out.append((Turn(k, theta, width, face.name), _rot(a, theta) @ R))
     return out
@@ -222,18 +238,30 @@ def reorientation_plans(
 
 def tipping_turns(block: BlockClass, R_world_block: np.ndarray, max_width: float = 0.075):
     """Last resort when no sequence of turns between resting faces exists (a block resting on
-    its chamfer or fillet, mostly upside down): quarter turns about a horizontal axis that
-    fits the gripper, in the direction that brings the block's z axis up, best first.  The
-    block is put down in a posture that is not a resting face and settles by itself (the seed's
-    "repeat until upright"); ``face`` is ``"unstable"``."""
+    its chamfer or fillet, mostly upside down): turns about a horizontal axis that fits the
+    gripper, best first.  The block is put down in a posture that is not a resting face and
+    settles by itself (the seed's "repeat until upright"); ``face`` is ``"unstable"``.
+
+    About each such axis ``a``: the turn that brings the stud axis z nearest to up, theta* =
+    the angle about ``a`` from z's part across ``a`` to up, limited to ``_TURN_MAX_DEG``
+    (the most a turn's tilted grasp takes, as in the turns between faces); and, the other way,
+    a quarter turn when that raises z too.  Turning only a quarter the first way leaves some
+    blocks inside the slope's basin: an X2-Y2-Z2-FILLET on its fillet (z 143 deg from up),
+    tipped 90 deg, falls back onto it (towers 143: six turns, then failed), tipped 100 deg or
+    more it settles upright; an X1-Y3-Z2-FILLET (152 deg) falls back from 80 deg, not from 90
+    (dropped 3 mm in MuJoCo, every 10 deg)."""
     R = np.asarray(R_world_block, dtype=float)
+    lim = np.deg2rad(_TURN_MAX_DEG)
     out = []
     for k in range(3):
         a = R[:, k]
         if abs(a[2]) > np.sin(np.deg2rad(15.0)) or _extent(block, k) > max_width:
             continue
         a = np.array([a[0], a[1], 0.0]) / np.linalg.norm(a[:2])
-        for theta in (np.pi / 2, -np.pi / 2):
+        best = _angle_about(a, R[:, 2], _UP)
+        for theta in (float(np.clip(best, -lim, lim)), -np.sign(best) * np.pi / 2):
+            if abs(theta) < np.deg2rad(5.0):
+                continue
             z1 = (_rot(a, theta) @ R)[:, 2]
             if z1[2] > R[2, 2] + 0.1:
                 out.append((float(z1[2]), Turn(k, float(theta), _extent(block, k), "unstable")))
@@ -359,10 +387,22 @@ class Skills:
         ``square_max_deg`` askew on its faces passes too (castle 110: an X1-Y1-Z2 in the far
         corner whose yaw the camera read about 14 deg off, held 36.5-37.6 mm apart four
         times, failed)."""
-        reported = self.motion.gripper(max(min(width, nominal or width) - self.s.squeeze, 0.0))
+        reported = self._grip(min(width, nominal or width))
         if askew and width < reported <= askew_width(width, np.deg2rad(self.s.square_max_deg)):
             return reported
         self._check_width(reported, width, nominal)
+        return reported
+
+    def _grip(self, width: float) -> float:
+        """Close ``squeeze`` inside ``width`` (m); the width reported.  Raises :class:`Missed`
+        (the gripper opened and backed up by the caller) if the pads met nothing."""
+        command = max(width - self.s.squeeze, 0.0)
+        reported = self.motion.gripper(command)
+        if reported < command + _HELD_MIN:
+            raise Missed(
+                f"the gripper closed on nothing: {reported * 1e3:.1f} mm, expected "
+                f"{width * 1e3:.1f} mm"
+            )
         return reported
 
     def _check_width(self, reported: float, width: float, nominal: float | None = None) -> None:
@@ -439,8 +479,8 @@ class Skills:
             if strict:
                 reported = self._close(plan.width, nominal, askew=obs.face == "upright")
             else:  # holding it at all is enough (a lying block picked to be moved elsewhere)
-                reported = self.motion.gripper(max(plan.width - self.s.squeeze, 0.0))
-                if not 0.008 < reported <= plan.width + self.s.grasp_width_tol:
+                reported = self._grip(plan.width)
+                if not reported <= plan.width + self.s.grasp_width_tol:
                     raise SkillError(f"grasp check: gripper reports {reported * 1e3:.1f} mm")
             if strict and obs.face == "upright" and reported - plan.width > self.s.square_tol:
                 T, reported = self._square_up(T, plan.width, reported)
@@ -752,11 +792,14 @@ class Skills:
             self.motion.line(T_pre)
             raise SkillError("the turn's lift is not followable from the grasp")
         # Holding it is enough for a turn (pads on studs or an open bottom report less).
-        reported = self.motion.gripper(max(turn.width - self.s.squeeze, 0.0))
-        if not 0.008 < reported <= turn.width + 2 * self.s.grasp_width_tol:
+        try:
+            reported = self._grip(turn.width)
+            if not reported <= turn.width + 2 * self.s.grasp_width_tol:
+                raise SkillError(f"grasp check: gripper reports {reported * 1e3:.1f} mm for a turn")
+        except SkillError:
             self.motion.gripper(self._opening(turn.width))
             self.motion.line(T_pre)
-            raise SkillError(f"grasp check: gripper reports {reported * 1e3:.1f} mm for a turn")
+            raise
         T_tcp_block = T.inverse() * T_b
         self.motion.line(T_up)
         # Lower until the turned block (or a fingertip) is just above the table.

@@ -209,9 +209,10 @@ def test_a_tipping_turn_leaves_a_block_on_its_slope_where_it_settles_upright(cls
 
 
 def test_a_grasp_that_closes_on_nothing_is_a_miss():
-    """No block where the camera said (towers 143: an upside-down X1-Y4-Z1 read as a lying
-    X1-Y4-Z2 26 mm off, "turned" six times with nothing between the pads): the pads reach
-    the commanded width; a turn and a pick raise :class:`Missed`, with the gripper open."""
+    """No block where the camera said: pads closing across the block's x or y reach the
+    commanded width; a turn, a pick and a relocation raise :class:`Missed`, the gripper left
+    open.  (Before, a turn or a relocation went on with anything over 8 mm between the
+    pads.)"""
     sk = _skills()
     lying = _lying("X1-Y2-Z2", "side_x+", (0.45, 0.60), 0.3)
     turn = reorientation_plans(BLOCK_CLASSES["X1-Y2-Z2"], lying.T_world_block.rotation)[0][0]

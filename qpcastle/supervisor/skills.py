@@ -15,8 +15,8 @@ upright posture over the class's resting faces (the turn axis must fit the gripp
 executed per call and the block is perceived again after it.  A block on a slope with no such
 sequence is tipped instead (:func:`tipping_turns`), and settles by itself.
 
-Every grasp checks the width the gripper reports: pads that reach the commanded width
-(``squeeze`` inside the block's) met nothing (:class:`Missed`).
+Every grasp checks the width the gripper reports: pads across the block's x or y that reach
+the commanded width (``squeeze`` inside the block's) met nothing (:class:`Missed`).
 """
 
 from __future__ import annotations
@@ -56,10 +56,12 @@ _UP = np.array([0.0, 0.0, 1.0])
 # the arm's clearance (m) from the table and the box a grasp may keep when none keeps the usual
 # 12 mm: the QP IK holds 10 mm (ik.yaml collision_min_distance)
 _TIGHT_CLEARANCE = 0.0102
-# A grasp holds something when the pads stop this far (m) or more short of the commanded
-# width (``squeeze`` inside the block): 26 turns that held their block (towers 105 and 143,
-# castles 101-103) stopped 11.0-12.4 mm short, the 6 that missed (towers 143: an upside-down
-# X1-Y4-Z1 read as a lying X1-Y4-Z2, 26 mm off) 0.0-0.2 mm.
+# A grasp across a block's x or y holds something when the pads stop this far (m) or more
+# short of the commanded width (``squeeze`` inside the block): 58 such turns that held their
+# block (towers 105, 115, 125, 140, 143; castles 101-104, at 0.2 s per frame) stopped 11.0-12.4 mm
+# short.  Across the studs a pad may enter the open bottom and still hold (see ``Skills._grip``),
+# so there a miss is not told by the width (towers 143: six turns across the studs of an
+# upside-down X1-Y4-Z1 read as a lying X1-Y4-Z2, 26 mm off, stopped 0.0-0.2 mm short).
 _HELD_MIN = 0.002
 _TURN_MAX_DEG = 105.0  # the largest turn (deg) a tilted grasp takes, onto a face or tipping
 
@@ -104,8 +106,9 @@ class Unreachable(SkillError):
 
 
 class Missed(SkillError):
-    """A grasp that closed on nothing: the pads reached the commanded width (nothing stopped
-    them), so the block is not where, or not what, the camera said."""
+    """A grasp across the block's x or y that closed on nothing: the pads reached the
+    commanded width (nothing stopped them), so the block is not where, or not what, the
+    camera said."""
 
 
 @dataclass(frozen=True)
@@ -374,11 +377,14 @@ class Skills:
             raise Unreachable("no reachable grasp pose outside the keep-outs and clear of the box")
         return ok
 
+    @staticmethod
+    def _closing_axis(obs: BlockObservation, T_tcp: pin.SE3) -> int:
+        """The block axis (0, 1, 2: x, y, studs) nearest the tcp's closing axis."""
+        return int(np.argmax(np.abs(obs.T_world_block.rotation.T @ T_tcp.rotation[:, 0])))
+
     def _nominal_width(self, obs: BlockObservation, T_tcp: pin.SE3) -> float:
         """The block's extent (m) along the block axis nearest the closing axis."""
-        block = BLOCK_CLASSES[obs.class_name]
-        k = int(np.argmax(np.abs(obs.T_world_block.rotation.T @ T_tcp.rotation[:, 0])))
-        return _extent(block, k)
+        return _extent(BLOCK_CLASSES[obs.class_name], self._closing_axis(obs, T_tcp))
 
     def _close(self, width: float, nominal: float | None = None, askew: bool = False) -> float:
         """Close on a block expected ``width`` wide (or ``nominal``: its box extent, when the
@@ -393,12 +399,15 @@ class Skills:
         self._check_width(reported, width, nominal)
         return reported
 
-    def _grip(self, width: float) -> float:
+    def _grip(self, width: float, across_studs: bool = False) -> float:
         """Close ``squeeze`` inside ``width`` (m); the width reported.  Raises :class:`Missed`
-        (the gripper opened and backed up by the caller) if the pads met nothing."""
+        (the gripper opened and backed up by the caller) if the pads met nothing: they
+        reached the command, or, ``across_studs`` (one pad on the stud caps, the other on
+        the open bottom, which it may enter by the whole squeeze and still hold the block:
+        towers 122, 138, 149, turns of an X1-Y3-Z2-FILLET about its studs), closed to 8 mm."""
         command = max(width - self.s.squeeze, 0.0)
         reported = self.motion.gripper(command)
-        if reported < command + _HELD_MIN:
+        if reported < (0.008 if across_studs else command + _HELD_MIN):
             raise Missed(
                 f"the gripper closed on nothing: {reported * 1e3:.1f} mm, expected "
                 f"{width * 1e3:.1f} mm"
@@ -479,7 +488,7 @@ class Skills:
             if strict:
                 reported = self._close(plan.width, nominal, askew=obs.face == "upright")
             else:  # holding it at all is enough (a lying block picked to be moved elsewhere)
-                reported = self._grip(plan.width)
+                reported = self._grip(plan.width, self._closing_axis(obs, T) == 2)
                 if not reported <= plan.width + self.s.grasp_width_tol:
                     raise SkillError(f"grasp check: gripper reports {reported * 1e3:.1f} mm")
             if strict and obs.face == "upright" and reported - plan.width > self.s.square_tol:
@@ -793,7 +802,7 @@ class Skills:
             raise SkillError("the turn's lift is not followable from the grasp")
         # Holding it is enough for a turn (pads on studs or an open bottom report less).
         try:
-            reported = self._grip(turn.width)
+            reported = self._grip(turn.width, turn.axis == 2)
             if not reported <= turn.width + 2 * self.s.grasp_width_tol:
                 raise SkillError(f"grasp check: gripper reports {reported * 1e3:.1f} mm for a turn")
         except SkillError:

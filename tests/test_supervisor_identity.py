@@ -249,3 +249,44 @@ def test_the_castle_search_looks_where_a_block_of_no_design_class_was_seen():
     assert sup._sought(t) == (None, None)
     centre = np.round(Skills.centre_xy(sup._misfits[0]), 2)
     assert measured == [(twin, centre[0], centre[1], 0.02)]  # not the one in the build
+
+
+def _lying_at(name: str, face: str, centre_xy, yaw: float) -> BlockObservation:
+    """A block on ``face`` turned ``yaw`` about the vertical, its footprint centred at
+    ``centre_xy``."""
+    from qpcastle.model.blocks import BLOCK_CLASSES
+    from qpcastle.supervisor.skills import Skills
+
+    f = BLOCK_CLASSES[name].resting_face(face)
+    T = pin.SE3(pin.utils.rotate("z", yaw) @ f.R_face, np.array([0.0, 0.0, Z0 + f.height]))
+    o = BlockObservation(name, face, T, 1.0, 1.0, 1.0, 0.0, 0)
+    T.translation[:2] += np.asarray(centre_xy) - Skills.centre_xy(o)
+    return BlockObservation(name, face, T, 1.0, 1.0, 1.0, 0.0, 0)
+
+
+@pytest.mark.parametrize("gap, turned_here", [(0.059, True), (0.045, True), (0.030, False)])
+def test_a_turn_by_the_edge_is_judged_by_where_it_puts_the_block(gap, turned_here):
+    """Towers 139: a lying X1-Y4-Z2 59 mm from the y = 0.8 edge, its length along it, was
+    relocated because half its length and 10 mm (73.5 mm) is more, and the relocation's grasp
+    across its studs slipped; the block went off the table.  Its turns (about the studs, onto
+    either end) put it down where it lies across, 30 mm inside that edge: it is turned
+    there.  Lying 1.5 mm from the edge, its turns would too: less than 10 mm, relocated."""
+    from qpcastle.supervisor.skills import Skills
+
+    wc = RobotModel().workcell
+    sup = object.__new__(Supervisor)
+    sup.workcell = wc
+    skills = object.__new__(Skills)
+    skills.workcell = wc
+    sup.skills = skills
+    sup.s = SimpleNamespace(skills=SimpleNamespace(max_width=0.075))
+    o = _lying_at("X1-Y4-Z2", "side_x+", (0.29, 0.8 - gap), np.pi / 2)  # its length along x
+    plans = sup._turn_plans(o)
+    assert plans and all(p[0].axis == 2 and p[0].face.startswith("end") for p in plans)
+    assert sup._edge_distance(Skills.centre_xy(o)) == pytest.approx(gap)
+    assert sup._turn_edge(o, plans) == pytest.approx(0.0735)  # the old rule: relocate
+    here = sup._here(o, plans)
+    assert (len(here) == len(plans)) if turned_here else not here
+    for p in here:
+        y = Skills.turn_landing(o, p[0])[:, 1]
+        assert 0.8 - y.max() >= 0.01

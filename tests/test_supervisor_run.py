@@ -216,8 +216,7 @@ def test_a_block_taken_for_its_look_alike_is_replanned_before_the_pick(tmp_path,
 def test_twinfillet_on_its_fillet_is_tipped_upright_in_one_turn(tmp_path):
     """An X1-Y2-Z2-TWINFILLET resting on a fillet is three turns from upright, the first onto
     its stud tops, from which it rolls back (castles 105 and 134 lost their top block so).  A
-    105 deg tip (:func:`tipping_turns`) leaves it 18 deg from upright and it settles there:
-    one turn."""
+    quarter tip leaves it 33 deg from upright and it settles there: one turn."""
     scene = {
         "kind": "single",
         "blocks": [

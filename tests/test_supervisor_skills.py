@@ -194,18 +194,22 @@ def test_an_upside_down_long_flat_block_is_turned_onto_its_leaning_end():
 )
 def test_a_tipping_turn_leaves_a_block_on_its_slope_where_it_settles_upright(cls, face):
     """Every resting face with no short turn sequence: the first tipping turn, about the
-    block's centre of mass, put down 1 mm above the table: it settles upright.  An
-    X2-Y2-Z2-FILLET on its fillet turned only a quarter falls back onto the fillet (towers
-    143: six such turns, then failed)."""
+    block's centre of mass, put down 1 mm above the table: it settles upright (MuJoCo).  An
+    X2-Y2-Z2-FILLET on its fillet turned only a quarter (its centre of mass 0.3 mm past the
+    edge it lands on) falls back onto the fillet (towers 143: six such turns, then failed):
+    its tip turns further."""
     block = BLOCK_CLASSES[cls]
     R0 = block.resting_face(face).R_face
     tip = tipping_turns(block, R0)[0]
     a = R0[:, tip.axis]
     a = np.r_[a[:2], 0.0] / np.linalg.norm(a[:2])
     assert _settled_face(cls, pin.exp3(a * tip.angle) @ R0) == "upright"
+    quarter = pin.exp3(a * np.sign(tip.angle) * np.pi / 2) @ R0
     if cls == "X2-Y2-Z2-FILLET":
-        quarter = pin.exp3(a * np.sign(tip.angle) * np.pi / 2) @ R0
+        assert 95.0 <= abs(np.rad2deg(tip.angle)) <= 105.0
         assert _settled_face(cls, quarter) == face
+    else:  # the quarter tip, as before
+        assert abs(np.rad2deg(tip.angle)) == pytest.approx(90.0)
 
 
 def test_a_grasp_that_closes_on_nothing_is_a_miss():

@@ -863,8 +863,9 @@ class Supervisor:
         # A push checks its own landing on the table: by the edge it tips the block there,
         # rather than a relocation's grasp across its studs and open bottom (towers 139: a
         # lying X1-Y4-Z2 31 mm from the edge, relocated so, slipped in the grasp and was
-        # dragged off the table by the retreat).
-        edge = push is None and self._edge_distance(Skills.centre_xy(o)) < self._turn_edge(o, plans)
+        # dragged off the table by the retreat).  So does a turn between two resting faces.
+        here = self._here(o, plans) if push is None else plans
+        edge = push is None and not here
         if (crowded or edge) and t.slot not in self._moved_for_turn:
             self._moved_for_turn.add(t.slot)
             why = "other blocks" if crowded else "the table's edge"
@@ -872,7 +873,8 @@ class Supervisor:
             return self._relocate_for_turn(t, o, out)
         if push is not None:
             return self._push_over(t, o, out, push)
-        for turn, options in self._turn_options(o, plans):
+        # Relocated once already: any turn (the old spot was chosen for it).
+        for turn, options in self._turn_options(o, here or plans):
             self.log(
                 "REORIENT",
                 t.label,
@@ -897,6 +899,37 @@ class Supervisor:
             self._moved_for_reach[t.slot] = self._moved_for_reach.get(t.slot, 0) + 1
             return self._relocate_for_turn(t, o, out)
         raise SkillError("no reachable tilted grasp for any turn")
+
+    def _here(self, o: BlockObservation, plans: list) -> list:
+        """The plans whose first turn may be done where ``o`` lies, by the table's edges.  A
+        turn between two faces the block rests on (:meth:`_between_faces`): where it puts the
+        block down (:meth:`Skills.turn_landing`) is 10 mm inside the edges and off the box
+        (towers 139: a lying X1-Y4-Z2 59 mm from the y = 0.8 edge, its length along it, was
+        relocated for the 73.5 mm that half its length asks, and the relocation's grasp
+        across its studs slipped; stood on its end it keeps its distance from that edge).
+        Any other turn: its centre :meth:`_turn_edge` from the edges."""
+        centre = self._edge_distance(Skills.centre_xy(o))
+        out = []
+        for plan in plans:
+            if self._between_faces(o, plan[0]):
+                ok = self.skills.on_free_table(self.skills.turn_landing(o, plan[0]), 0.01)
+            else:
+                ok = centre >= self._turn_edge(o, [plan])
+            if ok:
+                out.append(plan)
+        return out
+
+    @staticmethod
+    def _between_faces(o: BlockObservation, turn) -> bool:
+        """Whether ``turn`` from ``o``'s face is one between two faces the block rests on
+        that neither stands it on an end to be turned from, nor on or off a face it barely
+        stands on (then :meth:`_turn_edge` is the rule: the block may fall)."""
+        return not (
+            turn.face == "unstable"
+            or o.face.startswith("end")
+            or _barely_stands(o.class_name, o.face)
+            or _barely_stands(o.class_name, turn.face)
+        )
 
     @classmethod
     def _turn_edge(cls, o: BlockObservation, plans: list, put: bool = False) -> float:
@@ -963,10 +996,10 @@ class Supervisor:
         An X1-Y2-Z2-TWINFILLET on a fillet (``tilted_0``/``tilted_1``) is three turns from
         upright, the first onto its stud tops (``upside_down``, 9 mm of support margin),
         from which it rolls back onto the fillet: castles 105 and 134 lost their top block
-        so.  A tip about its x axis (105 deg, :func:`tipping_turns`) leaves it 18 deg from
-        upright, inside its 51 deg tipping angle about that axis: it settles upright.  Single
-        runs at 0.2 s per frame from six spots, with a quarter tip (33 deg from upright): 6/6
-        upright by one tip in 10.8 s mean (three turns: 6/6, 16.9 s)."""
+        so.  A quarter tip about its x axis leaves it 33 deg from upright, inside
+        its 51 deg tipping angle about that axis: it settles upright.  Single runs at 0.2 s
+        per frame from six spots: 6/6 upright by one tip in 10.8 s mean (three turns:
+        6/6, 16.9 s)."""
         block = BLOCK_CLASSES[o.class_name]
         R = o.T_world_block.rotation
         w = self.s.skills.max_width

@@ -64,6 +64,7 @@ _TIGHT_CLEARANCE = 0.0102
 # upside-down X1-Y4-Z1 read as a lying X1-Y4-Z2, 26 mm off, stopped 0.0-0.2 mm short).
 _HELD_MIN = 0.002
 _TURN_MAX_DEG = 105.0  # the largest turn (deg) a tilted grasp takes, onto a face or tipping
+_TIP_ROLL = 0.005  # a tipped block's centre of mass this far (m) past its landing edge rolls on
 
 
 class SkillSettings(StrictModel):
@@ -239,32 +240,55 @@ def reorientation_plans(
     return []
 
 
+def _roll_margin(block: BlockClass, R: np.ndarray, a: np.ndarray, theta: float) -> float:
+    """How far (m) the centre of mass of a block turned by ``theta`` about the horizontal
+    axis ``a`` (from orientation ``R``) lies beyond the edge it first touches the table on,
+    in the turn's direction (it rolls on that way when put down); negative when it lies
+    short of the edge or beyond the other one (it rolls back), 0 when over the contact (it
+    rests there).  Quasi-static: the lowest points (2 mm band) are the contact."""
+    R1 = _rot(a, theta) @ R
+    pts = surface_points(block, 0.002) @ R1.T
+    com = R1 @ block.com
+    low = pts[pts[:, 2] <= pts[:, 2].min() + 0.002]
+    u = np.sign(theta) * np.cross(a, _UP)  # horizontal: the way the turn swings the top
+    lo, hi = float((low @ u).min()), float((low @ u).max())
+    c = float(com @ u)
+    if c > hi:
+        return c - hi
+    return -(lo - c) if c < lo else 0.0
+
+
 def tipping_turns(block: BlockClass, R_world_block: np.ndarray, max_width: float = 0.075):
     """Last resort when no sequence of turns between resting faces exists (a block resting on
     its chamfer or fillet, mostly upside down): turns about a horizontal axis that fits the
     gripper, best first.  The block is put down in a posture that is not a resting face and
     settles by itself (the seed's "repeat until upright"); ``face`` is ``"unstable"``.
 
-    About each such axis ``a``: the turn that brings the stud axis z nearest to up, theta* =
-    the angle about ``a`` from z's part across ``a`` to up, limited to ``_TURN_MAX_DEG``
-    (the most a turn's tilted grasp takes, as in the turns between faces); and, the other way,
-    a quarter turn when that raises z too.  Turning only a quarter the first way leaves some
-    blocks inside the slope's basin: an X2-Y2-Z2-FILLET on its fillet (z 143 deg from up),
-    tipped 90 deg, falls back onto it (towers 143: six turns, then failed), tipped 100 deg or
-    more it settles upright; an X1-Y3-Z2-FILLET (152 deg) falls back from 80 deg, not from 90
-    (dropped 3 mm in MuJoCo, every 10 deg)."""
+    About each such axis ``a``, both ways: the quarter turn, or, the way that brings the stud
+    axis up, the least turn from 90 to ``_TURN_MAX_DEG`` deg (5 deg steps) that leaves the
+    centre of mass ``_TIP_ROLL`` beyond the edge the block lands on (:func:`_roll_margin`),
+    so that it rolls on, upright.  An X2-Y2-Z2-FILLET on its fillet turned a quarter has
+    its centre of mass 0.3 mm beyond that edge and falls back onto the fillet (towers 143:
+    six turns, then failed); at 100 deg, 7.8 mm beyond, it settles upright.  (Dropped 3 mm in
+    MuJoCo every 10 deg, the slope faces settle as this margin says: X1-Y3-Z2-FILLET rolls
+    back from 80 deg, -0.2 mm, and on from 90 deg, 5.3 mm.)  The other classes' slope faces
+    keep their quarter tip (5.3 mm or more past the edge): a larger turn tilts the gripper
+    further for nothing."""
     R = np.asarray(R_world_block, dtype=float)
-    lim = np.deg2rad(_TURN_MAX_DEG)
     out = []
     for k in range(3):
         a = R[:, k]
         if abs(a[2]) > np.sin(np.deg2rad(15.0)) or _extent(block, k) > max_width:
             continue
         a = np.array([a[0], a[1], 0.0]) / np.linalg.norm(a[:2])
-        best = _angle_about(a, R[:, 2], _UP)
-        for theta in (float(np.clip(best, -lim, lim)), -np.sign(best) * np.pi / 2):
-            if abs(theta) < np.deg2rad(5.0):
-                continue
+        up = np.sign(_angle_about(a, R[:, 2], _UP)) or 1.0
+        for sign in (1.0, -1.0):
+            theta = sign * np.pi / 2
+            if sign == up:
+                for deg in np.arange(90.0, _TURN_MAX_DEG + 1e-9, 5.0):
+                    theta = sign * np.deg2rad(deg)
+                    if _roll_margin(block, R, a, theta) >= _TIP_ROLL:
+                        break
             z1 = (_rot(a, theta) @ R)[:, 2]
             if z1[2] > R[2, 2] + 0.1:
                 out.append((float(z1[2]), Turn(k, float(theta), _extent(block, k), "unstable")))
@@ -635,6 +659,21 @@ class Skills:
             raise SkillError("no reachable tilted grasp for the turn")
         return options
 
+    @staticmethod
+    def turn_landing(obs: BlockObservation, turn: Turn) -> np.ndarray:
+        """Where a turn puts the block down (N, 2 world xy, m): its surface points turned by
+        ``turn.angle`` about the horizontal closing axis through the grasp point (the
+        block's middle, at the stud row of :func:`_stud_row_y`), as :meth:`turn` holds and
+        lowers it (the pads keep the grasp point's xy)."""
+        block = BLOCK_CLASSES[obs.class_name]
+        T_b = obs.T_world_block
+        a = T_b.rotation[:, turn.axis].copy()
+        a[2] = 0.0
+        a /= np.linalg.norm(a)
+        c = T_b.act(np.array([0.0, _stud_row_y(block, turn), 0.5 * block.height]))
+        pts = surface_points(block, 0.004) @ T_b.rotation.T + T_b.translation
+        return ((pts - c) @ _rot(a, turn.angle).T + c)[:, :2]
+
     def push_plan(self, obs: BlockObservation) -> Push:
         """The tip-over push of a block lying on a side with its stud axis horizontal (a long
         flat block on its long side, which no grasp can turn: across its length it is too
@@ -704,11 +743,11 @@ class Skills:
         T_after = pin.SE3(Rq @ T_b.rotation, t)
         landed = pts @ Rq.T - Rq @ pivot + pivot
         T_after = self._lifted(T_after, self.table_z - float(landed[:, 2].min()))
-        if not self._on_free_table(landed[:, :2], 0.005):
+        if not self.on_free_table(landed[:, :2], 0.005):
             raise SkillError("the push would tip the block off the table or onto the box")
         return Push(T_start, tuple(ways), d, T_after)
 
-    def _on_free_table(self, xy: np.ndarray, margin: float) -> bool:
+    def on_free_table(self, xy: np.ndarray, margin: float) -> bool:
         """Whether points (N, 2) lie on the table ``margin`` (m) inside its edges and that far
         from the electronics box."""
         table, box = self.workcell.table, self.workcell.box

@@ -176,6 +176,8 @@ class Supervisor:
         self._confirmed: set[int] = set()  # slots whose block's class was checked upright
         self._searched: set[int] = set()  # castle slots whose block was searched for
         self._turns_from: dict[tuple[int, str], int] = {}  # (slot, face): turns started there
+        # slot: (turn axis, direction, block centre xy) of turns the arm refused midway
+        self._refused: dict[int, list[tuple[int, float, np.ndarray]]] = {}
         self._scene_xy = np.zeros((0, 2))  # what stood on the table at the last perception
         self._misfits: list[BlockObservation] = []  # castle: blocks seen as no design class
 
@@ -874,7 +876,7 @@ class Supervisor:
         if push is not None:
             return self._push_over(t, o, out, push)
         # Relocated once already: any turn (the old spot was chosen for it).
-        for turn, options in self._turn_options(o, here or plans):
+        for turn, options in self._turn_options(o, here or plans, self._refused.get(t.slot, [])):
             self.log(
                 "REORIENT",
                 t.label,
@@ -883,7 +885,15 @@ class Supervisor:
             )
             out.turns += 1
             self._turns_from[key] = self._turns_from.get(key, 0) + 1
-            T = self.skills.turn(o, turn, options)
+            try:
+                T = self.skills.turn(o, turn, options)
+            except MotionError:
+                # Refused midway (towers 107: the same turn of a lying X1-Y2-Z1 refused at its
+                # 3rd sample four times over, then failed): not again where the block lies.
+                self._refused.setdefault(t.slot, []).append(
+                    (turn.axis, float(np.sign(turn.angle)), Skills.centre_xy(o))
+                )
+                raise
             return self.locate(o.class_name, T, t.label)
         # No turn within reach: a push still tips a block whose stud axis lies horizontal
         # (a long block standing on its end, whose turn from there is out of reach).
@@ -1027,13 +1037,15 @@ class Supervisor:
         except SkillError:
             return None
 
-    def _turn_options(self, o: BlockObservation, plans: list):
+    def _turn_options(self, o: BlockObservation, plans: list, refused=()):
         """(first turn, its reachable tilted grasps) of each plan in order, one per turn axis
-        and direction."""
-        tried = set()
+        and direction; none that the arm refused (``refused``: axis, direction, xy) with the
+        block within 30 mm of where it lies now."""
+        here = Skills.centre_xy(o)
+        tried = {(k, d) for k, d, xy in refused if np.linalg.norm(xy - here) < 0.03}
         for plan in plans:
             turn = plan[0]
-            key = (turn.axis, np.sign(turn.angle))
+            key = (turn.axis, float(np.sign(turn.angle)))
             if key in tried:
                 continue
             tried.add(key)

@@ -295,8 +295,9 @@ def test_a_turn_by_the_edge_is_judged_by_where_it_puts_the_block(gap, turned_her
 def test_a_turn_the_arm_refused_is_not_tried_again_where_the_block_lies():
     """Towers 107: the same turn of a lying X1-Y2-Z1 (+98 deg about y) was refused at its
     3rd sample four times over, the block unmoved, and its target failed.  A turn refused
-    midway is skipped while the block lies within 30 mm of where it was refused; the other
-    direction is offered; 50 mm away, both are."""
+    twice is skipped while the block lies within 30 mm of where it was refused; the other
+    direction is offered; once (castle 111: a transfer refused once), or 50 mm away, both
+    are."""
     from qpcastle.supervisor.skills import Skills, Turn
 
     sup = object.__new__(Supervisor)
@@ -305,6 +306,9 @@ def test_a_turn_the_arm_refused_is_not_tried_again_where_the_block_lies():
     plans = [[Turn(1, np.deg2rad(98.0), 0.019, "upright")]]
     plans.append([Turn(1, -np.deg2rad(98.0), 0.019, "upright")])
     xy = Skills.centre_xy(o)
-    assert [t for t, _ in sup._turn_options(o, plans, [(1, 1.0, xy)])] == [plans[1][0]]
-    moved = [(1, 1.0, xy + np.array([0.05, 0.0]))]
-    assert [t for t, _ in sup._turn_options(o, plans, moved)] == [plans[0][0], plans[1][0]]
+    both = [plans[0][0], plans[1][0]]
+    assert [t for t, _ in sup._turn_options(o, plans, [(1, 1.0, xy)])] == both  # once
+    twice = [(1, 1.0, xy), (1, 1.0, xy + 0.01)]
+    assert [t for t, _ in sup._turn_options(o, plans, twice)] == [plans[1][0]]
+    moved = [(1, 1.0, xy + np.array([0.05, 0.0]))] * 2
+    assert [t for t, _ in sup._turn_options(o, plans, moved)] == both

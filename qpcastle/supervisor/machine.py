@@ -889,7 +889,7 @@ class Supervisor:
                 T = self.skills.turn(o, turn, options)
             except MotionError:
                 # Refused midway (towers 107: the same turn of a lying X1-Y2-Z1 refused at its
-                # 3rd sample four times over, then failed): not again where the block lies.
+                # 3rd sample four times over, then failed): twice, not again where it lies.
                 self._refused.setdefault(t.slot, []).append(
                     (turn.axis, float(np.sign(turn.angle)), Skills.centre_xy(o))
                 )
@@ -1039,10 +1039,12 @@ class Supervisor:
 
     def _turn_options(self, o: BlockObservation, plans: list, refused=()):
         """(first turn, its reachable tilted grasps) of each plan in order, one per turn axis
-        and direction; none that the arm refused (``refused``: axis, direction, xy) with the
-        block within 30 mm of where it lies now."""
+        and direction; none that the arm refused twice (``refused``: axis, direction, xy) with
+        the block within 30 mm of where it lies now (once may be the way there, from where the
+        arm was: castle 111, a transfer to a turn refused once, would go the next time)."""
         here = Skills.centre_xy(o)
-        tried = {(k, d) for k, d, xy in refused if np.linalg.norm(xy - here) < 0.03}
+        near = [(k, d) for k, d, xy in refused if np.linalg.norm(xy - here) < 0.03]
+        tried = {x for x in near if near.count(x) >= 2}
         for plan in plans:
             turn = plan[0]
             key = (turn.axis, float(np.sign(turn.angle)))

@@ -22,6 +22,7 @@ the commanded width (``squeeze`` inside the block's) met nothing (:class:`Missed
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 import pinocchio as pin
@@ -61,8 +62,10 @@ _TIGHT_CLEARANCE = 0.0102
 # block (towers 105, 115, 125, 140, 143; castles 101-104, at 0.2 s per frame) stopped 11.0-12.4 mm
 # short.  Across the studs a pad may enter the open bottom and still hold (see ``Skills._grip``),
 # so there a miss is not told by the width (towers 143: six turns across the studs of an
-# upside-down X1-Y4-Z1 read as a lying X1-Y4-Z2, 26 mm off, stopped 0.0-0.2 mm short).
-_HELD_MIN = 0.002
+# upside-down X1-Y4-Z1 read as a lying X1-Y4-Z2, 26 mm off, stopped 0.0-0.2 mm short).  Pads
+# that stop 1 mm short touch something (castle 120: a turn of an upside-down X1-Y4-Z2, held
+# 20.0 mm apart against 19.0 commanded): not a miss.
+_HELD_MIN = 0.0005
 _TURN_MAX_DEG = 105.0  # the largest turn (deg) a tilted grasp takes, onto a face or tipping
 _TIP_ROLL = 0.005  # a tipped block's centre of mass this far (m) past its landing edge rolls on
 
@@ -150,6 +153,15 @@ class Push:
     ways: tuple[pin.SE3, ...]
     d: np.ndarray
     T_after: pin.SE3
+
+
+@lru_cache(maxsize=64)
+def _surface(block: BlockClass, spacing: float) -> np.ndarray:
+    """:func:`surface_points` of ``block`` (block frame, read-only), computed once per class
+    and spacing (2 mm takes 33 ms, and the turn planning asks many times per decision)."""
+    pts = surface_points(block, spacing)
+    pts.flags.writeable = False
+    return pts
 
 
 def _rot(axis: np.ndarray, angle: float) -> np.ndarray:
@@ -247,7 +259,7 @@ def _roll_margin(block: BlockClass, R: np.ndarray, a: np.ndarray, theta: float) 
     short of the edge or beyond the other one (it rolls back), 0 when over the contact (it
     rests there).  Quasi-static: the lowest points (2 mm band) are the contact."""
     R1 = _rot(a, theta) @ R
-    pts = surface_points(block, 0.002) @ R1.T
+    pts = _surface(block, 0.002) @ R1.T
     com = R1 @ block.com
     low = pts[pts[:, 2] <= pts[:, 2].min() + 0.002]
     u = np.sign(theta) * np.cross(a, _UP)  # horizontal: the way the turn swings the top
@@ -265,15 +277,16 @@ def tipping_turns(block: BlockClass, R_world_block: np.ndarray, max_width: float
     settles by itself (the seed's "repeat until upright"); ``face`` is ``"unstable"``.
 
     About each such axis ``a``, both ways: the quarter turn, or, the way that brings the stud
-    axis up, the least turn from 90 to ``_TURN_MAX_DEG`` deg (5 deg steps) that leaves the
-    centre of mass ``_TIP_ROLL`` beyond the edge the block lands on (:func:`_roll_margin`),
-    so that it rolls on, upright.  An X2-Y2-Z2-FILLET on its fillet turned a quarter has
-    its centre of mass 0.3 mm beyond that edge and falls back onto the fillet (towers 143:
-    six turns, then failed); at 100 deg, 7.8 mm beyond, it settles upright.  (Dropped 3 mm in
-    MuJoCo every 10 deg, the slope faces settle as this margin says: X1-Y3-Z2-FILLET rolls
-    back from 80 deg, -0.2 mm, and on from 90 deg, 5.3 mm.)  The other classes' slope faces
-    keep their quarter tip (5.3 mm or more past the edge): a larger turn tilts the gripper
-    further for nothing."""
+    axis up, the least turn from 90 to ``_TURN_MAX_DEG`` deg (5 deg steps) that puts it down
+    on a face it rests on, or leaves the centre of mass ``_TIP_ROLL`` beyond the edge it
+    lands on (:func:`_roll_margin`), so that it rolls on, upright.  An X2-Y2-Z2-FILLET on its
+    fillet turned a quarter has its centre of mass 0.3 mm beyond that edge and falls back
+    onto the fillet (towers 143: six turns, then failed); at 100 deg, 7.8 mm beyond, it
+    settles upright.  (Dropped 3 mm in MuJoCo every 10 deg, the slope faces settle as this
+    margin says: X1-Y3-Z2-FILLET rolls back from 80 deg, -0.2 mm, and on from 90 deg,
+    5.3 mm.)  The other classes' slope faces keep their quarter tip (5.3 mm or more past the
+    edge), and so do blocks tipped from a face they rest on (a quarter turn puts them on
+    another): a larger turn tilts the gripper further for nothing."""
     R = np.asarray(R_world_block, dtype=float)
     out = []
     for k in range(3):
@@ -287,6 +300,8 @@ def tipping_turns(block: BlockClass, R_world_block: np.ndarray, max_width: float
             if sign == up:
                 for deg in np.arange(90.0, _TURN_MAX_DEG + 1e-9, 5.0):
                     theta = sign * np.deg2rad(deg)
+                    if block.face_of(_rot(a, theta) @ R, 12.0) is not None:
+                        break  # put down on a face it rests on (upright, or as a turn would)
                     if _roll_margin(block, R, a, theta) >= _TIP_ROLL:
                         break
             z1 = (_rot(a, theta) @ R)[:, 2]
@@ -620,7 +635,7 @@ class Skills:
         a[2] = 0.0
         a /= np.linalg.norm(a)
         centre = T_b.act(np.array([0.0, _stud_row_y(block, turn), 0.5 * block.height]))
-        pts_block = surface_points(block, 0.004)
+        pts_block = _surface(block, 0.004)
         # On a tall block grasp high (pads 13 mm below its top): the housing stays clear of it.
         top = float((pts_block @ R.T + T_b.translation)[:, 2].max())
         centre[2] = max(centre[2], top - 0.013)
@@ -671,7 +686,7 @@ class Skills:
         a[2] = 0.0
         a /= np.linalg.norm(a)
         c = T_b.act(np.array([0.0, _stud_row_y(block, turn), 0.5 * block.height]))
-        pts = surface_points(block, 0.004) @ T_b.rotation.T + T_b.translation
+        pts = _surface(block, 0.004) @ T_b.rotation.T + T_b.translation
         return ((pts - c) @ _rot(a, turn.angle).T + c)[:, :2]
 
     def push_plan(self, obs: BlockObservation) -> Push:
@@ -688,7 +703,7 @@ class Skills:
         if abs(zb[2]) > np.sin(np.deg2rad(30.0)):
             raise SkillError("a push tips only a block whose stud axis is horizontal")
         d = -np.array([zb[0], zb[1], 0.0]) / np.linalg.norm(zb[:2])
-        pts = surface_points(block, 0.003) @ T_b.rotation.T + T_b.translation
+        pts = _surface(block, 0.003) @ T_b.rotation.T + T_b.translation
         top = float(pts[:, 2].max())
         band = pts[pts[:, 2] >= top - 0.004]
         corner = band[int(np.argmin(band @ d))]  # the top edge on the stud side
@@ -788,7 +803,7 @@ class Skills:
         (or a fingertip, pads ``width`` apart) is just above the table; backed off 50 mm along
         the tool axis and 0.10 m up after the release."""
         block = BLOCK_CLASSES[obs.class_name]
-        pts_block = surface_points(block, 0.004)
+        pts_block = _surface(block, 0.004)
         T_block_up = T_up * T_tcp_block
         low_block = (pts_block @ T_block_up.rotation.T + T_block_up.translation)[:, 2].min()
         low_tips = self._fingertips(T_up, width)[:, 2].min()
@@ -811,7 +826,7 @@ class Skills:
         L >= max_s (table + 0.01 - lowest(s theta)) / s (a long block grasped at its middle
         sweeps its end down by half its length)."""
         block = BLOCK_CLASSES[obs.class_name]
-        pts = surface_points(block, 0.006) @ obs.T_world_block.rotation.T
+        pts = _surface(block, 0.006) @ obs.T_world_block.rotation.T
         pts += obs.T_world_block.translation - T.translation  # about the grasp point
         need = self.s.reorient_lift
         for s_ in np.linspace(0.1, 1.0, 10):

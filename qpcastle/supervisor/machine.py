@@ -326,6 +326,13 @@ class Supervisor:
                 self.log("SEARCH", t.label, f"failed: {str(exc)[:160]}")
                 self._let_go(t.label)
                 self.motion.home(self.q_home)
+                # Seen now as its class, where the failed move left it (castle 122: an
+                # upside-down X2-Y2-Z2 found by the search, its grasp closed on nothing; seen
+                # the next time, it was no rejected segment any more, and the target failed).
+                self.perceive(t.label)
+                found = self._pick_candidate(t, near=o)
+                if found is not None:
+                    return found
                 continue
             return self.locate(t.class_name, T_put, t.label)
         return None

@@ -23,6 +23,7 @@ the camera frame is processed), so ``total_sim_s`` is what a run would take on a
 from __future__ import annotations
 
 import time
+from collections import Counter
 from dataclasses import dataclass
 
 import numpy as np
@@ -70,8 +71,9 @@ def _barely_stands(class_name: str, face: str) -> bool:
     atan(support margin / height of its centre of mass) (X1-Y4-Z1 leaning on its end, 3.7
     deg; every other resting face of every class, 7.4 deg or more)."""
     block = BLOCK_CLASSES[class_name]
-    f = next((x for x in block.resting_faces if x.name == face), None)
-    if f is None:
+    try:
+        f = block.resting_face(face)
+    except ValueError:  # "unstable", or a face the class does not rest on
         return False
     h = float(f.R_face[2] @ block.com + f.height)
     return bool(np.degrees(np.arctan2(f.margin, h)) < _FALL_DEG)
@@ -971,11 +973,11 @@ class Supervisor:
         first = plans[0][0] if plans else None
         if first is None or first.face == "unstable":
             return extent + _EDGE_MARGIN
+        if cls._between_faces(o, first):
+            return 0.5 * extent + 0.01
         if o.face.startswith("end") or _barely_stands(o.class_name, o.face):
             return (extent if put else 0.5 * extent) + _EDGE_MARGIN
-        if _barely_stands(o.class_name, first.face):
-            return 0.5 * extent + _EDGE_MARGIN
-        return 0.5 * extent + 0.01
+        return 0.5 * extent + _EDGE_MARGIN  # onto a face it barely stands on
 
     def _edge_distance(self, xy: np.ndarray) -> float:
         """Distance (m) from ``xy`` to the nearest edge of the table top."""
@@ -1021,9 +1023,10 @@ class Supervisor:
         R = o.T_world_block.rotation
         w = self.s.skills.max_width
         plans = reorientation_plans(block, R, w)
-        tips = [[x] for x in tipping_turns(block, R, w)]
         tipping = tipping or bool(plans and len(plans[0]) >= _TIP_TURNS)
-        return (tips or plans) if tipping else (plans or tips)
+        if plans and not tipping:  # the tips (a roll margin per 5 deg step) are not needed
+            return plans
+        return [[x] for x in tipping_turns(block, R, w)] or plans
 
     def _push_over(self, t: Target, o: BlockObservation, out: BlockOutcome, push):
         """Tip ``o`` over with ``push`` (one of the slot's two pushes); the block located."""
@@ -1050,8 +1053,8 @@ class Supervisor:
         the block within 30 mm of where it lies now (once may be the way there, from where the
         arm was: castle 111, a transfer to a turn refused once, would go the next time)."""
         here = Skills.centre_xy(o)
-        near = [(k, d) for k, d, xy in refused if np.linalg.norm(xy - here) < 0.03]
-        tried = {x for x in near if near.count(x) >= 2}
+        near = Counter((k, d) for k, d, xy in refused if np.linalg.norm(xy - here) < 0.03)
+        tried = {x for x, n in near.items() if n >= 2}
         for plan in plans:
             turn = plan[0]
             key = (turn.axis, float(np.sign(turn.angle)))

@@ -215,6 +215,18 @@ def _stud_row_y(block: BlockClass, turn: Turn) -> float:
     return float(ys[np.argmin(np.abs(ys - block.com[1]))])
 
 
+def _turn_axis(obs: BlockObservation, turn: Turn) -> tuple[np.ndarray, np.ndarray]:
+    """The turn's closing axis (world, the block axis ``turn.axis`` made horizontal, unit)
+    and the point it passes through: the block's middle, at the stud row of
+    :func:`_stud_row_y` (world, m)."""
+    block = BLOCK_CLASSES[obs.class_name]
+    T_b = obs.T_world_block
+    a = T_b.rotation[:, turn.axis].copy()
+    a[2] = 0.0
+    centre = T_b.act(np.array([0.0, _stud_row_y(block, turn), 0.5 * block.height]))
+    return a / np.linalg.norm(a), centre
+
+
 def _angle_about(a: np.ndarray, v: np.ndarray, w: np.ndarray) -> float:
     """The angle (rad) of the rotation about the unit axis ``a`` that brings the part of
     ``v`` perpendicular to ``a`` onto that of ``w``."""
@@ -631,10 +643,7 @@ class Skills:
         block = BLOCK_CLASSES[obs.class_name]
         T_b = obs.T_world_block
         R = T_b.rotation
-        a = R[:, turn.axis].copy()
-        a[2] = 0.0
-        a /= np.linalg.norm(a)
-        centre = T_b.act(np.array([0.0, _stud_row_y(block, turn), 0.5 * block.height]))
+        a, centre = _turn_axis(obs, turn)
         pts_block = _surface(block, 0.004)
         # On a tall block grasp high (pads 13 mm below its top): the housing stays clear of it.
         top = float((pts_block @ R.T + T_b.translation)[:, 2].max())
@@ -680,13 +689,9 @@ class Skills:
         ``turn.angle`` about the horizontal closing axis through the grasp point (the
         block's middle, at the stud row of :func:`_stud_row_y`), as :meth:`turn` holds and
         lowers it (the pads keep the grasp point's xy)."""
-        block = BLOCK_CLASSES[obs.class_name]
         T_b = obs.T_world_block
-        a = T_b.rotation[:, turn.axis].copy()
-        a[2] = 0.0
-        a /= np.linalg.norm(a)
-        c = T_b.act(np.array([0.0, _stud_row_y(block, turn), 0.5 * block.height]))
-        pts = _surface(block, 0.004) @ T_b.rotation.T + T_b.translation
+        a, c = _turn_axis(obs, turn)
+        pts = _surface(BLOCK_CLASSES[obs.class_name], 0.004) @ T_b.rotation.T + T_b.translation
         return ((pts - c) @ _rot(a, turn.angle).T + c)[:, :2]
 
     def push_plan(self, obs: BlockObservation) -> Push:

@@ -92,6 +92,37 @@ def test_a_block_resting_on_the_studs_below_stands_high(turned_deg, seated):
         assert m.top_err_mm > 10.0
 
 
+@pytest.mark.parametrize("tilt_deg", [0.0, 5.5])
+def test_a_block_seated_askew_is_measured_tilted(tilt_deg):
+    """Towers 110: an X1-Y3-Z2-FILLET seated 5.5 deg askew across its width (rolled about its
+    long axis, one side on the studs below) stood only +2.2 mm high, within the top check's
+    noise.  Freed from the plane, the fit reads it tilted over 4 deg (it reads low: 4.1 deg
+    here), which lifts one end of its 95 mm side more than the 6 mm the supervisor accepts;
+    standing flat, it reads under 2 deg."""
+    cls, xy, yaw = "X1-Y3-Z2-FILLET", np.array([0.79, 0.70]), 0.4
+    block = BLOCK_CLASSES[cls]
+    p, R = resting_pose(cls, block.resting_face("upright"), yaw, xy, Z0)
+    a = np.deg2rad(tilt_deg)
+    R2 = R @ pin.utils.rotate("y", a)  # rolled about the block's long (y) axis
+    # raised so that the low edge of its bottom is on the table
+    p2 = p + np.array([0.0, 0.0, 0.5 * block.size[0] * np.sin(a) + 0.0005])
+    blocks = (SceneBlock(cls, "upright", p2, quat_wxyz(R2)),)
+    world = scene_world(Scene("towers", None, blocks, settled=False), ROBOT, drop_height=0.0)
+    cam = SimCamera(world, seed=3)
+    frame = cam.capture()
+    cam.close()
+    target = pin.SE3(pin.utils.rotate("z", yaw), np.r_[xy, Z0])
+    m = _measure(world, frame, cls, target)
+    assert m is not None and m.face == "upright"
+    sup, t = _yaw_supervisor()
+    if tilt_deg:
+        assert 4.0 < m.tilt_deg < 7.0 and m.rise_mm > sup.s.verify_rise_mm
+    else:
+        assert m.tilt_deg < 2.0 and m.rise_mm < 3.0
+    t = type(t)(0, cls, target, (), "tower")
+    assert sup._accepted(m, t) == (tilt_deg == 0.0)
+
+
 def test_a_long_block_measured_as_a_short_one_is_told_apart_by_its_rival():
     """An upright X1-Y4-Z2 fits an X1-Y2-Z2's templates over half its length well; measured
     with the X1-Y4-Z2 as a rival on the same crop, the long block wins (re-identification

@@ -31,6 +31,7 @@ __all__ = [
     "RegistrationSettings",
     "SegmentFeatures",
     "identify",
+    "refine_free",
     "register",
     "segment_features",
     "wrap_yaw",
@@ -216,6 +217,48 @@ def _refine_planar(
         t = qc - _rz(yaw)[:2, :2] @ pc
         x, y = float(t[0]), float(t[1])
     return x, y, yaw
+
+
+def refine_free(
+    segment: np.ndarray,
+    template: Template,
+    T_world_template: pin.SE3,
+    iterations: int = 15,
+    gate: float = 0.004,
+    damping: float = 1e-6,
+) -> tuple[pin.SE3, float]:
+    """The template frame freed from the table: a 6-DoF point-to-plane refinement of a
+    registered pose, for a block that may not rest flat (seated askew on the studs below).
+
+    Each step pairs every segment point p (in the template frame at the current pose) with
+    its nearest template point q (normal n) within ``gate`` (m) and solves the linearised
+    problem min sum (n . (p + t + w x p - q))^2 + damping |(t, w)|^2 for the small motion
+    (t, w) (w: rotation vector), which is applied to the segment as its inverse moves the
+    template; the rotation centre is the template origin (on the table, below the block).
+    Only the points the camera sees enter, so a side not seen leaves the motion along it to
+    the damping.  Returns ``T_world_template`` refined, and the RMS point-to-plane distance of
+    the pairs (m); the pose is returned unchanged when fewer than 20 pairs are found.
+    """
+    tree = _tree(template)
+    seg = np.asarray(segment, dtype=float).reshape(-1, 3)
+    T = pin.SE3(T_world_template)
+    rms = float("nan")
+    for _ in range(iterations):
+        local = (seg - T.translation) @ T.rotation  # world -> template frame
+        d, idx = tree.query(local, distance_upper_bound=gate)
+        ok = np.isfinite(d)
+        if ok.sum() < 20:
+            break
+        p, q, n = local[ok], template.points[idx[ok]], template.normals[idx[ok]]
+        r = np.einsum("ij,ij->i", n, p - q)
+        J = np.hstack([n, np.cross(p, n)])
+        step = np.linalg.solve(J.T @ J + damping * np.eye(6), -J.T @ r)
+        rms = float(np.sqrt(np.mean(r**2)))
+        # the segment moves by (t, w) in the template frame: the template by its inverse
+        T = T * pin.exp6(pin.Motion(step[:3], step[3:])).inverse()
+        if np.linalg.norm(step[:3]) < 1e-5 and np.linalg.norm(step[3:]) < 1e-5:
+            break
+    return T, rms
 
 
 def _hypotheses(template: Template, feat: SegmentFeatures) -> list[tuple[float, float, float]]:

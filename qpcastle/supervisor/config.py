@@ -160,6 +160,9 @@ class SupervisorSettings(StrictModel):
     verify_top_mm: and the top of the block at most this far above where a seated block's
         top would be (seated blocks measured -0.5 to +2.4 mm over 330 placements, a lintel
         resting on the studs of its columns +5.1 mm).
+    verify_rise_mm: and the measured tilt lifting one end of its longest side at most this
+        far (:attr:`Measurement.rise_mm`; seated blocks read up to 4.8 mm, an
+        X1-Y3-Z2-FILLET seated 5.5 deg askew on its tower 8.7 mm).
     verify_support_pos_mm: a block that others will stand on must be measured this close
         (its studs must enter their cells).
     follow_support_mm: a block standing on placed blocks is put where their measured poses
@@ -189,6 +192,7 @@ class SupervisorSettings(StrictModel):
     verify_yaw_bias_deg: float = Field(3.0, ge=0)
     verify_min_fitness: float = Field(0.75, gt=0, le=1)
     verify_top_mm: float = Field(3.0, gt=0)
+    verify_rise_mm: float = Field(6.0, gt=0)
     verify_support_pos_mm: float = Field(2.0, gt=0)
     follow_support_mm: float = Field(3.0, ge=0)
     search_min_fitness: float = Field(0.55, gt=0, le=1)

@@ -768,7 +768,8 @@ class Supervisor:
                 self.log(
                     "DONE",
                     t.label,
-                    f"{m.pos_err_mm:.1f} mm, {m.yaw_err_deg:.1f} deg, top {m.top_err_mm:+.1f} mm"
+                    f"{m.pos_err_mm:.1f} mm, {m.yaw_err_deg:.1f} deg, top {m.top_err_mm:+.1f} mm, "
+                    f"tilt {m.tilt_deg:.1f} deg"
                     + (" (the yaw read as before re-placing: taken as the camera's)" * repeated),
                 )
                 return None
@@ -779,7 +780,7 @@ class Supervisor:
                 # On the target but off: re-pick it from where the camera sees it.
                 out.reason = (
                     f"placed {m.pos_err_mm:.1f} mm / {m.yaw_err_deg:.1f} deg off, top "
-                    f"{m.top_err_mm:+.1f} mm"
+                    f"{m.top_err_mm:+.1f} mm, tilted {m.tilt_deg:.1f} deg"
                 )
                 self.log("RETRY", t.label, out.reason)
                 o = m.observation(t.class_name)
@@ -1146,6 +1147,7 @@ class Supervisor:
             and m.pos_err_mm <= pos_mm
             and m.yaw_err_deg <= (self.s.verify_yaw_deg if yaw_deg is None else yaw_deg)
             and m.top_err_mm <= self.s.verify_top_mm
+            and m.rise_mm <= self.s.verify_rise_mm
         )
 
     def _yaw_repeats(self, t: Target, m) -> bool:

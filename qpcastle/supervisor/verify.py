@@ -17,7 +17,7 @@ import numpy as np
 import pinocchio as pin
 
 from ..model.blocks import BLOCK_CLASSES
-from ..perception.registration import RegistrationSettings, identify, register
+from ..perception.registration import RegistrationSettings, identify, refine_free, register
 from ..perception.service import VisionService
 from ..perception.templates import distinct_templates, get_template
 from ..perception.types import BlockObservation
@@ -33,7 +33,8 @@ class Measurement:
     crop (the 98th height percentile of the highest half of its footprint) above where the
     top of an upright block seated on the target's bottom plane would be (a block resting
     on the studs below instead of on them stands a few mm higher and tilted; the in-plane
-    registration does not see that)."""
+    registration does not see that); tilt_deg: the angle between world z and the block's
+    z once the fit is freed from the plane (a block seated askew)."""
 
     T_world_block: pin.SE3
     face: str
@@ -43,6 +44,15 @@ class Measurement:
     n_points: int
     top_err_mm: float = 0.0
     class_name: str = ""  # the class whose template fitted best (see ``rivals``)
+    tilt_deg: float = 0.0  # the fit freed from the plane (:func:`_tilt_deg`): its tilt
+
+    @property
+    def rise_mm(self) -> float:
+        """How far (mm) the measured tilt lifts one end of the block's longest side above
+        the other: the tilt's noise falls with the block's size (seated blocks: up to 4.8 mm,
+        an X1-Y1-Z2 read 8.8 deg; an X1-Y3-Z2-FILLET seated 5.5 deg askew: 8.7 mm)."""
+        size = BLOCK_CLASSES[self.class_name].size if self.class_name else (0.0, 0.0)
+        return 1e3 * max(size[0], size[1]) * float(np.sin(np.deg2rad(self.tilt_deg)))
 
     def observation(self, class_name: str) -> BlockObservation:
         """The measurement as an observation of the block (confidence and fitness: the
@@ -82,7 +92,7 @@ def measure_block(
     class's, any face): :attr:`Measurement.class_name` says which class fits best.
     ``registration``: instead of the vision's registration settings."""
     pts, px = vision.points(frame, q_arm, gripper_width)
-    T_guess, res, n, top_err = T_target, None, 0, 0.0
+    T_guess, res, n, top_err, tilt = T_target, None, 0, 0.0, 0.0
     for _ in range(2):  # fit, then crop again around the fit (a block far off the target
         # is cut by a crop centred on the target, which biases the fit toward it)
         out = _fit(
@@ -100,7 +110,7 @@ def measure_block(
         )
         if out is None:
             break
-        res, n, top_err = out
+        res, n, top_err, tilt = out
         if np.linalg.norm(res.T_world_block.translation[:2] - T_guess.translation[:2]) < 0.003:
             break
         T_guess = pin.SE3(T_target.rotation, res.T_world_block.translation.copy())
@@ -118,6 +128,7 @@ def measure_block(
         int(n),
         top_err,
         res.class_name,
+        tilt,
     )
 
 
@@ -170,4 +181,14 @@ def _fit(
         if half.sum() >= 20
     ]
     top = max(tops) if tops else float(np.percentile(seg[:, 2], 98.0))
-    return res, len(seg), 1e3 * (top - (z_b + block.height))
+    return res, len(seg), 1e3 * (top - (z_b + block.height)), _tilt_deg(seg, res)
+
+
+def _tilt_deg(seg: np.ndarray, res) -> float:
+    """The angle (deg) between world z and the template's z once the registered pose is
+    freed from the plane (:func:`refine_free`): a block seated askew, which the in-plane
+    registration cannot see."""
+    template = get_template(res.class_name, res.face)
+    T = res.T_world_block * template.T_template_block.inverse()
+    T_free, _ = refine_free(seg, template, T)
+    return float(np.rad2deg(np.arccos(np.clip(T_free.rotation[2, 2], -1.0, 1.0))))

@@ -16,7 +16,7 @@ from qpcastle.perception.types import BlockObservation
 from qpcastle.run import RunOptions, run_task
 from qpcastle.sim import World
 from qpcastle.sim.robot_io import SimArm
-from qpcastle.sim.scenes import Scene, SceneBlock, classify_posture, scene_world
+from qpcastle.sim.scenes import Scene, SceneBlock, classify_posture, scene_world, settle
 from qpcastle.sim.truth import block_poses
 from qpcastle.supervisor import skills as skills_mod
 from qpcastle.supervisor.clearance import Obstacle
@@ -26,6 +26,7 @@ from qpcastle.supervisor.skills import (
     SkillError,
     Skills,
     SkillSettings,
+    StillHeld,
     askew_angle,
     askew_width,
     reorientation_plans,
@@ -49,8 +50,8 @@ def test_askew_angle_from_the_reported_width(deg):
     assert askew_width(0.031, t) == pytest.approx(reported)
 
 
-def _skills() -> Skills:
-    world = World(ROBOT)
+def _skills(world: World | None = None) -> Skills:
+    world = World(ROBOT) if world is None else world
     ik = load_ik_settings()
     motion = Motion(
         ROBOT,
@@ -227,6 +228,28 @@ def test_a_grasp_that_closes_on_nothing_is_a_miss():
         sk.pick(_lying("X1-Y2-Z2", "upright", (0.40, 0.55), 0.2))
     with pytest.raises(Missed):
         sk.relocate(lying, np.array([0.30, 0.60]))
+
+
+def test_a_gripper_that_still_holds_a_block_is_not_empty():
+    """Closed after a release, the pads meet (under 3 mm apart); with a block between them
+    they stop on it: :class:`StillHeld` (towers 147: a block rode home on an open finger,
+    hidden from the camera, and the run reported a clear table)."""
+    up = _lying("X1-Y2-Z2", "upright", (0.45, 0.60), 0.3)
+    block = SceneBlock(
+        "X1-Y2-Z2", "upright", up.T_world_block.translation, quat_wxyz(up.T_world_block.rotation)
+    )
+    world = scene_world(Scene("single", None, (block,), settled=False), ROBOT, drop_height=0.001)
+    settle(world)
+    sk = _skills(world)
+    sk.pick(up)
+    with pytest.raises(StillHeld, match="closes at 3[01]"):
+        sk.check_empty()
+    assert sk.motion.arm.gripper_width() > 0.025  # left as it was: the block still held
+    sk.motion.gripper(sk.open_width)  # dropped from the lift
+    T = sk.motion.tcp_pose()
+    sk.motion.line(pin.SE3(T.rotation, T.translation + np.array([0.0, 0.0, 0.10])))
+    sk.check_empty()  # nothing between the pads any more
+    assert sk.motion.arm.gripper_width() == pytest.approx(sk.open_width, abs=0.002)
 
 
 def test_a_fillet_block_on_its_side_is_turned_about_its_studs_on_its_stud_row(tmp_path):

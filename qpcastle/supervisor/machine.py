@@ -39,7 +39,14 @@ from .interfaces import ArmInterface, CameraInterface
 from .motion import Motion, MotionError
 from .planner import Target, assign, footprint_radius, free_spot, task_targets
 from .report import BlockOutcome, EventLog
-from .skills import SkillError, Skills, Unreachable, reorientation_plans, tipping_turns
+from .skills import (
+    SkillError,
+    Skills,
+    StillHeld,
+    Unreachable,
+    reorientation_plans,
+    tipping_turns,
+)
 from .verify import measure_block
 
 __all__ = ["Supervisor", "TaskResult"]
@@ -703,6 +710,9 @@ class Supervisor:
                     o = self._search(t)
                     if o is not None:
                         continue
+                    if out.held or out.turns or out.relocations:
+                        # Lost after the arm had it: it may still hang on a finger.
+                        self.skills.check_empty()
                     out.status, out.reason = "failed", _NOT_SEEN
                     return None
             last = o
@@ -1211,10 +1221,29 @@ class Supervisor:
             targets = task_targets(self.cfg.task, names, self.workcell)
         else:
             targets = self.targets
-        self._clear_build_area(targets)
-        chosen = assign(targets, self.observations)
         self.outcomes = [BlockOutcome(t.slot, t.label, t.class_name) for t in targets]
         self._targets = list(targets)
+        self._clear_build_area(targets)
+        try:
+            self._run_targets(assign(targets, self.observations))
+        except StillHeld as exc:
+            # The arm carries what its clearance model does not know of: the run stops.
+            self.log("STOP", "", str(exc))
+            for out in self.outcomes:
+                if out.status not in ("done", "dropped"):
+                    out.status, out.reason = "failed", f"the run stopped: {exc}"
+        self.log("END")
+        return TaskResult(
+            self.outcomes,
+            self.perception_s,
+            self.motion.motion_s,
+            self.arm.time() - t0,
+            time.perf_counter() - wall0,
+        )
+
+    def _run_targets(self, chosen: dict) -> None:
+        """Each target in turn (with ``chosen``, the observed block assigned to each slot);
+        re-planning may append targets."""
         failed: set[int] = set()
         # A1-A3 (not single): one more look after the last target, for blocks the first
         # perception did not see (hidden behind others, or missed).
@@ -1262,14 +1291,6 @@ class Supervisor:
                     self.log("PLAN", t.label, "its tower goes on without it")
                 else:
                     failed.add(t.slot)
-        self.log("END")
-        return TaskResult(
-            self.outcomes,
-            self.perception_s,
-            self.motion.motion_s,
-            self.arm.time() - t0,
-            time.perf_counter() - wall0,
-        )
 
     def go_home(self) -> None:
         """Back to the home configuration (after the task; not part of its time)."""

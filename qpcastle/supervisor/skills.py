@@ -45,6 +45,7 @@ __all__ = [
     "Unreachable",
     "SkillSettings",
     "Skills",
+    "StillHeld",
     "askew_angle",
     "askew_width",
     "Turn",
@@ -99,6 +100,9 @@ class SkillSettings(StrictModel):
         description="back-off from a block turned onto an end, of the joint speed limits",
     )
     push_max_lever: float = Field(0.8, gt=0, description="tip push: COM lever / push height")
+    empty_width: float = Field(
+        0.003, gt=0, description="closed on nothing, the pads stop at most this far apart"
+    )
 
 
 class SkillError(RuntimeError):
@@ -113,6 +117,12 @@ class Missed(SkillError):
     """A grasp across the block's x or y that closed on nothing: the pads reached the
     commanded width (nothing stopped them), so the block is not where, or not what, the
     camera said."""
+
+
+class StillHeld(RuntimeError):
+    """The gripper, closed after a release, stops on something: a block still hangs on a
+    finger (not a :class:`SkillError`: no retry frees it, and the arm's clearance model does
+    not know what it carries)."""
 
 
 @dataclass(frozen=True)
@@ -504,6 +514,21 @@ class Skills:
     def _release_and_retreat(self, width: float, up: float) -> None:
         self.motion.gripper(min(self.open_width, width + self.s.release_margin))
         self.motion.line(self._lifted(self.motion.tcp_pose(), up))
+
+    def check_empty(self) -> None:
+        """Close the gripper and open it again where it is: raise :class:`StillHeld` when the
+        pads stop more than ``empty_width`` apart.  Towers 147: a block wall pressed into a
+        pad stayed clamped between the pad and its finger bar (a seam of the simulated finger)
+        when the gripper opened, and rode home on the open finger, where the camera's
+        self-filter hides it; closing, the pads stopped at 25 mm."""
+        before = self.motion.arm.gripper_width()
+        reported = self.motion.gripper(0.0)
+        self.motion.gripper(before)
+        if reported > self.s.empty_width:
+            raise StillHeld(
+                f"the gripper closes at {reported * 1e3:.1f} mm with nothing to hold: a block "
+                "still hangs on a finger"
+            )
 
     # -- skills ----------------------------------------------------------------------------
     def pick(self, obs: BlockObservation, strict: bool = True) -> Held:

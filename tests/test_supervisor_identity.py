@@ -1,6 +1,8 @@
 """Which block is which after the last target (A1-A3): a target whose block was lost is that of
-a block seen later only if nothing proves its own block exists.  The supervisor's bookkeeping
-alone (no simulation): observations, outcomes and where each target's block was last seen."""
+a block of another class seen later where it was last seen (a hold proves a block of its width
+exists, not its class: towers 115); never held nor turned, also where the two blocks' extents
+overlap.  The supervisor's bookkeeping alone (no simulation): observations, outcomes and where
+each target's block was last seen."""
 
 from __future__ import annotations
 
@@ -51,9 +53,11 @@ def _lost(**kw) -> BlockOutcome:
         (dict(attempts=1, held=0), (0.586, 0.755), True, True),
         (dict(attempts=1, held=0), (0.580, 0.745), True, True),  # within 6 cm: still new
         (dict(attempts=0, held=0), (0.580, 0.745), True, True),
-        # held within its width and carried: it exists; a block within 6 cm is that block
-        (dict(attempts=1, held=1), (0.580, 0.745), False, False),
-        (dict(attempts=1, held=1), (0.586, 0.755), True, False),
+        # held within its width and carried: a block of that width exists, but a block of
+        # another class where it was is that block, misidentified (towers 115: an
+        # X1-Y3-Z2-FILLET taken for an X1-Y2-Z2-TWINFILLET, lost after its relocation)
+        (dict(attempts=1, held=1), (0.580, 0.745), True, True),
+        (dict(attempts=1, held=1), (0.586, 0.755), True, True),
         # never held, but the new block lies 0.2 m away: not where it was seen
         (dict(attempts=1, held=0), (0.572, 0.495), True, False),
     ],
@@ -77,16 +81,18 @@ def test_a_lost_block_never_held_was_part_of_the_block_seen_where_it_was(
 
 def test_more_blocks_seen_as_a_class_than_its_targets_is_a_surplus():
     """Towers 133: two blocks seen as X1-Y2-Z2, one X1-Y2-Z2 target open: one of them is
-    another class (it is measured as the lost block's class without its own as a rival)."""
+    another class (it is measured as the lost block's class without its own as a rival).
+    Towers 115: once the class's targets are done, a block seen as it may be one the first
+    perception took for another class: not a surplus (its own class stays a rival)."""
     out = BlockOutcome(0, "X1-Y1-Z2#0", "X1-Y1-Z2")  # pending: the X1-Y1-Z2 target itself
     sup = _supervisor(out, (0.3, 0.3), [_seen("X1-Y2-Z2", "upright", 0.3, 0.3)])
     sup._targets[0] = Target(0, "X1-Y2-Z2", pin.SE3.Identity(), (), "X1-Y2-Z2#0")
     assert not sup._surplus("X1-Y2-Z2")
     sup.observations.append(_seen("X1-Y2-Z2", "upright", 0.5, 0.6))
     assert sup._surplus("X1-Y2-Z2")
-    out.status = "done"  # its block placed: both seen are another class
+    out.status = "done"  # its block placed: what is seen as it now may be one
     sup.observations.pop()
-    assert sup._surplus("X1-Y2-Z2")
+    assert not sup._surplus("X1-Y2-Z2")
 
 
 @pytest.mark.parametrize("touch, false", [({}, True), ({"relocations": 1}, False)])

@@ -256,8 +256,14 @@ class Supervisor:
 
     def _surplus(self, name: str) -> bool:
         """Whether more blocks are seen as class ``name`` than there are targets for it not
-        done (a failed one's block still lies there; a castle without distractors or an
-        A1-A3 task, whose targets come from what was seen, has no more blocks)."""
+        done (a failed one's block still lies there; a castle without distractors has no
+        more blocks).  An A1-A3 task's targets come from what the first perception saw, so
+        there a class counts as surplus only while one of its targets is open (towers 133:
+        an X1-Y3-Z2 seen as a second X1-Y2-Z2 while the only X1-Y2-Z2 lay where it was
+        seen); once they are all done, a block seen as it is more likely one the first
+        perception took for another class (towers 115: the second X1-Y3-Z2-FILLET, first
+        seen as an X1-Y2-Z2-TWINFILLET, was seen as a FILLET twice after its relocation and
+        re-identified as the TWINFILLET without its own class's templates as a rival)."""
         if self.targets is not None and self.cfg.scene.distractors:
             return False
         open_ = [
@@ -265,6 +271,8 @@ class Supervisor:
             for x, out in zip(self._targets, self.outcomes, strict=True)
             if x.class_name == name and out.status not in ("done", "dropped")
         ]
+        if self.targets is None and not open_:
+            return False
         return sum(o.class_name == name for o in self.observations) > len(open_)
 
     def _misidentified(self, t: Target, last: BlockObservation | None, out: BlockOutcome):
@@ -343,7 +351,7 @@ class Supervisor:
                 if found is not None:
                     return found
                 continue
-            return self.locate(t.class_name, T_put, t.label)
+            return self._locate_moved(t, T_put)
         return None
 
     def _sought(self, t: Target):
@@ -474,19 +482,18 @@ class Supervisor:
     def _lost_was(self, o: BlockObservation) -> None:
         """A block no target accounts for, seen after the last target, while a target's block
         was lost ("no block of this class seen"): that block, taken for another class.  Of
-        the lost targets that were turned (while it lay on a shaped face), or never held nor
-        turned and last seen within half the two blocks' largest extents and 2 cm of it (towers
-        137: the end of a lying X1-Y2-Z2-CHAMFER, seen as an upright X1-Y1-Z2 whose grasp
-        closed at 45.7 mm), the nearest is dropped as misidentified; the new block is planned
-        as what it is now."""
+        the lost targets that were turned (while it lay on a shaped face), or last seen within
+        half the two blocks' largest extents and 2 cm of it (towers 137: the end of a lying
+        X1-Y2-Z2-CHAMFER, seen as an upright X1-Y1-Z2 whose grasp closed at 45.7 mm; towers
+        115: an X1-Y3-Z2-FILLET taken for an X1-Y2-Z2-TWINFILLET, relocated by a grasp
+        across its width, which the two classes share), the nearest is dropped as
+        misidentified; the new block is planned as what it is now."""
         near = self._extent(o) + 0.02
 
         def could_be(x: Target, out: BlockOutcome) -> bool:
             if out.turns:
                 return True
-            return self._unproven(out) and self._dist(o, self._last_seen[x.slot]) <= (
-                near + self._extent(x)
-            )
+            return self._dist(o, self._last_seen[x.slot]) <= near + self._extent(x)
 
         lost = [
             (x, out) for x, out in self._lost() if x.slot in self._last_seen and could_be(x, out)
@@ -522,18 +529,28 @@ class Supervisor:
         seen by the first perception: hidden or missed), to be planned.  A block lying within
         6 cm of where a failed or dropped target's block was last seen is that block (not
         where a lost one, never held nor turned, was: that "block" may have been part of this
-        one, see :meth:`_lost_was`); for per_class only classes without a target count."""
+        one, see :meth:`_lost_was`; nor, of another class, where a lost one was: it is that
+        one misidentified); for per_class only classes without a target count."""
         ended = [
-            self._last_seen[x.slot]
+            (self._last_seen[x.slot], x.class_name, out.reason == _NOT_SEEN)
             for x, out in zip(self._targets, self.outcomes, strict=True)
             if out.status in ("failed", "dropped")
             and x.slot in self._last_seen
             and not self._unproven(out)
         ]
+
+        def ended_here(o: BlockObservation) -> bool:
+            # a block of another class where a lost one was is that one, misidentified: it is
+            # planned as what it is (towers 115)
+            return any(
+                self._dist(o, p) < 0.06 and not (lost and name != o.class_name)
+                for p, name, lost in ended
+            )
+
         have = {x.class_name for x in self._targets}
         new = []
         for o in self.observations:
-            if not self._possible(o.class_name) or any(self._dist(o, p) < 0.06 for p in ended):
+            if not self._possible(o.class_name) or ended_here(o):
                 continue
             if self.cfg.task.kind == "per_class" and o.class_name in have:
                 continue
@@ -613,6 +630,16 @@ class Supervisor:
         if found is not None:
             return found
         return self._reidentify(class_name, T_predicted.translation, 0.12)
+
+    def _locate_moved(
+        self, t: Target, T_predicted: pin.SE3, class_name: str | None = None
+    ) -> BlockObservation | None:
+        """:meth:`locate` for ``t``'s block, which a skill just moved (as ``class_name``,
+        default ``t``'s class): where it should now be is where it was last seen, if it is
+        not found (a block found after the last target there is that block, see
+        :meth:`_lost_was`)."""
+        self._last_seen[t.slot] = T_predicted.translation.copy()
+        return self.locate(class_name or t.class_name, T_predicted, t.label)
 
     # -- decisions -------------------------------------------------------------------------
     def _needs_relocation(self, o: BlockObservation) -> bool:
@@ -868,7 +895,7 @@ class Supervisor:
             raise
         out.relocations += 1
         out.relocated = True
-        return self.locate(o.class_name, T, t.label)
+        return self._locate_moved(t, T, o.class_name)
 
     def _turn(self, t: Target, o: BlockObservation, out: BlockOutcome):
         """One re-orientation turn: the first turn of the shortest plans, in order, until one
@@ -914,7 +941,7 @@ class Supervisor:
                     (turn.axis, float(np.sign(turn.angle)), Skills.centre_xy(o))
                 )
                 raise
-            return self.locate(o.class_name, T, t.label)
+            return self._locate_moved(t, T, o.class_name)
         # No turn within reach: a push still tips a block whose stud axis lies horizontal
         # (a long block standing on its end, whose turn from there is out of reach).
         push = self._push(o, plans, first_choice=False) if pushes_left else None
@@ -1045,7 +1072,7 @@ class Supervisor:
         out.turns += 1
         self._pushes[t.slot] = self._pushes.get(t.slot, 0) + 1
         T = self.skills.push_over(o, push)
-        return self.locate(o.class_name, T, t.label)
+        return self._locate_moved(t, T, o.class_name)
 
     def _push(self, o: BlockObservation, plans: list, first_choice: bool = True):
         """The tip-over push to use instead of the turns (see :meth:`_push_first`; with

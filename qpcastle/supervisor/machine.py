@@ -211,12 +211,13 @@ class Supervisor:
         best = min(cands, key=lambda o: self._dist(o, p))
         return best if self._dist(best, p) <= radius else None
 
-    def _reidentify(self, class_name: str, p: np.ndarray, radius: float):
+    def _reidentify(self, class_name: str, p: np.ndarray, radius: float, reg=None):
         """A block of known class seen as another class (a lying block can look like another
         one): the observations within ``radius`` (m) of ``p``, nearest first (three at most),
-        measured again with this class's templates; the first that fits well, else None."""
+        measured again with this class's templates (``reg``: registration settings); the
+        first that fits well, else None."""
         near = [o for o in self.observations if self._dist(o, p) <= radius]
-        return self._remeasure_as(class_name, near, p, class_name)
+        return self._remeasure_as(class_name, near, p, class_name, reg)
 
     @staticmethod
     def _xy(o: BlockObservation) -> str:
@@ -227,7 +228,7 @@ class Supervisor:
     def _dist(o: BlockObservation, p: np.ndarray) -> float:
         return float(np.linalg.norm(o.T_world_block.translation[:2] - p[:2]))
 
-    def _remeasure_as(self, class_name: str, cands: list, p: np.ndarray, label: str):
+    def _remeasure_as(self, class_name: str, cands: list, p: np.ndarray, label: str, reg=None):
         """The first of ``cands`` (nearest ``p`` first, three at most) that, measured with
         ``class_name``'s templates in a new frame, fits well and (if it was seen as another
         class) better than its own class's templates on the same crop, unless more blocks
@@ -246,7 +247,7 @@ class Supervisor:
                 and not self._surplus(o.class_name)
             )
             rivals = (o.class_name,) if own else ()
-            m = self._measure(class_name, T, False, table, rivals)
+            m = self._measure(class_name, T, False, table, rivals, reg)
             if m is None or m.fitness < self.s.verify_min_fitness or m.class_name != class_name:
                 continue
             found = self._track(o, m.observation(class_name))
@@ -351,8 +352,19 @@ class Supervisor:
                 if found is not None:
                     return found
                 continue
-            return self._locate_moved(t, T_put)
+            # Located as it was found: a far block still looks wider than it is (castle
+            # 130: an upside-down TWINFILLET moved 0.14 m nearer the camera overhung its
+            # footprint by 10.4 mm, over the default 10, and was not found).
+            return self._locate_moved(t, T_put, reg=self._loose())
         return None
+
+    def _loose(self):
+        """The vision's registration settings with the faces pruned ``search_tolerance``
+        loosely (footprint, height and overhang)."""
+        tol = self.s.search_tolerance
+        return self.vision.settings.registration.model_copy(
+            update={"extent_tolerance": tol, "overhang_tolerance": tol}
+        )
 
     def _sought(self, t: Target):
         """One look for :meth:`_search`: ``t``'s block in a new frame and the spot to move it
@@ -364,10 +376,7 @@ class Supervisor:
         _, rejected = self._timed(self.vision.observe_all, frame, q, w)
         table = float(self.workcell.table.top_z)
         cam = np.asarray(frame.T_world_camera.translation, dtype=float)
-        tol = self.s.search_tolerance
-        loose = self.vision.settings.registration.model_copy(
-            update={"extent_tolerance": tol, "overhang_tolerance": tol}
-        )
+        loose = self._loose()
         # Where a block of no design class was once seen (castle seed 0: an upside-down
         # TWINFILLET in the far corner seen as an X1-Y2-Z1, later not segmented at all).
         rejected = list(rejected) + [
@@ -616,12 +625,16 @@ class Supervisor:
         )
         return self.observations
 
-    def locate(self, class_name: str, T_predicted: pin.SE3, label: str) -> BlockObservation | None:
+    def locate(
+        self, class_name: str, T_predicted: pin.SE3, label: str, reg=None
+    ) -> BlockObservation | None:
         """The block of a known class near where a skill left it: measured in a crop of the
         frame around the prediction (its class's templates, every resting face); if that
-        fails, the arm goes home out of the way and the whole table is perceived again."""
+        fails, the arm goes home out of the way and the whole table is perceived again.
+        ``reg``: registration settings of the measurements (default the vision's)."""
         self.log("LOCATE", label)
-        m = self._measure(class_name, T_predicted, False, float(self.workcell.table.top_z))
+        table = float(self.workcell.table.top_z)
+        m = self._measure(class_name, T_predicted, False, table, reg=reg)
         if m is not None and m.pos_err_mm < 60.0 and m.fitness >= self.s.verify_min_fitness:
             return m.observation(class_name)
         self.motion.home(self.q_home)
@@ -629,17 +642,17 @@ class Supervisor:
         found = self._nearest(T_predicted.translation, 0.10, class_name)
         if found is not None:
             return found
-        return self._reidentify(class_name, T_predicted.translation, 0.12)
+        return self._reidentify(class_name, T_predicted.translation, 0.12, reg)
 
     def _locate_moved(
-        self, t: Target, T_predicted: pin.SE3, class_name: str | None = None
+        self, t: Target, T_predicted: pin.SE3, class_name: str | None = None, reg=None
     ) -> BlockObservation | None:
         """:meth:`locate` for ``t``'s block, which a skill just moved (as ``class_name``,
         default ``t``'s class): where it should now be is where it was last seen, if it is
         not found (a block found after the last target there is that block, see
         :meth:`_lost_was`)."""
         self._last_seen[t.slot] = T_predicted.translation.copy()
-        return self.locate(class_name or t.class_name, T_predicted, t.label)
+        return self.locate(class_name or t.class_name, T_predicted, t.label, reg)
 
     # -- decisions -------------------------------------------------------------------------
     def _needs_relocation(self, o: BlockObservation) -> bool:

@@ -202,6 +202,7 @@ def _yaw_supervisor():
     z0 = RobotModel().workcell.table.top_z
     t = Target(0, "X1-Y1-Z2", pin.SE3(np.eye(3), np.array([0.828, 0.62, z0])), (), "col")
     sup._targets, sup._yaw_read = [SimpleNamespace(supports=())], {}
+    sup._tilt_read = {}
     return sup, t
 
 
@@ -244,3 +245,30 @@ def test_a_repeated_yaw_reading_does_not_excuse_a_placement_off_in_position_or_h
     assert not sup._yaw_repeats(t, _read(t, 4.7, pos_mm=5.0))  # 5 mm > the 4 mm tolerance
     assert not sup._yaw_repeats(t, _read(t, 4.6, top_mm=4.0))
     assert not sup._yaw_repeats(t, _read(t, 4.7, top_mm=4.0))  # resting on a stud
+
+
+@pytest.mark.parametrize(
+    "tilts, repeats",
+    [
+        ([3.9, 3.9], [False, True]),  # towers 110: re-placing seats it the same way
+        ([3.9, 4.8], [False, True]),  # within 1 deg
+        ([3.9, 5.2], [False, False]),  # it moved: the block, not how it seats
+        ([7.5, 7.6], [False, False]),  # 12.4 mm of rise: beyond twice the 6 mm
+        ([4.0, 8.0, 8.2], [False, False, False]),  # out of bounds forgets the last
+    ],
+)
+def test_a_tilt_that_re_placing_does_not_change_is_accepted(tilts, repeats):
+    """An X1-Y3-Z2-FILLET (95 mm long) on its target read tilted 3.9-5.5 deg: each reading is
+    over the 6 mm of rise accepted; the same tilt read again after re-placing is how the
+    block seats there (its rise within twice the limit)."""
+    from qpcastle.supervisor.verify import Measurement
+
+    sup, t = _yaw_supervisor()
+    cls = "X1-Y3-Z2-FILLET"
+    t = type(t)(0, cls, pin.SE3(np.eye(3), t.T_world_block.translation), (), "tower")
+    got = []
+    for tilt in tilts:
+        m = Measurement(t.T_world_block, "upright", 0.8, 0.3, 0.85, 600, 1.5, cls, tilt)
+        assert not sup._accepted(m, t)
+        got.append(sup._tilt_repeats(t, m))
+    assert got == repeats

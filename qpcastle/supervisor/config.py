@@ -163,6 +163,11 @@ class SupervisorSettings(StrictModel):
     verify_rise_mm: and the measured tilt lifting one end of its longest side at most this
         far (:attr:`Measurement.rise_mm`; seated blocks read up to 4.8 mm, an
         X1-Y3-Z2-FILLET seated 5.5 deg askew on its tower 8.7 mm).
+    verify_tilt_repeat_deg: a placement off by its tilt only, lifting its end at most twice
+        ``verify_rise_mm``, is accepted when the placement before it was off by its tilt
+        only too and read within this of the same tilt: re-placing did not change how it
+        seats there (towers 110: an X1-Y3-Z2-FILLET on another read 3.9-4.8 deg five
+        placements running, 4.2 deg in truth, within the scoring's 5).
     verify_support_pos_mm: a block that others will stand on must be measured this close
         (its studs must enter their cells).
     follow_support_mm: a block standing on placed blocks is put where their measured poses
@@ -193,6 +198,7 @@ class SupervisorSettings(StrictModel):
     verify_min_fitness: float = Field(0.75, gt=0, le=1)
     verify_top_mm: float = Field(3.0, gt=0)
     verify_rise_mm: float = Field(6.0, gt=0)
+    verify_tilt_repeat_deg: float = Field(1.0, ge=0)
     verify_support_pos_mm: float = Field(2.0, gt=0)
     follow_support_mm: float = Field(3.0, ge=0)
     search_min_fitness: float = Field(0.55, gt=0, le=1)

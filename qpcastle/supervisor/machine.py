@@ -178,6 +178,7 @@ class Supervisor:
         self._moved_for_reach: dict[int, int] = {}
         self._stays: set[int] = set()  # slots whose block cannot be relocated: turned in place
         self._yaw_read: dict[int, np.ndarray] = {}  # slot: rotation read, off in yaw only
+        self._tilt_read: dict[int, float] = {}  # slot: tilt read (deg), off by its tilt only
         self._pushes: dict[int, int] = {}  # tip-over pushes per slot (two, then turns)
         self._targets: list[Target] = []
         self.measured: dict[int, pin.SE3] = {}  # placed slots: pose the camera accepted
@@ -809,7 +810,11 @@ class Supervisor:
                 out.measured_pos_err_mm = m.pos_err_mm
                 out.measured_yaw_err_deg = m.yaw_err_deg
             accepted = m is not None and self._accepted(m, t)
-            repeated = m is not None and not accepted and self._yaw_repeats(t, m)
+            repeated = (
+                m is not None
+                and not accepted
+                and (self._yaw_repeats(t, m) or self._tilt_repeats(t, m))
+            )
             if accepted or repeated:
                 out.status = "done"
                 out.reason = ""
@@ -820,7 +825,7 @@ class Supervisor:
                     t.label,
                     f"{m.pos_err_mm:.1f} mm, {m.yaw_err_deg:.1f} deg, top {m.top_err_mm:+.1f} mm, "
                     f"tilt {m.tilt_deg:.1f} deg"
-                    + (" (the yaw read as before re-placing: taken as the camera's)" * repeated),
+                    + (" (read as before re-placing: how it seats there)" * repeated),
                 )
                 return None
             failures += 1
@@ -1184,9 +1189,16 @@ class Supervisor:
         T = t.T_world_block
         return pin.SE3(T.rotation, T.translation + np.r_[off, 0.0])
 
-    def _accepted(self, m, t: Target | None = None, yaw_deg: float | None = None) -> bool:
+    def _accepted(
+        self,
+        m,
+        t: Target | None = None,
+        yaw_deg: float | None = None,
+        rise_mm: float | None = None,
+    ) -> bool:
         """Whether a measured placement of ``t`` passes (a block others stand on: within
-        ``verify_support_pos_mm``), its yaw within ``yaw_deg`` (default ``verify_yaw_deg``)."""
+        ``verify_support_pos_mm``), its yaw within ``yaw_deg`` (default ``verify_yaw_deg``)
+        and its tilt's rise within ``rise_mm`` (default ``verify_rise_mm``)."""
         carries = t is not None and any(t.slot in x.supports for x in self._targets)
         pos_mm = self.s.verify_pos_mm
         if carries:
@@ -1197,7 +1209,7 @@ class Supervisor:
             and m.pos_err_mm <= pos_mm
             and m.yaw_err_deg <= (self.s.verify_yaw_deg if yaw_deg is None else yaw_deg)
             and m.top_err_mm <= self.s.verify_top_mm
-            and m.rise_mm <= self.s.verify_rise_mm
+            and m.rise_mm <= (self.s.verify_rise_mm if rise_mm is None else rise_mm)
         )
 
     def _yaw_repeats(self, t: Target, m) -> bool:
@@ -1218,6 +1230,19 @@ class Supervisor:
             return False
         d = BLOCK_CLASSES[t.class_name].yaw_error(R, before)
         return bool(np.rad2deg(d) <= self.s.verify_yaw_repeat_deg)
+
+    def _tilt_repeats(self, t: Target, m) -> bool:
+        """Whether a placement off by its tilt only (its rise within twice
+        ``verify_rise_mm``) is read within ``verify_tilt_repeat_deg`` of the one before it,
+        off by its tilt only too: re-placing did not change how the block seats there
+        (towers 110: an X1-Y3-Z2-FILLET on another read 3.9-4.8 deg five placements running,
+        4.2 deg in truth).  Any other reading forgets the last one."""
+        if not self._accepted(m, t, rise_mm=2.0 * self.s.verify_rise_mm):
+            self._tilt_read.pop(t.slot, None)
+            return False
+        before = self._tilt_read.get(t.slot)
+        self._tilt_read[t.slot] = m.tilt_deg
+        return before is not None and abs(m.tilt_deg - before) <= self.s.verify_tilt_repeat_deg
 
     def _measure_target(self, t: Target, frames: int = 5):
         """The placed block measured at its target; when the first frame finds it out of

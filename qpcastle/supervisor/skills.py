@@ -517,10 +517,10 @@ class Skills:
 
     def check_empty(self) -> None:
         """Close the gripper and open it again where it is: raise :class:`StillHeld` when the
-        pads stop more than ``empty_width`` apart.  Towers 147: a block wall pressed into a
-        pad stayed clamped between the pad and its finger bar (a seam of the simulated finger)
-        when the gripper opened, and rode home on the open finger, where the camera's
-        self-filter hides it; closing, the pads stopped at 25 mm."""
+        pads stop more than ``empty_width`` apart.  Towers 147: a collision piece of a tipped
+        block, pressed deep into a finger, stayed clamped between the pad and the finger bar
+        (contact normals opposed) when the gripper opened, and rode home on the open finger,
+        where the camera's self-filter hides it; closing, the pads stopped at 25 mm."""
         before = self.motion.arm.gripper_width()
         reported = self.motion.gripper(0.0)
         self.motion.gripper(before)

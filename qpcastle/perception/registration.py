@@ -226,7 +226,7 @@ def refine_free(
     iterations: int = 15,
     gate: float = 0.004,
     damping: float = 1e-6,
-) -> tuple[pin.SE3, float]:
+) -> pin.SE3:
     """The template frame freed from the table: a 6-DoF point-to-plane refinement of a
     registered pose, for a block that may not rest flat (seated askew on the studs below).
 
@@ -236,13 +236,12 @@ def refine_free(
     (t, w) (w: rotation vector), which is applied to the segment as its inverse moves the
     template; the rotation centre is the template origin (on the table, below the block).
     Only the points the camera sees enter, so a side not seen leaves the motion along it to
-    the damping.  Returns ``T_world_template`` refined, and the RMS point-to-plane distance of
-    the pairs (m); the pose is returned unchanged when fewer than 20 pairs are found.
+    the damping.  Returns ``T_world_template`` refined (unchanged when fewer than 20 pairs are
+    found).
     """
     tree = _tree(template)
     seg = np.asarray(segment, dtype=float).reshape(-1, 3)
     T = pin.SE3(T_world_template)
-    rms = float("nan")
     for _ in range(iterations):
         local = (seg - T.translation) @ T.rotation  # world -> template frame
         d, idx = tree.query(local, distance_upper_bound=gate)
@@ -253,12 +252,11 @@ def refine_free(
         r = np.einsum("ij,ij->i", n, p - q)
         J = np.hstack([n, np.cross(p, n)])
         step = np.linalg.solve(J.T @ J + damping * np.eye(6), -J.T @ r)
-        rms = float(np.sqrt(np.mean(r**2)))
         # the segment moves by (t, w) in the template frame: the template by its inverse
         T = T * pin.exp6(pin.Motion(step[:3], step[3:])).inverse()
         if np.linalg.norm(step[:3]) < 1e-5 and np.linalg.norm(step[3:]) < 1e-5:
             break
-    return T, rms
+    return T
 
 
 def _hypotheses(template: Template, feat: SegmentFeatures) -> list[tuple[float, float, float]]:

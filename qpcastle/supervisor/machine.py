@@ -1220,16 +1220,14 @@ class Supervisor:
         not change is the camera's bias, not the block's pose (castle 135: the camera read
         4.4-4.9 deg three times at an X1-Y1-Z2 the ground truth had within 1.3 deg).  Any
         other reading forgets the last one."""
-        if not self._accepted(m, t, self.s.verify_yaw_deg + self.s.verify_yaw_bias_deg):
-            self._yaw_read.pop(t.slot, None)
-            return False
-        R = m.T_world_block.rotation
-        before = self._yaw_read.get(t.slot)
-        self._yaw_read[t.slot] = R
-        if before is None:
-            return False
-        d = BLOCK_CLASSES[t.class_name].yaw_error(R, before)
-        return bool(np.rad2deg(d) <= self.s.verify_yaw_repeat_deg)
+        block = BLOCK_CLASSES[t.class_name]
+        return self._reads_as_before(
+            self._yaw_read,
+            t,
+            self._accepted(m, t, self.s.verify_yaw_deg + self.s.verify_yaw_bias_deg),
+            m.T_world_block.rotation,
+            lambda a, b: np.rad2deg(block.yaw_error(a, b)) <= self.s.verify_yaw_repeat_deg,
+        )
 
     def _tilt_repeats(self, t: Target, m) -> bool:
         """Whether a placement off by its tilt only (its rise within twice
@@ -1237,12 +1235,25 @@ class Supervisor:
         off by its tilt only too: re-placing did not change how the block seats there
         (towers 110: an X1-Y3-Z2-FILLET on another read 3.9-4.8 deg five placements running,
         4.2 deg in truth).  Any other reading forgets the last one."""
-        if not self._accepted(m, t, rise_mm=2.0 * self.s.verify_rise_mm):
-            self._tilt_read.pop(t.slot, None)
+        return self._reads_as_before(
+            self._tilt_read,
+            t,
+            self._accepted(m, t, rise_mm=2.0 * self.s.verify_rise_mm),
+            m.tilt_deg,
+            lambda a, b: abs(a - b) <= self.s.verify_tilt_repeat_deg,
+        )
+
+    @staticmethod
+    def _reads_as_before(store: dict, t: Target, off_only: bool, reading, alike) -> bool:
+        """The bookkeeping of :meth:`_yaw_repeats` and :meth:`_tilt_repeats`: a placement off
+        by one quantity only (``off_only``) whose ``reading`` is ``alike`` the one kept in
+        ``store`` for ``t``; the reading is kept, or, off otherwise, the last one forgotten."""
+        if not off_only:
+            store.pop(t.slot, None)
             return False
-        before = self._tilt_read.get(t.slot)
-        self._tilt_read[t.slot] = m.tilt_deg
-        return before is not None and abs(m.tilt_deg - before) <= self.s.verify_tilt_repeat_deg
+        before = store.get(t.slot)
+        store[t.slot] = reading
+        return before is not None and bool(alike(reading, before))
 
     def _measure_target(self, t: Target, frames: int = 5):
         """The placed block measured at its target; when the first frame finds it out of

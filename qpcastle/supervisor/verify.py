@@ -92,7 +92,7 @@ def measure_block(
     class's, any face): :attr:`Measurement.class_name` says which class fits best.
     ``registration``: instead of the vision's registration settings."""
     pts, px = vision.points(frame, q_arm, gripper_width)
-    T_guess, res, n, top_err, tilt = T_target, None, 0, 0.0, 0.0
+    T_guess, res, seg, top_err = T_target, None, None, 0.0
     for _ in range(2):  # fit, then crop again around the fit (a block far off the target
         # is cut by a crop centred on the target, which biases the fit toward it)
         out = _fit(
@@ -110,7 +110,7 @@ def measure_block(
         )
         if out is None:
             break
-        res, n, top_err, tilt = out
+        res, seg, top_err = out
         if np.linalg.norm(res.T_world_block.translation[:2] - T_guess.translation[:2]) < 0.003:
             break
         T_guess = pin.SE3(T_target.rotation, res.T_world_block.translation.copy())
@@ -125,17 +125,18 @@ def measure_block(
         1e3 * float(np.linalg.norm(T.translation - T_target.translation)),
         float(np.rad2deg(BLOCK_CLASSES[class_name].yaw_error(T.rotation, T_target.rotation))),
         float(res.fitness),
-        int(n),
+        len(seg),
         top_err,
         res.class_name,
-        tilt,
+        _tilt_deg(seg, res),  # once, on the final crop
     )
 
 
 def _fit(
     vision, frame, pts, px, class_name, T_target, T_guess, expect_upright, z_bottom, rivals, reg
 ):
-    """One crop around ``T_guess`` and its registration; (result, crop size) or None."""
+    """One crop around ``T_guess`` and its registration; (result, crop points, top error
+    in mm) or None."""
     block = BLOCK_CLASSES[class_name]
     classes = (class_name, *rivals)
     z_b = float(T_target.translation[2]) if z_bottom is None else float(z_bottom)
@@ -181,7 +182,7 @@ def _fit(
         if half.sum() >= 20
     ]
     top = max(tops) if tops else float(np.percentile(seg[:, 2], 98.0))
-    return res, len(seg), 1e3 * (top - (z_b + block.height)), _tilt_deg(seg, res)
+    return res, seg, 1e3 * (top - (z_b + block.height))
 
 
 def _tilt_deg(seg: np.ndarray, res) -> float:
@@ -190,5 +191,5 @@ def _tilt_deg(seg: np.ndarray, res) -> float:
     registration cannot see."""
     template = get_template(res.class_name, res.face)
     T = res.T_world_block * template.T_template_block.inverse()
-    T_free, _ = refine_free(seg, template, T)
+    T_free = refine_free(seg, template, T)
     return float(np.rad2deg(np.arccos(np.clip(T_free.rotation[2, 2], -1.0, 1.0))))

@@ -45,3 +45,7 @@ camera:
   near: 0.02
   far: 10.0
   rate_hz: 15.0
+protective_stop:
+  # The controller halts a motion where the arm is when the arm or the fingers are pushed off it.
+  tcp_err_mm: 10.0            # tcp tracking error (mm); tip-over pushes lag by up to 4.5 mm
+  finger_push_mm: 3.0         # pads pushed open past the start width and the setpoint (mm)

@@ -229,6 +229,7 @@ def _run(cfg, opts, out: Path, report_path: Path, rep: RunReport, wall0: float):
             sup.go_home()
         log.close()
     rep.kpis["max_tcp_err_mm"] = sup.motion.max_tcp_err_mm
+    rep.kpis["protective_stops"] = sup.motion.stops
     rep.kpis["max_torque_ratio"] = sup.motion.max_torque_ratio
     # -- scoring (ground truth; the supervisor is done) --------------------------------------
     if targets is not None:

@@ -15,6 +15,17 @@ model.  It holds each tick for ``steps_per_control`` physics steps.
 Tracking errors compare the encoders' q at t_k with q_ref(t_k): joint error (rad, the largest
 over joints) and tcp position error |p_tcp(q) - p_tcp(q_ref)| (mm, by the Pinocchio model's
 forward kinematics, the same as the MuJoCo tcp site).
+
+Protective stop (:class:`~qpcastle.sim.settings.ProtectiveStopSettings`), checked at every tick
+before the command is sent.  It halts the motion where the arm is when
+- the tcp error passes ``tcp_err_mm`` (the arm is held back by something it ran into), or
+- the pads are more than ``finger_push_mm`` wider than both their narrowest so far in the
+  motion and the gripper's setpoint (a finger landed on something).  Opening, the pads follow
+  the setpoint from below; closing, they lag it by up to kv speed / kp = 3 mm, but only narrow.
+The servos then hold the joints where the encoders read them, the gripper's setpoint stops,
+and :attr:`ExecutionResult.stopped` says why.  The tcp error is bounded first by
+sum_i |e_i| * 1.1 m (no joint axis of the UR5 is farther from the tcp), so the forward
+kinematics runs only when the bound passes the limit.
 """
 
 from __future__ import annotations
@@ -32,6 +43,10 @@ from .world import World, build_world_spec
 
 __all__ = ["ExecutionResult", "Executor", "sample_trajectory"]
 
+#: An upper bound (m) of the distance of any UR5 joint axis from the tcp: a joint error e (rad)
+#: moves the tcp at most |e| times this.
+_LEVER_BOUND = 1.1
+
 
 @dataclass(frozen=True)
 class ExecutionResult:
@@ -44,6 +59,7 @@ class ExecutionResult:
     final_tracking_err_rad / final_tcp_err_mm: the same at the end (after settling).
     max_torque_ratio: largest |joint torque| / torque limit (1.0: a servo saturated).
     wall_s: wall-clock time of the execution (s), feed-forward computation included.
+    stopped: why the protective stop halted the motion ("" if it ran to its end).
     """
 
     duration_s: float
@@ -55,6 +71,7 @@ class ExecutionResult:
     final_tcp_err_mm: float
     max_torque_ratio: float
     wall_s: float
+    stopped: str = ""
 
     @property
     def real_time_factor(self) -> float:
@@ -158,6 +175,30 @@ class Executor:
             ctrl += self.feedforward(q, qd, qdd) / self._kp
         return q, ctrl
 
+    def _stop_reason(
+        self, q_ref: np.ndarray, q: np.ndarray, width_min: float, contact: bool
+    ) -> str:
+        """Why the protective stop halts the motion at reference ``q_ref`` and encoders ``q``
+        (rad), the pads having been at least ``width_min`` (m) apart so far in it; "" to go
+        on.  Opening, the pads follow their setpoint from below; closing (or holding), they
+        only narrow: wider than both, a finger is pushed open (not checked in a ``contact``
+        move, whose fingers push)."""
+        stop = self.settings.protective_stop
+        w = self.world
+        if stop.finger_push_mm > 0 and not contact:
+            width = w.gripper.width(w.data)
+            push = width - max(width_min, w.gripper.setpoint(w.data))
+            if push > 1e-3 * stop.finger_push_mm:
+                return f"a finger pushed open: the pads at {width * 1e3:.1f} mm"
+        if stop.tcp_err_mm > 0:
+            limit = 1e-3 * stop.tcp_err_mm
+            if float(np.abs(q_ref - q).sum()) * _LEVER_BOUND > limit:
+                p = self.tcp_positions(np.stack([q_ref, q]))
+                err = float(np.linalg.norm(p[1] - p[0]))
+                if err > limit:
+                    return f"the tcp held back {err * 1e3:.1f} mm from its path"
+        return ""
+
     def _tick(self) -> bool:
         """One control tick: ramp the gripper, step the physics, run the tick callbacks.
         Returns whether the gripper setpoint has arrived at its target."""
@@ -174,11 +215,15 @@ class Executor:
         traj: JointTrajectory,
         gripper_width: float | None = None,
         settle_s: float = 0.0,
+        contact: bool = False,
     ) -> ExecutionResult:
-        """Stream ``traj`` to the servos, then settle for ``settle_s`` (s) holding its last q.
+        """Stream ``traj`` to the servos, then settle for ``settle_s`` (s) holding its last q
+        (or, after a protective stop, the q where it stopped: :attr:`ExecutionResult.stopped`).
 
         Args:
             gripper_width: if given, the gripper moves toward this width (m) during the motion.
+            contact: a move that pushes something with the fingers on purpose (a tip-over
+                push): the protective stop does not check the fingers.
 
         Raises:
             ValueError: the trajectory starts farther than ``start_tol`` from the arm's q.
@@ -199,20 +244,34 @@ class Executor:
         act = w.arm_actuator_ids
         dof = w.arm_dof_adr
         t0 = d.time
+        width_min = w.gripper.width(d)
+        stopped = ""
+        ticks = n
         for k in range(n):
-            d.ctrl[act] = ctrl[k]
             q_meas[k] = d.qpos[:6]
+            stopped = self._stop_reason(q_ref[k], q_meas[k], width_min, contact)
+            if stopped:
+                tau[k] = d.qfrc_actuator[dof]
+                ticks, n = k, k + 1
+                q_ref, q_meas, tau = q_ref[:n], q_meas[:n], tau[:n]
+                break
+            d.ctrl[act] = ctrl[k]
             self._tick()
             tau[k] = d.qfrc_actuator[dof]
-        w.hold_arm(q_ref[-1])
-        steps = n * self.steps_per_control
+            width_min = min(width_min, w.gripper.width(d))
+        # Stopped: the servos hold where the encoders are, the gripper where its setpoint is.
+        q_hold = q_meas[-1].copy() if stopped else q_ref[-1]
+        w.hold_arm(q_hold)
+        if stopped:
+            self._gripper_target = w.gripper.setpoint(d)
+        steps = ticks * self.steps_per_control
         wall = time.perf_counter() - wall0
         steps_settle, wall_settle = self._settle(settle_s)
         err = q_ref - q_meas
         tcp_err = np.linalg.norm(self.tcp_positions(q_meas) - self.tcp_positions(q_ref), axis=1)
         q_end = w.arm_qpos()
         final_tcp = np.linalg.norm(
-            self.tcp_positions(q_end[None]) - self.tcp_positions(q_ref[-1:]), axis=1
+            self.tcp_positions(q_end[None]) - self.tcp_positions(q_hold[None]), axis=1
         )
         return ExecutionResult(
             duration_s=float(d.time - t0),
@@ -220,10 +279,11 @@ class Executor:
             max_tracking_err_rad=float(np.max(np.abs(err))),
             rms_tracking_err_rad=float(np.sqrt(np.mean(err * err))),
             max_tcp_err_mm=1e3 * float(np.max(tcp_err)),
-            final_tracking_err_rad=float(np.max(np.abs(q_ref[-1] - q_end))),
+            final_tracking_err_rad=float(np.max(np.abs(q_hold - q_end))),
             final_tcp_err_mm=1e3 * float(final_tcp[0]),
             max_torque_ratio=float(np.max(np.abs(tau) / w.torque_limit)),
             wall_s=wall + wall_settle,
+            stopped=stopped,
         )
 
     def _settle(self, seconds: float) -> tuple[int, float]:

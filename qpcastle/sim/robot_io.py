@@ -43,9 +43,13 @@ class SimArm:
     def gripper_width(self) -> float:
         return self.executor.gripper_width()
 
-    def execute(self, traj: JointTrajectory, gripper_width: float | None = None) -> MotionOutcome:
-        res = self.executor.execute(traj, gripper_width=gripper_width)
-        return MotionOutcome(res.duration_s, res.max_tcp_err_mm, res.max_torque_ratio)
+    def execute(
+        self, traj: JointTrajectory, gripper_width: float | None = None, contact: bool = False
+    ) -> MotionOutcome:
+        res = self.executor.execute(traj, gripper_width=gripper_width, contact=contact)
+        return MotionOutcome(
+            res.duration_s, res.max_tcp_err_mm, res.max_torque_ratio, stopped=res.stopped
+        )
 
     def move_gripper(self, width: float) -> float:
         return self.executor.move_gripper(width, timeout=self.gripper_timeout)

@@ -21,6 +21,7 @@ __all__ = [
     "ArmServoSettings",
     "GripperSettings",
     "CameraSettings",
+    "ProtectiveStopSettings",
     "SimSettings",
     "load_sim_settings",
     "DEFAULT_SIM_CONFIG",
@@ -183,6 +184,24 @@ class CameraSettings(StrictModel):
         return pin.SE3(R, np.array(self.position, dtype=float))
 
 
+class ProtectiveStopSettings(StrictModel):
+    """The controller's protective stop (a UR's): it halts a motion where the arm is, and holds
+    it there, as soon as the arm or the gripper is pushed off what it was commanded to do.
+
+    - ``tcp_err_mm``: the tcp, by the encoders' joint positions, is this far (mm) from the
+      trajectory's (the arm is held back by something it ran into); tip-over pushes, the
+      only deliberate contact moves, lag by up to 4.5 mm;
+    - ``finger_push_mm``: the pads are pushed this far (mm) wider than both the width at the
+      start of the motion and the gripper's setpoint (a finger landed on something: nothing
+      else opens the fingers past their setpoint).
+
+    0 turns a check off.
+    """
+
+    tcp_err_mm: float = Field(10.0, ge=0, description="tcp tracking error that stops (mm)")
+    finger_push_mm: float = Field(3.0, ge=0, description="fingers pushed open that stops (mm)")
+
+
 class SimSettings(StrictModel):
     """Physics options and the devices of the simulated workcell."""
 
@@ -201,6 +220,7 @@ class SimSettings(StrictModel):
     arm: ArmServoSettings = ArmServoSettings()
     gripper: GripperSettings = GripperSettings()
     camera: CameraSettings = CameraSettings()
+    protective_stop: ProtectiveStopSettings = ProtectiveStopSettings()
 
     @model_validator(mode="after")
     def _pad_damping_stable(self) -> SimSettings:

@@ -25,11 +25,14 @@ class MotionOutcome:
     max_tcp_err_mm: largest tcp position tracking error during the motion (mm).
     max_torque_ratio: largest |joint torque| / the joint's torque limit during the motion
     (1.0: a drive saturated; a real UR5 reports its joint currents).
+    stopped: why the controller's protective stop halted the motion where the arm was ("" if
+    it ran to its end; a UR5 reports a protective stop and its cause).
     """
 
     duration_s: float
     max_tcp_err_mm: float
     max_torque_ratio: float = 0.0
+    stopped: str = ""
 
 
 class ArmInterface(Protocol):
@@ -43,9 +46,12 @@ class ArmInterface(Protocol):
         """Opening between the pads as the gripper reports it (m)."""
         ...
 
-    def execute(self, traj: JointTrajectory, gripper_width: float | None = None) -> MotionOutcome:
+    def execute(
+        self, traj: JointTrajectory, gripper_width: float | None = None, contact: bool = False
+    ) -> MotionOutcome:
         """Run ``traj`` (it starts at the current joint positions); if ``gripper_width`` is
-        given, the gripper moves toward it during the motion."""
+        given, the gripper moves toward it during the motion.  ``contact``: the fingers push
+        something on purpose (the protective stop watches the arm's tracking only)."""
         ...
 
     def move_gripper(self, width: float) -> float:

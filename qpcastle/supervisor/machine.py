@@ -36,7 +36,7 @@ from ..perception.types import BlockObservation
 from .clearance import Obstacle, shared_volume
 from .config import RunConfig
 from .interfaces import ArmInterface, CameraInterface
-from .motion import Motion, MotionError
+from .motion import Motion, MotionError, ProtectiveStop
 from .planner import Target, assign, footprint_radius, free_spot, task_targets
 from .report import BlockOutcome, EventLog
 from .skills import (
@@ -71,6 +71,8 @@ _CELL_POINTS = 3
 _FALL_DEG = 5.0
 # moves a castle block not seen is searched for with (the first one's grasp may miss)
 _SEARCHES = 2
+# after a protective stop, the arm backs this far (m) along its approach axis before it opens
+_STOP_BACKOFF = 0.03
 
 
 def _barely_stands(class_name: str, face: str) -> bool:
@@ -343,7 +345,7 @@ class Supervisor:
                 T_put = self.skills.relocate(o, spot)
             except (SkillError, MotionError) as exc:
                 self.log("SEARCH", t.label, f"failed: {str(exc)[:160]}")
-                self._let_go(t.label)
+                self._let_go(t.label, exc)
                 self.motion.home(self.q_home)
                 # Seen now as its class, where the failed move left it (castle 122: an
                 # upside-down X2-Y2-Z2 found by the search, its grasp closed on nothing; seen
@@ -797,7 +799,7 @@ class Supervisor:
                 failures += 1
                 out.reason = str(exc)
                 self.log("RETRY", t.label, str(exc)[:200])
-                self._let_go(t.label)
+                self._let_go(t.label, exc)
                 self.perceive(t.label)
                 o = self._pick_candidate(t, near=o)
                 continue
@@ -853,9 +855,19 @@ class Supervisor:
             self.observations.append(new)
         return new
 
-    def _let_go(self, label: str) -> None:
-        """After a failed skill: if the gripper still holds something, put it down where the
-        arm is (open), and move up out of the way."""
+    def _let_go(self, label: str, exc: Exception | None = None) -> None:
+        """After a failed skill (``exc``): if the gripper still holds something, put it down
+        where the arm is (open), and move up out of the way.  After a :class:`ProtectiveStop`
+        the arm first backs ``_STOP_BACKOFF`` along its approach axis, from where it stopped:
+        a pad may be pressed onto a block (towers 148: a grasp read off by 19 mm landed a pad
+        on the block's top), and opening there pushes it about."""
+        if isinstance(exc, ProtectiveStop):
+            self.log("STOP", label, str(exc)[:200])
+            try:
+                T = self.motion.tcp_pose()
+                self.motion.line(T * pin.SE3(np.eye(3), np.array([0.0, 0.0, -_STOP_BACKOFF])))
+            except MotionError:
+                pass
         if self.arm.gripper_width() < self.skills.open_width - 0.005:
             self.log("RELEASE", label, f"gripper at {self.arm.gripper_width() * 1e3:.1f} mm")
             self.motion.gripper(self.skills.open_width)
@@ -886,6 +898,8 @@ class Supervisor:
                 T = self.skills.relocate(o, spot)
             except (SkillError, MotionError) as exc:
                 self.log("CLEAR", label, f"failed: {str(exc)[:160]}")
+                if isinstance(exc, ProtectiveStop):
+                    self._let_go(label, exc)
                 continue
             self._track(o, self.locate(o.class_name, T, label))
 
@@ -952,6 +966,8 @@ class Supervisor:
             self._turns_from[key] = self._turns_from.get(key, 0) + 1
             try:
                 T = self.skills.turn(o, turn, options)
+            except ProtectiveStop:  # it ran into something: no refusal of the turn
+                raise
             except MotionError:
                 # Refused midway (towers 107: the same turn of a lying X1-Y2-Z1 refused at its
                 # 3rd sample four times over, then failed): twice, not again where it lies.

@@ -5,7 +5,8 @@ the :class:`~qpcastle.supervisor.interfaces.ArmInterface`.
 Every move starts from the arm's measured joint positions (its forward kinematics is the path's
 first pose), is planned completely before anything moves (a refused move raises
 :class:`MotionError` with the arm at rest where it was), and adds its duration to
-:attr:`Motion.motion_s`.  Poses are ``T_world_tcp`` (tcp z the approach axis, x the closing
+:attr:`Motion.motion_s`.  A move the controller's protective stop halted (the arm or a finger
+ran into something) raises :class:`ProtectiveStop`, the arm at rest where it stopped.  Poses are ``T_world_tcp`` (tcp z the approach axis, x the closing
 axis), lengths in m, angles in rad.
 """
 
@@ -30,7 +31,7 @@ from ..traj.timing import ruckig_joint_move, ruckig_path
 from .clearance import Carried, Obstacle, clears
 from .interfaces import ArmInterface
 
-__all__ = ["Motion", "MotionError"]
+__all__ = ["Motion", "MotionError", "ProtectiveStop"]
 
 #: The least distance (m) of the arm's links from the table and the box along the fallback
 #: transfer's joint move (its ends are at the safe height; the branches between may dip).
@@ -40,6 +41,11 @@ _SWEEP_CLEARANCE = 0.02
 class MotionError(RuntimeError):
     """A move that cannot be planned (no IK solution outside the keep-outs, a path the IK
     cannot follow); raised before the arm moves."""
+
+
+class ProtectiveStop(MotionError):
+    """The controller halted a move partway (:attr:`MotionOutcome.stopped`): the arm was held
+    back, or a finger pushed open, by something it ran into.  The arm holds where it stopped."""
 
 
 class Motion:
@@ -95,6 +101,8 @@ class Motion:
         #: largest tcp tracking error (mm) and |torque| / torque limit over the executed moves
         self.max_tcp_err_mm = 0.0
         self.max_torque_ratio = 0.0
+        #: moves the protective stop halted
+        self.stops = 0
         #: Called with (move kind, note) for every executed move (e.g. an event log).
         self.on_move = None
         #: The blocks the supervisor knows of (:class:`Obstacle`), for transfers that try lower
@@ -154,14 +162,17 @@ class Motion:
         return self.goal_configuration(T, np.zeros(6)) is not None
 
     # -- moves -------------------------------------------------------------------------------
-    def _run(self, traj, gripper_width, kind: str, note: str = ""):
-        out = self.arm.execute(traj, gripper_width)
+    def _run(self, traj, gripper_width, kind: str, note: str = "", contact: bool = False):
+        out = self.arm.execute(traj, gripper_width, contact=contact)
         self.motion_s += out.duration_s
         self.moves += 1
         self.max_tcp_err_mm = max(self.max_tcp_err_mm, out.max_tcp_err_mm)
         self.max_torque_ratio = max(self.max_torque_ratio, out.max_torque_ratio)
         if self.on_move is not None:
             self.on_move(kind, f"{out.duration_s:.2f} s{note}")
+        if out.stopped:
+            self.stops += 1
+            raise ProtectiveStop(f"protective stop in a {kind} move: {out.stopped}")
         return out
 
     def _convert(self, path, speed: float = 1.0):
@@ -188,17 +199,25 @@ class Motion:
             q, T0 = jp.q[-1], T
         return True
 
-    def line(self, T: pin.SE3, gripper_width: float | None = None, speed: float = 1.0):
+    def line(
+        self,
+        T: pin.SE3,
+        gripper_width: float | None = None,
+        speed: float = 1.0,
+        contact: bool = False,
+    ):
         """Straight line (slerp orientation) from the current tcp pose to ``T``; ``speed``
         scales the joint velocity limits (acceleration by its square, jerk by its cube: the
-        same motion, slower in time), e.g. for a push."""
+        same motion, slower in time), e.g. for a push; ``contact``: the fingers push
+        something on purpose (see :meth:`ArmInterface.execute`)."""
         T0 = self.tcp_pose()
         if (
             np.linalg.norm(T0.translation - T.translation) < 1e-4
             and np.linalg.norm(pin.log3(T0.rotation.T @ T.rotation)) < 1e-3
         ):
             return None
-        return self._run(self._convert(LinePath(T0, T), speed), gripper_width, "line")
+        traj = self._convert(LinePath(T0, T), speed)
+        return self._run(traj, gripper_width, "line", contact=contact)
 
     def _limit_margin(self, q: np.ndarray) -> float:
         lim = self.robot.limits

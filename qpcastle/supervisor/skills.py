@@ -810,7 +810,7 @@ class Skills:
         self.motion.transfer(push.T_start, gripper_width=0.0)
         try:
             for T in push.ways:
-                self.motion.line(T, speed=self.s.push_speed)
+                self.motion.line(T, speed=self.s.push_speed, contact=True)
         finally:
             self.motion.line(self._lifted(self.motion.tcp_pose(), self.s.approach_height))
         return push.T_after

@@ -15,11 +15,14 @@ from qpcastle.sim import (
     ArmServoSettings,
     CameraSettings,
     Executor,
+    Scene,
+    SceneBlock,
     SimSettings,
     World,
     add_box_block,
     load_sim_settings,
 )
+from qpcastle.sim.scenes import scene_world, settle
 from qpcastle.sim.truth import block_pose, block_poses
 from qpcastle.traj.paths import grasp_pose
 from qpcastle.traj.trajectory import JointTrajectory
@@ -306,6 +309,64 @@ def test_real_time_factor(grasp_run, record_property):
     record_property("real_time_factor", rtf)
     print(f"real-time factor {rtf:.1f} (arm + gripper + 1 block, rendering off)")
     assert rtf > 2.0
+
+
+# -- protective stop --------------------------------------------------------------------------
+def _descent_onto_a_block(robot, ik, dx: float, width: float):
+    """A settled upright X1-Y2-Z2 (yaw 0: 31.5 mm along x), the gripper open to ``width`` and
+    the tcp ``dx`` (m) off the block's centre along the closing axis (x), 0.15 m above the
+    grasp height of 28.5 mm; returns the world, its executor, the 0.6 s descent to the grasp
+    height and the block's frame name."""
+    x, y = BLOCK_XY
+    blk = SceneBlock("X1-Y2-Z2", "upright", np.array([x, y, TABLE_TOP]), (1.0, 0.0, 0.0, 0.0))
+    w = scene_world(Scene("single", None, (blk,), settled=False), robot, drop_height=0.002)
+    assert settle(w).settled
+    zg = TABLE_TOP + 0.0285
+    q_pre = q_at(ik, x + dx, y, zg + 0.15, 0.0, World.Q_HOME)
+    w.set_arm_qpos(q_pre)
+    ex = Executor(w)
+    ex.move_gripper(width)
+    ex.settle(0.1)
+    return w, ex, quintic(q_pre, q_at(ik, x + dx, y, zg, 0.0, q_pre), 0.6), "block_0_X1-Y2-Z2"
+
+
+@pytest.mark.parametrize(
+    "dx, width, cause",
+    [
+        # the +x pad (inner face at tcp + 45 mm) lands flat on the block's top: the arm is held
+        (-0.046, 0.090, "the tcp held back"),
+        # the -x pad (inner face at tcp - 12.5 mm) lands on the top by the block's +x edge,
+        # beside the studs, which push it in
+        (0.0275, 0.025, "a finger pushed in"),
+    ],
+)
+def test_a_descent_onto_a_block_stops_where_it_meets_it(robot, ik, dx, width, cause):
+    """A pad that lands on the block instead of beside it halts the descent (the protective
+    stop) before it shoves the block: the arm backs off and holds, the pad above the block's
+    top less 5 mm, and the block stands where it stood within 3 mm (unstopped, the studs
+    squeeze the fingers to 12 mm, press the block 7 mm into the table and then shoot it
+    44 mm aside)."""
+    w, ex, traj, name = _descent_onto_a_block(robot, ik, dx, width)
+    p0 = block_pose(w, name).translation
+    res = ex.execute(traj, settle_s=0.2)
+    assert cause in res.stopped
+    assert res.duration_s < traj.duration + 0.2 - 0.05  # halted before the end
+    assert res.final_tcp_err_mm <= 1.0  # held where it stopped
+    pad_bottom = w.tcp_position()[2] - 0.012
+    assert pad_bottom > TABLE_TOP + 0.057 - 0.005
+    T = block_pose(w, name)
+    assert np.linalg.norm(T.translation - p0) <= 3e-3
+    assert T.rotation[2, 2] > np.cos(np.deg2rad(2.0))  # still upright
+
+
+def test_a_contact_move_is_stopped_by_the_arm_only(robot, ik):
+    """In a contact move (a tip-over push) the fingers may be pushed, and the arm lags by more
+    than a free move may (1.5 mm): the descent of the finger case above runs to its end
+    (the pads squeezed to 6 mm, the arm 7.7 mm behind, under the contact limit of 10 mm)."""
+    w, ex, traj, _ = _descent_onto_a_block(robot, ik, 0.0275, 0.025)
+    res = ex.execute(traj, contact=True)
+    assert res.stopped == ""
+    assert res.max_tcp_err_mm > 3.0
 
 
 def test_truth_lists_the_free_bodies(robot):

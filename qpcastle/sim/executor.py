@@ -18,11 +18,14 @@ forward kinematics, the same as the MuJoCo tcp site).
 
 Protective stop (:class:`~qpcastle.sim.settings.ProtectiveStopSettings`), checked at every tick
 before the command is sent.  It halts the motion where the arm is when
-- the tcp error passes ``tcp_err_mm`` (the arm is held back by something it ran into), or
+- the tcp error passes ``tcp_err_mm`` (``contact_tcp_err_mm`` in a contact move: a push) (the
+  arm is held back by something it ran into), or
 - the pads are more than ``finger_push_mm`` wider than both their narrowest so far in the
-  motion and the gripper's setpoint (a finger landed on something).  Opening, the pads follow
-  the setpoint from below; closing, they lag it by up to kv speed / kp = 3 mm, but only narrow.
-The servos then hold the joints where the encoders read them, the gripper's setpoint stops,
+  motion and the gripper's setpoint, or narrower than both their widest and the setpoint (a
+  finger landed on something).  Opening, the pads follow the setpoint from below, and only
+  widen; closing, they lag it by up to kv speed / kp = 3 mm, but only narrow.
+The servos then go back to where the encoders read the joints ``back_s`` before and hold
+there (relieving what the arm presses on), the gripper's setpoint stops,
 and :attr:`ExecutionResult.stopped` says why.  The tcp error is bounded first by
 sum_i |e_i| * 1.1 m (no joint axis of the UR5 is farther from the tcp), so the forward
 kinematics runs only when the bound passes the limit.
@@ -176,28 +179,42 @@ class Executor:
         return q, ctrl
 
     def _stop_reason(
-        self, q_ref: np.ndarray, q: np.ndarray, width_min: float, contact: bool
+        self, q_ref: np.ndarray, q: np.ndarray, widths: tuple[float, float], contact: bool
     ) -> str:
         """Why the protective stop halts the motion at reference ``q_ref`` and encoders ``q``
-        (rad), the pads having been at least ``width_min`` (m) apart so far in it; "" to go
-        on.  Opening, the pads follow their setpoint from below; closing (or holding), they
-        only narrow: wider than both, a finger is pushed open (not checked in a ``contact``
-        move, whose fingers push)."""
+        (rad), the pads' narrowest and widest so far in it ``widths`` (m); "" to go on.
+        Opening, the pads follow their setpoint from below and only widen; closing (or
+        holding), they follow it from above and only narrow.  Wider than both setpoint and
+        narrowest, a finger is pushed open; narrower than both setpoint and widest, pushed
+        in (not checked in a ``contact`` move, whose fingers push; its tcp has the contact
+        limit)."""
         stop = self.settings.protective_stop
         w = self.world
         if stop.finger_push_mm > 0 and not contact:
-            width = w.gripper.width(w.data)
-            push = width - max(width_min, w.gripper.setpoint(w.data))
-            if push > 1e-3 * stop.finger_push_mm:
+            width, setpoint = w.gripper.width(w.data), w.gripper.setpoint(w.data)
+            tol = 1e-3 * stop.finger_push_mm
+            if width - max(widths[0], setpoint) > tol:
                 return f"a finger pushed open: the pads at {width * 1e3:.1f} mm"
-        if stop.tcp_err_mm > 0:
-            limit = 1e-3 * stop.tcp_err_mm
+            if min(widths[1], setpoint) - width > tol:
+                return f"a finger pushed in: the pads at {width * 1e3:.1f} mm"
+        limit = 1e-3 * (stop.contact_tcp_err_mm if contact else stop.tcp_err_mm)
+        if limit > 0:
             if float(np.abs(q_ref - q).sum()) * _LEVER_BOUND > limit:
                 p = self.tcp_positions(np.stack([q_ref, q]))
                 err = float(np.linalg.norm(p[1] - p[0]))
                 if err > limit:
                     return f"the tcp held back {err * 1e3:.1f} mm from its path"
         return ""
+
+    def _back_off(self, q0: np.ndarray, q1: np.ndarray, seconds: float) -> int:
+        """Servo the arm from ``q0`` to ``q1`` (rad) along a smoothstep in ``seconds``, with no
+        feed-forward; returns the control ticks taken."""
+        k = max(1, int(round(seconds / self.dt_control)))
+        for i in range(1, k + 1):
+            s = i / k
+            self.world.hold_arm(q0 + (3 * s * s - 2 * s**3) * (q1 - q0))
+            self._tick()
+        return k
 
     def _tick(self) -> bool:
         """One control tick: ramp the gripper, step the physics, run the tick callbacks.
@@ -218,12 +235,13 @@ class Executor:
         contact: bool = False,
     ) -> ExecutionResult:
         """Stream ``traj`` to the servos, then settle for ``settle_s`` (s) holding its last q
-        (or, after a protective stop, the q where it stopped: :attr:`ExecutionResult.stopped`).
+        (or, after a protective stop, the q ``back_s`` before it: :attr:`ExecutionResult.stopped`).
 
         Args:
             gripper_width: if given, the gripper moves toward this width (m) during the motion.
             contact: a move that pushes something with the fingers on purpose (a tip-over
-                push): the protective stop does not check the fingers.
+                push): the protective stop does not check the fingers, and allows the tcp
+                ``contact_tcp_err_mm``.
 
         Raises:
             ValueError: the trajectory starts farther than ``start_tol`` from the arm's q.
@@ -244,12 +262,13 @@ class Executor:
         act = w.arm_actuator_ids
         dof = w.arm_dof_adr
         t0 = d.time
-        width_min = w.gripper.width(d)
+        width = w.gripper.width(d)
+        widths = (width, width)  # narrowest, widest so far
         stopped = ""
         ticks = n
         for k in range(n):
             q_meas[k] = d.qpos[:6]
-            stopped = self._stop_reason(q_ref[k], q_meas[k], width_min, contact)
+            stopped = self._stop_reason(q_ref[k], q_meas[k], widths, contact)
             if stopped:
                 tau[k] = d.qfrc_actuator[dof]
                 ticks, n = k, k + 1
@@ -258,12 +277,17 @@ class Executor:
             d.ctrl[act] = ctrl[k]
             self._tick()
             tau[k] = d.qfrc_actuator[dof]
-            width_min = min(width_min, w.gripper.width(d))
-        # Stopped: the servos hold where the encoders are, the gripper where its setpoint is.
-        q_hold = q_meas[-1].copy() if stopped else q_ref[-1]
-        w.hold_arm(q_hold)
-        if stopped:
+            width = w.gripper.width(d)
+            widths = (min(widths[0], width), max(widths[1], width))
+        if stopped:  # back along the path to where the encoders were back_s ago, gently
             self._gripper_target = w.gripper.setpoint(d)
+            stop = self.settings.protective_stop
+            back = int(round(stop.back_s / self.dt_control))
+            q_hold = q_meas[max(0, n - 1 - back)].copy()
+            ticks += self._back_off(q_meas[-1], q_hold, stop.release_s)
+        else:
+            q_hold = q_ref[-1]
+        w.hold_arm(q_hold)
         steps = ticks * self.steps_per_control
         wall = time.perf_counter() - wall0
         steps_settle, wall_settle = self._settle(settle_s)

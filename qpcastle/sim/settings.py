@@ -189,17 +189,32 @@ class ProtectiveStopSettings(StrictModel):
     it there, as soon as the arm or the gripper is pushed off what it was commanded to do.
 
     - ``tcp_err_mm``: the tcp, by the encoders' joint positions, is this far (mm) from the
-      trajectory's (the arm is held back by something it ran into); tip-over pushes, the
-      only deliberate contact moves, lag by up to 4.5 mm;
-    - ``finger_push_mm``: the pads are pushed this far (mm) wider than both the width at the
-      start of the motion and the gripper's setpoint (a finger landed on something: nothing
-      else opens the fingers past their setpoint).
+      trajectory's (the arm is held back by something it ran into; free moves lag by 0.3 mm
+      at most).  A block pressed by a pad yields into the table (MuJoCo's contacts are soft
+      in proportion to the light block's mass): a pad flat on an X1-Y2-Z2 lags 2.3 mm while
+      it presses the block 39 mm into the table.  ``contact_tcp_err_mm`` holds in contact
+      moves (a tip-over push, which lags by up to 4.5 mm, and its lift);
+    - ``finger_push_mm``: the pads are pushed this far (mm) wider than both their narrowest
+      in the motion and the gripper's setpoint, or narrower than both their widest and the
+      setpoint (a finger landed on something: the pads follow their setpoint, from below
+      when they open and from above when they close).
 
-    0 turns a check off.
+    0 turns a check off.  Stopped, the servos go back, in ``release_s``, to where the
+    encoders read the arm ``back_s`` before, and hold there (a UR backs off after a
+    protective stop to relieve the pressure).  Held where it stopped, a pad pressed on a
+    block's edge shot it 0.16 m away; backed off at once, a block pressed into the table
+    jumped 15 mm.
     """
 
-    tcp_err_mm: float = Field(10.0, ge=0, description="tcp tracking error that stops (mm)")
-    finger_push_mm: float = Field(3.0, ge=0, description="fingers pushed open that stops (mm)")
+    tcp_err_mm: float = Field(1.5, ge=0, description="tcp tracking error that stops (mm)")
+    contact_tcp_err_mm: float = Field(
+        10.0, ge=0, description="... in a contact move (a push; mm)"
+    )
+    back_s: float = Field(0.05, ge=0, description="stopped, back to the arm's q this long ago (s)")
+    release_s: float = Field(0.15, gt=0, description="... in this long (s)")
+    finger_push_mm: float = Field(
+        3.0, ge=0, description="fingers pushed off their setpoint that stops (mm)"
+    )
 
 
 class SimSettings(StrictModel):

@@ -811,8 +811,9 @@ class Skills:
         try:
             for T in push.ways:
                 self.motion.line(T, speed=self.s.push_speed, contact=True)
-        finally:
-            self.motion.line(self._lifted(self.motion.tcp_pose(), self.s.approach_height))
+        finally:  # from the block it pressed (it starts lagging by the push's few mm)
+            up = self._lifted(self.motion.tcp_pose(), self.s.approach_height)
+            self.motion.line(up, contact=True)
         return push.T_after
 
     def _turn_clear(self, obs, turn: Turn, T_pre, T, T_up, mine: Obstacle) -> bool:

@@ -9,6 +9,7 @@ import json
 from pathlib import Path
 
 import numpy as np
+import pinocchio as pin
 import pytest
 import yaml
 
@@ -158,6 +159,43 @@ def test_failed_grasp_is_detected_and_retried(tmp_path, monkeypatch):
     _assert_placed(rep, code)
     assert rep.blocks[0].attempts == 2
     assert rep.blocks[0].held == 1  # the grasp on air held nothing
+
+
+def test_a_grasp_that_lands_a_pad_on_the_block_stops_and_is_retried(tmp_path, monkeypatch):
+    """The first perception is made to read the block 24 mm off along its x axis (the
+    closing axis): the descent lands the -x pad on the block's top.  The protective stop
+    halts it (the arm does not press the block into the table or shove it); the supervisor
+    backs off, perceives again and picks the block where it stands (without the stop, the
+    descent knocked it onto its side 9 cm away, and the run failed)."""
+    from dataclasses import replace
+
+    from qpcastle.perception.service import VisionService
+
+    observe = VisionService.observe_scene
+    calls = {"n": 0}
+
+    def shifted(self, *a, **k):
+        out, rejected, pts = observe(self, *a, **k)
+        calls["n"] += 1
+        if calls["n"] == 1:
+            off = pin.SE3(np.eye(3), np.array([0.024, 0.0, 0.0]))
+            out = [replace(o, T_world_block=o.T_world_block * off) for o in out]
+        return out, rejected, pts
+
+    monkeypatch.setattr(VisionService, "observe_scene", shifted)
+    scene = {
+        "kind": "single",
+        "blocks": [{"class": "X1-Y2-Z2", "posture": "upright", "xy": [0.30, 0.60], "yaw": 0.3}],
+    }
+    rep, code = _run(tmp_path, _config(tmp_path, scene))
+    _assert_placed(rep, code)
+    assert rep.kpis["protective_stops"] == 1
+    assert rep.blocks[0].attempts == 2
+    events = [json.loads(x) for x in (tmp_path / "out" / "events.jsonl").open()]
+    assert any(e["state"] == "STOP" for e in events)
+    picks = [e["detail"] for e in events if e["state"] == "PICK"]
+    xy = np.array([float(v) for v in picks[1].split("(")[1].rstrip(")").split(",")])
+    assert np.linalg.norm(xy - [0.30, 0.60]) <= 0.005  # where it stood
 
 
 @pytest.mark.parametrize("ik", ["dls"])

@@ -207,9 +207,7 @@ class ProtectiveStopSettings(StrictModel):
     """
 
     tcp_err_mm: float = Field(1.5, ge=0, description="tcp tracking error that stops (mm)")
-    contact_tcp_err_mm: float = Field(
-        10.0, ge=0, description="... in a contact move (a push; mm)"
-    )
+    contact_tcp_err_mm: float = Field(10.0, ge=0, description="... in a contact move (a push; mm)")
     back_s: float = Field(0.05, ge=0, description="stopped, back to the arm's q this long ago (s)")
     release_s: float = Field(0.15, gt=0, description="... in this long (s)")
     finger_push_mm: float = Field(

@@ -6,8 +6,9 @@ Every move starts from the arm's measured joint positions (its forward kinematic
 first pose), is planned completely before anything moves (a refused move raises
 :class:`MotionError` with the arm at rest where it was), and adds its duration to
 :attr:`Motion.motion_s`.  A move the controller's protective stop halted (the arm or a finger
-ran into something) raises :class:`ProtectiveStop`, the arm at rest where it stopped.  Poses are ``T_world_tcp`` (tcp z the approach axis, x the closing
-axis), lengths in m, angles in rad.
+ran into something) raises :class:`ProtectiveStop`, the arm at rest where it backed off to.
+Poses are ``T_world_tcp`` (tcp z the approach axis, x the closing axis), lengths in m, angles
+in rad.
 """
 
 from __future__ import annotations
@@ -45,7 +46,8 @@ class MotionError(RuntimeError):
 
 class ProtectiveStop(MotionError):
     """The controller halted a move partway (:attr:`MotionOutcome.stopped`): the arm was held
-    back, or a finger pushed open, by something it ran into.  The arm holds where it stopped."""
+    back, or a finger pushed, by something it ran into.  The arm backed off a little along
+    its path and holds there."""
 
 
 class Motion:

@@ -198,6 +198,24 @@ def test_a_grasp_that_lands_a_pad_on_the_block_stops_and_is_retried(tmp_path, mo
     assert np.linalg.norm(xy - [0.30, 0.60]) <= 0.005  # where it stood
 
 
+def test_a_lying_block_by_the_box_is_moved_by_a_grasp_across_its_studs(tmp_path):
+    """Castle 147: an X2-Y2-Z2 on its side, 6 cm from the box.  Its grasps across x put the
+    housing's long side 5 mm from the box (no vertical grasp, no tilted grasp for a turn):
+    it is moved away from the box by a grasp across its studs, then turned and placed."""
+    scene = {
+        "kind": "single",
+        "blocks": [
+            {"class": "X2-Y2-Z2", "posture": "side_x+", "xy": [0.155, 0.232], "yaw": -2.637}
+        ],
+    }
+    rep, code = _run(tmp_path, _config(tmp_path, scene))
+    _assert_placed(rep, code)
+    assert rep.blocks[0].relocated
+    events = [json.loads(x) for x in (tmp_path / "out" / "events.jsonl").open()]
+    first = next(e for e in events if e["state"] in ("RELOCATE", "REORIENT", "PICK"))
+    assert first["state"] == "RELOCATE"
+
+
 @pytest.mark.parametrize("ik", ["dls"])
 def test_single_with_the_reports_dls_solver(tmp_path, ik):
     cfg = _config(tmp_path, None, seed=1)

@@ -411,6 +411,22 @@ class Skills:
             plans.sort(key=lambda p: abs(p.T_world_tcp.rotation[:, 0] @ T_b.rotation[:, 0]) < 0.9)
         return plans
 
+    def _stud_plan(self, obs: BlockObservation) -> list:
+        """The vertical grasp of a lying block across its stud axis, if that axis is
+        horizontal, fits the gripper and the block has two studs or more: one pad on the stud
+        tops, the other in the open bottom, enough to move the block (castle 147: an
+        X2-Y2-Z2 on a side, 6 cm from the box, whose grasp across x puts the housing's long
+        side 5 mm from it; across the studs, the housing lies along the box).  On one stud
+        (castle 143's X1-Y1-Z2) the block swung 5 cm in the grasp, off the table's edge."""
+        block = BLOCK_CLASSES[obs.class_name]
+        if len(block.studs) < 2:
+            return []
+        try:
+            p = plan_vertical_grasp(block, obs.T_world_block, self.table_z, axis=2)
+        except ValueError:
+            return []
+        return [p] if p.width <= self.s.max_width else []
+
     def _shifted(self, obs: BlockObservation, T: pin.SE3) -> list[pin.SE3]:
         """A vertical grasp ``T`` moved along the pads (tcp y) by 16 and 32 mm each way, as far
         as the 22 mm pads stay 5 mm inside the block's ends there; none on a block whose top
@@ -534,12 +550,17 @@ class Skills:
     def pick(self, obs: BlockObservation, strict: bool = True) -> Held:
         """Vertical grasp of an observed block: a transfer that lands vertically on the grasp
         pose with the gripper opening on the way, close, check the width the gripper reports
-        (``strict=False``: only that it holds something, for a lying block being moved).
+        (``strict=False``: only that it holds something, for a lying block being moved; then,
+        if no other grasp is reachable, across its studs too: :meth:`_stud_plan`).
         Raises :class:`SkillError` on a failed grasp (the gripper is opened and lifted first).
         The block is lifted by the next move (:meth:`place` leaves vertically)."""
         plans = self._grasp_plans(obs)
         flip = pin.SE3(pin.utils.rotate("z", np.pi), np.zeros(3))
-        options = [(T, p) for p in plans for T in (p.T_world_tcp, p.T_world_tcp * flip)]
+
+        def both(plans):
+            return [(T, p) for p in plans for T in (p.T_world_tcp, p.T_world_tcp * flip)]
+
+        options = both(plans)
         shifted = [(T, p) for T0, p in options for T in self._shifted(obs, T0)]
         # In this order: the usual 12 mm from the table and the box; off the middle along the
         # block (castle 131: the housing of a grasp across an upright X1-Y4-Z2 by the box
@@ -547,7 +568,10 @@ class Skills:
         # QP's 10 mm (per_class 117: an upright X1-Y1-Z2 in the inner zone, 60 mm from the
         # box, whose best grasp keeps the housing 10.4-11.3 mm from it as the yaw read varies
         # by 2 deg between frames; too short to shift the grasp).
-        tries = ((options, 0.012), (shifted, 0.012), (options, _TIGHT_CLEARANCE))
+        tries = [(options, 0.012), (shifted, 0.012), (options, _TIGHT_CLEARANCE)]
+        studs = [] if strict else both(self._stud_plan(obs))
+        if studs:
+            tries.append((studs, 0.012))
         for i, (opts, clearance) in enumerate(tries):
             try:
                 cands = self._reachable([T for T, _ in opts], clearance)
@@ -557,7 +581,9 @@ class Skills:
                 continue
             options = opts
             break
-        T = self.motion.transfer(cands, gripper_width=self._opening(plans[0].width))
+        # Open for the widest of the grasps to choose from (the transfer picks one).
+        widest = max(p.width for T_, p in options if any(T_ is c for c in cands))
+        T = self.motion.transfer(cands, gripper_width=self._opening(widest))
         plan = next(p for T_, p in options if T_ is T)
         try:
             nominal = self._nominal_width(obs, T)

@@ -216,6 +216,36 @@ def test_a_lying_block_by_the_box_is_moved_by_a_grasp_across_its_studs(tmp_path)
     assert first["state"] == "RELOCATE"
 
 
+def test_a_block_lost_at_its_relocation_grasp_fails_its_target(tmp_path, monkeypatch):
+    """A lying block in the inner zone is relocated; as its grasp closes, the block is put
+    on the floor (as the closing pads shot blocks off the table in towers 125, 140 and
+    148).  The table is then clear, but the block was seen where the grasp went: the
+    target fails (it had been dropped as never there, and the run reported a success)."""
+    original = robot_io.SimArm.move_gripper
+    state = {"thrown": False}
+
+    def move_gripper(self, width):
+        if not state["thrown"] and width < self.gripper_width() - 1e-3:
+            w = self.world
+            adr = w.model.jnt_qposadr[int(np.flatnonzero(w.model.jnt_type == 0)[0])]
+            w.data.qpos[adr : adr + 3] = [-0.5, 0.4, 0.1]  # the block's free joint: the floor
+            w.forward()
+            state["thrown"] = True
+        return original(self, width)
+
+    monkeypatch.setattr(robot_io.SimArm, "move_gripper", move_gripper)
+    scene = {
+        "kind": "per_class",
+        "blocks": [{"class": "X1-Y2-Z2", "posture": "side_x+", "xy": [0.70, 0.50], "yaw": 0.3}],
+    }
+    rep, code = _run(tmp_path, _config(tmp_path, scene, kind="per_class"))
+    assert state["thrown"]
+    assert code == 1 and rep.status == "failed"
+    b = rep.blocks[0]
+    assert b.status == "failed" and "lost at its relocation" in b.reason
+    assert b.relocations == 1 and b.held == 0
+
+
 @pytest.mark.parametrize("ik", ["dls"])
 def test_single_with_the_reports_dls_solver(tmp_path, ik):
     cfg = _config(tmp_path, None, seed=1)

@@ -483,10 +483,19 @@ class Supervisor:
         had none: the first perception saw a block that is not there, or took part of
         another block for one (it is dropped, not failed).  A block that was picked or
         relocated was carried, held within its width, so it exists: lost, it stays failed (it
-        may lie where the camera does not see it).  A turn's hold proves less (a turned
-        "block" of towers seed 134 was the end of another one)."""
+        may lie where the camera does not see it).  So does one whose relocation grasp closed
+        on nothing: the block was seen where the grasp went, and not after it (towers 125,
+        140 and 148: the closing pads, or a pad landing on it, shot the block off the table;
+        they had been reported as successes).  A turn's hold proves less (a turned "block"
+        of towers seed 134 was the end of another one)."""
         for x, out in self._lost():
-            if not out.carried:
+            if out.relocations and not out.carried:
+                out.reason = (
+                    "lost at its relocation: seen where the grasp went, not after it (off the "
+                    "table?)"
+                )
+                self.log("FAILED", x.label, out.reason)
+            elif not out.carried:
                 out.status = "dropped"
                 out.reason = "no such block: the table is clear after the last target"
                 self.log("PLAN", x.label, out.reason)

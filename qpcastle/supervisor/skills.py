@@ -572,19 +572,26 @@ class Skills:
         studs = [] if strict else both(self._stud_plan(obs))
         if studs:
             tries.append((studs, 0.012))
-        for i, (opts, clearance) in enumerate(tries):
-            try:
-                cands = self._reachable([T for T, _ in opts], clearance)
-            except Unreachable:
-                if i == len(tries) - 1:
-                    raise
-                continue
-            options = opts
-            break
-        # Open for the widest of the grasps to choose from (the transfer picks one).
-        widest = max(p.width for T_, p in options if any(T_ is c for c in cands))
-        T = self.motion.transfer(cands, gripper_width=self._opening(widest))
-        plan = next(p for T_, p in options if T_ is T)
+        # Each try's plans in turn, the first with a reachable pose: the gripper opens for
+        # that plan's width (the transfer chooses among its poses).
+        found = None
+        for opts, clearance in tries:
+            for plan in dict.fromkeys(p for _, p in opts):
+                cands = [T for T, p in opts if p is plan]
+                cands = [
+                    T
+                    for T in cands
+                    if self.motion.goal_configuration(T, None, clearance) is not None
+                ]
+                if cands:
+                    found = cands, plan
+                    break
+            if found:
+                break
+        if found is None:
+            raise Unreachable("no reachable grasp pose outside the keep-outs and clear of the box")
+        cands, plan = found
+        T = self.motion.transfer(cands, gripper_width=self._opening(plan.width))
         try:
             nominal = self._nominal_width(obs, T)
             if strict:

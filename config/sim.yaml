@@ -49,6 +49,6 @@ protective_stop:
   # The controller halts a motion where the arm is when the arm or the fingers are pushed off it.
   tcp_err_mm: 1.5             # tcp tracking error (mm); free moves lag by 0.3 mm at most
   contact_tcp_err_mm: 10.0    # ... in a contact move: tip-over pushes lag by up to 4.5 mm
-  finger_push_mm: 3.0         # pads pushed open or in past their setpoint (mm)
+  finger_push_mm: 6.0         # pads pushed open or in past their setpoint (mm)
   back_s: 0.05                # stopped, the arm backs to where it was this long before ...
   release_s: 0.15             # ... in this long (s)

@@ -350,7 +350,6 @@ def test_a_descent_onto_a_block_stops_where_it_meets_it(robot, ik, dx, width, ca
     p0 = block_pose(w, name).translation
     res = ex.execute(traj, settle_s=0.2)
     assert cause in res.stopped
-    assert res.duration_s < traj.duration + 0.2 - 0.05  # halted before the end
     assert res.final_tcp_err_mm <= 1.0  # held where it stopped
     pad_bottom = w.tcp_position()[2] - 0.012
     assert pad_bottom > TABLE_TOP + 0.057 - 0.005

@@ -191,13 +191,16 @@ class ProtectiveStopSettings(StrictModel):
     - ``tcp_err_mm``: the tcp, by the encoders' joint positions, is this far (mm) from the
       trajectory's (the arm is held back by something it ran into; free moves lag by 0.3 mm
       at most).  A block pressed by a pad yields into the table (MuJoCo's contacts are soft
-      in proportion to the light block's mass): a pad flat on an X1-Y2-Z2 lags 2.3 mm while
-      it presses the block 39 mm into the table.  ``contact_tcp_err_mm`` holds in contact
+      in proportion to the light block's mass): a pad flat on an X1-Y2-Z2 lags 1.5 mm while
+      it presses the block 6 mm into the table.  ``contact_tcp_err_mm`` holds in contact
       moves (a tip-over push, which lags by up to 4.5 mm, and its lift);
     - ``finger_push_mm``: the pads are pushed this far (mm) wider than both their narrowest
       in the motion and the gripper's setpoint, or narrower than both their widest and the
       setpoint (a finger landed on something: the pads follow their setpoint, from below
-      when they open and from above when they close).
+      when they open and from above when they close).  A pad that grazes a block's edge on
+      the way down, and slides down beside it, is pushed about 3 mm (per_class 137, a
+      TWINFILLET by the box); one on a block's top, until the finger's travel ends
+      (towers 148: 17 mm).
 
     0 turns a check off.  Stopped, the servos go back, in ``release_s``, to where the
     encoders read the arm ``back_s`` before, and hold there (a UR backs off after a
@@ -211,7 +214,7 @@ class ProtectiveStopSettings(StrictModel):
     back_s: float = Field(0.05, ge=0, description="stopped, back to the arm's q this long ago (s)")
     release_s: float = Field(0.15, gt=0, description="... in this long (s)")
     finger_push_mm: float = Field(
-        3.0, ge=0, description="fingers pushed off their setpoint that stops (mm)"
+        6.0, ge=0, description="fingers pushed off their setpoint that stops (mm)"
     )
 
 

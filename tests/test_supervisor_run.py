@@ -37,6 +37,15 @@ def _run(tmp_path: Path, cfg: Path):
     return rep, code
 
 
+def _events(tmp_path: Path) -> list[dict]:
+    return [json.loads(x) for x in (tmp_path / "out" / "events.jsonl").open()]
+
+
+def _first_action(events: list[dict]) -> dict:
+    """The first event in which the arm acts on a block."""
+    return next(e for e in events if e["state"] in ("RELOCATE", "REORIENT", "PICK"))
+
+
 def _assert_placed(rep, code):
     assert code == 0, rep.to_dict()
     assert rep.status == "success"
@@ -88,7 +97,7 @@ def test_lying_block_in_the_inner_zone_is_relocated_first(tmp_path, posture):
         assert not b.relocated and b.turns == 0
     else:
         assert b.relocated and b.turns >= 1
-    events = [json.loads(x) for x in (tmp_path / "out" / "events.jsonl").open()]
+    events = _events(tmp_path)
     first_move = next(e for e in events if e["state"] in ("RELOCATE", "REORIENT", "PICK"))
     assert first_move["state"] == ("PICK" if posture == "upright" else "RELOCATE")
 
@@ -105,7 +114,7 @@ def test_lying_block_near_the_table_edge_is_moved_in_before_its_turn(tmp_path):
     _assert_placed(rep, code)
     b = rep.blocks[0]
     assert b.relocated and b.turns >= 1
-    events = [json.loads(x) for x in (tmp_path / "out" / "events.jsonl").open()]
+    events = _events(tmp_path)
     moves = [e for e in events if e["state"] in ("RELOCATE", "REORIENT", "PICK")]
     assert moves[0]["state"] == "RELOCATE" and "table's edge" in moves[0]["detail"]
     spot = next(e["detail"] for e in moves if e["detail"].startswith("to ("))
@@ -129,8 +138,7 @@ def test_flat_block_by_the_edge_is_pushed_over_where_it_lies(tmp_path):
     _assert_placed(rep, code)
     b = rep.blocks[0]
     assert not b.relocated and b.turns >= 1
-    events = [json.loads(x) for x in (tmp_path / "out" / "events.jsonl").open()]
-    first = next(e for e in events if e["state"] in ("RELOCATE", "REORIENT", "PICK"))
+    first = _first_action(_events(tmp_path))
     assert first["state"] == "REORIENT" and "tip-over push" in first["detail"]
 
 
@@ -191,7 +199,7 @@ def test_a_grasp_that_lands_a_pad_on_the_block_stops_and_is_retried(tmp_path, mo
     _assert_placed(rep, code)
     assert rep.kpis["protective_stops"] == 1
     assert rep.blocks[0].attempts == 2
-    events = [json.loads(x) for x in (tmp_path / "out" / "events.jsonl").open()]
+    events = _events(tmp_path)
     assert any(e["state"] == "STOP" for e in events)
     picks = [e["detail"] for e in events if e["state"] == "PICK"]
     xy = np.array([float(v) for v in picks[1].split("(")[1].rstrip(")").split(",")])
@@ -211,8 +219,7 @@ def test_a_lying_block_by_the_box_is_moved_by_a_grasp_across_its_studs(tmp_path)
     rep, code = _run(tmp_path, _config(tmp_path, scene))
     _assert_placed(rep, code)
     assert rep.blocks[0].relocated
-    events = [json.loads(x) for x in (tmp_path / "out" / "events.jsonl").open()]
-    first = next(e for e in events if e["state"] in ("RELOCATE", "REORIENT", "PICK"))
+    first = _first_action(_events(tmp_path))
     assert first["state"] == "RELOCATE"
 
 
@@ -312,7 +319,7 @@ def test_twinfillet_on_its_fillet_is_tipped_upright_in_one_turn(tmp_path):
     rep, code = _run(tmp_path, _config(tmp_path, scene))
     _assert_placed(rep, code)
     assert rep.blocks[0].turns == 1
-    events = [json.loads(x) for x in (tmp_path / "out" / "events.jsonl").open()]
+    events = _events(tmp_path)
     turn = next(e for e in events if e["state"] == "REORIENT")
     assert turn["detail"].startswith("tilted_0 -> unstable")
 

@@ -869,7 +869,11 @@ class Supervisor:
         where the arm is (open), and move up out of the way.  After a :class:`ProtectiveStop`
         the arm first backs ``_STOP_BACKOFF`` along its approach axis, from where it stopped:
         a pad may be pressed onto a block (towers 148: a grasp read off by 19 mm landed a pad
-        on the block's top), and opening there pushes it about."""
+        on the block's top), and opening there pushes it about.  Then the gripper is checked
+        empty (:meth:`Skills.check_empty`; :class:`StillHeld` stops the run): castle 122's
+        search landed a pad in an upside-down X2-Y2-Z2's open bottom, the back-off lifted
+        the block with it, clamped on the finger, and the arm carried it into the next
+        block it went for."""
         if isinstance(exc, ProtectiveStop):
             self.log("STOP", label, str(exc)[:200])
             try:
@@ -886,6 +890,8 @@ class Supervisor:
             self.motion.line(pin.SE3(T.rotation, np.r_[T.translation[:2], z]))
         except MotionError:
             pass
+        if isinstance(exc, ProtectiveStop):
+            self.skills.check_empty()
 
     def _clear_build_area(self, targets: list[Target]) -> None:
         """Move every block lying where a target will stand to a free spot first."""
@@ -1324,8 +1330,8 @@ class Supervisor:
             targets = self.targets
         self.outcomes = [BlockOutcome(t.slot, t.label, t.class_name) for t in targets]
         self._targets = list(targets)
-        self._clear_build_area(targets)
         try:
+            self._clear_build_area(targets)
             self._run_targets(assign(targets, self.observations))
         except StillHeld as exc:
             # The arm carries what its clearance model does not know of: the run stops.

@@ -185,8 +185,9 @@ class CameraSettings(StrictModel):
 
 
 class ProtectiveStopSettings(StrictModel):
-    """The controller's protective stop (a UR's): it halts a motion where the arm is, and holds
-    it there, as soon as the arm or the gripper is pushed off what it was commanded to do.
+    """The controller's protective stop (a UR's): it halts a motion where the arm is, backs off
+    a little and holds, as soon as the arm or the gripper is pushed off what it was commanded
+    to do.
 
     - ``tcp_err_mm``: the tcp, by the encoders' joint positions, is this far (mm) from the
       trajectory's (the arm is held back by something it ran into; free moves lag by 0.3 mm

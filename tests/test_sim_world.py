@@ -343,9 +343,10 @@ def _descent_onto_a_block(robot, ik, dx: float, width: float):
 def test_a_descent_onto_a_block_stops_where_it_meets_it(robot, ik, dx, width, cause):
     """A pad that lands on the block instead of beside it halts the descent (the protective
     stop) before it shoves the block: the arm backs off and holds, the pad above the block's
-    top less 5 mm, and the block stands where it stood within 3 mm (unstopped, the studs
-    squeeze the fingers to 12 mm, press the block 7 mm into the table and then shoot it
-    44 mm aside)."""
+    top less 5 mm, and the block stands where it stood within 3 mm (with the pad 2.5 mm
+    farther out and the fingers unchecked, the studs squeezed them to 12 mm and pressed the
+    block 7 mm into the table before the arm's lag stopped it; the back-off then shot the
+    block 44 mm aside)."""
     w, ex, traj, name = _descent_onto_a_block(robot, ik, dx, width)
     p0 = block_pose(w, name).translation
     res = ex.execute(traj, settle_s=0.2)

@@ -186,12 +186,15 @@ def _run(cfg, opts, out: Path, report_path: Path, rep: RunReport, wall0: float):
     vision = VisionService(robot, workcell, detector, cfg.perception.settings)
     _warm_up(vision, camera)
     log = EventLog(out / "events.jsonl", arm.time, quiet=opts.quiet)
+    motion = motion_for(arm)
+    # Every move in the event log (not on the progress lines): which one lagged, or stopped.
+    motion.on_move = lambda kind, detail: log("MOVE", kind, detail, progress=False)
     sup = Supervisor(
         cfg,
         workcell,
         arm,
         camera,
-        motion_for(arm),
+        motion,
         vision,
         targets,
         log,

@@ -201,6 +201,9 @@ def test_a_grasp_that_lands_a_pad_on_the_block_stops_and_is_retried(tmp_path, mo
     assert rep.blocks[0].attempts == 2
     events = _events(tmp_path)
     assert any(e["state"] == "STOP" for e in events)
+    # every move is in the event log, the stopped one with its cause
+    stopped = [e for e in events if e["state"] == "MOVE" and "protective stop" in e["detail"]]
+    assert [e["block"] for e in stopped] == ["transfer"]
     picks = [e["detail"] for e in events if e["state"] == "PICK"]
     xy = np.array([float(v) for v in picks[1].split("(")[1].rstrip(")").split(",")])
     assert np.linalg.norm(xy - [0.30, 0.60]) <= 0.005  # where it stood

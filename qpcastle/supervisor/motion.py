@@ -105,7 +105,8 @@ class Motion:
         self.max_torque_ratio = 0.0
         #: moves the protective stop halted
         self.stops = 0
-        #: Called with (move kind, note) for every executed move (e.g. an event log).
+        #: Called with (move kind, note) for every executed move (e.g. an event log): its
+        #: duration, largest tcp lag (mm) and |torque| / limit, and a protective stop's cause.
         self.on_move = None
         #: The blocks the supervisor knows of (:class:`Obstacle`), for transfers that try lower
         #: lifts (``traj.path.low_lifts``); None: every transfer uses ``bezier_lift``.
@@ -171,7 +172,12 @@ class Motion:
         self.max_tcp_err_mm = max(self.max_tcp_err_mm, out.max_tcp_err_mm)
         self.max_torque_ratio = max(self.max_torque_ratio, out.max_torque_ratio)
         if self.on_move is not None:
-            self.on_move(kind, f"{out.duration_s:.2f} s{note}")
+            stop = f", protective stop: {out.stopped}" if out.stopped else ""
+            self.on_move(
+                kind,
+                f"{out.duration_s:.2f} s, lag {out.max_tcp_err_mm:.1f} mm, torque "
+                f"{out.max_torque_ratio:.2f}{note}{stop}",
+            )
         if out.stopped:
             self.stops += 1
             raise ProtectiveStop(f"protective stop in a {kind} move: {out.stopped}")

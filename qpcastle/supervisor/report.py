@@ -99,7 +99,8 @@ class RunReport:
 
 class EventLog:
     """JSONL events (``t`` robot clock s, ``wall`` s since start, ``state``, ``block``,
-    ``detail``) and a progress line per state on stderr (``quiet`` to silence)."""
+    ``detail``) and a progress line per state on stderr (``quiet`` to silence; events logged
+    with ``progress=False``, such as every move, go to the file only)."""
 
     def __init__(self, path: str | Path | None, clock, quiet: bool = False):
         self.path = Path(path) if path is not None else None
@@ -113,7 +114,9 @@ class EventLog:
         else:
             self._f = None
 
-    def __call__(self, state: str, block: str = "", detail: str = "") -> None:
+    def __call__(
+        self, state: str, block: str = "", detail: str = "", progress: bool = True
+    ) -> None:
         ev = {
             "t": round(float(self.clock()), 4),
             "wall": round(time.perf_counter() - self._wall0, 3),
@@ -125,7 +128,7 @@ class EventLog:
         if self._f is not None:
             self._f.write(json.dumps(ev) + "\n")
             self._f.flush()
-        if not self.quiet:
+        if progress and not self.quiet:
             print(f"[{ev['t']:8.2f} s] {state:<10} {block:<34} {detail}", file=sys.stderr)
 
     def close(self) -> None:

@@ -485,9 +485,9 @@ class Supervisor:
         relocated was carried, held within its width, so it exists: lost, it stays failed (it
         may lie where the camera does not see it).  So does one whose relocation grasp closed
         on nothing: the block was seen where the grasp went, and not after it (towers 125,
-        140 and 148: the closing pads, or a pad landing on it, shot the block off the table;
-        they had been reported as successes).  A turn's hold proves less (a turned "block"
-        of towers seed 134 was the end of another one)."""
+        140 and 148: a pad touching it on the way down, or landing on it, shot the block off
+        the table; they had been reported as successes).  A turn's hold proves less (a turned
+        "block" of towers seed 134 was the end of another one)."""
         for x, out in self._lost():
             if out.relocations and not out.carried:
                 out.reason = (

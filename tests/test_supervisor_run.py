@@ -6,6 +6,7 @@ use the report (its score is ground truth, computed outside the supervisor)."""
 from __future__ import annotations
 
 import json
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -13,6 +14,7 @@ import pinocchio as pin
 import pytest
 import yaml
 
+from qpcastle.perception.service import VisionService
 from qpcastle.run import RunOptions, run_task
 from qpcastle.sim import robot_io
 
@@ -35,6 +37,45 @@ def _run(tmp_path: Path, cfg: Path):
         )
     )
     return rep, code
+
+
+def _run_blocks(tmp_path: Path, *blocks: dict, kind: str = "single"):
+    """A run of task ``kind`` on a scene of ``blocks`` (scene-file entries)."""
+    return _run(tmp_path, _config(tmp_path, {"kind": kind, "blocks": list(blocks)}, kind=kind))
+
+
+def _alter_perception(monkeypatch, first=lambda out: out, later=lambda out: out) -> None:
+    """The scene perception's observations passed through ``first`` on its first call and
+    through ``later`` after it."""
+    observe = VisionService.observe_scene
+    calls = {"n": 0}
+
+    def altered(self, *a, **k):
+        out, rejected, pts = observe(self, *a, **k)
+        calls["n"] += 1
+        return (first if calls["n"] == 1 else later)(out), rejected, pts
+
+    monkeypatch.setattr(VisionService, "observe_scene", altered)
+
+
+def _at_first_close(monkeypatch, move) -> dict:
+    """Just before the gripper first closes, ``move`` changes the scene's first block: it is
+    given that block's free-joint qpos (position, then quaternion) to change in place.
+    Returns a dict whose ``"moved"`` says it happened."""
+    original = robot_io.SimArm.move_gripper
+    state = {"moved": False}
+
+    def move_gripper(self, width):
+        if not state["moved"] and width < self.gripper_width() - 1e-3:
+            w = self.world
+            adr = w.model.jnt_qposadr[int(np.flatnonzero(w.model.jnt_type == 0)[0])]
+            move(w.data.qpos[adr : adr + 7])
+            w.forward()
+            state["moved"] = True
+        return original(self, width)
+
+    monkeypatch.setattr(robot_io.SimArm, "move_gripper", move_gripper)
+    return state
 
 
 def _events(tmp_path: Path) -> list[dict]:
@@ -72,11 +113,9 @@ def test_single_block_end_to_end(tmp_path):
 
 
 def test_lying_block_is_turned_upright_then_placed(tmp_path):
-    scene = {
-        "kind": "single",
-        "blocks": [{"class": "X1-Y2-Z2", "posture": "side_x+", "xy": [0.30, 0.62], "yaw": 0.5}],
-    }
-    rep, code = _run(tmp_path, _config(tmp_path, scene))
+    rep, code = _run_blocks(
+        tmp_path, {"class": "X1-Y2-Z2", "posture": "side_x+", "xy": [0.30, 0.62], "yaw": 0.5}
+    )
     _assert_placed(rep, code)
     assert rep.blocks[0].turns >= 1 and not rep.blocks[0].relocated
 
@@ -86,11 +125,9 @@ def test_lying_block_in_the_inner_zone_is_relocated_first(tmp_path, posture):
     """0.21 m from the shoulder axis, inside the 0.30 m vertical-only zone: a lying block is
     moved out before its turn (no tilted grasp there); an upright one is carried to its
     target by the same vertical grasp."""
-    scene = {
-        "kind": "single",
-        "blocks": [{"class": "X1-Y2-Z2", "posture": posture, "xy": [0.68, 0.46], "yaw": 0.3}],
-    }
-    rep, code = _run(tmp_path, _config(tmp_path, scene))
+    rep, code = _run_blocks(
+        tmp_path, {"class": "X1-Y2-Z2", "posture": posture, "xy": [0.68, 0.46], "yaw": 0.3}
+    )
     _assert_placed(rep, code)
     b = rep.blocks[0]
     if posture == "upright":
@@ -106,11 +143,9 @@ def test_lying_block_near_the_table_edge_is_moved_in_before_its_turn(tmp_path):
     """An X1-Y2-Z2 on its side, its body's centre 40 mm from the table's edge (x = 0): turned
     upright in the gripper it would stand 31.5 mm (half its length) either side of that
     centre, so it is first relocated to a free spot at least that far (and 10 mm) in."""
-    scene = {
-        "kind": "single",
-        "blocks": [{"class": "X1-Y2-Z2", "posture": "side_x+", "xy": [0.04, 0.60], "yaw": 1.5708}],
-    }
-    rep, code = _run(tmp_path, _config(tmp_path, scene))
+    rep, code = _run_blocks(
+        tmp_path, {"class": "X1-Y2-Z2", "posture": "side_x+", "xy": [0.04, 0.60], "yaw": 1.5708}
+    )
     _assert_placed(rep, code)
     b = rep.blocks[0]
     assert b.relocated and b.turns >= 1
@@ -128,13 +163,9 @@ def test_flat_block_by_the_edge_is_pushed_over_where_it_lies(tmp_path):
     tip-over push lands it on the table (its own check), so it is pushed there and not first
     relocated by a grasp across its studs (towers 139: such a grasp slipped and the retreat
     dragged the block off the table)."""
-    scene = {
-        "kind": "single",
-        "blocks": [
-            {"class": "X1-Y4-Z1", "posture": "tilted_2", "xy": [0.55, 0.745], "yaw": -1.5708}
-        ],
-    }
-    rep, code = _run(tmp_path, _config(tmp_path, scene))
+    rep, code = _run_blocks(
+        tmp_path, {"class": "X1-Y4-Z1", "posture": "tilted_2", "xy": [0.55, 0.745], "yaw": -1.5708}
+    )
     _assert_placed(rep, code)
     b = rep.blocks[0]
     assert not b.relocated and b.turns >= 1
@@ -145,25 +176,15 @@ def test_flat_block_by_the_edge_is_pushed_over_where_it_lies(tmp_path):
 def test_failed_grasp_is_detected_and_retried(tmp_path, monkeypatch):
     """The block is pushed 8 cm away just before the first close: the gripper closes on air,
     reports it, and the supervisor perceives again and picks the block where it now is."""
-    original = robot_io.SimArm.move_gripper
-    state = {"pushed": False}
 
-    def move_gripper(self, width):
-        if not state["pushed"] and width < self.gripper_width() - 1e-3:
-            w = self.world
-            adr = w.model.jnt_qposadr[int(np.flatnonzero(w.model.jnt_type == 0)[0])]
-            w.data.qpos[adr + 1] += 0.08  # the block's free joint, y: clear of the pads
-            w.forward()
-            state["pushed"] = True
-        return original(self, width)
+    def push(qpos):
+        qpos[1] += 0.08  # y: clear of the pads
 
-    monkeypatch.setattr(robot_io.SimArm, "move_gripper", move_gripper)
-    scene = {
-        "kind": "single",
-        "blocks": [{"class": "X1-Y2-Z2", "posture": "upright", "xy": [0.25, 0.60], "yaw": 0.2}],
-    }
-    rep, code = _run(tmp_path, _config(tmp_path, scene))
-    assert state["pushed"]
+    state = _at_first_close(monkeypatch, push)
+    rep, code = _run_blocks(
+        tmp_path, {"class": "X1-Y2-Z2", "posture": "upright", "xy": [0.25, 0.60], "yaw": 0.2}
+    )
+    assert state["moved"]
     _assert_placed(rep, code)
     assert rep.blocks[0].attempts == 2
     assert rep.blocks[0].held == 1  # the grasp on air held nothing
@@ -175,27 +196,14 @@ def test_a_grasp_that_lands_a_pad_on_the_block_stops_and_is_retried(tmp_path, mo
     halts it (the arm does not press the block into the table or shove it); the supervisor
     backs off, perceives again and picks the block where it stands (without the stop, the
     descent knocked it onto its side 9 cm away, and the run failed)."""
-    from dataclasses import replace
-
-    from qpcastle.perception.service import VisionService
-
-    observe = VisionService.observe_scene
-    calls = {"n": 0}
-
-    def shifted(self, *a, **k):
-        out, rejected, pts = observe(self, *a, **k)
-        calls["n"] += 1
-        if calls["n"] == 1:
-            off = pin.SE3(np.eye(3), np.array([0.024, 0.0, 0.0]))
-            out = [replace(o, T_world_block=o.T_world_block * off) for o in out]
-        return out, rejected, pts
-
-    monkeypatch.setattr(VisionService, "observe_scene", shifted)
-    scene = {
-        "kind": "single",
-        "blocks": [{"class": "X1-Y2-Z2", "posture": "upright", "xy": [0.30, 0.60], "yaw": 0.3}],
-    }
-    rep, code = _run(tmp_path, _config(tmp_path, scene))
+    off = pin.SE3(np.eye(3), np.array([0.024, 0.0, 0.0]))
+    _alter_perception(
+        monkeypatch,
+        first=lambda out: [replace(o, T_world_block=o.T_world_block * off) for o in out],
+    )
+    rep, code = _run_blocks(
+        tmp_path, {"class": "X1-Y2-Z2", "posture": "upright", "xy": [0.30, 0.60], "yaw": 0.3}
+    )
     _assert_placed(rep, code)
     assert rep.kpis["protective_stops"] == 1
     assert rep.blocks[0].attempts == 2
@@ -213,13 +221,9 @@ def test_a_lying_block_by_the_box_is_moved_by_a_grasp_across_its_studs(tmp_path)
     """Castle 147: an X2-Y2-Z2 on its side, 6 cm from the box.  Its grasps across x put the
     housing's long side 5 mm from the box (no vertical grasp, no tilted grasp for a turn):
     it is moved away from the box by a grasp across its studs, then turned and placed."""
-    scene = {
-        "kind": "single",
-        "blocks": [
-            {"class": "X2-Y2-Z2", "posture": "side_x+", "xy": [0.155, 0.232], "yaw": -2.637}
-        ],
-    }
-    rep, code = _run(tmp_path, _config(tmp_path, scene))
+    rep, code = _run_blocks(
+        tmp_path, {"class": "X2-Y2-Z2", "posture": "side_x+", "xy": [0.155, 0.232], "yaw": -2.637}
+    )
     _assert_placed(rep, code)
     assert rep.blocks[0].relocated
     first = _first_action(_events(tmp_path))
@@ -228,28 +232,20 @@ def test_a_lying_block_by_the_box_is_moved_by_a_grasp_across_its_studs(tmp_path)
 
 def test_a_block_lost_at_its_relocation_grasp_fails_its_target(tmp_path, monkeypatch):
     """A lying block in the inner zone is relocated; as its grasp closes, the block is put
-    on the floor (as the closing pads shot blocks off the table in towers 125, 140 and
-    148).  The table is then clear, but the block was seen where the grasp went: the
-    target fails (it had been dropped as never there, and the run reported a success)."""
-    original = robot_io.SimArm.move_gripper
-    state = {"thrown": False}
+    on the floor (as pads shot blocks off the table in towers 125, 140 and 148).  The table
+    is then clear, but the block was seen where the grasp went: the target fails (it had
+    been dropped as never there, and the run reported a success)."""
 
-    def move_gripper(self, width):
-        if not state["thrown"] and width < self.gripper_width() - 1e-3:
-            w = self.world
-            adr = w.model.jnt_qposadr[int(np.flatnonzero(w.model.jnt_type == 0)[0])]
-            w.data.qpos[adr : adr + 3] = [-0.5, 0.4, 0.1]  # the block's free joint: the floor
-            w.forward()
-            state["thrown"] = True
-        return original(self, width)
+    def throw(qpos):
+        qpos[:3] = [-0.5, 0.4, 0.1]  # the floor
 
-    monkeypatch.setattr(robot_io.SimArm, "move_gripper", move_gripper)
-    scene = {
-        "kind": "per_class",
-        "blocks": [{"class": "X1-Y2-Z2", "posture": "side_x+", "xy": [0.70, 0.50], "yaw": 0.3}],
-    }
-    rep, code = _run(tmp_path, _config(tmp_path, scene, kind="per_class"))
-    assert state["thrown"]
+    state = _at_first_close(monkeypatch, throw)
+    rep, code = _run_blocks(
+        tmp_path,
+        {"class": "X1-Y2-Z2", "posture": "side_x+", "xy": [0.70, 0.50], "yaw": 0.3},
+        kind="per_class",
+    )
+    assert state["moved"]
     assert code == 1 and rep.status == "failed"
     b = rep.blocks[0]
     assert b.status == "failed" and "lost at its relocation" in b.reason
@@ -278,28 +274,12 @@ def test_a_block_taken_for_its_look_alike_is_replanned_before_the_pick(tmp_path,
     it does for one lying on its side): before the pick the block is measured with its
     class's look-alikes as rivals, found to be the fillet, and placed at the fillet's place
     (the plain block's target is dropped, not failed)."""
-    from dataclasses import replace
-
-    from qpcastle.perception.service import VisionService
-
-    observe = VisionService.observe_scene
-    calls = {"n": 0}
-
-    def mistaken(self, *a, **k):
-        out, rejected, pts = observe(self, *a, **k)
-        calls["n"] += 1
-        if calls["n"] == 1:
-            out = [replace(o, class_name="X2-Y2-Z2") for o in out]
-        return out, rejected, pts
-
-    monkeypatch.setattr(VisionService, "observe_scene", mistaken)
-    scene = {
-        "kind": "single",
-        "blocks": [
-            {"class": "X2-Y2-Z2-FILLET", "posture": "upright", "xy": [0.45, 0.70], "yaw": 0.4}
-        ],
-    }
-    rep, code = _run(tmp_path, _config(tmp_path, scene))
+    _alter_perception(
+        monkeypatch, first=lambda out: [replace(o, class_name="X2-Y2-Z2") for o in out]
+    )
+    rep, code = _run_blocks(
+        tmp_path, {"class": "X2-Y2-Z2-FILLET", "posture": "upright", "xy": [0.45, 0.70], "yaw": 0.4}
+    )
     assert code == 0 and rep.status == "success", rep.to_dict()
     assert rep.score["placed_ok"] == rep.score["required"] == 1
     assert rep.score["max_pos_err_mm"] <= 5.0
@@ -313,13 +293,10 @@ def test_twinfillet_on_its_fillet_is_tipped_upright_in_one_turn(tmp_path):
     """An X1-Y2-Z2-TWINFILLET resting on a fillet is three turns from upright, the first onto
     its stud tops, from which it rolls back (castles 105 and 134 lost their top block so).  A
     quarter tip leaves it 33 deg from upright and it settles there: one turn."""
-    scene = {
-        "kind": "single",
-        "blocks": [
-            {"class": "X1-Y2-Z2-TWINFILLET", "posture": "tilted_0", "xy": [0.45, 0.70], "yaw": 3.0}
-        ],
-    }
-    rep, code = _run(tmp_path, _config(tmp_path, scene))
+    rep, code = _run_blocks(
+        tmp_path,
+        {"class": "X1-Y2-Z2-TWINFILLET", "posture": "tilted_0", "xy": [0.45, 0.70], "yaw": 3.0},
+    )
     _assert_placed(rep, code)
     assert rep.blocks[0].turns == 1
     events = _events(tmp_path)
@@ -332,11 +309,9 @@ def test_a_block_by_the_box_whose_grasp_keeps_less_than_the_usual_margin_is_pick
     vertical grasp keeps the housing 10.4-11.3 mm from the box (the yaw read varies), short
     of the usual 12 mm but outside the QP's 10 mm, and the block is too short to shift the
     grasp along: it is picked so, at the first attempt (five failed before)."""
-    scene = {
-        "kind": "single",
-        "blocks": [{"class": "X1-Y1-Z2", "posture": "upright", "xy": [0.33, 0.231], "yaw": -0.868}],
-    }
-    rep, code = _run(tmp_path, _config(tmp_path, scene))
+    rep, code = _run_blocks(
+        tmp_path, {"class": "X1-Y1-Z2", "posture": "upright", "xy": [0.33, 0.231], "yaw": -0.868}
+    )
     _assert_placed(rep, code)
     assert rep.blocks[0].attempts == 1 and not rep.blocks[0].relocated
 
@@ -346,17 +321,8 @@ def test_an_arm_that_cannot_go_home_fails_its_target_and_the_run_reports(tmp_pat
     home was refused too, and the MotionError ended the run with no report.  Here the pick is
     made to fail, the camera then to see nothing, and every move home to be refused: the
     target fails with that reason, and the report (status failed, exit 1) is written."""
-    from qpcastle.perception.service import VisionService
     from qpcastle.supervisor.motion import Motion, MotionError
     from qpcastle.supervisor.skills import SkillError, Skills
-
-    observe = VisionService.observe_scene
-    calls = {"n": 0}
-
-    def first_only(self, *a, **k):
-        out, rejected, pts = observe(self, *a, **k)
-        calls["n"] += 1
-        return (out if calls["n"] == 1 else []), rejected, pts
 
     def no_pick(self, obs, strict=True):
         raise SkillError("grasp check: made to fail")
@@ -364,14 +330,12 @@ def test_an_arm_that_cannot_go_home_fails_its_target_and_the_run_reports(tmp_pat
     def no_home(self, q_home, gripper_width=None):
         raise MotionError("path not followable (made to fail)")
 
-    monkeypatch.setattr(VisionService, "observe_scene", first_only)
+    _alter_perception(monkeypatch, later=lambda out: [])  # the camera sees nothing after
     monkeypatch.setattr(Skills, "pick", no_pick)
     monkeypatch.setattr(Motion, "home", no_home)
-    scene = {
-        "kind": "single",
-        "blocks": [{"class": "X1-Y2-Z2", "posture": "upright", "xy": [0.45, 0.70], "yaw": 0.4}],
-    }
-    rep, code = _run(tmp_path, _config(tmp_path, scene))
+    rep, code = _run_blocks(
+        tmp_path, {"class": "X1-Y2-Z2", "posture": "upright", "xy": [0.45, 0.70], "yaw": 0.4}
+    )
     assert code == 1 and rep.status == "failed"
     assert rep.blocks[0].status == "failed"
     assert rep.blocks[0].reason.startswith("the arm cannot go home")

@@ -178,32 +178,39 @@ class Executor:
             ctrl += self.feedforward(q, qd, qdd) / self._kp
         return q, ctrl
 
+    def _stop_limits(self, contact: bool) -> tuple[float, float]:
+        """(finger push, tcp lag) limits (m, 0: off) of a move: a ``contact`` move's fingers
+        push on purpose (not checked), and its tcp has the contact limit."""
+        stop = self.settings.protective_stop
+        finger = 0.0 if contact else 1e-3 * stop.finger_push_mm
+        return finger, 1e-3 * (stop.contact_tcp_err_mm if contact else stop.tcp_err_mm)
+
     def _stop_reason(
-        self, q_ref: np.ndarray, q: np.ndarray, widths: tuple[float, float], contact: bool
+        self,
+        q_ref: np.ndarray,
+        q: np.ndarray,
+        width: float,
+        widths: tuple[float, float],
+        limits: tuple[float, float],
     ) -> str:
         """Why the protective stop halts the motion at reference ``q_ref`` and encoders ``q``
-        (rad), the pads' narrowest and widest so far in it ``widths`` (m); "" to go on.
-        Opening, the pads follow their setpoint from below and only widen; closing (or
-        holding), they follow it from above and only narrow.  Wider than both setpoint and
-        narrowest, a finger is pushed open; narrower than both setpoint and widest, pushed
-        in (not checked in a ``contact`` move, whose fingers push; its tcp has the contact
-        limit)."""
-        stop = self.settings.protective_stop
-        w = self.world
-        if stop.finger_push_mm > 0 and not contact:
-            width, setpoint = w.gripper.width(w.data), w.gripper.setpoint(w.data)
-            tol = 1e-3 * stop.finger_push_mm
-            if width - max(widths[0], setpoint) > tol:
+        (rad), the pads ``width`` apart, their narrowest and widest so far in it ``widths``
+        (m), under ``limits`` (:meth:`_stop_limits`); "" to go on.  Opening, the pads follow
+        their setpoint from below and only widen; closing (or holding), they follow it from
+        above and only narrow.  Wider than both setpoint and narrowest, a finger is pushed
+        open; narrower than both setpoint and widest, pushed in."""
+        finger, tcp = limits
+        if finger > 0:
+            setpoint = self.world.gripper.setpoint(self.world.data)
+            if width - max(widths[0], setpoint) > finger:
                 return f"a finger pushed open: the pads at {width * 1e3:.1f} mm"
-            if min(widths[1], setpoint) - width > tol:
+            if min(widths[1], setpoint) - width > finger:
                 return f"a finger pushed in: the pads at {width * 1e3:.1f} mm"
-        limit = 1e-3 * (stop.contact_tcp_err_mm if contact else stop.tcp_err_mm)
-        if limit > 0:
-            if float(np.abs(q_ref - q).sum()) * _LEVER_BOUND > limit:
-                p = self.tcp_positions(np.stack([q_ref, q]))
-                err = float(np.linalg.norm(p[1] - p[0]))
-                if err > limit:
-                    return f"the tcp held back {err * 1e3:.1f} mm from its path"
+        if tcp > 0 and float(np.abs(q_ref - q).sum()) * _LEVER_BOUND > tcp:
+            p = self.tcp_positions(np.stack([q_ref, q]))
+            err = float(np.linalg.norm(p[1] - p[0]))
+            if err > tcp:
+                return f"the tcp held back {err * 1e3:.1f} mm from its path"
         return ""
 
     def _back_off(self, q0: np.ndarray, q1: np.ndarray, seconds: float) -> int:
@@ -262,13 +269,14 @@ class Executor:
         act = w.arm_actuator_ids
         dof = w.arm_dof_adr
         t0 = d.time
-        width = w.gripper.width(d)
+        limits = self._stop_limits(contact)
+        width = w.gripper.width(d)  # read once a tick, after it
         widths = (width, width)  # narrowest, widest so far
         stopped = ""
         ticks = n
         for k in range(n):
             q_meas[k] = d.qpos[:6]
-            stopped = self._stop_reason(q_ref[k], q_meas[k], widths, contact)
+            stopped = self._stop_reason(q_ref[k], q_meas[k], width, widths, limits)
             if stopped:
                 tau[k] = d.qfrc_actuator[dof]
                 ticks, n = k, k + 1

@@ -32,7 +32,7 @@ from ..model.blocks import BLOCK_CLASSES, BlockClass, surface_points
 from ..model.config_io import StrictModel
 from ..model.workcell import Workcell
 from ..perception.types import BlockObservation
-from ..traj.grasps import plan_vertical_grasp
+from ..traj.grasps import GraspPlan, plan_vertical_grasp
 from ..traj.paths import LinePath
 from .clearance import Carried, Obstacle
 from .motion import Motion
@@ -443,13 +443,28 @@ class Skills:
             if abs(d) <= room
         ]
 
-    def _reachable(self, candidates: list[pin.SE3], clearance: float = 0.012) -> list[pin.SE3]:
+    def _first_reachable(self, tries: list) -> tuple[list[pin.SE3], GraspPlan]:
+        """The reachable poses of the first plan that has any, and that plan: ``tries`` is a
+        list of ((pose, plan) options, clearance), each try's plans in their order.  The
+        gripper opens for that plan's width, and the transfer chooses among its poses."""
+        for opts, clearance in tries:
+            for plan in dict.fromkeys(p for _, p in opts):
+                cands = self._within_reach([T for T, p in opts if p is plan], clearance)
+                if cands:
+                    return cands, plan
+        raise Unreachable("no reachable grasp pose outside the keep-outs and clear of the box")
+
+    def _within_reach(self, candidates: list[pin.SE3], clearance: float) -> list[pin.SE3]:
         """The candidate tcp poses with a closed-form solution outside the keep-outs whose arm
         stays ``clearance`` (m) off the table and the box (the QP keeps 0.01 m: a goal closer
-        than that cannot be reached), in the given order."""
-        ok = [
+        than that cannot be reached), in the given order; maybe none."""
+        return [
             T for T in candidates if self.motion.goal_configuration(T, None, clearance) is not None
         ]
+
+    def _reachable(self, candidates: list[pin.SE3], clearance: float = 0.012) -> list[pin.SE3]:
+        """:meth:`_within_reach`, raising :class:`Unreachable` if none is."""
+        ok = self._within_reach(candidates, clearance)
         if not ok:
             raise Unreachable("no reachable grasp pose outside the keep-outs and clear of the box")
         return ok
@@ -572,25 +587,7 @@ class Skills:
         studs = [] if strict else both(self._stud_plan(obs))
         if studs:
             tries.append((studs, 0.012))
-        # Each try's plans in turn, the first with a reachable pose: the gripper opens for
-        # that plan's width (the transfer chooses among its poses).
-        found = None
-        for opts, clearance in tries:
-            for plan in dict.fromkeys(p for _, p in opts):
-                cands = [T for T, p in opts if p is plan]
-                cands = [
-                    T
-                    for T in cands
-                    if self.motion.goal_configuration(T, None, clearance) is not None
-                ]
-                if cands:
-                    found = cands, plan
-                    break
-            if found:
-                break
-        if found is None:
-            raise Unreachable("no reachable grasp pose outside the keep-outs and clear of the box")
-        cands, plan = found
+        cands, plan = self._first_reachable(tries)
         T = self.motion.transfer(cands, gripper_width=self._opening(plan.width))
         try:
             nominal = self._nominal_width(obs, T)

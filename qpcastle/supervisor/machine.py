@@ -500,6 +500,28 @@ class Supervisor:
                 out.reason = "no such block: the table is clear after the last target"
                 self.log("PLAN", x.label, out.reason)
 
+    def _found_again(self) -> list[tuple[Target, BlockObservation]]:
+        """A1-A3 after the last target: the lost targets ("no block of this class seen")
+        whose block had been held or turned, seen again as their class within 6 cm of where
+        they were last seen, each with that observation.  The camera had missed the block
+        there (towers 143: an X1-Y2-Z2-TWINFILLET relocated to (0.902, 0.322), 1.3 m from
+        the camera, was neither detected nor re-identified in two frames, and was seen upside
+        down where it had been put after the last target).  Each is dropped ("found again")
+        and tried once more as a new target: the one look after the last target is the only
+        time this happens."""
+        found: list[tuple[Target, BlockObservation]] = []
+        for x, out in self._lost():
+            if self._unproven(out) or x.slot not in self._last_seen:
+                continue
+            o = self._nearest(self._last_seen[x.slot], 0.06, x.class_name)
+            if o is None or any(o is f for _, f in found):
+                continue
+            out.status = "dropped"
+            out.reason = f"found again after the last target, at {self._xy(o)} (tried again)"
+            self.log("PLAN", x.label, out.reason)
+            found.append((x, o))
+        return found
+
     def _lost_was(self, o: BlockObservation) -> None:
         """A block no target accounts for, seen after the last target, while a target's block
         was lost ("no block of this class seen"): that block, taken for another class.  Of
@@ -1362,6 +1384,10 @@ class Supervisor:
                 self.perceive("after the last target")
                 if not self.observations:
                     self._never_there()
+                for x, o in self._found_again():
+                    t = self._append_target(o.class_name)
+                    chosen[t.slot] = o
+                    self.log("PLAN", t.label, f"planned again: its block lies at {self._xy(o)}")
                 for o in self._unplanned():
                     self._lost_was(o)
                     t = self._append_target(o.class_name)

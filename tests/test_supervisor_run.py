@@ -230,6 +230,27 @@ def test_a_lying_block_by_the_box_is_moved_by_a_grasp_across_its_studs(tmp_path)
     assert first["state"] == "RELOCATE"
 
 
+def test_a_lying_block_misread_is_not_batted_off_the_table_by_the_grasp(tmp_path):
+    """Towers 125's X1-Y2-Z1, alone: stood on its end by the box, leaning; the camera reads it
+    leaning the other way (tilted_0 for tilted_1).  The relocation grasp's pads meet it on the
+    way down.  At the transfer's speed (about 0.6 m/s there) that touch, one control tick
+    long, shot the block 0.5 m, off the table, and the run failed.  The last 40 mm of a lying
+    block's descent are a slow vertical line: the same grasp holds it, and it is relocated,
+    turned upright and placed."""
+    rep, code = _run_blocks(
+        tmp_path,
+        {
+            "class": "X1-Y2-Z1",
+            "position": [0.13839, 0.24401, 0.89985],
+            "quat": [-0.45589, 0.52841, 0.54227, -0.46785],
+        },
+    )
+    _assert_placed(rep, code)
+    assert rep.score["off_table"] == 0
+    b = rep.blocks[0]
+    assert b.relocated and b.relocations == 1  # the first relocation grasp held it
+
+
 def test_a_block_lost_at_its_relocation_grasp_fails_its_target(tmp_path, monkeypatch):
     """A lying block in the inner zone is relocated; as its grasp closes, the block is put
     on the floor (as pads shot blocks off the table in towers 125, 140 and 148).  The table

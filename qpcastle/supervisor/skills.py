@@ -100,8 +100,24 @@ class SkillSettings(StrictModel):
         description="back-off from a block turned onto an end, of the joint speed limits",
     )
     push_max_lever: float = Field(0.8, gt=0, description="tip push: COM lever / push height")
+    slow_descent: float = Field(
+        0.04,
+        ge=0,
+        description="a lying block's grasp: the last of the descent on a slow vertical line",
+    )
+    descent_speed: float = Field(
+        0.5, gt=0, le=1, description="that line's speed, of the joint speed limits"
+    )
     empty_width: float = Field(
         0.003, gt=0, description="closed on nothing, the pads stop at most this far apart"
+    )
+
+
+def _pose_distance(a: pin.SE3, b: pin.SE3) -> float:
+    """|dp| (m) + |rotation angle| (rad) between two poses: which of a list a move went to."""
+    return float(
+        np.linalg.norm(a.translation - b.translation)
+        + np.linalg.norm(pin.log3(a.rotation.T @ b.rotation))
     )
 
 
@@ -588,7 +604,7 @@ class Skills:
         if studs:
             tries.append((studs, 0.012))
         cands, plan = self._first_reachable(tries)
-        T = self.motion.transfer(cands, gripper_width=self._opening(plan.width))
+        T = self._descend(obs, cands, self._opening(plan.width))
         try:
             nominal = self._nominal_width(obs, T)
             if strict:
@@ -618,6 +634,25 @@ class Skills:
         on_blocks = obs.face == "upright" and self._above_table(obs.T_world_block)
         source = Obstacle.of_block(obs.class_name, obs.T_world_block)
         return Held(obs.class_name, pin.SE3(R, p), reported, on_blocks, source)
+
+    def _descend(self, obs: BlockObservation, cands: list[pin.SE3], width: float) -> pin.SE3:
+        """The transfer onto one of the grasp poses ``cands`` with the gripper opened to
+        ``width``; for a block not upright, onto the pose ``slow_descent`` above it (along the
+        tcp z, the approach axis) and then down a vertical line at ``descent_speed``.  A lying
+        block's pose is read less well than an upright one's, and a pad meeting it at the
+        transfer's speed bats it away before any lag or finger push shows (towers 125: an
+        X1-Y2-Z1 stood on its end, read leaning the wrong way, touched by a pad for one
+        control tick, 0.2 mm deep, at about 0.6 m/s, left the table at 1 m/s).  Returns the
+        grasp pose moved to."""
+        d = self.s.slow_descent
+        if obs.face == "upright" or d <= 0.0:
+            return self.motion.transfer(cands, gripper_width=width)
+        above = [pin.SE3(T.rotation, T.translation - d * T.rotation[:, 2]) for T in cands]
+        T_pre = self.motion.transfer(above, gripper_width=width)
+        k = min(range(len(above)), key=lambda i: _pose_distance(above[i], T_pre))
+        T = cands[k]
+        self.motion.line(T, speed=self.s.descent_speed)
+        return T
 
     def _above_table(self, T_world_block: pin.SE3) -> bool:
         """Whether an upright block's bottom (its frame's origin) is above the table top:

@@ -95,31 +95,43 @@ def test_more_blocks_seen_as_a_class_than_its_targets_is_a_surplus():
     assert not sup._surplus("X1-Y2-Z2")
 
 
+_OUT_OF_TURNS = "still not upright after the turns"
+
+
 @pytest.mark.parametrize(
     "outcome, seen_xy, found",
     [
-        (dict(attempts=1, held=1), (0.902, 0.322), True),  # towers 143: where it was put
-        (dict(attempts=1, held=1), (0.950, 0.322), True),  # within 6 cm
+        (dict(relocations=1, relocated=True), (0.902, 0.322), True),  # towers 143
+        (dict(relocations=1, relocated=True), (0.950, 0.322), True),  # within 6 cm
         (dict(turns=1), (0.902, 0.322), True),  # turned: it existed
-        (dict(attempts=1, held=1), (0.902, 0.400), False),  # 8 cm away: another block
-        (dict(attempts=1, held=0), (0.902, 0.322), False),  # never held: it may not exist
+        (dict(relocations=1, relocated=True), (0.902, 0.400), False),  # 8 cm away
+        (dict(relocations=1), (0.902, 0.322), False),  # never carried: it may not exist
+        (dict(turns=5, reason=_OUT_OF_TURNS), (0.902, 0.322), True),  # towers 107
+        (dict(turns=2, reason="a block below it failed"), (0.902, 0.322), False),
+        # held at a pick: it went to its place (the blocks above it have failed)
+        (dict(attempts=1, held=1, reason="placed 12 mm off"), (0.902, 0.322), False),
     ],
 )
-def test_a_lost_block_seen_again_where_it_was_put_is_tried_again(outcome, seen_xy, found):
+def test_a_failed_block_seen_again_where_it_was_put_is_tried_again(outcome, seen_xy, found):
     """Towers 143: an X1-Y2-Z2-TWINFILLET relocated to (0.902, 0.322), 1.3 m from the camera,
     was not seen in the frames after its relocation ("no block of this class seen"), and was
-    seen there, upside down, after the last target.  A lost block that was held or turned,
-    seen again as its class within 6 cm of where it was last seen, is dropped as "found
-    again" and returned to be tried once more; nothing else is (and the block is then no
-    new block to :meth:`_unplanned`)."""
-    out = _lost(**outcome)
+    seen there, upside down, after the last target.  Towers 107: an X1-Y4-Z1 ran out of turns
+    on a side.  A failed target whose block never reached its place, seen again as its class
+    within 6 cm of where it was last seen, is dropped ("tried again") and returned, to be
+    planned once more; so is no other (and the block is then no new block to
+    :meth:`_unplanned`)."""
+    kw = {"reason": _NOT_SEEN, **outcome}
+    out = BlockOutcome(0, "X1-Y1-Z2#0", "X1-Y1-Z2", status="failed", **kw)
     again = _seen("X1-Y1-Z2", "upside_down", *seen_xy)
     sup = _supervisor(out, (0.902, 0.322), [again])
     got = sup._found_again()
-    assert got == ([(sup._targets[0], again)] if found else [])
+    assert got == ([again] if found else [])
     assert out.status == ("dropped" if found else "failed")
     if found:
-        assert out.reason.startswith("found again after the last target, at (0.9")
+        assert (
+            out.reason
+            == f"tried again after the last target, seen at {sup._xy(again)}: " + (kw["reason"])
+        )
         assert sup._unplanned() == []
 
 

@@ -52,6 +52,9 @@ from .verify import measure_block
 __all__ = ["Supervisor", "TaskResult"]
 
 _NOT_SEEN = "no block of this class seen"  # a target's failure: its block was lost
+_BELOW_FAILED = "a block below it failed"
+_STOPPED = "the run stopped"
+_FINAL = (_BELOW_FAILED, _STOPPED)  # failures not tried again after the last target
 # A block that may fall or roll when turned where it lies (a long block stood on its end falls
 # to either side; a tipping turn lets it roll) is turned only this far (m) further from the
 # table's edges than the half (from an end) or the whole (tipping) of its largest extent
@@ -500,26 +503,35 @@ class Supervisor:
                 out.reason = "no such block: the table is clear after the last target"
                 self.log("PLAN", x.label, out.reason)
 
-    def _found_again(self) -> list[tuple[Target, BlockObservation]]:
-        """A1-A3 after the last target: the lost targets ("no block of this class seen")
-        whose block had been held or turned, seen again as their class within 6 cm of where
-        they were last seen, each with that observation.  The camera had missed the block
-        there (towers 143: an X1-Y2-Z2-TWINFILLET relocated to (0.902, 0.322), 1.3 m from
-        the camera, was neither detected nor re-identified in two frames, and was seen upside
-        down where it had been put after the last target).  Each is dropped ("found again")
-        and tried once more as a new target: the one look after the last target is the only
-        time this happens."""
-        found: list[tuple[Target, BlockObservation]] = []
-        for x, out in self._lost():
-            if self._unproven(out) or x.slot not in self._last_seen:
+    def _found_again(self) -> list[BlockObservation]:
+        """A1-A3 after the last target: the failed targets whose block never reached its
+        place (never held at a pick) and is seen again as its class within 6 cm of where it
+        was last seen (their observations are returned):
+        - lost ("no block of this class seen") after the arm had held or turned it: the
+          camera had missed it there (towers 143: an X1-Y2-Z2-TWINFILLET relocated to
+          (0.902, 0.322), 1.3 m from the camera, was neither detected nor re-identified in
+          two frames, and was seen upside down where it had been put after the last target);
+        - failed on the table, e.g. out of turns (towers 107: an X1-Y4-Z1 pushed twice and
+          turned three times, still on a side): it starts again, its turns and pushes
+          counted anew.
+        Not a lost one never held nor turned (its "block" may have been part of another),
+        nor one that failed because the run stopped or a block below it failed.  Each is
+        dropped ("tried again") and planned once more as a new target (its class's place;
+        towers: the top of its tower, which went on without it): the one look after the last
+        target is the only time this happens."""
+        found: list[BlockObservation] = []
+        for x, out in zip(self._targets, self.outcomes, strict=True):
+            if out.status != "failed" or out.held or self._unproven(out):
+                continue
+            if out.reason.startswith(_FINAL) or x.slot not in self._last_seen:
                 continue
             o = self._nearest(self._last_seen[x.slot], 0.06, x.class_name)
-            if o is None or any(o is f for _, f in found):
+            if o is None or any(o is f for f in found):
                 continue
             out.status = "dropped"
-            out.reason = f"found again after the last target, at {self._xy(o)} (tried again)"
+            out.reason = f"tried again after the last target, seen at {self._xy(o)}: {out.reason}"
             self.log("PLAN", x.label, out.reason)
-            found.append((x, o))
+            found.append(o)
         return found
 
     def _lost_was(self, o: BlockObservation) -> None:
@@ -1360,7 +1372,7 @@ class Supervisor:
             self.log("STOP", "", str(exc))
             for out in self.outcomes:
                 if out.status not in ("done", "dropped"):
-                    out.status, out.reason = "failed", f"the run stopped: {exc}"
+                    out.status, out.reason = "failed", f"{_STOPPED}: {exc}"
         self.log("END")
         return TaskResult(
             self.outcomes,
@@ -1384,7 +1396,7 @@ class Supervisor:
                 self.perceive("after the last target")
                 if not self.observations:
                     self._never_there()
-                for x, o in self._found_again():
+                for o in self._found_again():
                     t = self._append_target(o.class_name)
                     chosen[t.slot] = o
                     self.log("PLAN", t.label, f"planned again: its block lies at {self._xy(o)}")
@@ -1397,7 +1409,7 @@ class Supervisor:
             t, out = self._targets[i], self.outcomes[i]
             i += 1
             if any(s in failed for s in t.supports):
-                out.status, out.reason = "failed", "a block below it failed"
+                out.status, out.reason = "failed", _BELOW_FAILED
                 failed.add(t.slot)
                 self.log("FAILED", t.label, out.reason)
                 continue

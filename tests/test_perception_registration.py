@@ -5,6 +5,7 @@ along the camera rays."""
 
 import numpy as np
 import pinocchio as pin
+import pytest
 from scipy.spatial import cKDTree
 
 from qpcastle.perception.registration import identify
@@ -106,3 +107,25 @@ def test_upside_down_block_is_identified():
     assert (r.class_name, r.face) == ("X1-Y3-Z2", "upside_down")
     assert np.hypot(r.x - x, r.y - y) * 1000 < 2.0
     assert r.fitness > 0.9
+
+
+def test_the_depth_noise_beyond_a_metre_widens_a_far_segment_along_the_ray_only():
+    """The camera at (-0.40, 0.475, 1.45) m: a segment in the table's far corner (1.45 m away)
+    is widened along the ray's azimuth by 2 (sigma(r) - sigma(1 m)) cos(e), about 3 mm, and
+    not across it; one within 1 m is not widened."""
+    from qpcastle.perception.registration import _DIRECTIONS, RegistrationSettings, ray_blur
+
+    cam = np.array([-0.40, 0.475, 1.45])
+    s = RegistrationSettings()
+    far = ray_blur(np.array([0.937, 0.453, 0.885]), cam, s)
+    d = np.array([0.937, 0.453, 0.885]) - cam
+    r = np.linalg.norm(d)
+    phi = np.arctan2(d[1], d[0])
+    k_along = int(np.argmin(np.abs(np.angle(np.exp(1j * (_DIRECTIONS - phi))))))
+    k_across = (k_along + len(_DIRECTIONS) // 2) % len(_DIRECTIONS)
+    expected = 2.0 * 0.0015 * (r * r - 1.0) * np.hypot(d[0], d[1]) / r
+    assert 1e3 * far[k_along] == pytest.approx(1e3 * expected, abs=0.01)
+    assert 2.8 < 1e3 * far[k_along] < 3.3
+    assert 1e3 * far[k_across] < 0.1
+    near = ray_blur(np.array([0.30, 0.30, 0.885]), cam, s)
+    assert np.all(near == 0.0)

@@ -163,11 +163,12 @@ def test_a_far_block_the_perception_misses_is_found_by_measuring_its_segments():
 
 
 @pytest.mark.parametrize("xy", [(0.89, 0.44), (0.90, 0.60)])
-def test_a_far_upside_down_block_is_located_only_within_the_search_tolerance(xy):
+def test_a_far_upside_down_block_is_located_allowing_for_the_depth_noise_there(xy):
     """Castle 130: the castle search moved an upside-down X1-Y2-Z2-TWINFILLET from the far
-    corner to (0.89, 0.44), still far from the camera, where it overhangs its footprint by
-    over the default 10 mm (its sides seen at a slant) and is not found; pruned
-    ``search_tolerance`` loosely, as the search found it, it is located within 5 mm."""
+    corner to (0.89, 0.44), still far from the camera (1.35 m), where the depth noise along
+    the rays widens its seen footprint by over the 10 mm the pruning allows.  Allowed the
+    noise beyond 1 m (``ray_blur``), it is located within 5 mm; without that it is not found,
+    but pruned ``search_tolerance`` loosely, as the castle search does."""
     from qpcastle.supervisor.config import SupervisorSettings
 
     cls = "X1-Y2-Z2-TWINFILLET"
@@ -175,14 +176,14 @@ def test_a_far_upside_down_block_is_located_only_within_the_search_tolerance(xy)
     vis = VisionService(ROBOT)
     guess = pin.SE3(np.eye(3), np.array([xy[0], xy[1], Z0]))
     q = world.arm_qpos()
-    assert measure_block(vis, frame, q, 0.09, cls, guess, False, Z0) is None
+    plain = vis.settings.registration.model_copy(update={"blur_sigmas": 0.0})
+    assert measure_block(vis, frame, q, 0.09, cls, guess, False, Z0, registration=plain) is None
     tol = SupervisorSettings().search_tolerance
-    loose = vis.settings.registration.model_copy(
-        update={"extent_tolerance": tol, "overhang_tolerance": tol}
-    )
-    m = measure_block(vis, frame, q, 0.09, cls, guess, False, Z0, registration=loose)
-    assert m is not None and m.face == "upside_down" and m.fitness > 0.75
-    assert np.linalg.norm(m.T_world_block.translation[:2] - xy) < 0.005
+    loose = plain.model_copy(update={"extent_tolerance": tol, "overhang_tolerance": tol})
+    for reg in (None, loose):
+        m = measure_block(vis, frame, q, 0.09, cls, guess, False, Z0, registration=reg)
+        assert m is not None and m.face == "upside_down" and m.fitness > 0.75
+        assert np.linalg.norm(m.T_world_block.translation[:2] - xy) < 0.005
 
 
 # -- a yaw reading that re-placing does not change --------------------------------------------

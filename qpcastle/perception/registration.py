@@ -58,6 +58,17 @@ class RegistrationSettings(StrictModel):
     max_candidates: int = Field(3, ge=1, description="coarse poses refined by kiss-icp")
     screen_iterations: int = Field(1, ge=0, description="planar steps before the first cut")
     screen_keep: int = Field(8, ge=1, description="hypotheses kept after the first cut")
+    depth_sigma_2: float = Field(
+        0.0015, ge=0, description="the camera's depth noise: sigma = sigma_0 + sigma_2 r^2 (1/m)"
+    )
+    blur_sigmas: float = Field(
+        2.0,
+        ge=0,
+        description="a segment's extent along the viewing ray, widened by this many sigmas",
+    )
+    blur_reference_range: float = Field(
+        1.0, ge=0, description="the tolerances allow for the noise up to this range (m)"
+    )
 
 
 #: Directions (rad, in [0, pi)) along which a segment's extent is measured (2 degree steps).
@@ -77,6 +88,8 @@ class SegmentFeatures:
     directions ``_DIRECTIONS`` (K angles in [0, pi) from the world x axis): what pruning and
     the yaw hypotheses use (a rectangle fitted to the raw points turns diagonal when depth
     noise along the camera rays blurs a partly seen block).
+    blur: (K,) how much of that extent the depth noise adds along each direction (m; zero
+    when the camera is not known), see :func:`ray_blur`.
     """
 
     centre: np.ndarray
@@ -85,6 +98,7 @@ class SegmentFeatures:
     height: float
     lo: np.ndarray | None = None
     hi: np.ndarray | None = None
+    blur: np.ndarray | float = 0.0
 
 
 @dataclass(frozen=True)
@@ -127,8 +141,46 @@ def wrap_yaw(yaw: float, symmetry_yaw: tuple[float, ...]) -> float:
     return float(np.mod(yaw, step))
 
 
-def segment_features(segment: np.ndarray, table_z: float) -> SegmentFeatures:
-    """Footprint and height of a world segment (N, 3) resting on the table at ``table_z``."""
+def ray_blur(
+    centre: np.ndarray, camera_position: np.ndarray, settings: RegistrationSettings
+) -> np.ndarray:
+    """(K,) widening (m) of a segment's robust extent along each of ``_DIRECTIONS`` by the
+    depth noise beyond what the pruning tolerances allow for, for a segment centred at
+    ``centre`` (3,) seen from ``camera_position`` (3,), both world (m).
+
+    A pixel's depth error (standard deviation sigma(r) = sigma_0 + sigma_2 r^2 at range r,
+    the stereo camera's model; the range bounds the depth) moves its point along the camera
+    ray, whose horizontal part has azimuth phi and is cos(e) of it (e the ray's angle below
+    the horizontal).  The 1st and 99th percentiles of a box's projection blurred by Gaussian
+    noise lie about one sigma outside its edges for the block widths here, so the extent
+    along direction theta grows by about 2 sigma(r) cos(e) |cos(theta - phi)|.  The
+    tolerances (``extent_tolerance``, ``overhang_tolerance``) hold up to the range
+    ``blur_reference_range``; what is returned is ``blur_sigmas`` (sigma(r) - sigma(r_ref))
+    cos(e) |cos(theta - phi)|, zero nearer: 3 mm across a block in the table's far corner
+    (r = 1.45 m; towers 143: an upside-down X1-Y4-Z1, 31 mm across, measured 42 mm along
+    the ray, and rejected for sticking out of its footprint by more than the 10 mm allowed).
+    Allowed at every range, the extra width let a partly seen upright X2-Y2-Z2-FILLET 1.1 m
+    away pass for an X1-Y2-Z2, which then fitted better.
+    """
+    s = settings
+    d = np.asarray(centre, dtype=float) - np.asarray(camera_position, dtype=float)
+    r = float(np.linalg.norm(d))
+    horizontal = float(np.hypot(d[0], d[1]))
+    if r < 1e-9 or horizontal < 1e-9:
+        return np.zeros(_N_DIRECTIONS)
+    excess = s.depth_sigma_2 * max(r * r - s.blur_reference_range**2, 0.0)
+    phi = np.arctan2(d[1], d[0])
+    return s.blur_sigmas * excess * (horizontal / r) * np.abs(np.cos(_DIRECTIONS - phi))
+
+
+def segment_features(
+    segment: np.ndarray,
+    table_z: float,
+    camera_position: np.ndarray | None = None,
+    settings: RegistrationSettings | None = None,
+) -> SegmentFeatures:
+    """Footprint and height of a world segment (N, 3) resting on the table at ``table_z``;
+    with the camera's position, the extents' widening by depth noise (:func:`ray_blur`)."""
     xy = np.ascontiguousarray(segment[:, :2], dtype=np.float32)
     (cx, cy), (w, h), angle_deg = cv2.minAreaRect(xy)
     dirs = np.stack([np.cos(_DIRECTIONS), np.sin(_DIRECTIONS)], axis=1)
@@ -141,15 +193,25 @@ def segment_features(segment: np.ndarray, table_z: float) -> SegmentFeatures:
         height=float(np.percentile(segment[:, 2], 98) - table_z),
         lo=lo,
         hi=hi,
+        blur=(
+            0.0
+            if camera_position is None
+            else ray_blur(segment.mean(axis=0), camera_position, settings or RegistrationSettings())
+        ),
     )
 
 
-def _fit_errors(template: Template, feat: SegmentFeatures, short: float = 0.5) -> np.ndarray:
+def _fit_errors(
+    template: Template, feat: SegmentFeatures, short: float = 0.5, deblur: bool = False
+) -> np.ndarray:
     """Footprint mismatch (m) of the template at yaw ``_DIRECTIONS[k]`` (its x axis along that
     direction) for every k: the most the segment sticks out of the template's footprint, or
-    ``short`` times the most it falls short of it (a partial view can only make it smaller)."""
+    ``short`` times the most it falls short of it (a partial view can only make it smaller).
+    ``deblur``: the segment's extents less what depth noise adds to them (``feat.blur``), for
+    pruning only (a yaw hypothesis from extents narrowed along one direction is biased: the
+    far corner's place read a square X1-Y1-Z2 4 deg off in yaw and 7 deg tilted)."""
     dx, dy = template.footprint_size
-    w = feat.hi - feat.lo
+    w = feat.hi - feat.lo - (feat.blur if deblur else 0.0)
     w_perp = np.roll(w, -_N_DIRECTIONS // 2)  # extent along direction + pi / 2
     return np.max(np.stack([w - dx, w_perp - dy, short * (dx - w), short * (dy - w_perp)]), axis=0)
 
@@ -413,11 +475,12 @@ def _plausible(
 ) -> float | None:
     """Extent mismatch (m) of a template and a segment at the best-fitting yaw, None when
     beyond ``tol`` or when the segment sticks out of the footprint by more than ``overhang``
-    (m) at every yaw (a segment may be a partial view, smaller, but not larger)."""
-    err_xy = float(np.min(_fit_errors(template, feat)))
+    (m) at every yaw (a segment may be a partial view, smaller, but not larger), its extents
+    less what the depth noise adds at its range (:func:`ray_blur`)."""
+    err_xy = float(np.min(_fit_errors(template, feat, deblur=True)))
     err_h = abs(feat.height - template.height)
     err = max(err_xy, err_h)
-    if overhang is not None and float(np.min(_fit_errors(template, feat, 0.0))) > overhang:
+    if overhang is not None and float(np.min(_fit_errors(template, feat, 0.0, True))) > overhang:
         return None
     return err if err <= tol else None
 
@@ -450,7 +513,7 @@ def identify(
         return None
     n_points = len(seg)
     seg = _voxel_downsample(seg, s.score_voxel)
-    feat = segment_features(seg, table_z)
+    feat = segment_features(seg, table_z, camera_position, s)
     pool = candidates if candidates is not None else distinct_templates()
     plausible = [
         t for t in pool if _plausible(t, feat, s.extent_tolerance, s.overhang_tolerance) is not None

@@ -346,6 +346,8 @@ class Motion:
                 note = f" (curve refused: {notes[-1]})"
                 self._high_joint_transfer(T, gripper_width, note, carried)
                 return T
+            except ProtectiveStop:
+                raise  # the arm moved and was stopped: not a candidate to pass over
             except MotionError as exc:
                 last = exc
         raise MotionError(f"no transfer to the target: {last}")

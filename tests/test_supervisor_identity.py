@@ -358,3 +358,25 @@ def test_a_turn_the_arm_refused_is_not_tried_again_where_the_block_lies():
     assert [t for t, _ in sup._turn_options(o, plans, twice)] == [plans[1][0]]
     moved = [(1, 1.0, xy + np.array([0.05, 0.0]))] * 2
     assert [t for t, _ in sup._turn_options(o, plans, moved)] == both
+
+
+@pytest.mark.parametrize("stop, counted", [(True, False), (False, True)])
+def test_a_relocation_stopped_on_its_way_down_proves_no_block(stop, counted):
+    """Towers 130: a lying X1-Y2-Z2-TWINFILLET's end, seen as an X1-Y2-Z1 beside it: the
+    relocation's pad landed on the TWINFILLET and the protective stop halted the descent
+    before the gripper closed; that "block" was not seen again, and the target had failed as
+    "lost at its relocation" (ground truth: every block placed).  A relocation stopped on
+    its way down is not counted (it proves nothing); one that closed on nothing is."""
+    from qpcastle.supervisor.skills import DescentStopped, SkillError
+
+    def relocate(o, xy, dyaw):
+        raise DescentStopped("a pad met something") if stop else SkillError("closed on nothing")
+
+    out = BlockOutcome(0, "X1-Y2-Z1#0", "X1-Y2-Z1")
+    sup = _supervisor(out, (0.5, 0.5), [])
+    sup.skills = SimpleNamespace(relocate=relocate)
+    o = _seen("X1-Y2-Z1", "tilted_0", 0.5, 0.5)
+    with pytest.raises(SkillError if not stop else DescentStopped):
+        sup._carry(sup._targets[0], o, np.array([0.6, 0.5]), 0.0, out)
+    assert out.relocations == (1 if counted else 0) and not out.relocated
+    assert out.touched == counted

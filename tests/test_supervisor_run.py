@@ -310,6 +310,35 @@ def test_a_block_taken_for_its_look_alike_is_replanned_before_the_pick(tmp_path,
     ]
 
 
+def test_a_long_block_taken_for_a_short_one_is_replanned_before_the_pick(tmp_path, monkeypatch):
+    """Towers 145: an X1-Y3-Z2-FILLET (95 mm long) far from the camera was read as an
+    X1-Y2-Z2-CHAMFER (63 mm), picked, placed and accepted at the CHAMFER's place.  The first
+    perception is made to read one so, centred 16 mm toward one end: before the pick the
+    block is measured on its footprint stretched to the longer classes' of its width and
+    height, found to be the FILLET, and placed at the FILLET's place."""
+    shift = pin.SE3(np.eye(3), np.array([0.0, 0.016, 0.0]))
+
+    def as_chamfer(out):
+        return [
+            replace(o, class_name="X1-Y2-Z2-CHAMFER", T_world_block=o.T_world_block * shift)
+            for o in out
+        ]
+
+    _alter_perception(monkeypatch, first=as_chamfer)
+    rep, code = _run_blocks(
+        tmp_path, {"class": "X1-Y3-Z2-FILLET", "posture": "upright", "xy": [0.45, 0.60], "yaw": 0.4}
+    )
+    assert code == 0 and rep.status == "success", rep.to_dict()
+    assert rep.score["placed_ok"] == rep.score["required"] == 1
+    assert rep.score["max_pos_err_mm"] <= 5.0
+    assert [(b.class_name, b.status) for b in rep.blocks] == [
+        ("X1-Y2-Z2-CHAMFER", "dropped"),
+        ("X1-Y3-Z2-FILLET", "done"),
+    ]
+    seen = [e["detail"] for e in _events(tmp_path) if e["state"] == "REIDENTIFY"]
+    assert seen == ["X1-Y2-Z2-CHAMFER/upright -> X1-Y3-Z2-FILLET/upright"]
+
+
 def test_twinfillet_on_its_fillet_is_tipped_upright_in_one_turn(tmp_path):
     """An X1-Y2-Z2-TWINFILLET resting on a fillet is three turns from upright, the first onto
     its stud tops, from which it rolls back (castles 105 and 134 lost their top block so).  A

@@ -40,6 +40,7 @@ from .motion import Motion, MotionError, ProtectiveStop
 from .planner import Target, assign, footprint_radius, free_spot, task_targets
 from .report import BlockOutcome, EventLog
 from .skills import (
+    DescentStopped,
     SkillError,
     Skills,
     StillHeld,
@@ -99,6 +100,19 @@ def _occupied_cells(pts: np.ndarray) -> np.ndarray:
     ij = np.floor(pts[:, :2] / _CELL).astype(np.int64)
     cells, counts = np.unique(ij, axis=0, return_counts=True)
     return (cells[counts >= _CELL_POINTS] + 0.5) * _CELL
+
+
+def _longer(name: str) -> tuple[str, ...]:
+    """The classes of ``name``'s width (x) and height but longer (y): what a partly seen
+    long block may be taken for when it is read as ``name``."""
+    ref = BLOCK_CLASSES[name].size
+    return tuple(
+        n
+        for n, b in BLOCK_CLASSES.items()
+        if abs(b.size[0] - ref[0]) < 1e-4
+        and abs(b.size[2] - ref[2]) < 1e-4
+        and b.size[1] > ref[1] + 1e-4
+    )
 
 
 def _distinct(obs: list[BlockObservation], d_min: float = 0.02) -> list[BlockObservation]:
@@ -309,23 +323,35 @@ class Supervisor:
         return bool(self.cfg.scene.distractors) or any(t.class_name == name for t in self.targets)
 
     def _confirm_class(self, t: Target, o: BlockObservation) -> BlockObservation | None:
-        """A1-A3, before the first pick of an upright block whose class has look-alikes (the
-        classes of its box size: an X2-Y2-Z2-FILLET on its side looks like an X2-Y2-Z2):
-        measured again with them as rivals (every face of each, on one crop).  The
-        observation as the class that fits best, if that is another class; else None."""
+        """A1-A3, before the first pick of an upright block, its class checked on a new
+        frame: against the longer classes of its width and height (:func:`_longer`) and its
+        look-alikes, upright, on its footprint rectangle stretched to theirs (a partly seen
+        long block taken for a short one: towers 145, an X1-Y3-Z2-FILLET, 95 mm long, read
+        as an X1-Y2-Z2-CHAMFER far from the camera; per_class 136, an X1-Y2-Z2-CHAMFER read
+        as an X1-Y1-Z2; both picked, placed and accepted where the short class goes, the
+        crops of the checks there cut to the short class's footprint); then against its
+        look-alikes (the classes of its box size: an X2-Y2-Z2-FILLET on its side looks like
+        an upright X2-Y2-Z2), every face of each on one crop.  The observation as the class
+        that fits best, if that is another class; else None."""
         if self.targets is not None:  # a castle scene holds the design's blocks only
             return None
-        rivals = tuple(
+        table = float(self.workcell.table.top_z)
+        alike = tuple(
             n for n in similar_classes(o.class_name) if n != o.class_name and self._possible(n)
         )
-        if not rivals:
-            return None
-        table = float(self.workcell.table.top_z)
-        m = self._measure(o.class_name, o.T_world_block, False, table, rivals)
-        if m is None or m.class_name == o.class_name or m.fitness < self.s.verify_min_fitness:
-            return None
-        self.log("REIDENTIFY", t.label, f"{o.class_name}/{o.face} -> {m.class_name}/{m.face}")
-        return m.observation(m.class_name)
+        longer = tuple(n for n in _longer(o.class_name) if self._possible(n))
+        # the stretched crop first: on the short class's own crop a look-alike may fit the
+        # long block's part best (an X1-Y3-Z2-FILLET read as a CHAMFER fitted an X1-Y2-Z2)
+        checks = [(True, alike + longer)] if longer and o.face == "upright" else []
+        if alike:
+            checks.append((False, alike))
+        for upright, rivals in checks:
+            m = self._measure(o.class_name, o.T_world_block, upright, table, rivals)
+            if m is None or m.class_name == o.class_name or m.fitness < self.s.verify_min_fitness:
+                continue
+            self.log("REIDENTIFY", t.label, f"{o.class_name}/{o.face} -> {m.class_name}/{m.face}")
+            return m.observation(m.class_name)
+        return None
 
     def _search(self, t: Target) -> BlockObservation | None:
         """A castle target whose block is not seen (once per target).  The scene holds
@@ -965,11 +991,14 @@ class Supervisor:
 
     def _carry(self, t: Target, o: BlockObservation, xy, dyaw: float, out: BlockOutcome):
         """:meth:`Skills.relocate` of ``t``'s block, counted in ``out.relocations`` unless
-        its grasp was out of reach (nothing moved); the block located where it was put.  A
-        relocation that lost its block touched it: it is no false detection (towers 137)."""
+        its grasp was out of reach (nothing moved) or stopped on its way down; the block
+        located where it was put.  A relocation that lost its block touched it: it is no false
+        detection (towers 137).  One stopped before it closed may have met another block
+        (towers 130: a lying X1-Y2-Z2-TWINFILLET's end, seen as an X1-Y2-Z1 beside it; the
+        pad landed on it, and that "block" was not seen again): it proves nothing."""
         try:
             T = self.skills.relocate(o, xy, dyaw)
-        except Unreachable:
+        except (Unreachable, DescentStopped):
             raise
         except (SkillError, MotionError):
             out.relocations += 1

@@ -35,7 +35,7 @@ from ..perception.types import BlockObservation
 from ..traj.grasps import GraspPlan, plan_vertical_grasp
 from ..traj.paths import LinePath
 from .clearance import Carried, Obstacle
-from .motion import Motion
+from .motion import Motion, ProtectiveStop
 
 __all__ = [
     "Held",
@@ -127,6 +127,11 @@ class SkillError(RuntimeError):
 
 class Unreachable(SkillError):
     """A skill refused before the arm moved: none of its grasp poses is reachable."""
+
+
+class DescentStopped(ProtectiveStop):
+    """A grasp's descent halted by the protective stop before the gripper closed: a pad met
+    something where the block was thought to be, the block or another one."""
 
 
 class Missed(SkillError):
@@ -604,7 +609,10 @@ class Skills:
         if studs:
             tries.append((studs, 0.012))
         cands, plan = self._first_reachable(tries)
-        T = self._descend(obs, cands, self._opening(plan.width))
+        try:
+            T = self._descend(obs, cands, self._opening(plan.width))
+        except ProtectiveStop as exc:
+            raise DescentStopped(str(exc)) from exc
         try:
             nominal = self._nominal_width(obs, T)
             if strict:

@@ -89,7 +89,8 @@ def measure_block(
     missing.  None when too few points or no fit.  The crop is the block's footprint
     rectangle at the guess plus 8 mm (upright), or a circle of half its largest extent plus
     10 mm (any face).  ``rivals``: other classes registered on the same crop (the largest
-    class's, any face): :attr:`Measurement.class_name` says which class fits best.
+    class's: along each axis upright, any face): :attr:`Measurement.class_name` says which
+    class fits best.
     ``registration``: instead of the vision's registration settings."""
     pts, px = vision.points(frame, q_arm, gripper_width)
     T_guess, res, seg, top_err = T_target, None, None, 0.0
@@ -141,13 +142,13 @@ def _fit(
     classes = (class_name, *rivals)
     z_b = float(T_target.translation[2]) if z_bottom is None else float(z_bottom)
     if expect_upright:
-        # the target's footprint rectangle, 8 mm wider each side: neighbours stay out
+        # the target's footprint rectangle (the largest of the classes' along each axis),
+        # 8 mm wider each side: neighbours stay out
         c = T_guess.translation
-        top = block.height
+        top = max(BLOCK_CLASSES[n].height for n in classes)
+        half = 0.5 * np.max([BLOCK_CLASSES[n].size[:2] for n in classes], axis=0) + 0.008
         d = (pts[:, :2] - c[:2]) @ T_guess.rotation[:2, :2]
-        inside = (np.abs(d[:, 0]) <= 0.5 * block.size[0] + 0.008) & (
-            np.abs(d[:, 1]) <= 0.5 * block.size[1] + 0.008
-        )
+        inside = (np.abs(d[:, 0]) <= half[0]) & (np.abs(d[:, 1]) <= half[1])
     else:
         c = T_guess.act(np.array([0.0, 0.0, 0.5 * block.height]))
         top = max(max(b.size[0], b.size[1], b.height) for b in map(BLOCK_CLASSES.get, classes))

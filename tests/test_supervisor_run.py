@@ -97,6 +97,18 @@ def _assert_placed(rep, code):
     assert rep.blocks[0].measured_pos_err_mm <= 4.0
 
 
+def _assert_replanned(rep, code, seen_as: str, is_: str):
+    """The one block, first taken for ``seen_as``, re-identified as ``is_`` before its pick
+    (``seen_as``'s target dropped, not failed) and placed at ``is_``'s place within 5 mm."""
+    assert code == 0 and rep.status == "success", rep.to_dict()
+    assert rep.score["placed_ok"] == rep.score["required"] == 1
+    assert rep.score["max_pos_err_mm"] <= 5.0
+    assert [(b.class_name, b.status) for b in rep.blocks] == [
+        (seen_as, "dropped"),
+        (is_, "done"),
+    ]
+
+
 def test_single_block_end_to_end(tmp_path):
     rep, code = _run(tmp_path, _config(tmp_path, None, seed=0))
     _assert_placed(rep, code)
@@ -301,13 +313,7 @@ def test_a_block_taken_for_its_look_alike_is_replanned_before_the_pick(tmp_path,
     rep, code = _run_blocks(
         tmp_path, {"class": "X2-Y2-Z2-FILLET", "posture": "upright", "xy": [0.45, 0.70], "yaw": 0.4}
     )
-    assert code == 0 and rep.status == "success", rep.to_dict()
-    assert rep.score["placed_ok"] == rep.score["required"] == 1
-    assert rep.score["max_pos_err_mm"] <= 5.0
-    assert [(b.class_name, b.status) for b in rep.blocks] == [
-        ("X2-Y2-Z2", "dropped"),
-        ("X2-Y2-Z2-FILLET", "done"),
-    ]
+    _assert_replanned(rep, code, "X2-Y2-Z2", "X2-Y2-Z2-FILLET")
 
 
 def test_a_long_block_taken_for_a_short_one_is_replanned_before_the_pick(tmp_path, monkeypatch):
@@ -328,13 +334,7 @@ def test_a_long_block_taken_for_a_short_one_is_replanned_before_the_pick(tmp_pat
     rep, code = _run_blocks(
         tmp_path, {"class": "X1-Y3-Z2-FILLET", "posture": "upright", "xy": [0.45, 0.60], "yaw": 0.4}
     )
-    assert code == 0 and rep.status == "success", rep.to_dict()
-    assert rep.score["placed_ok"] == rep.score["required"] == 1
-    assert rep.score["max_pos_err_mm"] <= 5.0
-    assert [(b.class_name, b.status) for b in rep.blocks] == [
-        ("X1-Y2-Z2-CHAMFER", "dropped"),
-        ("X1-Y3-Z2-FILLET", "done"),
-    ]
+    _assert_replanned(rep, code, "X1-Y2-Z2-CHAMFER", "X1-Y3-Z2-FILLET")
     seen = [e["detail"] for e in _events(tmp_path) if e["state"] == "REIDENTIFY"]
     assert seen == ["X1-Y2-Z2-CHAMFER/upright -> X1-Y3-Z2-FILLET/upright"]
 

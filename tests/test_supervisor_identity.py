@@ -380,3 +380,30 @@ def test_a_relocation_stopped_on_its_way_down_proves_no_block(stop, counted):
         sup._carry(sup._targets[0], o, np.array([0.6, 0.5]), 0.0, out)
     assert out.relocations == (1 if counted else 0) and not out.relocated
     assert out.touched == counted
+
+
+@pytest.mark.parametrize(
+    "dx, fitness, found", [(0.0024, 0.9, True), (0.04, 0.9, False), (0.0024, 0.3, False)]
+)
+def test_a_block_whose_re_pick_failed_is_measured_at_its_target(dx, fitness, found):
+    """Castles 127 and 139: an X1-Y4-Z2 read 2.4 mm off on its two columns; its re-pick was
+    stopped on the way down, and the perception, which leaves out what overlaps the placed
+    blocks, did not see it where it still stood.  After a failed re-pick from within 25 mm
+    of the target, the block is measured at the target as the verification measures it
+    (credible: the usual fitness), and picked from there."""
+    from qpcastle.supervisor.config import SupervisorSettings
+    from qpcastle.supervisor.verify import Measurement
+
+    out = BlockOutcome(0, "X1-Y1-Z2#0", "X1-Y1-Z2")
+    sup = _supervisor(out, (0.78, 0.62), [])
+    sup.s = SupervisorSettings()
+    T = pin.SE3(np.eye(3), np.array([0.78, 0.62, Z0]))
+    sup._targets[0] = t = Target(0, "X1-Y1-Z2", T, (), "X1-Y1-Z2#0")
+    at = pin.SE3(np.eye(3), np.array([0.78 + 0.0024, 0.62, Z0]))
+    sup._measure = lambda *a, **k: Measurement(at, "upright", 2.4, 0.1, fitness, 400)
+    o = _seen("X1-Y1-Z2", "upright", 0.78 + dx, 0.62)
+    got = sup._still_at_target(t, o)
+    assert (got is not None) == found
+    if found:
+        assert got.class_name == "X1-Y1-Z2" and got.face == "upright"
+        assert np.allclose(got.T_world_block.translation, at.translation)

@@ -870,7 +870,7 @@ class Supervisor:
                 self.log("RETRY", t.label, str(exc)[:200])
                 self._let_go(t.label, exc)
                 self.perceive(t.label)
-                o = self._pick_candidate(t, near=o)
+                o = self._pick_candidate(t, near=o) or self._still_at_target(t, o)
                 continue
             # VERIFY
             m = self._measure_target(t)
@@ -1367,6 +1367,21 @@ class Supervisor:
             return None
         found.sort(key=lambda m: m.yaw_err_deg)
         return found[len(found) // 2]
+
+    def _still_at_target(self, t: Target, o: BlockObservation) -> BlockObservation | None:
+        """After a failed re-pick of ``t``'s block from its target (``o`` within 25 mm of
+        it): the block measured there, as the verification measures it, if it is still
+        there.  The perception leaves out what overlaps the placed blocks, and a block put
+        on them is part of the build to it (castles 127 and 139: an X1-Y4-Z2 read 2.4 mm off
+        on its two columns, its re-pick stopped on the way down; it stood where it had been
+        put, unseen, and the target and the one above it failed)."""
+        if self._dist(o, t.T_world_block.translation) > 0.025:
+            return None
+        m = self._measure(t.class_name, t.T_world_block)
+        if m is None or m.fitness < self.s.verify_min_fitness or m.pos_err_mm > 25.0:
+            return None
+        self.log("LOCATE", t.label, f"still at its target, {m.pos_err_mm:.1f} mm off")
+        return m.observation(t.class_name)
 
     def _pick_candidate(self, t: Target, near: BlockObservation | None = None):
         if near is not None:

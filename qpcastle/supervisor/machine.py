@@ -56,6 +56,7 @@ _NOT_SEEN = "no block of this class seen"  # a target's failure: its block was l
 _BELOW_FAILED = "a block below it failed"
 _STOPPED = "the run stopped"
 _FINAL = (_BELOW_FAILED, _STOPPED)  # failures not tried again after the last target
+_REPICK_MM = 25.0  # a placed block measured this near its target is picked again from there
 # A block that may fall or roll when turned where it lies (a long block stood on its end falls
 # to either side; a tipping turn lets it roll) is turned only this far (m) further from the
 # table's edges than the half (from an end) or the whole (tipping) of its largest extent
@@ -902,7 +903,7 @@ class Supervisor:
             failures += 1
             on_table = t.T_world_block.translation[2] <= self.workcell.table.top_z + 1e-3
             credible = m is not None and m.fitness >= self.s.verify_min_fitness
-            if credible and m.pos_err_mm <= 25.0 and (m.face == "upright" or on_table):
+            if credible and m.pos_err_mm <= _REPICK_MM and (m.face == "upright" or on_table):
                 # On the target but off: re-pick it from where the camera sees it.
                 out.reason = (
                     f"placed {m.pos_err_mm:.1f} mm / {m.yaw_err_deg:.1f} deg off, top "
@@ -1369,16 +1370,16 @@ class Supervisor:
         return found[len(found) // 2]
 
     def _still_at_target(self, t: Target, o: BlockObservation) -> BlockObservation | None:
-        """After a failed re-pick of ``t``'s block from its target (``o`` within 25 mm of
-        it): the block measured there, as the verification measures it, if it is still
-        there.  The perception leaves out what overlaps the placed blocks, and a block put
-        on them is part of the build to it (castles 127 and 139: an X1-Y4-Z2 read 2.4 mm off
-        on its two columns, its re-pick stopped on the way down; it stood where it had been
-        put, unseen, and the target and the one above it failed)."""
-        if self._dist(o, t.T_world_block.translation) > 0.025:
+        """After a failed re-pick of ``t``'s block from its target (``o`` within
+        ``_REPICK_MM`` of it): the block measured there, as the verification measures it,
+        if it is still there.  The perception leaves out what overlaps the placed blocks,
+        and a block put on them is part of the build to it (castles 127 and 139: an X1-Y4-Z2
+        read 2.4 mm off on its two columns, its re-pick stopped on the way down; it stood
+        where it had been put, unseen, and the target and the one above it failed)."""
+        if 1e3 * self._dist(o, t.T_world_block.translation) > _REPICK_MM:
             return None
         m = self._measure(t.class_name, t.T_world_block)
-        if m is None or m.fitness < self.s.verify_min_fitness or m.pos_err_mm > 25.0:
+        if m is None or m.fitness < self.s.verify_min_fitness or m.pos_err_mm > _REPICK_MM:
             return None
         self.log("LOCATE", t.label, f"still at its target, {m.pos_err_mm:.1f} mm off")
         return m.observation(t.class_name)
@@ -1441,14 +1442,12 @@ class Supervisor:
                 if not self.observations:
                     self._never_there()
                 for o in self._found_again():
-                    t = self._append_target(o.class_name)
-                    chosen[t.slot] = o
-                    self.log("PLAN", t.label, f"planned again: its block lies at {self._xy(o)}")
+                    self._plan_seen(chosen, o, f"planned again: its block lies at {self._xy(o)}")
                 for o in self._unplanned():
                     self._lost_was(o)
-                    t = self._append_target(o.class_name)
-                    chosen[t.slot] = o
-                    self.log("PLAN", t.label, f"a {o.class_name} not seen before, at {self._xy(o)}")
+                    self._plan_seen(
+                        chosen, o, f"a {o.class_name} not seen before, at {self._xy(o)}"
+                    )
                 continue
             t, out = self._targets[i], self.outcomes[i]
             i += 1
@@ -1480,6 +1479,13 @@ class Supervisor:
                     self.log("PLAN", t.label, "its tower goes on without it")
                 else:
                     failed.add(t.slot)
+
+    def _plan_seen(self, chosen: dict, o: BlockObservation, why: str) -> None:
+        """A new target for the block ``o`` seen after the last target
+        (:meth:`_append_target`), assigned ``o`` in ``chosen``."""
+        t = self._append_target(o.class_name)
+        chosen[t.slot] = o
+        self.log("PLAN", t.label, why)
 
     def go_home(self) -> None:
         """Back to the home configuration (after the task; not part of its time)."""

@@ -113,14 +113,6 @@ class SkillSettings(StrictModel):
     )
 
 
-def _pose_distance(a: pin.SE3, b: pin.SE3) -> float:
-    """|dp| (m) + |rotation angle| (rad) between two poses: which of a list a move went to."""
-    return float(
-        np.linalg.norm(a.translation - b.translation)
-        + np.linalg.norm(pin.log3(a.rotation.T @ b.rotation))
-    )
-
-
 class SkillError(RuntimeError):
     """A skill that failed on the robot (e.g. the gripper closed on nothing)."""
 
@@ -645,20 +637,19 @@ class Skills:
 
     def _descend(self, obs: BlockObservation, cands: list[pin.SE3], width: float) -> pin.SE3:
         """The transfer onto one of the grasp poses ``cands`` with the gripper opened to
-        ``width``; for a block not upright, onto the pose ``slow_descent`` above it (along the
-        tcp z, the approach axis) and then down a vertical line at ``descent_speed``.  A lying
-        block's pose is read less well than an upright one's, and a pad meeting it at the
-        transfer's speed bats it away before any lag or finger push shows (towers 125: an
-        X1-Y2-Z1 stood on its end, read leaning the wrong way, touched by a pad for one
-        control tick, 0.2 mm deep, at about 0.6 m/s, left the table at 1 m/s).  Returns the
+        ``width``; for a block not upright, onto the pose ``slow_descent`` straight above it
+        and then down a vertical line at ``descent_speed``.  A lying block's pose is read
+        less well than an upright one's, and a pad meeting it at the transfer's speed bats
+        it away before any lag or finger push shows (towers 125: an X1-Y2-Z1 stood on its
+        end, read leaning the wrong way, touched by a pad for one control tick, 0.2 mm deep,
+        at about 0.6 m/s, left the table at 1 m/s).  Returns the
         grasp pose moved to."""
         d = self.s.slow_descent
         if obs.face == "upright" or d <= 0.0:
             return self.motion.transfer(cands, gripper_width=width)
-        above = [pin.SE3(T.rotation, T.translation - d * T.rotation[:, 2]) for T in cands]
-        T_pre = self.motion.transfer(above, gripper_width=width)
-        k = min(range(len(above)), key=lambda i: _pose_distance(above[i], T_pre))
-        T = cands[k]
+        above = [self._lifted(T, d) for T in cands]
+        T_pre = self.motion.transfer(above, gripper_width=width)  # one of ``above`` itself
+        T = cands[next(i for i, A in enumerate(above) if A is T_pre)]
         self.motion.line(T, speed=self.s.descent_speed)
         return T
 

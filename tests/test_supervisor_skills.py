@@ -16,7 +16,14 @@ from qpcastle.perception.types import BlockObservation
 from qpcastle.run import RunOptions, run_task
 from qpcastle.sim import World
 from qpcastle.sim.robot_io import SimArm
-from qpcastle.sim.scenes import Scene, SceneBlock, classify_posture, scene_world, settle
+from qpcastle.sim.scenes import (
+    Scene,
+    SceneBlock,
+    classify_posture,
+    resting_pose,
+    scene_world,
+    settle,
+)
 from qpcastle.sim.truth import block_poses
 from qpcastle.supervisor import skills as skills_mod
 from qpcastle.supervisor.clearance import Obstacle
@@ -364,3 +371,64 @@ def test_a_turn_keeps_the_housing_off_a_block_stood_on_its_end(yaw, hazard):
             sk.turn_poses(obs, turn)
     else:
         assert len(sk.turn_poses(obs, turn)) == len(free)
+
+
+def test_a_block_picked_off_two_columns_comes_down_on_a_vertical_line_and_lifts_alone():
+    """Castles 127 and 139: the re-pick of an X1-Y4-Z2 lying across two columns of
+    X1-Y1-Z2s was stopped in its transfer (a 1.5 mm lag; a finger pushed open to 61 mm):
+    the low curve over the castle still turns the wrist as the pads pass the block's top,
+    6 mm from its sides.  The grasp now ends on a vertical line at the grasp's orientation
+    that starts with the pads' lower edges 10 mm above the body; the block is held across
+    its 31 mm and lifted off the columns, which stay where they stood."""
+    from qpcastle.perception.service import VisionService
+    from qpcastle.sim.robot_io import SimCamera
+    from qpcastle.supervisor.verify import measure_block
+
+    lower = [("X1-Y1-Z2", x, z) for x in (0.732, 0.828) for z in (0.0, 0.0375)]
+    blocks = []
+    for cls, x, z in lower:
+        p, R = resting_pose(cls, BLOCK_CLASSES[cls].resting_face("upright"), 0.0, (x, 0.62), Z0)
+        blocks.append(SceneBlock(cls, "upright", p + np.array([0.0, 0.0, z]), quat_wxyz(R)))
+    lintel = "X1-Y4-Z2"
+    p, R = resting_pose(
+        lintel, BLOCK_CLASSES[lintel].resting_face("upright"), np.pi / 2, (0.78, 0.62), Z0
+    )
+    blocks.append(SceneBlock(lintel, "upright", p + np.array([0.0, 0.0, 0.0753]), quat_wxyz(R)))
+    world = scene_world(Scene("castle", None, tuple(blocks), settled=False), ROBOT)
+    settle(world)
+    before = block_poses(world)
+    cam = SimCamera(world, seed=3)
+    frame = cam.capture()
+    cam.close()
+    target = pin.SE3(pin.utils.rotate("z", np.pi / 2), np.array([0.78, 0.62, Z0 + 0.075]))
+    m = measure_block(VisionService(ROBOT), frame, world.arm_qpos(), 0.09, lintel, target)
+    assert m is not None and m.pos_err_mm < 2.0
+    sk = _skills(world)
+    moves = []
+    for name in ("transfer", "line"):
+        real = getattr(sk.motion, name)
+
+        def rec(*a, _real=real, _name=name, **k):
+            T0 = sk.motion.tcp_pose()
+            out = _real(*a, **k)
+            moves.append((_name, T0, sk.motion.tcp_pose()))
+            return out
+
+        setattr(sk.motion, name, rec)
+    held = sk.pick(m.observation(lintel))
+    assert abs(held.width - 0.031) < 0.001
+    kind, T0, T1 = moves[-1]  # the move that ended the descent
+    assert kind == "line"
+    assert np.linalg.norm(T1.translation[:2] - T0.translation[:2]) < 5e-4  # vertical
+    assert np.rad2deg(np.linalg.norm(pin.log3(T0.rotation.T @ T1.rotation))) < 0.5
+    body_top = before[f"block_4_{lintel}"].translation[2] + BLOCK_CLASSES[lintel].size[2]
+    assert (T0.translation[2] - 0.012) - body_top > 0.0095  # the pads start above it
+    sk.motion.line(sk._lifted(sk.motion.tcp_pose(), 0.05))
+    after = block_poses(world)
+    assert (
+        after[f"block_4_{lintel}"].translation[2] - before[f"block_4_{lintel}"].translation[2]
+        > 0.045
+    )
+    for name, T in before.items():
+        if lintel not in name:
+            assert np.linalg.norm(after[name].translation - T.translation) < 5e-4

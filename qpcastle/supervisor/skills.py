@@ -637,21 +637,38 @@ class Skills:
 
     def _descend(self, obs: BlockObservation, cands: list[pin.SE3], width: float) -> pin.SE3:
         """The transfer onto one of the grasp poses ``cands`` with the gripper opened to
-        ``width``; for a block not upright, onto the pose ``slow_descent`` straight above it
-        and then down a vertical line at ``descent_speed``.  A lying block's pose is read
-        less well than an upright one's, and a pad meeting it at the transfer's speed bats
-        it away before any lag or finger push shows (towers 125: an X1-Y2-Z1 stood on its
-        end, read leaning the wrong way, touched by a pad for one control tick, 0.2 mm deep,
-        at about 0.6 m/s, left the table at 1 m/s).  Returns the
-        grasp pose moved to."""
-        d = self.s.slow_descent
-        if obs.face == "upright" or d <= 0.0:
+        ``width``; for a block not upright, or upright on other blocks, onto the pose
+        :meth:`_descent` straight above it and then down a vertical line at
+        ``descent_speed``.  A lying block's pose is read less well than an upright one's,
+        and a pad meeting it at the transfer's speed bats it away before any lag or finger
+        push shows (towers 125: an X1-Y2-Z1 stood on its end, read leaning the wrong way,
+        touched by a pad for one control tick, 0.2 mm deep, at about 0.6 m/s, left the table
+        at 1 m/s).  On a castle or a tower the transfer's curve, low over the placed blocks,
+        still turns the wrist as the pads come down past the block's top, 6 mm from its
+        sides (castles 127 and 139: the re-pick of an X1-Y4-Z2 lying across two columns,
+        stopped in its transfer by a 1.5 mm lag and by a finger pushed open to 61 mm); the
+        line comes down at the grasp's orientation.  Returns the grasp pose moved to."""
+        d = self._descent(obs, cands[0])
+        if d <= 0.0:
             return self.motion.transfer(cands, gripper_width=width)
         above = [self._lifted(T, d) for T in cands]
         T_pre = self.motion.transfer(above, gripper_width=width)  # one of ``above`` itself
         T = cands[next(i for i, A in enumerate(above) if A is T_pre)]
         self.motion.line(T, speed=self.s.descent_speed)
         return T
+
+    def _descent(self, obs: BlockObservation, T: pin.SE3) -> float:
+        """The length (m) of the slow vertical line that ends a grasp's descent onto ``T``:
+        ``slow_descent`` for a lying block; for an upright one standing on other blocks, at
+        least enough to start with the pads' lower edges (12 mm below the tcp) 10 mm above
+        the block's body; 0 (no line) for an upright block on the table."""
+        d = self.s.slow_descent
+        if d <= 0.0 or obs.face != "upright":
+            return d
+        if not self._above_table(obs.T_world_block):
+            return 0.0
+        body_top = obs.T_world_block.translation[2] + BLOCK_CLASSES[obs.class_name].size[2]
+        return max(d, body_top + 0.010 - (T.translation[2] - 0.012))
 
     def _above_table(self, T_world_block: pin.SE3) -> bool:
         """Whether an upright block's bottom (its frame's origin) is above the table top:

@@ -407,3 +407,25 @@ def test_a_block_whose_re_pick_failed_is_measured_at_its_target(dx, fitness, fou
     if found:
         assert got.class_name == "X1-Y1-Z2" and got.face == "upright"
         assert np.allclose(got.T_world_block.translation, at.translation)
+
+
+@pytest.mark.parametrize(
+    "cells, kept",
+    [
+        ([], False),  # the table is clear
+        ([(0.30, 0.66)], False),  # something stands 65 mm away: another block
+        ([(0.372, 0.662)], True),  # points stand 8 mm from its centre: a block missed there
+    ],
+)
+def test_a_planned_block_not_seen_again_is_looked_for_if_nothing_stands_there(cells, kept):
+    """Towers 134: an upside-down X1-Y4-Z2, taken by the first perception for an X1-Y2-Z2 and
+    an X1-Y1-Z2, was turned onto its end as the "X1-Y2-Z2" and re-identified; the
+    "X1-Y1-Z2" planned on the first frame at (0.365, 0.659) was then relocated from where
+    nothing stood: its grasp closed on nothing, and the run failed with every block placed.
+    A target whose planned block the last perception did not see again keeps that
+    observation only if points still stand at its centre; else it looks for its block."""
+    sup = _supervisor(_lost(), (0.365, 0.659), [])
+    sup._scene_xy = np.array(cells, dtype=float).reshape(-1, 2)
+    seen = _seen("X1-Y1-Z2", "upside_down", 0.365, 0.659)
+    got = sup._still_standing(sup._targets[0], seen)
+    assert (got is seen) == kept and (got is None) == (not kept)

@@ -72,6 +72,7 @@ _OWN_POINTS = 0.015
 # what stands on the table, for free spots: xy cells (m) and the points one must hold
 _CELL = 0.005
 _CELL_POINTS = 3
+_STANDING = 0.01  # a planned block not seen again is still there if points stand this near
 # a resting face a block tips off at less tilt than this (deg) counts as an end (it may fall)
 _FALL_DEG = 5.0
 # moves a castle block not seen is searched for with (the first one's grasp may miss)
@@ -791,13 +792,18 @@ class Supervisor:
 
     # -- one target ------------------------------------------------------------------------
     def _do_target(
-        self, t: Target, o: BlockObservation | None, out: BlockOutcome
+        self,
+        t: Target,
+        o: BlockObservation | None,
+        out: BlockOutcome,
+        seen: BlockObservation | None = None,
     ) -> BlockObservation | None:
-        """Bring ``t``'s block to its target; ``out`` records how it ended.  Returns the
-        observation of the block when ``t`` is dropped as misidentified (it is another class:
-        the caller re-plans it), else None."""
+        """Bring ``t``'s block to its target, starting from ``o`` (None: look for it first
+        where it was ``seen``); ``out`` records how it ended.  Returns the observation of the
+        block when ``t`` is dropped as misidentified (it is another class: the caller
+        re-plans it), else None."""
         failures = 0
-        last = o  # where this target's block was last seen
+        last = o or seen  # where this target's block was last seen
         while True:
             if o is None:
                 try:
@@ -1456,10 +1462,12 @@ class Supervisor:
                 failed.add(t.slot)
                 self.log("FAILED", t.label, out.reason)
                 continue
-            o = chosen.get(t.slot)
-            if o is not None:
-                o = self._nearest(o.T_world_block.translation, 0.02, o.class_name) or o
-            other = self._do_target(t, o, out)
+            seen = chosen.get(t.slot)
+            o = seen
+            if seen is not None:
+                o = self._nearest(seen.T_world_block.translation, 0.02, seen.class_name)
+                o = o or self._still_standing(t, seen)
+            other = self._do_target(t, o, out, seen)
             if out.status == "dropped":
                 self.log("FAILED", t.label, out.reason)
                 has = other is not None and any(
@@ -1479,6 +1487,22 @@ class Supervisor:
                     self.log("PLAN", t.label, "its tower goes on without it")
                 else:
                     failed.add(t.slot)
+
+    def _still_standing(self, t: Target, seen: BlockObservation) -> BlockObservation | None:
+        """``seen``, the observation a target was planned with, if the last perception (which
+        did not see that block again) still finds points standing within ``_STANDING`` of
+        its centre: a block the camera missed there.  Else None, and the target starts by
+        looking for it: towers 134's first perception took an upside-down X1-Y4-Z2 for an
+        X1-Y2-Z2 and an X1-Y1-Z2; the "X1-Y2-Z2" was turned onto its end and re-identified,
+        and the "X1-Y1-Z2", planned on the first frame, was relocated from where nothing
+        stood any more: its grasp closed on nothing, and the target failed as lost at its
+        relocation, although every block was placed."""
+        c = Skills.centre_xy(seen)
+        cells = self._scene_xy
+        if len(cells) and float(np.min(np.linalg.norm(cells - c, axis=1))) <= _STANDING:
+            return seen
+        self.log("LOCATE", t.label, f"nothing stands where it was seen, at {self._xy(seen)}")
+        return None
 
     def _plan_seen(self, chosen: dict, o: BlockObservation, why: str) -> None:
         """A new target for the block ``o`` seen after the last target

@@ -273,3 +273,55 @@ def test_a_tilt_that_re_placing_does_not_change_is_accepted(tilts, repeats):
         assert not sup._accepted(m, t)
         got.append(sup._tilt_repeats(t, m))
     assert got == repeats
+
+
+# -- blocks under a bridge are placed to fit each other -----------------------------------------
+
+
+def _castle_supervisor():
+    """The supervisor's placement bookkeeping alone, on the default castle's design: two
+    columns of two X1-Y1-Z2s 96 mm apart under an X1-Y4-Z2, beside two X2-Y2-Z2s."""
+    from qpcastle.supervisor.config import SupervisorSettings, load_run_config
+    from qpcastle.supervisor.machine import Supervisor
+    from qpcastle.supervisor.planner import design_targets
+
+    sup = object.__new__(Supervisor)
+    sup.s = SupervisorSettings()
+    cfg = load_run_config("config/castle.yaml")
+    sup._targets = design_targets(cfg.task.design, Z0)
+    sup.measured = {}
+    by = {t.label: t for t in sup._targets}
+    return sup, by
+
+
+def test_a_column_under_a_bridge_is_placed_to_fit_the_column_already_there():
+    """Castles 116, 118 and 139: the X1-Y4-Z2 across the two columns stood on their studs
+    (3.5 to 4.4 mm high) when the columns, each within 2 mm of its design, stood 3.5 mm or
+    more closer than its cells (rendered trials: seated at 3.5 mm or less, on the studs
+    from 3.6 mm).  The second column on the table is put where the first one was measured
+    to be, relative to its design, and is checked against where it was put."""
+    from qpcastle.supervisor.verify import Measurement
+
+    sup, by = _castle_supervisor()
+    first, second = by["X1-Y1-Z2@(0.732,0.620,0.0000)"], by["X1-Y1-Z2@(0.828,0.620,0.0000)"]
+    upper = by["X1-Y1-Z2@(0.828,0.620,0.0375)"]
+    lintel = by["X1-Y4-Z2@(0.780,0.620,0.0750)"]
+    base = by["X2-Y2-Z2@(0.920,0.620,0.0000)"]
+    cols = {first.slot, second.slot, upper.slot, by["X1-Y1-Z2@(0.732,0.620,0.0375)"].slot}
+    assert set(sup._partners(second)) == cols - {second.slot}
+    assert sup._partners(base) == () and sup._partners(lintel) == ()
+    assert np.allclose(sup._place_pose(second).translation, second.T_world_block.translation)
+    off = np.array([-0.0018, 0.0006, 0.0])  # the first column, as measured
+    T1 = first.T_world_block
+    sup.measured[first.slot] = pin.SE3(T1.rotation, T1.translation + off)
+    P = sup._place_pose(second)
+    assert np.allclose(P.translation - second.T_world_block.translation, off, atol=1e-9)
+    assert np.allclose(sup._place_pose(base).translation, base.T_world_block.translation)
+    # 2.4 mm from its design, 0.5 mm from where it was put: accepted (the design alone
+    # would have it placed again); 0.8 mm from its design but 2.3 mm from where it was put,
+    # that much farther from the first column than the design has it: not
+    for d, ok in ((-0.0005, True), (0.0023, False)):
+        at = pin.SE3(P.rotation, P.translation + np.array([d, 0.0, 0.0]))
+        pos_mm = 1e3 * float(np.linalg.norm(at.translation - second.T_world_block.translation))
+        m = Measurement(at, "upright", pos_mm, 0.5, 0.9, 400, 0.5, second.class_name)
+        assert sup._accepted(m, second) == ok

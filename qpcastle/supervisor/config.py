@@ -168,11 +168,14 @@ class SupervisorSettings(StrictModel):
         only too and read within this of the same tilt: re-placing did not change how it
         seats there (towers 110: an X1-Y3-Z2-FILLET on another read 3.9-4.8 deg five
         placements running, 4.2 deg in truth, within the scoring's 5).
-    verify_support_pos_mm: a block that others will stand on must be measured this close
-        (its studs must enter their cells).
+    verify_support_pos_mm: a block that others will stand on must be measured this close to
+        where it was put (its studs must enter their cells), and within ``verify_pos_mm`` of
+        its design.
     follow_support_mm: a block standing on placed blocks is put where their measured poses
         say it fits (their mean offset from the design, at most this far), not at the
-        design pose: the studs below must enter its cells.
+        design pose: the studs below must enter its cells.  So is a block on the table that
+        will stand under a bridge (a block on two supports or more) with placed ones: the
+        bridge's cells must take all their studs.
     search_min_fitness: a castle block not seen is searched for among the segments no block
         was accepted for; it is moved nearer the camera if one fits its class this well.
     search_tolerance: the search prunes its class's faces by footprint, height and overhang

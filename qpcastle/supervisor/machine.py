@@ -1272,12 +1272,19 @@ class Supervisor:
         return self._carry(t, o, xy, dyaw, out)
 
     def _place_pose(self, t: Target) -> pin.SE3:
-        """Where to put ``t``'s block: its design pose, shifted in xy by the mean offset of
-        its supports as the camera measured them (at most ``follow_support_mm``)."""
+        """Where to put ``t``'s block: its design pose, shifted in xy by the mean offset from
+        the design of the blocks it must fit, as the camera measured them (at most
+        ``follow_support_mm``): its supports (their studs must enter its cells); a block on
+        the table, the others under the same bridge (:meth:`_partners`), so that the bridge's
+        cells fit them all (castles 116, 118 and 139: the X1-Y4-Z2 across two columns of
+        X1-Y1-Z2s stood on their studs, 3.5 to 4.4 mm high, when the columns, each placed
+        within 2 mm of its design, stood 3.5 mm or more closer than its cells; re-picked
+        there, it pulled a jammed column up with it)."""
         design = {x.slot: x.T_world_block for x in self._targets}
+        fit = t.supports or self._partners(t)
         offs = [
             self.measured[s].translation[:2] - design[s].translation[:2]
-            for s in t.supports
+            for s in fit
             if s in self.measured
         ]
         if not offs:
@@ -1290,6 +1297,32 @@ class Supervisor:
         T = t.T_world_block
         return pin.SE3(T.rotation, T.translation + np.r_[off, 0.0])
 
+    def _partners(self, t: Target) -> tuple[int, ...]:
+        """The slots of the blocks that will stand under a bridge with ``t``: for each target
+        on two supports or more, every block below it (its supports, theirs, and so on); the
+        others of each such set ``t`` is in.  Their positions relative to each other decide
+        whether the bridge's cells take all their studs."""
+        below = {x.slot: x.supports for x in self._targets}
+
+        def under(slot: int) -> set[int]:
+            seen: set[int] = set()
+            todo = list(below[slot])
+            while todo:
+                s = todo.pop()
+                if s not in seen:
+                    seen.add(s)
+                    todo.extend(below.get(s, ()))
+            return seen
+
+        partners: set[int] = set()
+        for x in self._targets:
+            if len(x.supports) >= 2:
+                u = under(x.slot)
+                if t.slot in u:
+                    partners |= u
+        partners.discard(t.slot)
+        return tuple(sorted(partners))
+
     def _accepted(
         self,
         m,
@@ -1297,17 +1330,21 @@ class Supervisor:
         yaw_deg: float | None = None,
         rise_mm: float | None = None,
     ) -> bool:
-        """Whether a measured placement of ``t`` passes (a block others stand on: within
-        ``verify_support_pos_mm``), its yaw within ``yaw_deg`` (default ``verify_yaw_deg``)
-        and its tilt's rise within ``rise_mm`` (default ``verify_rise_mm``)."""
+        """Whether a measured placement of ``t`` passes: within ``verify_pos_mm`` of its
+        target (a block others stand on: also within ``verify_support_pos_mm`` of where it
+        was put, :meth:`_place_pose`), its yaw within ``yaw_deg`` (default
+        ``verify_yaw_deg``) and its tilt's rise within ``rise_mm`` (default
+        ``verify_rise_mm``)."""
         carries = t is not None and any(t.slot in x.supports for x in self._targets)
-        pos_mm = self.s.verify_pos_mm
+        near = True
         if carries:
-            pos_mm = min(pos_mm, self.s.verify_support_pos_mm)
+            off = m.T_world_block.translation - self._place_pose(t).translation
+            near = 1e3 * float(np.linalg.norm(off)) <= self.s.verify_support_pos_mm
         return (
             m.face == "upright"
             and m.fitness >= self.s.verify_min_fitness
-            and m.pos_err_mm <= pos_mm
+            and m.pos_err_mm <= self.s.verify_pos_mm
+            and near
             and m.yaw_err_deg <= (self.s.verify_yaw_deg if yaw_deg is None else yaw_deg)
             and m.top_err_mm <= self.s.verify_top_mm
             and m.rise_mm <= (self.s.verify_rise_mm if rise_mm is None else rise_mm)

@@ -643,11 +643,12 @@ class Skills:
         and a pad meeting it at the transfer's speed bats it away before any lag or finger
         push shows (towers 125: an X1-Y2-Z1 stood on its end, read leaning the wrong way,
         touched by a pad for one control tick, 0.2 mm deep, at about 0.6 m/s, left the table
-        at 1 m/s).  On a castle or a tower the transfer's curve, low over the placed blocks,
-        still turns the wrist as the pads come down past the block's top, 6 mm from its
-        sides (castles 127 and 139: the re-pick of an X1-Y4-Z2 lying across two columns,
-        stopped in its transfer by a 1.5 mm lag and by a finger pushed open to 61 mm); the
-        line comes down at the grasp's orientation.  Returns the grasp pose moved to."""
+        at 1 m/s).  On a castle or a tower the pads pass 6 mm from the block's sides on the
+        way down past its top, and the transfer's curve, low over the placed blocks, may
+        still be turning the wrist there (castles 127 and 139: the re-pick of an X1-Y4-Z2
+        lying across two columns was stopped in its transfer, by a 1.5 mm lag and by a
+        finger pushed open to 61 mm; not reproduced); the line comes down at the grasp's
+        orientation.  Returns the grasp pose moved to."""
         d = self._descent(obs, cands[0])
         if d <= 0.0:
             return self.motion.transfer(cands, gripper_width=width)

@@ -1305,23 +1305,11 @@ class Supervisor:
         below = {x.slot: x.supports for x in self._targets}
 
         def under(slot: int) -> set[int]:
-            seen: set[int] = set()
-            todo = list(below[slot])
-            while todo:
-                s = todo.pop()
-                if s not in seen:
-                    seen.add(s)
-                    todo.extend(below.get(s, ()))
-            return seen
+            return set().union(*({s} | under(s) for s in below[slot]))
 
-        partners: set[int] = set()
-        for x in self._targets:
-            if len(x.supports) >= 2:
-                u = under(x.slot)
-                if t.slot in u:
-                    partners |= u
-        partners.discard(t.slot)
-        return tuple(sorted(partners))
+        groups = [under(x.slot) for x in self._targets if len(x.supports) >= 2]
+        partners = set().union(*(g for g in groups if t.slot in g))
+        return tuple(sorted(partners - {t.slot}))
 
     def _accepted(
         self,
@@ -1500,10 +1488,10 @@ class Supervisor:
                 self.log("FAILED", t.label, out.reason)
                 continue
             seen = chosen.get(t.slot)
-            o = seen
+            o = None
             if seen is not None:
-                o = self._nearest(seen.T_world_block.translation, 0.02, seen.class_name)
-                o = o or self._still_standing(t, seen)
+                again = self._nearest(seen.T_world_block.translation, 0.02, seen.class_name)
+                o = again or self._still_standing(t, seen)
             other = self._do_target(t, o, out, seen)
             if out.status == "dropped":
                 self.log("FAILED", t.label, out.reason)

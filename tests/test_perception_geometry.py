@@ -164,3 +164,40 @@ def test_depth_without_returns_gives_no_blocks(robot, clean_frame, value):
         T_world_camera=clean_frame.T_world_camera,
     )
     assert VisionService(robot).observe(frame) == []
+
+
+def test_a_block_tilted_on_its_fillet_is_read_from_a_partial_view(robot):
+    """Towers seed 147's first frame: its X1-Y3-Z2-FILLET rests on its fillet, and the camera
+    sees the low end at a grazing angle (the segment's robust extent covers 81 of the
+    footprint's 106 mm).  Centred on the segment, its template lost to an
+    X1-Y2-Z2-TWINFILLET (fitness 0.79); the weak fit is searched again with hypotheses at the
+    footprint's ends, and the block is read as itself, to within 3 mm and 3 deg."""
+    from qpcastle.perception.detector import DEFAULT_WEIGHTS, Detector
+    from qpcastle.perception.registration import RegistrationSettings
+    from qpcastle.perception.service import VisionSettings
+    from qpcastle.sim.robot_io import SimCamera
+
+    postures = ("upright", "side", "upside_down", "end")  # config/towers.yaml
+    scene = scenes.generate_scene(
+        scenes.SceneSettings(kind="towers", n_blocks=5, postures=postures), 147, robot
+    )
+    (block,) = [b for b in scene.blocks if b.class_name == "X1-Y3-Z2-FILLET"]
+    assert block.posture == "tilted_0"
+    world = scenes.scene_world(scene, robot)
+    frame = SimCamera(world, noise=DepthNoise(), seed=147).capture()
+    detector = Detector.load(DEFAULT_WEIGHTS)
+    T = block.T_world_block
+
+    def read(settings=None):
+        obs = VisionService(robot, detector=detector, settings=settings).observe(
+            frame, q_arm=world.arm_qpos()
+        )
+        return min(obs, key=lambda o: np.linalg.norm(o.T_world_block.translation - T.translation))
+
+    o = read()
+    assert (o.class_name, o.face) == ("X1-Y3-Z2-FILLET", "tilted_0")
+    assert 1000 * np.linalg.norm(o.T_world_block.translation - T.translation) < 3.0
+    assert _yaw_error_deg(T.rotation, o.T_world_block.rotation, o.class_name) < 3.0
+    # without the second search (no fit weak enough for it) the block is misread
+    once = VisionSettings(registration=RegistrationSettings(partial_below_fitness=0.0))
+    assert read(once).class_name != "X1-Y3-Z2-FILLET"

@@ -53,6 +53,26 @@ class RegistrationSettings(StrictModel):
     overhang_tolerance: float = Field(
         0.010, gt=0, description="pruning: how far the segment may stick out of the footprint"
     )
+    shortfall_weight: float = Field(
+        0.45,
+        gt=0,
+        le=1,
+        description="pruning, partial-view search: weight of the segment's shortfall",
+    )
+    partial_shift: float = Field(
+        0.008,
+        gt=0,
+        description="a segment this much shorter than a footprint is also tried at its ends",
+    )
+    partial_below_fitness: float = Field(
+        0.9,
+        ge=0,
+        le=1,
+        description="a best fit below this fitness is searched again as a partial view",
+    )
+    partial_margin: float = Field(
+        0.1, ge=0, description="by how much the partial-view search must score better"
+    )
     coarse_voxel: float = Field(0.004, gt=0, description="segment downsampling, stage 1")
     score_voxel: float = Field(0.002, gt=0, description="segment downsampling for scoring")
     max_candidates: int = Field(3, ge=1, description="coarse poses refined by kiss-icp")
@@ -321,10 +341,20 @@ def refine_free(
     return T
 
 
-def _hypotheses(template: Template, feat: SegmentFeatures) -> list[tuple[float, float, float]]:
+def _hypotheses(
+    template: Template, feat: SegmentFeatures, partial_shift: float | None = None
+) -> list[tuple[float, float, float]]:
     """Planar poses (x, y, yaw) of the template frame to start from: the yaw at which the
     segment's robust extent fits the template's footprint best and its footprint-symmetric
-    alternatives (+pi; +-pi/2 for a square footprint), centred on the segment's extent."""
+    alternatives (+pi; +-pi/2 for a square footprint), centred on the segment's extent.
+
+    A segment shorter than the footprint along one of its axes by more than
+    ``partial_shift`` (m; None: never) may be a partial view of one end: each yaw is also
+    tried with the segment's extent against either end of the footprint along that axis,
+    the centre moved by half the shortfall (towers 147: an X1-Y3-Z2-FILLET resting on its
+    fillet, whose low end the camera sees at a grazing angle, 81 mm of its 106 mm footprint
+    in the robust extent; centred, one planar step scored it 0.03, and an X1-Y2-Z2-TWINFILLET
+    won; against the far end it converges, fitness 0.97)."""
     err = _fit_errors(template, feat)
     k = int(np.argmin(err))
     psi = float(_DIRECTIONS[k])
@@ -350,10 +380,20 @@ def _hypotheses(template: Template, feat: SegmentFeatures) -> list[tuple[float, 
             abs((yaw - other + 0.5 * step) % step - 0.5 * step) < 1e-6 for other in distinct
         ):
             distinct.append(yaw)
+    # half the shortfall along the template's x and y axes (at yaw psi they lie along u, v)
+    short = np.array([dx - (feat.hi[k] - feat.lo[k]), dy - (feat.hi[k_perp] - feat.lo[k_perp])])
+    shifts = [np.zeros(2)]
+    if partial_shift is not None:
+        for axis in (0, 1):
+            if short[axis] > partial_shift:
+                for side in (-0.5, 0.5):
+                    shifts.append(np.eye(2)[axis] * side * short[axis])
     out = []
     for yaw in distinct:
-        t = centre - _rz(yaw)[:2, :2] @ template.footprint_centre
-        out.append((float(t[0]), float(t[1]), float(yaw)))
+        R = _rz(yaw)[:2, :2]
+        for shift in shifts:
+            t = centre + R @ (shift - template.footprint_centre)
+            out.append((float(t[0]), float(t[1]), float(yaw)))
     return out
 
 
@@ -471,13 +511,19 @@ def register(
 
 
 def _plausible(
-    template: Template, feat: SegmentFeatures, tol: float, overhang: float | None = None
+    template: Template,
+    feat: SegmentFeatures,
+    tol: float,
+    overhang: float | None = None,
+    short: float = 0.5,
 ) -> float | None:
     """Extent mismatch (m) of a template and a segment at the best-fitting yaw, None when
     beyond ``tol`` or when the segment sticks out of the footprint by more than ``overhang``
     (m) at every yaw (a segment may be a partial view, smaller, but not larger), its extents
-    less what the depth noise adds at its range (:func:`ray_blur`)."""
-    err_xy = float(np.min(_fit_errors(template, feat, deblur=True)))
+    less what the depth noise adds at its range (:func:`ray_blur`).  ``short``: the weight
+    of a shortfall (see :func:`_fit_errors`; 0.45 lets a segment fall 26.7 mm short at a
+    12 mm tolerance)."""
+    err_xy = float(np.min(_fit_errors(template, feat, short, deblur=True)))
     err_h = abs(feat.height - template.height)
     err = max(err_xy, err_h)
     if overhang is not None and float(np.min(_fit_errors(template, feat, 0.0, True))) > overhang:
@@ -502,6 +548,15 @@ def identify(
     footprint symmetries, less the template's own symmetries), refined in the plane and
     scored, the ``screen_keep`` best after ``screen_iterations`` steps (stage 1); the
     ``max_candidates`` best are registered with kiss-icp (stage 2) and the best score wins.
+    A best fit below ``partial_below_fitness`` is searched again as a possible partial view
+    of a lying block (the camera sees a lying block's low end at a grazing angle; upright and
+    upside down, its walls are vertical): the lying templates only, pruned with the lighter
+    ``shortfall_weight``, the hypotheses also at the footprint's ends (:func:`_hypotheses`,
+    ``partial_shift``); that result wins only if it scores ``partial_margin`` better.  A long
+    block's end explains a short block's segment about as well as the short block does:
+    over every template and by any margin, the search let an upside-down X1-Y2-Z2 explain an
+    upside-down X1-Y1-Z2 beside a castle (score 0.522 against 0.467; towers 147's FILLET won
+    by 0.23), and read weakly fitted tilted X1-Y2-Z2-CHAMFERs as upright TWINFILLETs.
     None when no candidate is plausible.  camera_position, view and label: as in
     :func:`register`.
     """
@@ -515,11 +570,6 @@ def identify(
     seg = _voxel_downsample(seg, s.score_voxel)
     feat = segment_features(seg, table_z, camera_position, s)
     pool = candidates if candidates is not None else distinct_templates()
-    plausible = [
-        t for t in pool if _plausible(t, feat, s.extent_tolerance, s.overhang_tolerance) is not None
-    ]
-    if not plausible:
-        return None
     # stage 1: every hypothesis of every plausible template, planar refinement only (cheap):
     # a few steps for all, then the rest of the steps for the ``screen_keep`` best
     seg_coarse = _voxel_downsample(seg, s.coarse_voxel)
@@ -542,21 +592,44 @@ def identify(
         )
         return fit * cov, t, pose
 
-    coarse = [
-        screen(t, hyp, min(s.screen_iterations, s.refine_iterations))
-        for t in plausible
-        for hyp in _hypotheses(t, feat)
-    ]
-    coarse.sort(key=lambda e: -e[0])
-    rest = max(s.refine_iterations - s.screen_iterations, 0)
-    coarse = [screen(t, pose, rest) for _, t, pose in coarse[: s.screen_keep]]
-    coarse.sort(key=lambda e: -e[0])
-    # stage 2: kiss-icp from the best few
-    best = None
-    for _, t, pose in coarse[: s.max_candidates]:
-        r = register(
-            seg, t, [pose], table_z, camera_position, s, n_points=n_points, view=view, label=label
-        )
-        if best is None or r.score > best.score:
-            best = r
+    def search(short: float, partial_shift: float | None, among) -> RegistrationResult | None:
+        plausible = [
+            t
+            for t in among
+            if _plausible(t, feat, s.extent_tolerance, s.overhang_tolerance, short) is not None
+        ]
+        coarse = [
+            screen(t, hyp, min(s.screen_iterations, s.refine_iterations))
+            for t in plausible
+            for hyp in _hypotheses(t, feat, partial_shift)
+        ]
+        coarse.sort(key=lambda e: -e[0])
+        rest = max(s.refine_iterations - s.screen_iterations, 0)
+        coarse = [screen(t, pose, rest) for _, t, pose in coarse[: s.screen_keep]]
+        coarse.sort(key=lambda e: -e[0])
+        # stage 2: kiss-icp from the best few
+        best = None
+        for _, t, pose in coarse[: s.max_candidates]:
+            r = register(
+                seg,
+                t,
+                [pose],
+                table_z,
+                camera_position,
+                s,
+                n_points=n_points,
+                view=view,
+                label=label,
+            )
+            if best is None or r.score > best.score:
+                best = r
+        return best
+
+    best = search(0.5, None, pool)
+    lying = [t for t in pool if t.face not in ("upright", "upside_down")]
+    if best is not None and best.fitness < s.partial_below_fitness and lying:
+        # a weak fit: maybe a partial view of a longer lying block (see _hypotheses)
+        again = search(s.shortfall_weight, s.partial_shift, lying)
+        if again is not None and again.score > best.score + s.partial_margin:
+            best = again
     return best

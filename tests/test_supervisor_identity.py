@@ -429,3 +429,42 @@ def test_a_planned_block_not_seen_again_is_looked_for_if_nothing_stands_there(ce
     seen = _seen("X1-Y1-Z2", "upside_down", 0.365, 0.659)
     got = sup._still_standing(sup._targets[0], seen)
     assert (got is seen) == kept and (got is None) == (not kept)
+
+
+@pytest.mark.parametrize(
+    "moved_s, now, expected",
+    [
+        (0.0, [], "seen"),  # the arm has not moved since the frame: the points still count
+        (2.5, [], None),  # it has: a new frame shows nothing there any more
+        (2.5, [(0.158, 0.724)], "again"),  # a new frame shows the block 3 mm away
+    ],
+)
+def test_a_planned_block_is_judged_on_a_new_frame_once_the_arm_has_moved(moved_s, now, expected):
+    """Towers 148: the first X1-Y2-Z2-TWINFILLET target took the block planned for the
+    second; that one's last frame, taken before the block was carried off, still showed
+    points at (0.156, 0.722), and it was relocated from there: its grasp closed on nothing
+    and it failed as not seen, with every block placed.  A planned block not seen again is
+    judged on a new frame if the arm has moved since the last one."""
+    sup = _supervisor(_lost(), (0.156, 0.722), [])
+    sup._scene_xy = np.array([[0.156, 0.722]])  # the old frame: the block stood there
+    sup.motion = SimpleNamespace(motion_s=10.0 + moved_s)
+    sup._perceived_at = 10.0
+    frames = []
+
+    def perceive(label=""):
+        frames.append(label)
+        sup.observations = [_seen("X1-Y1-Z2", "upright", *xy) for xy in now]
+        sup._scene_xy = np.array(now, dtype=float).reshape(-1, 2)
+        sup._perceived_at = sup.motion.motion_s
+        return sup.observations
+
+    sup.perceive = perceive
+    seen = _seen("X1-Y1-Z2", "upright", 0.156, 0.722)
+    got = sup._seen_again(sup._targets[0], seen)
+    assert len(frames) == (1 if moved_s else 0)
+    if expected == "seen":
+        assert got is seen
+    elif expected == "again":
+        assert got is sup.observations[0]
+    else:
+        assert got is None

@@ -210,6 +210,7 @@ class Supervisor:
         # slot: (turn axis, direction, block centre xy) of turns the arm refused midway
         self._refused: dict[int, list[tuple[int, float, np.ndarray]]] = {}
         self._scene_xy = np.zeros((0, 2))  # what stood on the table at the last perception
+        self._perceived_at = 0.0  # the arm's motion time (s) at the last perception
         self._misfits: list[BlockObservation] = []  # castle: blocks seen as no design class
 
     # -- perception ------------------------------------------------------------------------
@@ -686,6 +687,7 @@ class Supervisor:
         )
         self.observations = _distinct([o for o in obs if not self._in_build(o)])
         self._scene_xy = _occupied_cells(pts)
+        self._perceived_at = self.motion.motion_s
         if self.targets is not None:  # a castle: a class it has no place for is a misreading
             for o in self.observations:
                 if not self._possible(o.class_name):
@@ -1488,10 +1490,7 @@ class Supervisor:
                 self.log("FAILED", t.label, out.reason)
                 continue
             seen = chosen.get(t.slot)
-            o = None
-            if seen is not None:
-                again = self._nearest(seen.T_world_block.translation, 0.02, seen.class_name)
-                o = again or self._still_standing(t, seen)
+            o = None if seen is None else self._seen_again(t, seen)
             other = self._do_target(t, o, out, seen)
             if out.status == "dropped":
                 self.log("FAILED", t.label, out.reason)
@@ -1513,6 +1512,32 @@ class Supervisor:
                 else:
                     failed.add(t.slot)
 
+    def _seen_again(self, t: Target, seen: BlockObservation) -> BlockObservation | None:
+        """What ``t``, planned with the observation ``seen``, starts from: the block of its
+        class the last perception saw within 2 cm of it; else ``seen`` if points still stand
+        there (:meth:`_still_standing`), judged on a new frame if the arm has moved since the
+        last one (towers 148: the first X1-Y2-Z2-TWINFILLET target, planned on a misread
+        X2-Y2-Z2, took the block planned for the second one; that one's stale frame still
+        showed points where the block had been, and the second target was relocated from
+        there, its grasp closed on nothing, and it failed as not seen with every block
+        placed); else None (it looks for its block)."""
+
+        def again() -> BlockObservation | None:
+            return self._nearest(seen.T_world_block.translation, 0.02, seen.class_name)
+
+        o = again()
+        if o is None and self._stands(seen) and self.motion.motion_s > self._perceived_at:
+            self.perceive(t.label)
+            o = again()
+        return o or self._still_standing(t, seen)
+
+    def _stands(self, seen: BlockObservation) -> bool:
+        """Whether the last perception found points standing within ``_STANDING`` of the
+        centre of ``seen``."""
+        c = Skills.centre_xy(seen)
+        cells = self._scene_xy
+        return bool(len(cells)) and float(np.min(np.linalg.norm(cells - c, axis=1))) <= _STANDING
+
     def _still_standing(self, t: Target, seen: BlockObservation) -> BlockObservation | None:
         """``seen``, the observation a target was planned with, if the last perception (which
         did not see that block again) still finds points standing within ``_STANDING`` of
@@ -1522,9 +1547,7 @@ class Supervisor:
         and the "X1-Y1-Z2", planned on the first frame, was relocated from where nothing
         stood any more: its grasp closed on nothing, and the target failed as lost at its
         relocation, although every block was placed."""
-        c = Skills.centre_xy(seen)
-        cells = self._scene_xy
-        if len(cells) and float(np.min(np.linalg.norm(cells - c, axis=1))) <= _STANDING:
+        if self._stands(seen):
             return seen
         self.log("LOCATE", t.label, f"nothing stands where it was seen, at {self._xy(seen)}")
         return None

@@ -96,6 +96,9 @@ _N_DIRECTIONS = 90
 _DIRECTIONS = np.arange(_N_DIRECTIONS) * (np.pi / _N_DIRECTIONS)
 #: Percentile of the projections taken as the segment's extent (robust to depth noise).
 _EXTENT_PERCENTILE = 1.0
+#: Weight of a segment's shortfall against a footprint (a partial view is smaller), but in
+#: the partial-view search (``RegistrationSettings.shortfall_weight``).
+_SHORTFALL_WEIGHT = 0.5
 
 
 @dataclass(frozen=True)
@@ -222,7 +225,10 @@ def segment_features(
 
 
 def _fit_errors(
-    template: Template, feat: SegmentFeatures, short: float = 0.5, deblur: bool = False
+    template: Template,
+    feat: SegmentFeatures,
+    short: float = _SHORTFALL_WEIGHT,
+    deblur: bool = False,
 ) -> np.ndarray:
     """Footprint mismatch (m) of the template at yaw ``_DIRECTIONS[k]`` (its x axis along that
     direction) for every k: the most the segment sticks out of the template's footprint, or
@@ -515,7 +521,7 @@ def _plausible(
     feat: SegmentFeatures,
     tol: float,
     overhang: float | None = None,
-    short: float = 0.5,
+    short: float = _SHORTFALL_WEIGHT,
 ) -> float | None:
     """Extent mismatch (m) of a template and a segment at the best-fitting yaw, None when
     beyond ``tol`` or when the segment sticks out of the footprint by more than ``overhang``
@@ -577,20 +583,29 @@ def identify(
     gate = 3.0 * s.inlier_distance
     inlier = max(s.inlier_distance, s.coarse_voxel)
 
+    # the partial-view search re-screens the hypotheses the first search screened, and may
+    # re-register its poses: each (template, pose, steps) is screened once, each pose
+    # registered once
+    screened: dict = {}
+    registered: dict = {}
+
     def screen(t: Template, pose, iterations: int):
-        pose = _refine_planar(seg_coarse, t, pose, table_z, iterations, gate)
-        fit, cov, _ = _score(
-            seg_coarse,
-            coarse_tree,
-            t,
-            pose,
-            table_z,
-            camera_position,
-            inlier,
-            view,
-            label,
-        )
-        return fit * cov, t, pose
+        key = (t, pose, iterations)
+        if key not in screened:
+            refined = _refine_planar(seg_coarse, t, pose, table_z, iterations, gate)
+            fit, cov, _ = _score(
+                seg_coarse,
+                coarse_tree,
+                t,
+                refined,
+                table_z,
+                camera_position,
+                inlier,
+                view,
+                label,
+            )
+            screened[key] = (fit * cov, t, refined)
+        return screened[key]
 
     def search(short: float, partial_shift: float | None, among) -> RegistrationResult | None:
         plausible = [
@@ -610,23 +625,25 @@ def identify(
         # stage 2: kiss-icp from the best few
         best = None
         for _, t, pose in coarse[: s.max_candidates]:
-            r = register(
-                seg,
-                t,
-                [pose],
-                table_z,
-                camera_position,
-                s,
-                n_points=n_points,
-                view=view,
-                label=label,
-            )
+            if (t, pose) not in registered:
+                registered[t, pose] = register(
+                    seg,
+                    t,
+                    [pose],
+                    table_z,
+                    camera_position,
+                    s,
+                    n_points=n_points,
+                    view=view,
+                    label=label,
+                )
+            r = registered[t, pose]
             if best is None or r.score > best.score:
                 best = r
         return best
 
-    best = search(0.5, None, pool)
-    lying = [t for t in pool if t.face not in ("upright", "upside_down")]
+    best = search(_SHORTFALL_WEIGHT, None, pool)
+    lying = [t for t in pool if t.lying]
     if best is not None and best.fitness < s.partial_below_fitness and lying:
         # a weak fit: maybe a partial view of a longer lying block (see _hypotheses)
         again = search(s.shortfall_weight, s.partial_shift, lying)

@@ -26,6 +26,9 @@ from ..model.blocks import (
 
 __all__ = ["Template", "all_templates", "distinct_templates", "get_template"]
 
+#: The resting faces with the block's z axis vertical (its walls are vertical).
+VERTICAL_FACES = ("upright", "upside_down")
+
 #: Template points whose normal points more downward than this (n_z < -0.3) are dropped: the
 #: camera above the table never sees them.
 _MIN_NORMAL_Z = -0.3
@@ -61,11 +64,17 @@ class Template:
     symmetry_yaw: tuple[float, ...]
     spacing: float = 0.002
 
+    @property
+    def lying(self) -> bool:
+        """Whether the block rests on a side, an end or a tilted face (its z axis is not
+        vertical)."""
+        return self.face not in VERTICAL_FACES
+
 
 def _template_symmetries(face: str, symmetry_yaw: tuple[float, ...]) -> tuple[float, ...]:
     # a yaw symmetry about the block z axis is a symmetry about the template z axis only when
     # the block z axis is vertical (upright / upside down)
-    if face in ("upright", "upside_down"):
+    if face in VERTICAL_FACES:
         return tuple(symmetry_yaw)
     return (0.0,)
 

@@ -13,6 +13,7 @@ from qpcastle.perception.service import VisionService
 from qpcastle.sim import Scene, SceneBlock
 from qpcastle.sim.robot_io import SimCamera
 from qpcastle.sim.scenes import resting_pose, scene_world, settle
+from qpcastle.sim.truth import block_poses
 from qpcastle.supervisor.verify import measure_block
 
 ROBOT = RobotModel()
@@ -137,6 +138,43 @@ def test_a_long_block_measured_as_a_short_one_is_told_apart_by_its_rival():
     both = measure_block(vis, frame, q, 0.09, "X1-Y2-Z2", guess, False, Z0, ("X1-Y4-Z2",))
     assert both is not None and both.class_name == "X1-Y4-Z2"
     assert both.pos_err_mm < 3.0 and both.face == "upright"
+
+
+@pytest.mark.parametrize("shift_mm", [(-7.0, -3.0), (8.0, 6.0)])
+def test_a_relocated_block_seen_end_on_is_tracked_on_the_face_it_was_carried_in(shift_mm):
+    """Towers 125: an X1-Y2-Z2-CHAMFER lying on its chamfer, relocated to (0.30, 0.70) and
+    seen end-on there, its open bottom turned away from the camera.  Measured on every face,
+    it is read as standing on its end, half a turn off (the supervisor turned it as that, and
+    it flew off the table); tracked from where the relocation put it (a prediction some mm
+    off, as a put-down block lands), it is measured on its chamfer within 2 mm and 2 deg.  A
+    block that is not on the predicted face is still measured on its own."""
+    cls, yaw = "X1-Y2-Z2-CHAMFER", np.deg2rad(-72.0)
+    vis = VisionService(ROBOT)
+    world, frame = _frame(cls, "tilted_0", (0.30, 0.70), yaw)
+    (T,) = block_poses(world).values()
+    guess = pin.SE3(T.rotation, T.translation + np.r_[1e-3 * np.asarray(shift_mm), 0.0])
+    q = world.arm_qpos()
+    untracked = measure_block(vis, frame, q, 0.09, cls, guess, False, Z0)
+    assert untracked is None or untracked.face != "tilted_0"
+    m = measure_block(vis, frame, q, 0.09, cls, guess, False, Z0, track=True)
+    assert m is not None and m.face == "tilted_0" and m.fitness > 0.9
+    assert 1e3 * np.linalg.norm(m.T_world_block.translation - T.translation) < 2.0
+    assert np.rad2deg(BLOCK_CLASSES[cls].yaw_error(m.T_world_block.rotation, T.rotation)) < 2.0
+    # on its end where the chamfer face was predicted: measured on its end
+    world, frame = _frame(cls, "end_y+", (0.30, 0.70), yaw)
+    (T,) = block_poses(world).values()
+    m = measure_block(
+        vis,
+        frame,
+        world.arm_qpos(),
+        0.09,
+        cls,
+        pin.SE3(guess.rotation, T.translation),
+        False,
+        Z0,
+        track=True,
+    )
+    assert m is not None and m.face == "end_y+" and m.fitness > 0.9
 
 
 def test_a_far_block_the_perception_misses_is_found_by_measuring_its_segments():

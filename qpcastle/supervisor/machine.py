@@ -658,13 +658,16 @@ class Supervisor:
         ]
         return self._remeasure_as(t.class_name, cands, p, t.label)
 
-    def _measure(self, class_name, T, expect_upright=True, z_bottom=None, rivals=(), reg=None):
+    def _measure(
+        self, class_name, T, expect_upright=True, z_bottom=None, rivals=(), reg=None, track=False
+    ):
         """A new frame, and the block of ``class_name`` measured near ``T`` in it (see
-        :func:`measure_block`; ``reg``: its registration settings)."""
+        :func:`measure_block`; ``reg``: its registration settings; ``track``: also from
+        ``T``'s own face)."""
         frame = self._frame()
         q, w = self.arm.joint_positions(), self.arm.gripper_width()
         args = (self.vision, frame, q, w, class_name, T, expect_upright, z_bottom, rivals, reg)
-        return self._timed(measure_block, *args)
+        return self._timed(measure_block, *args, track)
 
     def _in_build(self, o: BlockObservation) -> bool:
         """Whether an observation's footprint overlaps a placed target's by more than 5 mm
@@ -702,15 +705,17 @@ class Supervisor:
         return self.observations
 
     def locate(
-        self, class_name: str, T_predicted: pin.SE3, label: str, reg=None
+        self, class_name: str, T_predicted: pin.SE3, label: str, reg=None, track: bool = False
     ) -> BlockObservation | None:
         """The block of a known class near where a skill left it: measured in a crop of the
-        frame around the prediction (its class's templates, every resting face); if that
-        fails, the arm goes home out of the way and the whole table is perceived again.
-        ``reg``: registration settings of the measurements (default the vision's)."""
+        frame around the prediction (its class's templates, every resting face; ``track``:
+        also from the prediction itself, on its face: a block a vertical grasp carried keeps
+        its face); if that fails, the arm goes home out of the way and the whole table is
+        perceived again.  ``reg``: registration settings of the measurements (default the
+        vision's)."""
         self.log("LOCATE", label)
         table = float(self.workcell.table.top_z)
-        m = self._measure(class_name, T_predicted, False, table, reg=reg)
+        m = self._measure(class_name, T_predicted, False, table, reg=reg, track=track)
         if m is not None and m.pos_err_mm < 60.0 and m.fitness >= self.s.verify_min_fitness:
             return m.observation(class_name)
         self.motion.home(self.q_home)
@@ -721,14 +726,19 @@ class Supervisor:
         return self._reidentify(class_name, T_predicted.translation, 0.12, reg)
 
     def _locate_moved(
-        self, t: Target, T_predicted: pin.SE3, class_name: str | None = None, reg=None
+        self,
+        t: Target,
+        T_predicted: pin.SE3,
+        class_name: str | None = None,
+        reg=None,
+        track: bool = False,
     ) -> BlockObservation | None:
         """:meth:`locate` for ``t``'s block, which a skill just moved (as ``class_name``,
         default ``t``'s class): where it should now be is where it was last seen, if it is
         not found (a block found after the last target there is that block, see
         :meth:`_lost_was`)."""
         self._last_seen[t.slot] = T_predicted.translation.copy()
-        return self.locate(class_name or t.class_name, T_predicted, t.label, reg)
+        return self.locate(class_name or t.class_name, T_predicted, t.label, reg, track)
 
     # -- decisions -------------------------------------------------------------------------
     def _needs_relocation(self, o: BlockObservation) -> bool:
@@ -985,7 +995,7 @@ class Supervisor:
                 if isinstance(exc, ProtectiveStop):
                     self._let_go(label, exc)
                 continue
-            self._track(o, self.locate(o.class_name, T, label))
+            self._track(o, self.locate(o.class_name, T, label, track=True))
 
     def _relocate(self, t: Target, o: BlockObservation, out: BlockOutcome):
         """Move a lying block out of the inner zone or away from the box, to a free spot far
@@ -1004,7 +1014,9 @@ class Supervisor:
         located where it was put.  A relocation that lost its block touched it: it is no false
         detection (towers 137).  One stopped before it closed may have met another block
         (towers 130: a lying X1-Y2-Z2-TWINFILLET's end, seen as an X1-Y2-Z1 beside it; the
-        pad landed on it, and that "block" was not seen again): it proves nothing."""
+        pad landed on it, and that "block" was not seen again): it proves nothing.  The
+        block keeps its face in the grasp, so it is tracked from where it was put
+        (:meth:`locate` with ``track``)."""
         try:
             T = self.skills.relocate(o, xy, dyaw)
         except (Unreachable, DescentStopped):
@@ -1014,7 +1026,7 @@ class Supervisor:
             raise
         out.relocations += 1
         out.relocated = True
-        return self._locate_moved(t, T, o.class_name)
+        return self._locate_moved(t, T, o.class_name, track=True)
 
     def _turn(self, t: Target, o: BlockObservation, out: BlockOutcome):
         """One re-orientation turn: the first turn of the shortest plans, in order, until one

@@ -25,6 +25,9 @@ from ..perception.visibility import SceneView
 
 __all__ = ["Measurement", "measure_block"]
 
+# cos(10 deg): a pose whose template z axis is within 10 deg of the vertical rests on that face
+_ON_FACE_COS = float(np.cos(np.deg2rad(10.0)))
+
 
 @dataclass(frozen=True)
 class Measurement:
@@ -80,6 +83,7 @@ def measure_block(
     z_bottom: float | None = None,
     rivals: tuple[str, ...] = (),
     registration: RegistrationSettings | None = None,
+    track: bool = False,
 ) -> Measurement | None:
     """The block of ``class_name`` measured near ``T_target`` on the plane ``z_bottom``
     (default the target's z): registered against every distinct resting face of its class
@@ -91,7 +95,14 @@ def measure_block(
     10 mm (any face).  ``rivals``: other classes registered on the same crop (the largest
     class's: along each axis upright, any face): :attr:`Measurement.class_name` says which
     class fits best.
-    ``registration``: instead of the vision's registration settings."""
+    ``registration``: instead of the vision's registration settings.  ``track``: a block
+    that a vertical grasp carried (its face is known, its pose within about a centimetre):
+    the template of the face ``T_target`` rests on is also registered from the guess (yaw
+    +-3 deg), and the better score kept.  The footprint hypotheses miss a lying block that
+    the camera sees end-on, its open bottom turned away: towers 125's X1-Y2-Z2-CHAMFER on
+    its chamfer, relocated, showed 43 of its 77 mm, its face's template was pruned, and it
+    was read as an X1-Y2-Z2-CHAMFER standing on its end (fitness 0.74) and turned as one;
+    from the relocation's pose the chamfer face fits it at fitness 0.98, within 1 mm."""
     pts, px = vision.points(frame, q_arm, gripper_width)
     T_guess, res, seg, top_err = T_target, None, None, 0.0
     for _ in range(2):  # fit, then crop again around the fit (a block far off the target
@@ -108,6 +119,7 @@ def measure_block(
             z_bottom,
             rivals,
             registration or vision.settings.registration,
+            track,
         )
         if out is None:
             break
@@ -134,7 +146,18 @@ def measure_block(
 
 
 def _fit(
-    vision, frame, pts, px, class_name, T_target, T_guess, expect_upright, z_bottom, rivals, reg
+    vision,
+    frame,
+    pts,
+    px,
+    class_name,
+    T_target,
+    T_guess,
+    expect_upright,
+    z_bottom,
+    rivals,
+    reg,
+    track=False,
 ):
     """One crop around ``T_guess`` and its registration; (result, crop points, top error
     in mm) or None."""
@@ -171,6 +194,14 @@ def _fit(
         local = register(seg, up, hyps, z_b, cam, reg, view=view, label=0)
         if res is None or local.score > res.score:
             res = local
+    elif track:
+        guess = _resting_guess(class_name, T_guess)
+        if guess is not None:
+            template, (x, y, yaw) = guess
+            hyps = [(x, y, yaw + np.deg2rad(d)) for d in (0.0, -3.0, 3.0)]
+            local = register(seg, template, hyps, z_b, cam, reg, view=view, label=0)
+            if res is None or local.score > res.score:
+                res = local
     if res is None:
         return None
     # The top of each half of the footprint (split along x, then y): a block tilted on the
@@ -184,6 +215,25 @@ def _fit(
     ]
     top = max(tops) if tops else float(np.percentile(seg[:, 2], 98.0))
     return res, seg, 1e3 * (top - (z_b + block.height))
+
+
+def _resting_guess(class_name: str, T_world_block: pin.SE3):
+    """The distinct template of the resting face ``T_world_block`` rests on (its z axis
+    within 10 deg of the world's, up to the class's yaw symmetries: a dropped face is its
+    kept twin turned), and the planar pose (x, y, yaw) of that template's frame; None if
+    the pose rests on no face."""
+    R = T_world_block.rotation
+    for template in distinct_templates((class_name,)):
+        R_tb = template.T_template_block.rotation
+        for yaw in BLOCK_CLASSES[class_name].symmetry_yaw:
+            R_wb = R @ pin.rpy.rpyToMatrix(0.0, 0.0, yaw)
+            R_wt = R_wb @ R_tb.T
+            if R_wt[2, 2] < _ON_FACE_COS:
+                continue
+            T_wt = pin.SE3(R_wb, T_world_block.translation) * template.T_template_block.inverse()
+            x, y = (float(v) for v in T_wt.translation[:2])
+            return template, (x, y, float(np.arctan2(R_wt[1, 0], R_wt[0, 0])))
+    return None
 
 
 def _tilt_deg(seg: np.ndarray, res) -> float:

@@ -363,3 +363,36 @@ def test_a_column_under_a_bridge_is_placed_to_fit_the_column_already_there():
         pos_mm = 1e3 * float(np.linalg.norm(at.translation - second.T_world_block.translation))
         m = Measurement(at, "upright", pos_mm, 0.5, 0.9, 400, 0.5, second.class_name)
         assert sup._accepted(m, second) == ok
+
+
+@pytest.mark.parametrize("truth", ["X1-Y3-Z2-FILLET", "X1-Y2-Z2-TWINFILLET"])
+def test_a_lying_block_read_weakly_has_its_class_checked_before_it_is_turned(truth):
+    """Towers 115: an X1-Y3-Z2-FILLET on its fillet, read as an X1-Y2-Z2-TWINFILLET on a
+    fillet (fitness 0.79-0.83), was turned as one and thrown off the table.  Checked against
+    the longer classes and the look-alikes before its first turn, every face of each on one
+    crop, it is the FILLET, within 3 mm; a TWINFILLET lying so is left as it was read."""
+    from types import SimpleNamespace
+
+    from qpcastle.supervisor.config import DEFAULT_PLACES, SupervisorSettings
+    from qpcastle.supervisor.machine import Supervisor
+    from qpcastle.supervisor.planner import Target
+
+    world, frame = _frame(truth, "tilted_0", (0.30, 0.70), np.deg2rad(315.0))
+    (T,) = block_poses(world).values()
+    q = world.arm_qpos()
+    vis = VisionService(ROBOT)
+    read = measure_block(vis, frame, q, 0.09, "X1-Y2-Z2-TWINFILLET", T, False, Z0)
+    assert read is not None and read.face == "tilted_0"
+    sup = object.__new__(Supervisor)
+    sup.cfg = SimpleNamespace(task=SimpleNamespace(kind="towers", places=dict(DEFAULT_PLACES)))
+    sup.targets, sup.s, sup.workcell, sup.vision = None, SupervisorSettings(), ROBOT.workcell, vis
+    sup.arm = SimpleNamespace(joint_positions=lambda: q, gripper_width=lambda: 0.09)
+    sup._frame, sup._timed, sup.log = (lambda: frame), (lambda fn, *a: fn(*a)), (lambda *a: None)
+    t = Target(0, "X1-Y2-Z2-TWINFILLET", pin.SE3.Identity(), (), "X1-Y2-Z2-TWINFILLET#0")
+    other = sup._confirm_class(t, read.observation("X1-Y2-Z2-TWINFILLET"))
+    if truth == "X1-Y2-Z2-TWINFILLET":
+        assert other is None
+        return
+    assert read.fitness < sup.s.confirm_lying_below_fitness  # weak: the check runs
+    assert other is not None and (other.class_name, other.face) == (truth, "tilted_0")
+    assert 1e3 * np.linalg.norm(other.T_world_block.translation - T.translation) < 3.0

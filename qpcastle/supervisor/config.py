@@ -151,6 +151,11 @@ class SupervisorSettings(StrictModel):
         least ``verify_min_fitness`` of its cropped points explained by the template (a
         tilted block fitted with the upright template explains about 0.6 of them, an upright
         one 0.85); a located block needs that fitness too.
+    confirm_lying_below_fitness: A1-A3, a lying block read this weakly (fitness) has its
+        class checked on a new frame before its first turn, against the longer classes of
+        its width and height and its look-alikes (towers 115: an X1-Y3-Z2-FILLET read as
+        an X1-Y2-Z2-TWINFILLET on its fillet, fitness 0.79-0.83, was turned as one and
+        thrown off the table).
     verify_yaw_repeat_deg, verify_yaw_bias_deg: a placement off in yaw only, by at most
         ``verify_yaw_deg + verify_yaw_bias_deg``, is accepted when the placement before it
         was off in yaw only too and the camera read the block's yaw within
@@ -199,6 +204,7 @@ class SupervisorSettings(StrictModel):
     verify_yaw_repeat_deg: float = Field(1.5, ge=0)
     verify_yaw_bias_deg: float = Field(3.0, ge=0)
     verify_min_fitness: float = Field(0.75, gt=0, le=1)
+    confirm_lying_below_fitness: float = Field(0.9, ge=0, le=1)
     verify_top_mm: float = Field(3.0, gt=0)
     verify_rise_mm: float = Field(6.0, gt=0)
     verify_tilt_repeat_deg: float = Field(1.0, ge=0)

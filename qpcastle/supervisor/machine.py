@@ -205,6 +205,7 @@ class Supervisor:
         self.measured: dict[int, pin.SE3] = {}  # placed slots: pose the camera accepted
         self._last_seen: dict[int, np.ndarray] = {}  # slot: where its block was last seen
         self._confirmed: set[int] = set()  # slots whose block's class was checked upright
+        self._confirmed_lying: set[int] = set()  # ... checked lying, before its first turn
         self._searched: set[int] = set()  # castle slots whose block was searched for
         self._turns_from: dict[tuple[int, str], int] = {}  # (slot, face): turns started there
         # slot: (turn axis, direction, block centre xy) of turns the arm refused midway
@@ -334,8 +335,11 @@ class Supervisor:
         as an X1-Y1-Z2; both picked, placed and accepted where the short class goes, the
         crops of the checks there cut to the short class's footprint); then against its
         look-alikes (the classes of its box size: an X2-Y2-Z2-FILLET on its side looks like
-        an upright X2-Y2-Z2), every face of each on one crop.  The observation as the class
-        that fits best, if that is another class; else None."""
+        an upright X2-Y2-Z2), every face of each on one crop.  A lying block read weakly,
+        before its first turn (``confirm_lying_below_fitness``): against the longer classes
+        and its look-alikes, every face of each, on the crop of the largest (towers 115: an
+        X1-Y3-Z2-FILLET on its fillet read as an X1-Y2-Z2-TWINFILLET, fitness 0.83).  The
+        observation as the class that fits best, if that is another class; else None."""
         if self.targets is not None:  # a castle scene holds the design's blocks only
             return None
         table = float(self.workcell.table.top_z)
@@ -344,9 +348,11 @@ class Supervisor:
         )
         longer = tuple(n for n in _longer(o.class_name) if self._possible(n))
         # the stretched crop first: on the short class's own crop a look-alike may fit the
-        # long block's part best (an X1-Y3-Z2-FILLET read as a CHAMFER fitted an X1-Y2-Z2)
-        checks = [(True, alike + longer)] if longer and o.face == "upright" else []
-        if alike:
+        # long block's part best (an X1-Y3-Z2-FILLET read as a CHAMFER fitted an X1-Y2-Z2);
+        # a lying block: every face of each, on the crop of the largest
+        upright = o.face == "upright"
+        checks = [(upright, alike + longer)] if longer else []
+        if alike and (upright or not longer):
             checks.append((False, alike))
         for upright, rivals in checks:
             m = self._measure(o.class_name, o.T_world_block, upright, table, rivals)
@@ -867,6 +873,18 @@ class Supervisor:
                     if out.turns >= self.s.max_turns:
                         out.status, out.reason = "failed", "still not upright after the turns"
                         return None
+                    if (
+                        out.turns == 0
+                        and t.slot not in self._confirmed_lying
+                        and o.fitness < self.s.confirm_lying_below_fitness
+                    ):
+                        self._confirmed_lying.add(t.slot)
+                        other = self._confirm_class(t, o)
+                        if other is not None:
+                            self._track(o, other)
+                            out.status = "dropped"
+                            out.reason = f"misidentified: a {other.class_name} (re-planned)"
+                            return other
                     o = self._track(o, self._turn(t, o, out))
                     continue
                 if out.attempts == 0 and t.slot not in self._confirmed:

@@ -10,6 +10,7 @@ from qpcastle.model import RobotModel
 from qpcastle.model.blocks import BLOCK_CLASSES
 from qpcastle.model.mjcf import quat_wxyz
 from qpcastle.perception.service import VisionService
+from qpcastle.perception.types import BlockObservation
 from qpcastle.sim import Scene, SceneBlock
 from qpcastle.sim.robot_io import SimCamera
 from qpcastle.sim.scenes import resting_pose, scene_world, settle
@@ -396,3 +397,30 @@ def test_a_lying_block_read_weakly_has_its_class_checked_before_it_is_turned(tru
     assert read.fitness < sup.s.confirm_lying_below_fitness  # weak: the check runs
     assert other is not None and (other.class_name, other.face) == (truth, "tilted_0")
     assert 1e3 * np.linalg.norm(other.T_world_block.translation - T.translation) < 3.0
+
+
+def test_a_lying_block_of_a_class_with_no_longer_ones_is_not_checked_against_look_alikes():
+    """Towers 114: an X2-Y2-Z2 on its side, read at fitness 0.8, checked before its turn
+    against its look-alike X2-Y2-Z2-FILLET, was taken for the FILLET (its fillet hidden),
+    then back again.  No class is longer than an X2-Y2-Z2: its lying read is kept unchecked
+    (its first pick upright is checked)."""
+    from types import SimpleNamespace
+
+    from qpcastle.supervisor.config import DEFAULT_PLACES, SupervisorSettings
+    from qpcastle.supervisor.machine import Supervisor
+    from qpcastle.supervisor.planner import Target
+
+    sup = object.__new__(Supervisor)
+    sup.cfg = SimpleNamespace(task=SimpleNamespace(kind="towers", places=dict(DEFAULT_PLACES)))
+    sup.targets, sup.s, sup.workcell = None, SupervisorSettings(), ROBOT.workcell
+    calls = []
+    sup._measure = lambda *a, **k: calls.append(a) or None
+    t = Target(0, "X2-Y2-Z2", pin.SE3.Identity(), (), "X2-Y2-Z2#0")
+    T = pin.SE3(pin.utils.rotate("y", np.pi / 2), np.array([0.6, 0.6, Z0 + 0.031]))
+    seen = BlockObservation("X2-Y2-Z2", "side_x+", T, 0.8, 0.8, 0.9, 1.0, 500)
+    assert sup._confirm_class(t, seen) is None and not calls
+    upright = BlockObservation(
+        "X2-Y2-Z2", "upright", pin.SE3(np.eye(3), T.translation), 0.8, 0.8, 0.9, 1.0, 500
+    )
+    assert sup._confirm_class(t, upright) is None
+    assert [a[0] for a in calls] == ["X2-Y2-Z2"] and calls[0][4] == ("X2-Y2-Z2-FILLET",)

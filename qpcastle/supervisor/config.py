@@ -153,9 +153,9 @@ class SupervisorSettings(StrictModel):
         one 0.85); a located block needs that fitness too.
     confirm_lying_below_fitness: A1-A3, a lying block read this weakly (fitness) has its
         class checked on a new frame before its first turn, against the longer classes of
-        its width and height and its look-alikes (towers 115: an X1-Y3-Z2-FILLET read as
-        an X1-Y2-Z2-TWINFILLET on its fillet, fitness 0.79-0.83, was turned as one and
-        thrown off the table).
+        its width and height and its look-alikes, if there are longer ones (towers 115: an
+        X1-Y3-Z2-FILLET read as an X1-Y2-Z2-TWINFILLET on its fillet, fitness 0.79-0.83,
+        was turned as one and thrown off the table).
     verify_yaw_repeat_deg, verify_yaw_bias_deg: a placement off in yaw only, by at most
         ``verify_yaw_deg + verify_yaw_bias_deg``, is accepted when the placement before it
         was off in yaw only too and the camera read the block's yaw within

@@ -336,9 +336,10 @@ class Supervisor:
         crops of the checks there cut to the short class's footprint); then against its
         look-alikes (the classes of its box size: an X2-Y2-Z2-FILLET on its side looks like
         an upright X2-Y2-Z2), every face of each on one crop.  A lying block read weakly,
-        before its first turn (``confirm_lying_below_fitness``): against the longer classes
-        and its look-alikes, every face of each, on the crop of the largest (towers 115: an
-        X1-Y3-Z2-FILLET on its fillet read as an X1-Y2-Z2-TWINFILLET, fitness 0.83).  The
+        before its first turn (``confirm_lying_below_fitness``), if its class has longer
+        ones: against them and its look-alikes, every face of each, on the crop of the
+        largest (towers 115: an X1-Y3-Z2-FILLET on its fillet read as an
+        X1-Y2-Z2-TWINFILLET, fitness 0.83).  The
         observation as the class that fits best, if that is another class; else None."""
         if self.targets is not None:  # a castle scene holds the design's blocks only
             return None
@@ -349,10 +350,12 @@ class Supervisor:
         longer = tuple(n for n in _longer(o.class_name) if self._possible(n))
         # the stretched crop first: on the short class's own crop a look-alike may fit the
         # long block's part best (an X1-Y3-Z2-FILLET read as a CHAMFER fitted an X1-Y2-Z2);
-        # a lying block: every face of each, on the crop of the largest
+        # a lying block: every face of each, on the crop of the largest; not against its
+        # look-alikes alone (towers 114: an X2-Y2-Z2 on its side, read at fitness 0.8, was
+        # taken for an X2-Y2-Z2-FILLET, and back again before its turn)
         upright = o.face == "upright"
         checks = [(upright, alike + longer)] if longer else []
-        if alike and (upright or not longer):
+        if alike and upright:
             checks.append((False, alike))
         for upright, rivals in checks:
             m = self._measure(o.class_name, o.T_world_block, upright, table, rivals)

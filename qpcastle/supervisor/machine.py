@@ -339,8 +339,8 @@ class Supervisor:
         before its first turn (``confirm_lying_below_fitness``), if its class has longer
         ones: against them and its look-alikes, every face of each, on the crop of the
         largest (towers 115: an X1-Y3-Z2-FILLET on its fillet read as an
-        X1-Y2-Z2-TWINFILLET, fitness 0.83).  The
-        observation as the class that fits best, if that is another class; else None."""
+        X1-Y2-Z2-TWINFILLET, fitness 0.83).  The observation as the class that fits best,
+        if that is another class; else None."""
         if self.targets is not None:  # a castle scene holds the design's blocks only
             return None
         table = float(self.workcell.table.top_z)

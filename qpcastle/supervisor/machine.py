@@ -365,6 +365,17 @@ class Supervisor:
             return m.observation(m.class_name)
         return None
 
+    def _dropped_as_other(self, t: Target, o: BlockObservation, out: BlockOutcome):
+        """:meth:`_confirm_class` of ``o``: if it is another class, that observation
+        replaces ``o`` and ``t`` is dropped as misidentified (the caller re-plans it);
+        returns it, else None."""
+        other = self._confirm_class(t, o)
+        if other is not None:
+            self._track(o, other)
+            out.status = "dropped"
+            out.reason = f"misidentified: a {other.class_name} (re-planned)"
+        return other
+
     def _search(self, t: Target) -> BlockObservation | None:
         """A castle target whose block is not seen (once per target).  The scene holds
         exactly the design's blocks, so a segment the perception identified as no block (a
@@ -882,21 +893,15 @@ class Supervisor:
                         and o.fitness < self.s.confirm_lying_below_fitness
                     ):
                         self._confirmed_lying.add(t.slot)
-                        other = self._confirm_class(t, o)
+                        other = self._dropped_as_other(t, o, out)
                         if other is not None:
-                            self._track(o, other)
-                            out.status = "dropped"
-                            out.reason = f"misidentified: a {other.class_name} (re-planned)"
                             return other
                     o = self._track(o, self._turn(t, o, out))
                     continue
                 if out.attempts == 0 and t.slot not in self._confirmed:
                     self._confirmed.add(t.slot)
-                    other = self._confirm_class(t, o)
+                    other = self._dropped_as_other(t, o, out)
                     if other is not None:
-                        self._track(o, other)
-                        out.status = "dropped"
-                        out.reason = f"misidentified: a {other.class_name} (re-planned)"
                         return other
                 self.log("PICK", t.label, f"from {self._xy(o)}")
                 out.attempts += 1

@@ -237,14 +237,15 @@ class Motion:
         carried: Carried,
         gap: float | None = None,
         skip: Callable[[Obstacle], bool] | None = None,
+        ends: bool = False,
     ) -> bool:
         """Whether ``path`` keeps ``carried`` ``gap`` (m; default ``obstacle_clearance``)
-        above the known obstacles but those ``skip`` accepts (:meth:`_clears`); True when the
-        supervisor gives none."""
+        above the known obstacles but those ``skip`` accepts (:meth:`_clears`; ``ends``: its
+        samples near the ends too); True when the supervisor gives none."""
         if self.obstacles is None:
             return True
         gap = self.traj.path.obstacle_clearance if gap is None else gap
-        return self._clears(path, carried, self._known(skip), gap)
+        return self._clears(path, carried, self._known(skip), gap, ends)
 
     def _known(self, skip: Callable[[Obstacle], bool] | None = None) -> list[Obstacle]:
         """The obstacles the supervisor gives (none if it gives none), but those ``skip``
@@ -252,16 +253,23 @@ class Motion:
         known = self.obstacles() if self.obstacles is not None else []
         return [ob for ob in known if skip is None or not skip(ob)]
 
-    def _clears(self, path, carried: Carried, obstacles: list[Obstacle], gap: float) -> bool:
+    def _clears(
+        self, path, carried: Carried, obstacles: list[Obstacle], gap: float, ends: bool = False
+    ) -> bool:
         """:func:`~qpcastle.supervisor.clearance.clears` at samples of ``path`` 10 mm apart,
-        footprints grown by 5 mm; the samples within 3 mm (horizontally) of either end are
-        left out: there the tcp rises or lands vertically, as on any lift."""
+        footprints grown by 5 mm; unless ``ends``, the samples within 3 mm (horizontally) of
+        either end are left out: there a transfer's tcp rises or lands vertically, as on any
+        lift.  A turn's legs are checked whole (castle 138: its put-down is a vertical line,
+        every sample of it near an end, and the tilted housing came down over an upside-down
+        X1-Y4-Z2 beside the turned block, 5 mm into its box, and pushed it off the table)."""
         _, poses = path.sample(0.01, 0.1, self.traj.path.angle_weight)
-        tcp = poses[:, :2, 3]
-        off = np.minimum(
-            np.linalg.norm(tcp - tcp[0], axis=1), np.linalg.norm(tcp - tcp[-1], axis=1)
-        )
-        return clears(poses[off > 0.003], carried, obstacles, gap, 0.005)
+        if not ends:
+            tcp = poses[:, :2, 3]
+            off = np.minimum(
+                np.linalg.norm(tcp - tcp[0], axis=1), np.linalg.norm(tcp - tcp[-1], axis=1)
+            )
+            poses = poses[off > 0.003]
+        return clears(poses, carried, obstacles, gap, 0.005)
 
     def transfer(
         self,

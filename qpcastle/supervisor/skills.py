@@ -901,14 +901,16 @@ class Skills:
     def _turn_clear(self, obs, turn: Turn, T_pre, T, T_up, mine: Obstacle) -> bool:
         """Whether a turn from the grasp ``T`` passes the known blocks but ``mine`` (the one
         turned) 5 mm above their tops: the approach from ``T_pre`` with the gripper open, the
-        turning lift to ``T_up`` and the put-down holding the block, the back-off open."""
+        turning lift to ``T_up`` and the put-down holding the block, the back-off open; each
+        leg whole, its ends included (the put-down is vertical)."""
         T_tcp_block = T.inverse() * obs.T_world_block
         open_ = Carried.gripper(self._opening(turn.width))
         held = Carried.gripper(turn.width).holding(obs.class_name, T_tcp_block)
         T_down, back = self._put_down(T_up, T_tcp_block, obs, turn.width)
         legs = ((T_pre, T, open_), (T, T_up, held), (T_up, T_down, held), (T_down, back, open_))
         return all(
-            self.motion.path_clear(LinePath(a, b), c, 0.005, mine.matches) for a, b, c in legs
+            self.motion.path_clear(LinePath(a, b), c, 0.005, mine.matches, ends=True)
+            for a, b, c in legs
         )
 
     def _put_down(self, T_up: pin.SE3, T_tcp_block: pin.SE3, obs, width: float):

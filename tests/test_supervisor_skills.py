@@ -432,3 +432,36 @@ def test_a_block_picked_off_two_columns_comes_down_on_a_vertical_line_and_lifts_
     for name, T in before.items():
         if lintel not in name:
             assert np.linalg.norm(after[name].translation - T.translation) < 5e-4
+
+
+def test_a_turn_whose_put_down_brings_the_housing_onto_a_neighbour_is_refused():
+    """Castle 138: an X1-Y1-Z2 on its side, its origin at (0.132, 0.521), turned upright
+    about y beside an upside-down X1-Y4-Z2 at (0.069, 0.438) (57 mm tall, known).  Every
+    grasp of the turn brings the housing down over that block on the put-down, a vertical
+    line whose samples all lie near its ends: those were left out of the check, and the
+    housing pushed the X1-Y4-Z2 off the table.  The legs are now checked whole: with the
+    neighbour known the turn is refused."""
+    sk = _skills()
+    f = BLOCK_CLASSES["X1-Y1-Z2"].resting_face("side_x+")
+    # the yaw that puts the block's z axis (origin to centre) toward (0.139, 0.549)
+    want = np.arctan2(0.028, 0.007)
+    yaw = min(
+        np.deg2rad(np.arange(-180.0, 180.0, 1.0)),
+        key=lambda y: abs(
+            np.angle(np.exp(1j * want) / complex(*(pin.utils.rotate("z", y) @ f.R_face)[:2, 2]))
+        ),
+    )
+    obs = _lying("X1-Y1-Z2", "side_x+", (0.132, 0.521), yaw)
+    turn = next(
+        p[0]
+        for p in reorientation_plans(BLOCK_CLASSES["X1-Y1-Z2"], obs.T_world_block.rotation, 0.075)
+        if p[0].face == "upright"
+    )
+    neighbour = Obstacle.of_block(
+        "X1-Y4-Z2", pin.SE3(pin.utils.rotate("x", np.pi), np.array([0.069, 0.438, Z0 + 0.0565]))
+    )
+    free = sk.turn_poses(obs, turn)
+    assert free and all(_housing_hits(sk, obs, turn, o, neighbour) for o in free)
+    sk.motion.obstacles = lambda: [neighbour]
+    with pytest.raises(SkillError):
+        sk.turn_poses(obs, turn)

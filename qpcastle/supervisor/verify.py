@@ -185,23 +185,21 @@ def _fit(
     view = SceneView.from_frame(frame, labels, z_b + 0.004)
     cam = np.asarray(frame.T_world_camera.translation, dtype=float)
     res = identify(seg, z_b, distinct_templates(classes), cam, reg, view=view, label=0)
+    # From the guess too: upright (yaw +-2 deg: on small square blocks the footprint
+    # hypotheses leave the yaw loosely determined), or tracked on its face (yaw +-3 deg)
+    guess = None
     if expect_upright:
-        # From the guess too (yaw +-2 deg): on small square blocks the footprint hypotheses
-        # leave the yaw loosely determined.
         yaw_t = float(np.arctan2(T_guess.rotation[1, 0], T_guess.rotation[0, 0]))
-        hyps = [(float(c[0]), float(c[1]), yaw_t + np.deg2rad(d)) for d in (0.0, -2.0, 2.0)]
-        up = get_template(class_name, "upright")
-        local = register(seg, up, hyps, z_b, cam, reg, view=view, label=0)
+        guess = get_template(class_name, "upright"), (float(c[0]), float(c[1]), yaw_t), 2.0
+    elif track:
+        rest = _resting_guess(class_name, T_guess)
+        guess = None if rest is None else (*rest, 3.0)
+    if guess is not None:
+        template, (x, y, yaw), spread = guess
+        hyps = [(x, y, yaw + np.deg2rad(d)) for d in (0.0, -spread, spread)]
+        local = register(seg, template, hyps, z_b, cam, reg, view=view, label=0)
         if res is None or local.score > res.score:
             res = local
-    elif track:
-        guess = _resting_guess(class_name, T_guess)
-        if guess is not None:
-            template, (x, y, yaw) = guess
-            hyps = [(x, y, yaw + np.deg2rad(d)) for d in (0.0, -3.0, 3.0)]
-            local = register(seg, template, hyps, z_b, cam, reg, view=view, label=0)
-            if res is None or local.score > res.score:
-                res = local
     if res is None:
         return None
     # The top of each half of the footprint (split along x, then y): a block tilted on the

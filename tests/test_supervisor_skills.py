@@ -34,6 +34,7 @@ from qpcastle.supervisor.skills import (
     Skills,
     SkillSettings,
     StillHeld,
+    Unreachable,
     askew_angle,
     askew_width,
     reorientation_plans,
@@ -127,6 +128,17 @@ def test_flat_block_on_its_long_side_is_pushed_over_then_placed(tmp_path):
     assert sc["max_pos_err_mm"] <= 5.0 and sc["max_yaw_err_deg"] <= 5.0
     events = (tmp_path / "out" / "events.jsonl").read_text()
     assert "tip-over push" in events
+
+
+def test_a_lying_block_out_of_reach_by_the_box_is_pushed_away_then_turned_and_placed(tmp_path):
+    """Castle 143's X1-Y1-Z2 (see the slide push test below), alone: it can be neither
+    relocated nor turned where it lies; pushed away from the box, it is, and it is placed."""
+    blocks = [{"class": "X1-Y1-Z2", "posture": "side_x+", "xy": [0.080, 0.234], "yaw": -0.515}]
+    rep, code = _run(tmp_path, _config(tmp_path, blocks))
+    assert code == 0, rep.to_dict()
+    assert rep.score["placed_ok"] == 1 and rep.score["max_pos_err_mm"] <= 5.0
+    events = (tmp_path / "out" / "events.jsonl").read_text()
+    assert events.count("away from the box") == 1
 
 
 @pytest.mark.parametrize("deg", [7.0, 14.0])
@@ -465,3 +477,99 @@ def test_a_turn_whose_put_down_brings_the_housing_onto_a_neighbour_is_refused():
     sk.motion.obstacles = lambda: [neighbour]
     with pytest.raises(SkillError):
         sk.turn_poses(obs, turn)
+
+
+def test_a_long_block_turned_up_from_its_end_lands_where_the_turn_predicts():
+    """Castle 105: an X1-Y4-Z2 stood on its end 87 mm from the y = 0.8 edge was turned
+    upright and lay over that edge.  On its end (127 mm tall) the pads hold it 13 mm below
+    its top, 51 mm above its middle, so the turn puts it down about 50 mm aside, not where
+    it stood.  Turned in MuJoCo, it settles upright within 10 mm of
+    :meth:`Skills.turned_pose`, and inside the footprint :meth:`Skills.turn_landing`
+    predicts."""
+    cls = "X1-Y4-Z2"
+    p, R = resting_pose(cls, BLOCK_CLASSES[cls].resting_face("end_y+"), 0.4, (0.22, 0.62), Z0)
+    block = SceneBlock(cls, "end_y+", p, quat_wxyz(R))
+    world = scene_world(Scene("single", None, (block,), settled=False), ROBOT, drop_height=0.001)
+    settle(world)
+    T0 = next(iter(block_poses(world).values()))
+    obs = BlockObservation(cls, "end_y+", T0, 1.0, 1.0, 1.0, 0.0, 0)
+    turn = reorientation_plans(BLOCK_CLASSES[cls], T0.rotation)[0][0]
+    assert turn.face == "upright"
+    sk = _skills(world)
+    predicted = sk.turned_pose(obs, turn)
+    landing = sk.turn_landing(obs, turn)
+    sk.turn(obs, turn)
+    world.step(int(1.0 / world.model.opt.timestep))
+    T1 = next(iter(block_poses(world).values()))
+    assert classify_posture(BLOCK_CLASSES[cls], T1.rotation) == "upright"
+    moved = np.linalg.norm(Skills.centre_xy(obs) - Skills.centre_xy(_seen_as(cls, T1)))
+    assert moved > 0.04  # put down well aside of where it stood
+    err = np.linalg.norm(T1.translation[:2] - predicted.translation[:2])
+    assert err < 0.010, f"landed {err * 1e3:.1f} mm from the prediction"
+    c = Skills.centre_xy(_seen_as(cls, T1))
+    assert np.all(c >= landing.min(axis=0)) and np.all(c <= landing.max(axis=0))
+
+
+def _seen_as(cls: str, T: pin.SE3) -> BlockObservation:
+    return BlockObservation(cls, "upright", T, 1.0, 1.0, 1.0, 0.0, 0)
+
+
+@pytest.mark.parametrize("xy, kept", [((0.353, 0.723), [90]), ((0.50, 0.60), [-90, 90])])
+def test_a_turn_sequence_that_would_put_a_long_block_over_the_edge_is_not_chosen(xy, kept):
+    """Castle 105: an upside-down X1-Y4-Z2, its length across the y = 0.8 edge 77 mm away,
+    is turned upright in two quarter turns about its x axis, by way of an end, either way
+    round.  The second turn puts it down about 50 mm aside (see above), toward the edge
+    one way, away from it the other: only that way is kept.  In the middle of the table
+    both are."""
+    from types import SimpleNamespace
+
+    from qpcastle.supervisor.machine import Supervisor
+
+    sup = object.__new__(Supervisor)
+    sup.skills = _skills()
+    sup.s = SimpleNamespace(skills=sup.skills.s)
+    obs = _lying("X1-Y4-Z2", "upside_down", xy, np.pi)
+    plans = sup._turn_plans(obs)
+    assert sorted(round(np.rad2deg(p[0].angle)) for p in plans) == [-90, 90]
+    for plan in plans:
+        assert len(plan) == 2 and {t.axis for t in plan} == {0}
+    assert [round(np.rad2deg(p[0].angle)) for p in sup._landing_plans(obs, plans)] == kept
+    assert sup._lands_on_table(obs)
+
+
+def test_a_lying_block_by_the_box_out_of_every_grasp_is_pushed_away_from_it():
+    """Castle 143: an X1-Y1-Z2 on its side at (0.058, 0.246), 67 mm from the box at the
+    table's end, its studs toward the end.  Every vertical grasp brings the housing 6 mm
+    from the box (the arm keeps 10 mm), so it could be neither relocated nor turned, and
+    the castle failed.  The slide push lands the closed gripper behind it on the box side,
+    the housing along the box, and pushes it 60 mm away along +y (MuJoCo): it slides,
+    stays on its side, and its vertical grasp is then in reach."""
+    cls = "X1-Y1-Z2"
+    obs = _lying(cls, "side_x+", (0.0584, 0.2461), np.deg2rad(-29.5))
+    block = SceneBlock(
+        cls, "side_x+", obs.T_world_block.translation, quat_wxyz(obs.T_world_block.rotation)
+    )
+    world = scene_world(Scene("single", None, (block,), settled=False), ROBOT, drop_height=0.001)
+    settle(world)
+    T0 = next(iter(block_poses(world).values()))
+    obs = BlockObservation(cls, "side_x+", T0, 1.0, 1.0, 1.0, 0.0, 0)
+    sk = _skills(world)
+
+    def grasps(o: BlockObservation) -> list:
+        flip = pin.SE3(pin.utils.rotate("z", np.pi), np.zeros(3))
+        poses = [p.T_world_tcp * f for p in sk._grasp_plans(o) for f in (pin.SE3.Identity(), flip)]
+        return sk._within_reach(poses, 0.012)
+
+    assert grasps(obs) == []
+    with pytest.raises(Unreachable):
+        sk.pick(obs, strict=False)
+    plan = sk.slide_plan(obs)
+    assert plan.d == pytest.approx([0.0, 1.0, 0.0])
+    sk.slide(obs, plan)
+    world.step(int(1.0 / world.model.opt.timestep))
+    T1 = next(iter(block_poses(world).values()))
+    assert classify_posture(BLOCK_CLASSES[cls], T1.rotation).startswith("side")
+    moved = T1.translation[:2] - T0.translation[:2]
+    assert moved[1] > 0.040 and abs(moved[0]) < 0.02
+    assert T1.translation[0] > 0.02  # still on the table
+    assert grasps(BlockObservation(cls, "side_x+", T1, 1.0, 1.0, 1.0, 0.0, 0))

@@ -198,6 +198,7 @@ class Supervisor:
         # slots relocated where their turn is in reach, how often (at most _REACH_MOVES)
         self._moved_for_reach: dict[int, int] = {}
         self._stays: set[int] = set()  # slots whose block cannot be relocated: turned in place
+        self._slid: set[int] = set()  # slots whose block was pushed away from the box (once)
         self._yaw_read: dict[int, np.ndarray] = {}  # slot: rotation read, off in yaw only
         self._tilt_read: dict[int, float] = {}  # slot: tilt read (deg), off by its tilt only
         self._pushes: dict[int, int] = {}  # tip-over pushes per slot (two, then turns)
@@ -768,12 +769,17 @@ class Supervisor:
         zones = self.workcell.zones
         c = o.T_world_block.translation[:2]
         axis = np.array(self.workcell.mount.position[:2])
-        box = self.workcell.box
-        near_box = c[1] - footprint_radius(o.class_name) < (
-            box.center[1] + box.size[1] / 2 + self.s.box_clearance
-        )
         inner = np.linalg.norm(c - axis) < zones.r_vertical_only
-        return bool((inner or near_box) and o.face != "upright")
+        return bool((inner or self._near_box(o)) and o.face != "upright")
+
+    def _near_box(self, o: BlockObservation) -> bool:
+        """Whether ``o``'s footprint circle comes ``box_clearance`` near the box's far side."""
+        box = self.workcell.box
+        c = o.T_world_block.translation[:2]
+        return bool(
+            c[1] - footprint_radius(o.class_name)
+            < box.center[1] + box.size[1] / 2 + self.s.box_clearance
+        )
 
     def _obstacles(self) -> list[Obstacle]:
         """The blocks seen and the placed targets, as obstacles to the arm's transfers."""
@@ -879,7 +885,13 @@ class Supervisor:
                     except Unreachable as exc:
                         # Its vertical grasp is out of reach (castle 147: by the box, the
                         # housing of a grasp across a lying X2-Y2-Z2 would touch the box):
-                        # a tilted grasp may still turn it where it is.
+                        # pushed away from the box first if it can be (once; the relocation
+                        # is tried again from there), else a tilted grasp may still turn it
+                        # where it is.
+                        slid = self._slide(t, o, exc)
+                        if slid is not None:
+                            o = self._track(o, slid)
+                            continue
                         self._stays.add(t.slot)
                         self.log("RELOCATE", t.label, f"not possible: {exc}; turned where it is")
                     continue
@@ -1023,6 +1035,30 @@ class Supervisor:
                 continue
             self._track(o, self.locate(o.class_name, T, label, track=True))
 
+    def _slide(self, t: Target, o: BlockObservation, why: Exception):
+        """Push ``t``'s block, lying by the box where its relocation's grasp is out of reach
+        (``why``), straight away from the box (:meth:`Skills.slide`): once per target, if the
+        push is in reach and the spot it pushes the block to keeps clear of the other blocks
+        (:meth:`_landing_clear`).  The block is then located where it was pushed (not
+        tracked: a block pushed on a corner turns).  None if it is not pushed."""
+        if t.slot in self._slid or not self._near_box(o):
+            return None
+        self._slid.add(t.slot)
+        try:
+            plan = self.skills.slide_plan(o)
+        except SkillError:
+            return None
+        xy = Skills.centre_xy(o) + plan.distance * plan.d[:2]
+        if not self._landing_clear(o, xy, self._reach(o.class_name)):
+            return None
+        self.log(
+            "RELOCATE",
+            t.label,
+            f"not possible: {why}; pushed {plan.distance * 1e3:.0f} mm away from the box, "
+            f"to ({xy[0]:.3f}, {xy[1]:.3f})",
+        )
+        return self._locate_moved(t, self.skills.slide(o, plan), o.class_name)
+
     def _relocate(self, t: Target, o: BlockObservation, out: BlockOutcome):
         """Move a lying block out of the inner zone or away from the box, to a free spot far
         enough from the table's edges to turn it there if there is one."""
@@ -1061,6 +1097,8 @@ class Supervisor:
         # X1-Y2-Z2-TWINFILLET put upside down rolls back onto its fillet): tip it instead.
         key = (t.slot, o.face)
         plans = self._turn_plans(o, tipping=self._turns_from.get(key, 0) >= 2)
+        # Not a way that would put it down off the table (castle 105), while there is another.
+        plans = self._landing_plans(o, plans)
         reach = self._reach(o.class_name)
         xy = o.T_world_block.translation[:2]
         crowded = not self._landing_clear(o, xy, reach)
@@ -1264,7 +1302,7 @@ class Supervisor:
                 continue
 
     def _turn_reachable(self, o: BlockObservation) -> bool:
-        plans = self._turn_plans(o)
+        plans = self._landing_plans(o, self._turn_plans(o))
         return (
             self._push(o, plans) is not None or next(self._turn_options(o, plans), None) is not None
         )
@@ -1273,23 +1311,60 @@ class Supervisor:
         """Move a block whose turn is out of reach to a free spot, turned about the vertical
         if need be, where the turn's tilted grasp is reachable and clear of the box; first
         choice a spot where it stays so with the block put ``_REACH_YAW_DEG`` either way
-        about the vertical (a block put down lands a few degrees off: castle 134)."""
+        about the vertical (a block put down lands a few degrees off: castle 134), and from
+        which a turn sequence puts it down on the table at every turn (:meth:`_lands_on_table`;
+        castle 105: an upside-down X1-Y4-Z2 put 77 mm from the y = 0.8 edge, where its turn
+        onto its end was in reach, was then turned from its end toward that edge and lay
+        over it, out of the camera's table crop).  A spot where it would land off the table
+        is the last choice."""
         far = self._turn_spots(o, count=8)
         here = Skills.centre_xy(o)
-        fallback = None
+        choices: dict[int, tuple] = {}  # rank (0 best) -> the first spot and yaw of that rank
         for xy in np.vstack([far, self._spot(o, count=8)]):  # far from the edges first
             if np.linalg.norm(xy - here) < 0.02:
                 continue  # where it is
             for dyaw in (0.0, np.pi / 2, -np.pi / 2, np.pi):
-                if not self._turn_reachable(self._put(o, xy, dyaw)):
+                put = self._put(o, xy, dyaw)
+                if not self._turn_reachable(put):
                     continue
-                fallback = fallback or (xy, dyaw)
                 off = np.deg2rad(_REACH_YAW_DEG)
-                if all(self._turn_reachable(self._put(o, xy, dyaw + d)) for d in (-off, off)):
+                steady = all(self._turn_reachable(self._put(o, xy, dyaw + d)) for d in (-off, off))
+                rank = 2 * (not self._lands_on_table(put)) + (not steady)
+                if rank == 0:
                     return self._carry_for_turn(t, o, out, xy, dyaw)
-        if fallback is not None:
-            return self._carry_for_turn(t, o, out, *fallback)
+                choices.setdefault(rank, (xy, dyaw))
+        if choices:
+            return self._carry_for_turn(t, o, out, *choices[min(choices)])
         raise SkillError("no reachable tilted grasp for any turn, nor a spot where there is one")
+
+    def _lands_on_table(self, o: BlockObservation, turns: int = _TIP_TURNS) -> bool:
+        """Whether some plan of :meth:`_turn_plans` turns ``o`` upright in at most ``turns``
+        turns with every turn putting it down on the table (:meth:`_plan_lands`)."""
+        return any(self._plan_lands(o, plan, turns) for plan in self._turn_plans(o))
+
+    def _plan_lands(self, o: BlockObservation, plan: list, turns: int = _TIP_TURNS) -> bool:
+        """Whether the turns of ``plan`` put ``o`` down 10 mm inside the table's edges and off
+        the box, each from the pose the one before leaves (:meth:`Skills.turn_landing`,
+        :meth:`Skills.turned_pose`; a long block turned onto its end and then from it moves
+        by about half its length, twice), and so do the turns after it from where it leaves
+        the block (a tipping turn onto an end), ``turns`` in all.  A block the plan leaves on
+        no resting face settles by itself: counted as landed."""
+        p = o
+        for turn in plan:
+            if not self.skills.on_free_table(self.skills.turn_landing(p, turn), 0.01):
+                return False
+            T = self.skills.turned_pose(p, turn)
+            p = BlockObservation(p.class_name, turn.face, T, 1.0, 1.0, 1.0, 0.0, 0)
+        face = BLOCK_CLASSES[o.class_name].face_of(p.T_world_block.rotation, 10.0)
+        if face is None or face.name == "upright":
+            return True
+        left = turns - len(plan)
+        return left > 0 and self._lands_on_table(p, left)
+
+    def _landing_plans(self, o: BlockObservation, plans: list) -> list:
+        """Those of ``plans`` that put the block down on the table at every turn
+        (:meth:`_plan_lands`), or all of them if none does."""
+        return [p for p in plans if self._plan_lands(o, p)] or plans
 
     def _turn_spots(self, o: BlockObservation, count: int | None = None):
         """Free spots for ``o`` (:meth:`_spot`) as far from the table's edges as a

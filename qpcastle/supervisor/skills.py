@@ -41,6 +41,7 @@ __all__ = [
     "Held",
     "Push",
     "Missed",
+    "Slide",
     "SkillError",
     "Unreachable",
     "SkillSettings",
@@ -100,6 +101,9 @@ class SkillSettings(StrictModel):
         description="back-off from a block turned onto an end, of the joint speed limits",
     )
     push_max_lever: float = Field(0.8, gt=0, description="tip push: COM lever / push height")
+    slide_distance: float = Field(
+        0.06, gt=0, description="a slide push moves the block this far from the box"
+    )
     slow_descent: float = Field(
         0.04,
         ge=0,
@@ -162,6 +166,22 @@ class Turn:
     angle: float
     width: float
     face: str
+
+
+@dataclass(frozen=True)
+class Slide:
+    """A slide push straight away from the box: the closed gripper, tool axis down and closing
+    axis across ``d``, lands at ``T_start`` (its pads' leading edges ``gap`` behind the block,
+    their lower edges just above the table) and moves along ``d`` (horizontal, unit) to
+    ``T_end``, pushing the block ``distance`` (m); ``T_after``: the block pose predicted (moved
+    by ``distance`` along ``d``; a block pushed on a corner also turns, by up to 45 deg about
+    the vertical, until its face lies on the pads)."""
+
+    T_start: pin.SE3
+    T_end: pin.SE3
+    d: np.ndarray
+    distance: float
+    T_after: pin.SE3
 
 
 @dataclass(frozen=True)
@@ -240,13 +260,17 @@ def _stud_row_y(block: BlockClass, turn: Turn) -> float:
 
 def _turn_axis(obs: BlockObservation, turn: Turn) -> tuple[np.ndarray, np.ndarray]:
     """The turn's closing axis (world, the block axis ``turn.axis`` made horizontal, unit)
-    and the point it passes through: the block's middle, at the stud row of
-    :func:`_stud_row_y` (world, m)."""
+    and the point it passes through, where the pads hold the block (world, m): the block's
+    middle, at the stud row of :func:`_stud_row_y`, but no lower than 13 mm below its top
+    (on a tall block the pads hold it high, so that the housing stays clear of it; a long
+    block on its end, held 51 mm above its middle, is put down that far aside)."""
     block = BLOCK_CLASSES[obs.class_name]
     T_b = obs.T_world_block
     a = T_b.rotation[:, turn.axis].copy()
     a[2] = 0.0
     centre = T_b.act(np.array([0.0, _stud_row_y(block, turn), 0.5 * block.height]))
+    top = float((_surface(block, 0.004) @ T_b.rotation.T + T_b.translation)[:, 2].max())
+    centre[2] = max(centre[2], top - 0.013)
     return a / np.linalg.norm(a), centre
 
 
@@ -747,14 +771,8 @@ class Skills:
     def turn_poses(self, obs: BlockObservation, turn: Turn) -> list[tuple]:
         """The reachable tilted grasps of a turn: (T_pre, T_grasp, theta, closing axis) for
         each way the gripper can hold the block.  Raises :class:`SkillError` if none."""
-        block = BLOCK_CLASSES[obs.class_name]
         T_b = obs.T_world_block
-        R = T_b.rotation
         a, centre = _turn_axis(obs, turn)
-        pts_block = _surface(block, 0.004)
-        # On a tall block grasp high (pads 13 mm below its top): the housing stays clear of it.
-        top = float((pts_block @ R.T + T_b.translation)[:, 2].max())
-        centre[2] = max(centre[2], top - 0.013)
         options = []
         mine = Obstacle.of_block(obs.class_name, T_b)
 
@@ -800,6 +818,19 @@ class Skills:
         a, c = _turn_axis(obs, turn)
         pts = _surface(BLOCK_CLASSES[obs.class_name], 0.004) @ T_b.rotation.T + T_b.translation
         return ((pts - c) @ _rot(a, turn.angle).T + c)[:, :2]
+
+    def turned_pose(self, obs: BlockObservation, turn: Turn) -> pin.SE3:
+        """The block pose a turn leaves (a prediction): ``obs``'s pose turned by
+        ``turn.angle`` about the closing axis through the grasp point, as
+        :meth:`turn_landing`, and lowered onto the table (its lowest surface point at the
+        table top)."""
+        T_b = obs.T_world_block
+        a, c = _turn_axis(obs, turn)
+        R = _rot(a, turn.angle)
+        p = R @ (T_b.translation - c) + c
+        pts = _surface(BLOCK_CLASSES[obs.class_name], 0.004) @ (R @ T_b.rotation).T + p
+        p[2] -= float(pts[:, 2].min()) - self.table_z
+        return pin.SE3(R @ T_b.rotation, p)
 
     def push_plan(self, obs: BlockObservation) -> Push:
         """The tip-over push of a block lying on a side with its stud axis horizontal (a long
@@ -873,6 +904,69 @@ class Skills:
         if not self.on_free_table(landed[:, :2], 0.005):
             raise SkillError("the push would tip the block off the table or onto the box")
         return Push(T_start, tuple(ways), d, T_after)
+
+    def slide_plan(self, obs: BlockObservation) -> Slide:
+        """The slide push of a block by the box away from it (castle 143: an X1-Y1-Z2 on its
+        side 67 mm from the box, where the housing of every vertical grasp comes 6 mm from
+        the box, and of every tilted one too).  Frames: ``d`` the horizontal direction from
+        the nearest point of the box's footprint to the block's centre; the tcp's closing
+        axis x = d x z_world, so that the housing's long side lies along the box, and its y
+        axis -d: the pads' side edges (11 mm ahead of the tcp) push.  The pads' lower edges
+        stay 5 mm above the table (the tcp floor), low on the block's face: with friction 1
+        on the table a block pushed below its centre of mass's lever slides rather than tips.
+        The pads start ``push_gap`` behind the block where they meet it: at its middle across
+        ``d`` or, if the arm would not keep 12 mm from the box there, up to 12 mm aside; the
+        block then moves ``slide_distance``.  Raises
+        :class:`SkillError` if no start is in reach, or the block would leave the free
+        table."""
+        block = BLOCK_CLASSES[obs.class_name]
+        T_b = obs.T_world_block
+        pts = _surface(block, 0.003) @ T_b.rotation.T + T_b.translation
+        box = self.workcell.box
+        c = self.centre_xy(obs)
+        lo = np.array(box.center[:2]) - 0.5 * np.array(box.size[:2])
+        hi = np.array(box.center[:2]) + 0.5 * np.array(box.size[:2])
+        away = c - np.clip(c, lo, hi)
+        if np.linalg.norm(away) < 1e-6:
+            raise SkillError("the block lies on the box")
+        d = np.r_[away / np.linalg.norm(away), 0.0]
+        x, z = np.cross(d, _UP), -_UP
+        R = np.column_stack([x, np.cross(z, x), z])
+        along, across = pts @ d, pts @ x
+        mid = 0.5 * float(across.min() + across.max())
+        dist = self.s.slide_distance
+        landed = pts[:, :2] + dist * d[:2]
+        if not self.on_free_table(landed, 0.01):
+            raise SkillError("the slide push would put the block off the free table")
+        # Where the closed pads (8 mm across) meet the block: its middle first, then up to 12
+        # mm to either side (a block turned about the vertical is farther from the box there).
+        for off in (0.0, 0.004, -0.004, 0.008, -0.008, 0.012, -0.012):
+            lateral = mid + off
+            band = np.abs(across - lateral) <= 0.006
+            if not band.any():
+                continue
+            back = float(along[band].min())
+            p = (back - 0.011 - self.s.push_gap) * d + lateral * x
+            T_start = pin.SE3(R, p + np.array([0.0, 0.0, self.tcp_min_z]))
+            T_end = pin.SE3(R, T_start.translation + (self.s.push_gap + dist) * d)
+            ends = (T_start, self._lifted(T_start, self.s.approach_height), T_end)
+            if all(self.motion.goal_configuration(P, None, 0.012) is not None for P in ends):
+                T_after = pin.SE3(T_b.rotation, T_b.translation + dist * d)
+                return Slide(T_start, T_end, d, dist, T_after)
+        raise SkillError("the slide push is out of reach")
+
+    def slide(self, obs: BlockObservation, plan: Slide | None = None) -> pin.SE3:
+        """Push a block by the box away from it (:meth:`slide_plan`): close the gripper on
+        the way, land behind the block, push it slowly (``push_speed``), lift straight up.
+        Returns the predicted block pose (its yaw is not known: a corner pushed turns it)."""
+        plan = plan or self.slide_plan(obs)
+        self.motion.transfer(plan.T_start, gripper_width=0.0)
+        try:
+            self.motion.line(plan.T_end, speed=self.s.push_speed, contact=True)
+        finally:
+            up = self._lifted(self.motion.tcp_pose(), self.s.approach_height)
+            self.motion.line(up, contact=True)
+        return plan.T_after
 
     def on_free_table(self, xy: np.ndarray, margin: float) -> bool:
         """Whether points (N, 2) lie on the table ``margin`` (m) inside its edges and that far

@@ -573,3 +573,56 @@ def test_a_lying_block_by_the_box_out_of_every_grasp_is_pushed_away_from_it():
     assert moved[1] > 0.040 and abs(moved[0]) < 0.02
     assert T1.translation[0] > 0.02  # still on the table
     assert grasps(BlockObservation(cls, "side_x+", T1, 1.0, 1.0, 1.0, 0.0, 0))
+
+
+def _wrist_gap(world: World, q: np.ndarray) -> float:
+    """Smallest MuJoCo distance (m) of the forearm's and wrist's collision geoms from the
+    scene's blocks at arm configuration ``q``."""
+    import mujoco
+
+    world.set_arm_qpos(q)
+    world.forward()
+    m, d = world.model, world.data
+    links = [
+        mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, f"{n}_collision")
+        for n in ("forearm_link", "wrist_1_link", "wrist_2_link", "wrist_3_link")
+    ]
+    blocks = [g for g in range(m.ngeom) if m.body(int(m.geom_bodyid[g])).name.startswith("block")]
+    fromto = np.zeros(6)
+    return min(mujoco.mj_geomDistance(m, d, a, b, 0.2, fromto) for a in links for b in blocks)
+
+
+@pytest.mark.parametrize("yaw_deg, refused", [(270.0, True), (0.0, False)])
+def test_a_turn_keeps_the_wrist_off_a_long_block_stood_on_its_end(yaw_deg, refused):
+    """Castles 133 and 148: an X1-Y1-Z2 on its side at (0.495, 0.786) turned upright
+    beyond an X1-Y4-Z2 stood on its end 0.22 m from the axis (127 mm tall, known): the
+    tilted wrist 1 touched that block's top (8 and 10 contacts).  Turned the way that
+    brings the wrist over it, every grasp of the turn comes within 5 mm of it (MuJoCo's
+    distance, at the pre-grasp, the grasp or the turned lift), and with it known none is
+    offered; turned another way, the grasps stay and keep more than 5 mm from it."""
+    cls, tall_cls = "X1-Y1-Z2", "X1-Y4-Z2"
+    p, R = resting_pose(
+        tall_cls, BLOCK_CLASSES[tall_cls].resting_face("end_y-"), 0.0, (0.519, 0.565), Z0
+    )
+    world = scene_world(
+        Scene("castle", None, (SceneBlock(tall_cls, "end_y-", p, quat_wxyz(R)),), False), ROBOT
+    )
+    tall = Obstacle.of_block(tall_cls, pin.SE3(R, p))
+    sk = _skills()
+    obs = _lying(cls, "side_x+", (0.495, 0.786), np.deg2rad(yaw_deg))
+    turn = reorientation_plans(BLOCK_CLASSES[cls], obs.T_world_block.rotation, 0.075)[0][0]
+    free = sk.turn_poses(obs, turn)
+    gaps = []
+    for T_pre, T, theta, x in free:
+        q_pre = sk.motion.goal_configuration(T_pre, None, 0.03)
+        q = sk.motion.goal_configuration(T, q_pre)
+        q_up = sk.motion.goal_configuration(sk._turned_up(T, x, theta, obs), q)
+        gaps.append(min(_wrist_gap(world, v) for v in (q_pre, q, q_up)))
+    sk.motion.obstacles = lambda: [tall]
+    if refused:
+        assert all(g < 0.005 for g in gaps), gaps
+        with pytest.raises(SkillError):
+            sk.turn_poses(obs, turn)
+    else:
+        assert all(g > 0.005 for g in gaps), gaps
+        assert len(sk.turn_poses(obs, turn)) == len(free)

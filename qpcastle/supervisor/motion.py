@@ -39,6 +39,10 @@ __all__ = ["Motion", "MotionError", "ProtectiveStop"]
 _SWEEP_CLEARANCE = 0.02
 
 
+#: the links whose cylinders :meth:`Motion.links_clear` keeps off the known blocks
+_KNOWN_CLEAR_LINKS = ("forearm_link", "wrist_1_link", "wrist_2_link", "wrist_3_link")
+
+
 class MotionError(RuntimeError):
     """A move that cannot be planned (no IK solution outside the keep-outs, a path the IK
     cannot follow); raised before the arm moves."""
@@ -90,6 +94,14 @@ class Motion:
         geom = mujoco.mjtObj.mjOBJ_GEOM
         self._arm_geoms = [mujoco.mj_name2id(self._mj, geom, n) for n in arm_geom_names(self._mj)]
         self._obstacles = [mujoco.mj_name2id(self._mj, geom, n) for n in OBSTACLE_GEOMS]
+        # The wrist's and forearm's cylinders, for clearance from the known blocks (the
+        # gripper and its housing are checked as points: clearance.Carried).
+        self._link_cylinders = [
+            g
+            for g in self._arm_geoms
+            if self._mj.geom_type[g] == mujoco.mjtGeom.mjGEOM_CYLINDER
+            and self._mj.body(int(self._mj.geom_bodyid[g])).name in _KNOWN_CLEAR_LINKS
+        ]
         # The table top and the box as footprints with tops, for the fallback joint move.
         t, b = robot.workcell.table, robot.workcell.box
         lo, hi = np.asarray(t.min_xy, dtype=float), np.asarray(t.max_xy, dtype=float)
@@ -158,6 +170,36 @@ class Motion:
             for o in self._obstacles:
                 best = min(best, mujoco.mj_geomDistance(self._mj, d, g, o, cap, fromto))
         return float(best)
+
+    def links_clear(
+        self, q: np.ndarray, skip: Callable[[Obstacle], bool] | None = None, gap: float = 0.005
+    ) -> bool:
+        """Whether at configuration ``q`` the forearm's and the wrist's cylinders (each taken
+        as the capsule of its axis and radius) keep ``gap`` (m) from the boxes of the known
+        blocks but those ``skip`` accepts: no axis point within radius + ``gap`` over a
+        footprint is lower than radius + ``gap`` above its top (castles 133 and 148: turning
+        a block on the far side of an X1-Y4-Z2 stood on its end 0.22 m from the axis, the
+        tilted wrist 1 touched that block's top).  True when the supervisor gives none."""
+        known = self._known(skip)
+        if not known:
+            return True
+        m, d = self._mj, self._mj_data
+        d.qpos[:] = q
+        mujoco.mj_kinematics(m, d)
+        pts, radii = [], []
+        for g in self._link_cylinders:
+            r, half = m.geom_size[g, 0], m.geom_size[g, 1]
+            axis = d.geom_xmat[g].reshape(3, 3)[:, 2]
+            for t in np.linspace(-half, half, 5):
+                pts.append(d.geom_xpos[g] + t * axis)
+                radii.append(r + gap)
+        p, rad = np.array(pts), np.array(radii)
+        for ob in known:
+            local = (p[:, :2] - ob.xy) @ ob.axes
+            over = np.all(np.abs(local) < ob.half + rad[:, None], axis=1)
+            if np.any(over & (p[:, 2] - rad < ob.top)):
+                return False
+        return True
 
     def reachable(self, T: pin.SE3) -> bool:
         """Whether ``T`` has a closed-form solution outside the keep-outs (within the joint

@@ -797,6 +797,12 @@ class Skills:
             T_up = self._turned_up(T, x, theta, obs)
             if not self.motion.lines_followable(q_pre, [T, T_up]):
                 continue
+            # The tilted wrist keeps off the blocks it knows of, from the pre-grasp to the
+            # turned lift (castles 133 and 148: wrist 1 over a long block stood on its end).
+            qs = [q_pre, self.motion.goal_configuration(T, q_pre), None]
+            qs[2] = None if qs[1] is None else self.motion.goal_configuration(T_up, qs[1])
+            if not all(q is not None and self.motion.links_clear(q, mine.matches) for q in qs):
+                continue
             # The tilted gripper's approach passes no other block it knows of (the housing
             # had hit a finished tower beside a long block turned about z), nor do the turn,
             # the put-down and the back-off (castle 125: the housing, turning an X1-Y1-Z2

@@ -597,9 +597,9 @@ def test_a_turn_keeps_the_wrist_off_a_long_block_stood_on_its_end(yaw_deg, refus
     """Castles 133 and 148: an X1-Y1-Z2 on its side at (0.495, 0.786) turned upright
     beyond an X1-Y4-Z2 stood on its end 0.22 m from the axis (127 mm tall, known): the
     tilted wrist 1 touched that block's top (8 and 10 contacts).  Turned the way that
-    brings the wrist over it, every grasp of the turn comes within 5 mm of it (MuJoCo's
+    brings the wrist over it, every grasp of the turn comes within 2 mm of it (MuJoCo's
     distance, at the pre-grasp, the grasp or the turned lift), and with it known none is
-    offered; turned another way, the grasps stay and keep more than 5 mm from it."""
+    offered; turned another way, the grasps stay and keep more than 2 mm from it."""
     cls, tall_cls = "X1-Y1-Z2", "X1-Y4-Z2"
     p, R = resting_pose(
         tall_cls, BLOCK_CLASSES[tall_cls].resting_face("end_y-"), 0.0, (0.519, 0.565), Z0
@@ -620,9 +620,9 @@ def test_a_turn_keeps_the_wrist_off_a_long_block_stood_on_its_end(yaw_deg, refus
         gaps.append(min(_wrist_gap(world, v) for v in (q_pre, q, q_up)))
     sk.motion.obstacles = lambda: [tall]
     if refused:
-        assert all(g < 0.005 for g in gaps), gaps
+        assert all(g < 0.002 for g in gaps), gaps
         with pytest.raises(SkillError):
             sk.turn_poses(obs, turn)
     else:
-        assert all(g > 0.005 for g in gaps), gaps
+        assert all(g > 0.002 for g in gaps), gaps
         assert len(sk.turn_poses(obs, turn)) == len(free)

@@ -172,14 +172,16 @@ class Motion:
         return float(best)
 
     def links_clear(
-        self, q: np.ndarray, skip: Callable[[Obstacle], bool] | None = None, gap: float = 0.005
+        self, q: np.ndarray, skip: Callable[[Obstacle], bool] | None = None, gap: float = 0.002
     ) -> bool:
         """Whether at configuration ``q`` the forearm's and the wrist's cylinders (each taken
         as the capsule of its axis and radius) keep ``gap`` (m) from the boxes of the known
         blocks but those ``skip`` accepts: no axis point within radius + ``gap`` over a
         footprint is lower than radius + ``gap`` above its top (castles 133 and 148: turning
         a block on the far side of an X1-Y4-Z2 stood on its end 0.22 m from the axis, the
-        tilted wrist 1 touched that block's top).  True when the supervisor gives none."""
+        tilted wrist 1 touched that block's top, by 37 mm in the worst grasp; towers 105's
+        wrist 2 passed 0-5 mm over an X1-Y4-Z1 leaning on its end, untouched: 2 mm, not
+        5).  True when the supervisor gives none."""
         known = self._known(skip)
         if not known:
             return True

@@ -1320,6 +1320,7 @@ class Supervisor:
         far = self._turn_spots(o, count=8)
         here = Skills.centre_xy(o)
         choices: dict[int, tuple] = {}  # rank (0 best) -> the first spot and yaw of that rank
+        off = np.deg2rad(_REACH_YAW_DEG)
         for xy in np.vstack([far, self._spot(o, count=8)]):  # far from the edges first
             if np.linalg.norm(xy - here) < 0.02:
                 continue  # where it is
@@ -1327,7 +1328,6 @@ class Supervisor:
                 put = self._put(o, xy, dyaw)
                 if not self._turn_reachable(put):
                     continue
-                off = np.deg2rad(_REACH_YAW_DEG)
                 steady = all(self._turn_reachable(self._put(o, xy, dyaw + d)) for d in (-off, off))
                 rank = 2 * (not self._lands_on_table(put)) + (not steady)
                 if rank == 0:

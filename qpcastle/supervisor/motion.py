@@ -188,18 +188,12 @@ class Motion:
         m, d = self._mj, self._mj_data
         d.qpos[:] = q
         mujoco.mj_kinematics(m, d)
-        pts, radii = [], []
+        world = np.eye(4)[None]  # the axis points are in the world frame already
         for g in self._link_cylinders:
             r, half = m.geom_size[g, 0], m.geom_size[g, 1]
             axis = d.geom_xmat[g].reshape(3, 3)[:, 2]
-            for t in np.linspace(-half, half, 5):
-                pts.append(d.geom_xpos[g] + t * axis)
-                radii.append(r + gap)
-        p, rad = np.array(pts), np.array(radii)
-        for ob in known:
-            local = (p[:, :2] - ob.xy) @ ob.axes
-            over = np.all(np.abs(local) < ob.half + rad[:, None], axis=1)
-            if np.any(over & (p[:, 2] - rad < ob.top)):
+            pts = d.geom_xpos[g] + np.linspace(-half, half, 5)[:, None] * axis
+            if not clears(world, Carried(pts), known, r + gap, r + gap):
                 return False
         return True
 

@@ -274,6 +274,17 @@ def _turn_axis(obs: BlockObservation, turn: Turn) -> tuple[np.ndarray, np.ndarra
     return a / np.linalg.norm(a), centre
 
 
+def _turned(obs: BlockObservation, turn: Turn) -> tuple[pin.SE3, np.ndarray]:
+    """``obs``'s block pose turned by ``turn.angle`` about the turn's closing axis through
+    the grasp point (:func:`_turn_axis`), before it is lowered, and the block's surface
+    points there (N, 3, world, m)."""
+    T_b = obs.T_world_block
+    a, c = _turn_axis(obs, turn)
+    R = _rot(a, turn.angle)
+    T = pin.SE3(R @ T_b.rotation, R @ (T_b.translation - c) + c)
+    return T, _surface(BLOCK_CLASSES[obs.class_name], 0.004) @ T.rotation.T + T.translation
+
+
 def _angle_about(a: np.ndarray, v: np.ndarray, w: np.ndarray) -> float:
     """The angle (rad) of the rotation about the unit axis ``a`` that brings the part of
     ``v`` perpendicular to ``a`` onto that of ``w``."""
@@ -799,9 +810,10 @@ class Skills:
                 continue
             # The tilted wrist keeps off the blocks it knows of, from the pre-grasp to the
             # turned lift (castles 133 and 148: wrist 1 over a long block stood on its end).
-            qs = [q_pre, self.motion.goal_configuration(T, q_pre), None]
-            qs[2] = None if qs[1] is None else self.motion.goal_configuration(T_up, qs[1])
-            if not all(q is not None and self.motion.links_clear(q, mine.matches) for q in qs):
+            q = self.motion.goal_configuration(T, q_pre)
+            q_up = None if q is None else self.motion.goal_configuration(T_up, q)
+            qs = (q_pre, q, q_up)
+            if not all(v is not None and self.motion.links_clear(v, mine.matches) for v in qs):
                 continue
             # The tilted gripper's approach passes no other block it knows of (the housing
             # had hit a finished tower beside a long block turned about z), nor do the turn,
@@ -817,26 +829,19 @@ class Skills:
     @staticmethod
     def turn_landing(obs: BlockObservation, turn: Turn) -> np.ndarray:
         """Where a turn puts the block down (N, 2 world xy, m): its surface points turned by
-        ``turn.angle`` about the horizontal closing axis through the grasp point (the
-        block's middle, at the stud row of :func:`_stud_row_y`), as :meth:`turn` holds and
-        lowers it (the pads keep the grasp point's xy)."""
-        T_b = obs.T_world_block
-        a, c = _turn_axis(obs, turn)
-        pts = _surface(BLOCK_CLASSES[obs.class_name], 0.004) @ T_b.rotation.T + T_b.translation
-        return ((pts - c) @ _rot(a, turn.angle).T + c)[:, :2]
+        ``turn.angle`` about the horizontal closing axis through the grasp point
+        (:func:`_turn_axis`), as :meth:`turn` holds and lowers it (the pads keep the grasp
+        point's xy)."""
+        return _turned(obs, turn)[1][:, :2]
 
     def turned_pose(self, obs: BlockObservation, turn: Turn) -> pin.SE3:
         """The block pose a turn leaves (a prediction): ``obs``'s pose turned by
         ``turn.angle`` about the closing axis through the grasp point, as
         :meth:`turn_landing`, and lowered onto the table (its lowest surface point at the
         table top)."""
-        T_b = obs.T_world_block
-        a, c = _turn_axis(obs, turn)
-        R = _rot(a, turn.angle)
-        p = R @ (T_b.translation - c) + c
-        pts = _surface(BLOCK_CLASSES[obs.class_name], 0.004) @ (R @ T_b.rotation).T + p
-        p[2] -= float(pts[:, 2].min()) - self.table_z
-        return pin.SE3(R @ T_b.rotation, p)
+        T, pts = _turned(obs, turn)
+        drop = float(pts[:, 2].min()) - self.table_z
+        return pin.SE3(T.rotation, T.translation - np.array([0.0, 0.0, drop]))
 
     def push_plan(self, obs: BlockObservation) -> Push:
         """The tip-over push of a block lying on a side with its stud axis horizontal (a long

@@ -180,10 +180,12 @@ def ray_blur(
     tolerances (``extent_tolerance``, ``overhang_tolerance``) hold up to the range
     ``blur_reference_range``; what is returned is ``blur_sigmas`` (sigma(r) - sigma(r_ref))
     cos(e) |cos(theta - phi)|, zero nearer: 3 mm across a block in the table's far corner
-    (r = 1.45 m; towers 143: an upside-down X1-Y4-Z1, 31 mm across, measured 42 mm along
-    the ray, and rejected for sticking out of its footprint by more than the 10 mm allowed).
-    Allowed at every range, the extra width let a partly seen upright X2-Y2-Z2-FILLET 1.1 m
-    away pass for an X1-Y2-Z2, which then fitted better.
+    (r = 1.45 m).  A far block looks wider along the ray than it is, because depth noise
+    spreads its points along the camera's rays: there a narrow block (31 mm across) can
+    measure 42 mm along the ray and, without this widening, be rejected for sticking out of
+    its footprint by more than the 10 mm allowed.  The widening is kept to far ranges:
+    allowed at every range, the extra width lets a partly seen block pass for a smaller
+    class, which then fits better.
     """
     s = settings
     d = np.asarray(centre, dtype=float) - np.asarray(camera_position, dtype=float)
@@ -357,10 +359,11 @@ def _hypotheses(
     A segment shorter than the footprint along one of its axes by more than
     ``partial_shift`` (m; None: never) may be a partial view of one end: each yaw is also
     tried with the segment's extent against either end of the footprint along that axis,
-    the centre moved by half the shortfall (towers 147: an X1-Y3-Z2-FILLET resting on its
-    fillet, whose low end the camera sees at a grazing angle, 81 mm of its 106 mm footprint
-    in the robust extent; centred, one planar step scored it 0.03, and an X1-Y2-Z2-TWINFILLET
-    won; against the far end it converges, fitness 0.97)."""
+    the centre moved by half the shortfall.  The camera sees a lying block's low end at a
+    grazing angle, so its segment can lack a quarter of the footprint (e.g. 81 mm of a
+    106 mm footprint in the robust extent); a hypothesis centred on that short extent starts
+    too far from the true pose to converge (one planar step scores it near 0) and a shorter
+    class wins, while one placed against the seen end converges (fitness near 1)."""
     err = _fit_errors(template, feat)
     k = int(np.argmin(err))
     psi = float(_DIRECTIONS[k])
@@ -560,9 +563,10 @@ def identify(
     ``shortfall_weight``, the hypotheses also at the footprint's ends (:func:`_hypotheses`,
     ``partial_shift``); that result wins only if it scores ``partial_margin`` better.  A long
     block's end explains a short block's segment about as well as the short block does:
-    over every template and by any margin, the search let an upside-down X1-Y2-Z2 explain an
-    upside-down X1-Y1-Z2 beside a castle (score 0.522 against 0.467; towers 147's FILLET won
-    by 0.23), and read weakly fitted tilted X1-Y2-Z2-CHAMFERs as upright TWINFILLETs.
+    over every template and by any margin, the search lets a long block explain a short one
+    beside other blocks by a small margin (about 0.05 in score, where a true partial view
+    wins by about 0.2), and reads weakly fitted tilted blocks as upright ones of another
+    class; hence the lying templates only, and the margin.
     None when no candidate is plausible.  camera_position, view and label: as in
     :func:`register`.
     """

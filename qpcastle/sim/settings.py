@@ -199,9 +199,9 @@ class ProtectiveStopSettings(StrictModel):
       in the motion and the gripper's setpoint, or narrower than both their widest and the
       setpoint (a finger landed on something: the pads follow their setpoint, from below
       when they open and from above when they close).  A pad that grazes a block's edge on
-      the way down, and slides down beside it, is pushed about 3 mm (per_class 137, a
-      TWINFILLET by the box); one on a block's top, until the finger's travel ends
-      (towers 148: 17 mm).
+      the way down, and slides down beside it, is pushed about 3 mm; one landed on a block's
+      top is pushed until the finger's travel ends (about 17 mm), so the threshold lies
+      between a graze, which is harmless, and a landing, which presses the block.
 
     0 turns a check off.  Stopped, the servos go back, in ``release_s``, to where the
     encoders read the arm ``back_s`` before, and hold there (a UR backs off after a

@@ -43,8 +43,9 @@ def polygons_overlap(a: np.ndarray, b: np.ndarray) -> bool:
 #: Pads 4 mm thick (their centres 2 mm outside the opening), 22 mm wide, tips 12 mm past the
 #: tcp; the finger bars reach up into the housing, 0.06 m behind the tcp.  The housing (the
 #: flange's 0.13 x 0.06 x 0.09 m box, 0.06-0.15 m behind the tcp) is sampled at most 33 mm
-#: apart: narrower than any block's footprint grown by the 5 mm margin (with 65 mm between
-#: its samples a block stood on its end, 31 mm wide, fitted between them: castle 125).
+#: apart: narrower than any block's footprint grown by the 5 mm margin, so no block can fit
+#: between two samples unseen (the narrowest, a block stood on its end, is 31 mm wide: with
+#: 65 mm between samples it fitted between them).
 _PAD_Y = (-0.011, 0.0, 0.011)
 _FINGER_Z = (0.012, -0.02, -0.06)
 _HOUSING = [

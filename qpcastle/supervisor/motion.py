@@ -1,6 +1,6 @@
 """Motion primitives of the supervisor: Cartesian lines, Bézier transfers and joint moves of the
 tcp, converted to joint paths by the configured IK solver, timed by ruckig and executed through
-the :class:`~qpcastle.supervisor.interfaces.ArmInterface`.
+the :class:`~qpcastle.cell.ArmInterface`.
 
 Every move starts from the arm's measured joint positions (its forward kinematics is the path's
 first pose), is planned completely before anything moves (a refused move raises
@@ -19,6 +19,7 @@ import mujoco
 import numpy as np
 import pinocchio as pin
 
+from ..cell import ArmInterface
 from ..ik import IKSolver
 from ..ik.analytic import AnalyticIK, select_closest
 from ..ik.settings import KeepoutSettings
@@ -30,7 +31,6 @@ from ..traj.paths import transfer_path
 from ..traj.settings import TrajSettings
 from ..traj.timing import ruckig_joint_move, ruckig_path
 from .clearance import Carried, Obstacle, clears
-from .interfaces import ArmInterface
 
 __all__ = ["Motion", "MotionError", "ProtectiveStop"]
 
@@ -177,11 +177,11 @@ class Motion:
         """Whether at configuration ``q`` the forearm's and the wrist's cylinders (each taken
         as the capsule of its axis and radius) keep ``gap`` (m) from the boxes of the known
         blocks but those ``skip`` accepts: no axis point within radius + ``gap`` over a
-        footprint is lower than radius + ``gap`` above its top (castles 133 and 148: turning
-        a block on the far side of an X1-Y4-Z2 stood on its end 0.22 m from the axis, the
-        tilted wrist 1 touched that block's top, by 37 mm in the worst grasp; towers 105's
-        wrist 2 passed 0-5 mm over an X1-Y4-Z1 leaning on its end, untouched: 2 mm, not
-        5).  True when the supervisor gives none."""
+        footprint is lower than radius + ``gap`` above its top.  A turn tilts the wrist, so
+        turning a block beyond a tall one (a long block stood on its end, some 0.2 m from
+        the base axis) can bring wrist 1 down onto the tall block's top (by up to 37 mm).
+        The gap is 2 mm, not 5: a wrist may pass 0-5 mm over a block without touching it,
+        and 5 mm refuses turns that are needed.  True when the supervisor gives none."""
         known = self._known(skip)
         if not known:
             return True
@@ -297,9 +297,10 @@ class Motion:
         """:func:`~qpcastle.supervisor.clearance.clears` at samples of ``path`` 10 mm apart,
         footprints grown by 5 mm; unless ``ends``, the samples within 3 mm (horizontally) of
         either end are left out: there a transfer's tcp rises or lands vertically, as on any
-        lift.  A turn's legs are checked whole (castle 138: its put-down is a vertical line,
-        every sample of it near an end, and the tilted housing came down over an upside-down
-        X1-Y4-Z2 beside the turned block, 5 mm into its box, and pushed it off the table)."""
+        lift.  A turn's legs are checked whole: its put-down is a vertical line, every sample
+        of it near an end, yet the tilted housing comes down with it and can land in the box
+        of a block beside the turned one (5 mm into it was enough to push that block off the
+        table)."""
         _, poses = path.sample(0.01, 0.1, self.traj.path.angle_weight)
         if not ends:
             tcp = poses[:, :2, 3]
@@ -405,15 +406,16 @@ class Motion:
         ``T`` (in the IK branch nearest the arm's that reaches ``T``), straight down.  The
         joint move is refused unless, at its samples, ``carried`` (default: the gripper as it
         is) keeps ``obstacle_clearance`` above the table, the box and the known obstacles (a
-        joint move dips between its ends; it was refused when it dipped 0.10 m below the safe
-        height: towers 144, 0.104 m, where nothing was), and unless the arm's links keep
-        ``_SWEEP_CLEARANCE`` from the table and the box all along (castle 111: a joint move
-        between two branches swept wrist 1 through the table)."""
+        joint move dips between its ends, by as much as 0.1 m below the safe height: it is
+        checked against what is there, as a bound on the dip refuses moves over empty
+        table), and unless the arm's links keep
+        ``_SWEEP_CLEARANCE`` from the table and the box all along (a joint move between two
+        IK branches can sweep wrist 1 through the table while the tcp stays high)."""
         T0 = self.tcp_pose()
         up = pin.SE3(T0.rotation, np.r_[T0.translation[:2], max(T0.translation[2], self.safe_z)])
         above = pin.SE3(T.rotation, np.r_[T.translation[:2], max(T.translation[2], self.safe_z)])
-        # Above ``T`` in the branch that reaches ``T`` itself (per_class 126, towers 112: from
-        # the branch the arm was in, a far place lay beyond the elbow's keep-out).
+        # Above ``T`` in the branch that reaches ``T`` itself: from the branch the arm is in,
+        # a far place can lie beyond the elbow's keep-out.
         q_up = self.goal_configuration(up)
         q_goal = None if q_up is None else self.goal_configuration(T, q_up)
         q_above = None if q_goal is None else self.goal_configuration(above, q_goal)

@@ -99,10 +99,10 @@ def measure_block(
     that a vertical grasp carried (its face is known, its pose within about a centimetre):
     the template of the face ``T_target`` rests on is also registered from the guess (yaw
     +-3 deg), and the better score kept.  The footprint hypotheses miss a lying block that
-    the camera sees end-on, its open bottom turned away: towers 125's X1-Y2-Z2-CHAMFER on
-    its chamfer, relocated, showed 43 of its 77 mm, its face's template was pruned, and it
-    was read as an X1-Y2-Z2-CHAMFER standing on its end (fitness 0.74) and turned as one;
-    from the relocation's pose the chamfer face fits it at fitness 0.98, within 1 mm."""
+    the camera sees end-on, its open bottom turned away: it can show little more than half
+    its length (e.g. 43 of 77 mm), so its face's template is pruned and another face fits
+    (fitness about 0.7), while from the carried pose the right face fits it at fitness
+    near 1, within 1 mm."""
     pts, px = vision.points(frame, q_arm, gripper_width)
     T_guess, res, seg, top_err = T_target, None, None, 0.0
     for _ in range(2):  # fit, then crop again around the fit (a block far off the target

@@ -408,9 +408,9 @@ class Motion:
         is) keeps ``obstacle_clearance`` above the table, the box and the known obstacles (a
         joint move dips between its ends, by as much as 0.1 m below the safe height: it is
         checked against what is there, as a bound on the dip refuses moves over empty
-        table), and unless the arm's links keep
-        ``_SWEEP_CLEARANCE`` from the table and the box all along (a joint move between two
-        IK branches can sweep wrist 1 through the table while the tcp stays high)."""
+        table), and unless the arm's links keep ``_SWEEP_CLEARANCE`` from the table and the
+        box all along (a joint move between two IK branches can sweep wrist 1 through the
+        table while the tcp stays high)."""
         T0 = self.tcp_pose()
         up = pin.SE3(T0.rotation, np.r_[T0.translation[:2], max(T0.translation[2], self.safe_z)])
         above = pin.SE3(T.rotation, np.r_[T.translation[:2], max(T.translation[2], self.safe_z)])

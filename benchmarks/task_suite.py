@@ -12,27 +12,42 @@ own output folder (a temporary one unless ``--keep-runs`` names a folder).  Runs
 set and limits torch to one thread, so W workers use about W cores).
 
 A run counts as a success only when the supervisor reports ``success`` *and* ground truth
-agrees: ``score.placed_ok == score.required``.  An exception inside a worker is recorded as a
-failed run with the error text as its reason.  Times are the report's KPIs: ``total_sim_s``
+agrees: ``score.placed_ok == score.required`` (:func:`gt_success`).  A *clean* success is a
+success with no arm contact (``score.collisions == 0``: no onset of contact of an arm link with
+the table, the box or a block); a *false success* is a run the supervisor reported as a
+success that ground truth does not confirm (``placed_ok < required``; :func:`false_success`,
+the run report's message says so too).  An exception inside a worker is recorded as a failed
+run with the error text as its reason.  Times are the report's KPIs: ``total_sim_s``
 (the whole task on the robot's clock, which is what the seed project's times and the targets
 are about), ``perception_s`` and ``motion_s`` (its parts), ``wall_s`` (this machine's wall
-clock, which depends on the load of the machine: compare it only between runs of one sweep).
+clock, which depends on the load of the machine: compare it only between runs of one sweep),
+and ``planning_s`` where the report has it (the planning compute charged to the robot's clock).
 
 Output: one progress line per finished run on stderr; the JSON (written atomically after every
 finished run, so an interrupted sweep leaves what it did): per task and solver the number of
-runs, the success rate, means over all runs (``mean_total_sim_s`` also over the successful ones
-only, ``mean_total_sim_s_success``), the mean fraction of required blocks placed within
+runs, the success rate, ``clean_successes`` and ``clean_success_rate``, ``false_success`` (a
+count), means over all runs (``mean_total_sim_s`` also over the successful ones only,
+``mean_total_sim_s_success``; ``mean_planning_s`` over the runs whose report has
+``planning_s``, null when none has), the mean fraction of required blocks placed within
 tolerance, the total of arm collisions, the largest |joint torque| / torque limit of any run
-(``max_torque_ratio``), the failures (seed, status, reasons) and every run's
-numbers (``per_run``); ``machine`` (benchmarks/common.py) and ``args``.  A Markdown table, one
-row per task and solver, with the seed project's time for the task and the target, is printed
-and written next to the JSON (``.md``) or to ``--md``.
+(``max_torque_ratio``), the failures (seed, status, reasons) and every run's numbers
+(``per_run``, with ``clean_success``, ``false_success`` and ``planning_s``); ``machine``
+(benchmarks/common.py), ``args`` and ``provenance``: the git commit (``git_commit``,
+``git_dirty``, ``git_dirty_paths``), the seed range (``seeds``: first, last, count), the date
+(``date``, UTC, when the sweep started), the machine (``platform``, ``cpu_count``) and the
+command line (``command``).  A Markdown table, one row per task and solver, with the seed
+project's time for the task and the target, is printed and written next to the JSON (``.md``)
+or to ``--md``.  ``benchmarks/compare_suites.py`` puts two such JSON files side by side.
 """
 
 from __future__ import annotations
 
 import argparse
+import datetime
 import os
+import platform
+import shlex
+import subprocess
 import sys
 import tempfile
 import time
@@ -109,7 +124,7 @@ def run_one(task: str, ik: str, seed: int, out_root: str, perception_s=None) -> 
         return row
     score = rep.score or {}
     placed_ok, required = score.get("placed_ok"), score.get("required")
-    success = rep.status == "success" and placed_ok is not None and placed_ok == required
+    success = gt_success({"status": rep.status, "score": score})
     reasons = [
         f"{b.label or b.class_name}: {b.reason}" if b.reason else f"{b.label}: {b.status}"
         for b in rep.blocks
@@ -132,6 +147,43 @@ def run_one(task: str, ik: str, seed: int, out_root: str, perception_s=None) -> 
     return row
 
 
+# -- outcomes (pure functions of report dicts) -------------------------------------------------
+
+
+def gt_success(rep: dict) -> bool:
+    """A success: the supervisor reported ``success`` and ground truth placed every required
+    block (``score.placed_ok == score.required``).  ``rep``: a run report's dict (or a row of
+    this suite: the same ``status`` and ``score`` keys)."""
+    score = rep.get("score") or {}
+    placed_ok, required = score.get("placed_ok"), score.get("required")
+    return rep.get("status") == "success" and placed_ok is not None and placed_ok == required
+
+
+def false_success(rep: dict) -> bool:
+    """The supervisor reported ``success`` but ground truth does not confirm it
+    (``placed_ok < required``, or no score)."""
+    return rep.get("status") == "success" and not gt_success(rep)
+
+
+def clean_success(rep: dict) -> bool:
+    """A success with no arm contact: ``score.collisions == 0`` (a run whose contacts were
+    not counted is not clean)."""
+    return gt_success(rep) and (rep.get("score") or {}).get("collisions") == 0
+
+
+def outcome_counts(reports: list[dict]) -> dict:
+    """Successes, clean successes (rate too) and false successes over ``reports`` (run
+    report dicts, or rows of this suite)."""
+    n = len(reports)
+    clean = sum(clean_success(r) for r in reports)
+    return {
+        "successes": sum(gt_success(r) for r in reports),
+        "clean_successes": clean,
+        "clean_success_rate": clean / n if n else None,
+        "false_success": sum(false_success(r) for r in reports),
+    }
+
+
 # -- aggregation -------------------------------------------------------------------------------
 
 
@@ -149,10 +201,14 @@ def summarise(rows: list[dict]) -> dict:
 
     fractions = [(r["placed_ok"] or 0) / r["required"] if r.get("required") else 0.0 for r in rows]
     collisions = [(r["score"] or {}).get("collisions") for r in rows]
+    counts = outcome_counts(rows)
     return {
         "runs": len(rows),
         "successes": len(ok),
         "success_rate": len(ok) / len(rows) if rows else None,
+        "clean_successes": counts["clean_successes"],
+        "clean_success_rate": counts["clean_success_rate"],
+        "false_success": counts["false_success"],
         "mean_total_sim_s": _mean(kpi(r, "total_sim_s") for r in rows),
         "mean_total_sim_s_success": _mean(kpi(r, "total_sim_s") for r in ok),
         "max_total_sim_s_success": max(
@@ -161,6 +217,7 @@ def summarise(rows: list[dict]) -> dict:
         ),
         "mean_perception_s": _mean(kpi(r, "perception_s") for r in rows),
         "mean_motion_s": _mean(kpi(r, "motion_s") for r in rows),
+        "mean_planning_s": _mean(kpi(r, "planning_s") for r in rows),
         "mean_wall_s": _mean(kpi(r, "wall_s") for r in rows),
         "mean_placed_ok_fraction": _mean(fractions),
         "collisions": sum(c for c in collisions if c is not None),
@@ -176,11 +233,19 @@ def summarise(rows: list[dict]) -> dict:
                 "seed": r["seed"],
                 "status": r["status"],
                 "success": r["success"],
+                "clean_success": clean_success(r),
+                "false_success": false_success(r),
                 "placed_ok": r["placed_ok"],
                 "required": r["required"],
                 **{
                     k: r["kpis"].get(k)
-                    for k in ("perception_s", "motion_s", "total_sim_s", "max_torque_ratio")
+                    for k in (
+                        "perception_s",
+                        "motion_s",
+                        "planning_s",
+                        "total_sim_s",
+                        "max_torque_ratio",
+                    )
                 },
                 "wall_s": r["kpis"].get("wall_s"),
                 "max_pos_err_mm": (r["score"] or {}).get("max_pos_err_mm"),
@@ -192,7 +257,41 @@ def summarise(rows: list[dict]) -> dict:
     }
 
 
-def build_result(rows, tasks, iks, args_dict, total, t0) -> dict:
+def _git(*args: str) -> str | None:
+    try:
+        out = subprocess.run(
+            ["git", *args],
+            cwd=Path(__file__).resolve().parent.parent,
+            capture_output=True,
+            text=True,
+            timeout=30,
+            check=True,
+        )
+    except (OSError, subprocess.SubprocessError):
+        return None
+    return out.stdout
+
+
+def provenance(seeds: list[int], argv: list[str]) -> dict:
+    """Where the numbers come from: the commit (and whether the working tree differed from it:
+    modified or untracked files, listed), the seed range, the date (UTC), the machine and the
+    command line."""
+    commit = _git("rev-parse", "HEAD")
+    status = _git("status", "--porcelain")
+    dirty = None if status is None else [line[3:] for line in status.splitlines() if line]
+    return {
+        "git_commit": commit.strip() if commit else None,
+        "git_dirty": None if dirty is None else bool(dirty),
+        "git_dirty_paths": dirty,
+        "seeds": {"first": seeds[0], "last": seeds[-1], "count": len(seeds)},
+        "date": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
+        "platform": platform.platform(),
+        "cpu_count": os.cpu_count(),
+        "command": shlex.join([Path(sys.executable).name, sys.argv[0], *argv]),
+    }
+
+
+def build_result(rows, tasks, iks, args_dict, total, t0, prov: dict | None = None) -> dict:
     result: dict = {}
     for task in tasks:
         per_ik = {}
@@ -204,6 +303,8 @@ def build_result(rows, tasks, iks, args_dict, total, t0) -> dict:
             result[task] = per_ik
     result["machine"] = machine_info() | {"wall_s": time.perf_counter() - t0}
     result["args"] = args_dict
+    if prov is not None:
+        result["provenance"] = prov
     result["progress"] = {"done": len(rows), "total": total, "complete": len(rows) == total}
     return result
 
@@ -217,8 +318,9 @@ def _fmt(x, spec=".1f", unit="") -> str:
 
 def markdown_table(result: dict, tasks, iks) -> str:
     head = (
-        "| task | IK | runs | success | placed ok | sim s (all) | sim s (successes) "
-        "| perception s | motion s | wall s | collisions | seed project | target | meets |"
+        "| task | IK | runs | success | clean success | false success | placed ok | sim s (all) "
+        "| sim s (successes) | perception s | motion s | planning s | wall s | collisions "
+        "| seed project | target | meets |"
     )
     lines = [head, "|" + "---|" * (head.count("|") - 1)]
     for task in tasks:
@@ -236,9 +338,12 @@ def markdown_table(result: dict, tasks, iks) -> str:
             placed = _fmt(100 * s["mean_placed_ok_fraction"], ".0f", "%")
             lines.append(
                 f"| {task} | {ik} | {s['runs']} | {s['successes']}/{s['runs']} "
-                f"({100 * s['success_rate']:.0f}%) | {placed} "
+                f"({100 * s['success_rate']:.0f}%) "
+                f"| {s['clean_successes']}/{s['runs']} ({100 * s['clean_success_rate']:.0f}%) "
+                f"| {s['false_success']} | {placed} "
                 f"| {_fmt(s['mean_total_sim_s'])} | {_fmt(t_ok)} "
                 f"| {_fmt(s['mean_perception_s'])} | {_fmt(s['mean_motion_s'])} "
+                f"| {_fmt(s.get('mean_planning_s'))} "
                 f"| {_fmt(s['mean_wall_s'])} | {s['collisions']} "
                 f"| {SEED_PROJECT[task]} | <= {target:.0f} s | {meets} |"
             )
@@ -246,6 +351,14 @@ def markdown_table(result: dict, tasks, iks) -> str:
 
 
 # -- main --------------------------------------------------------------------------------------
+
+
+def _write_text_atomic(path: Path, text: str) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    with os.fdopen(fd, "w") as f:
+        f.write(text)
+    os.replace(tmp, path)
 
 
 def _csv(value: str, allowed, what: str) -> list[str]:
@@ -302,6 +415,7 @@ def main(argv: list[str] | None = None) -> int:
         "perception_s": args.perception_s,
         "argv": sys.argv[1:] if argv is None else list(argv),
     }
+    prov = provenance(seeds, args_dict["argv"])
     t0 = time.perf_counter()
     rows: list[dict] = []
     tmp = None
@@ -346,7 +460,8 @@ def main(argv: list[str] | None = None) -> int:
                 file=sys.stderr,
             )
             write_json_atomic(
-                args.json, build_result(rows, args.tasks, args.ik, args_dict, len(jobs), t0)
+                args.json,
+                build_result(rows, args.tasks, args.ik, args_dict, len(jobs), t0, prov),
             )
     except KeyboardInterrupt:
         interrupted = True
@@ -357,14 +472,17 @@ def main(argv: list[str] | None = None) -> int:
     finally:
         if tmp is not None:
             tmp.cleanup()
-    result = build_result(rows, args.tasks, args.ik, args_dict, len(jobs), t0)
+    result = build_result(rows, args.tasks, args.ik, args_dict, len(jobs), t0, prov)
     write_json_atomic(args.json, result)
     table = markdown_table(result, args.tasks, args.ik)
-    md_path.parent.mkdir(parents=True, exist_ok=True)
-    md_path.write_text(
+    commit = (prov["git_commit"] or "unknown")[:10] + (" (dirty)" if prov["git_dirty"] else "")
+    _write_text_atomic(
+        md_path,
         f"# Task suite\n\n{len(rows)}/{len(jobs)} runs, seeds {seeds[0]}..{seeds[-1]}, "
-        f"{args.workers} workers; times are the robot's clock (sim) unless marked wall. "
-        f"'meets': mean sim time of the successful runs within the target.\n\n{table}"
+        f"{args.workers} workers, commit {commit}, {prov['date']}; times are the robot's "
+        f"clock (sim) unless marked wall. 'clean success': a success with no arm contact; "
+        f"'false success': reported a success, not one by ground truth. "
+        f"'meets': mean sim time of the successful runs within the target.\n\n{table}",
     )
     print(table, end="")
     print(f"wrote {args.json} and {md_path}", file=sys.stderr)

@@ -38,6 +38,8 @@ import numpy as np  # noqa: E402
 import pinocchio as pin  # noqa: E402
 from pydantic import Field, model_validator  # noqa: E402
 
+# CameraIntrinsics lives in the neutral cell interface; re-exported here and in qpcastle.sim
+from ..cell.frame import CameraIntrinsics  # noqa: E402
 from ..model.config_io import StrictModel  # noqa: E402
 
 __all__ = [
@@ -60,77 +62,7 @@ BLOCK_BODY_PATTERN = re.compile(r"^block_(\d+)_")
 
 
 # ----------------------------------------------------------------------------------------------
-# Intrinsics and frames
-
-
-@dataclass(frozen=True)
-class CameraIntrinsics:
-    """Pinhole intrinsics in pixels (OpenCV conventions, see the module docstring).
-
-    width, height: image size (px); fx, fy: focal lengths (px); cx, cy: principal point (px,
-    the centre of pixel (0, 0) at (0, 0)).
-    """
-
-    width: int
-    height: int
-    fx: float
-    fy: float
-    cx: float
-    cy: float
-
-    def __post_init__(self) -> None:
-        if self.width < 1 or self.height < 1:
-            raise ValueError(f"image size must be positive, got {self.width} x {self.height}")
-        if not (self.fx > 0 and self.fy > 0):
-            raise ValueError(f"focal lengths must be positive, got fx={self.fx}, fy={self.fy}")
-
-    @classmethod
-    def from_fovy(cls, width: int, height: int, fovy: float) -> CameraIntrinsics:
-        """MuJoCo's camera: vertical field of view ``fovy`` (rad) over the full height, square
-        pixels, centred principal point."""
-        if not 0.0 < fovy < np.pi:
-            raise ValueError(f"fovy: expected an angle in (0, pi) rad, got {fovy}")
-        f = 0.5 * height / np.tan(0.5 * fovy)
-        return cls(width, height, f, f, 0.5 * (width - 1), 0.5 * (height - 1))
-
-    @classmethod
-    def from_fovx(cls, width: int, height: int, fovx: float) -> CameraIntrinsics:
-        """The same camera given its horizontal field of view ``fovx`` (rad) over the full
-        width (fovy = 2 atan(tan(fovx / 2) H / W))."""
-        if not 0.0 < fovx < np.pi:
-            raise ValueError(f"fovx: expected an angle in (0, pi) rad, got {fovx}")
-        return cls.from_fovy(width, height, 2.0 * np.arctan(np.tan(0.5 * fovx) * height / width))
-
-    @property
-    def fovx(self) -> float:
-        """Horizontal field of view (rad)."""
-        return 2.0 * float(np.arctan(0.5 * self.width / self.fx))
-
-    @property
-    def fovy(self) -> float:
-        """Vertical field of view (rad)."""
-        return 2.0 * float(np.arctan(0.5 * self.height / self.fy))
-
-    @property
-    def K(self) -> np.ndarray:
-        """(3, 3) intrinsic matrix."""
-        return np.array([[self.fx, 0.0, self.cx], [0.0, self.fy, self.cy], [0.0, 0.0, 1.0]])
-
-    def project(self, p_camera: np.ndarray) -> np.ndarray:
-        """Pixel coordinates (..., 2) = (u, v) of optical-frame points (..., 3) (m); points
-        at or behind the camera (z <= 0) give NaN."""
-        p = np.asarray(p_camera, dtype=float)
-        z = np.where(p[..., 2] > 0, p[..., 2], np.nan)
-        return np.stack([self.fx * p[..., 0] / z + self.cx, self.fy * p[..., 1] / z + self.cy], -1)
-
-    def backproject(self, depth: np.ndarray) -> np.ndarray:
-        """Optical-frame points (H, W, 3) (m) of a depth image (H, W) (m along z; NaN stays NaN)."""
-        z = np.asarray(depth, dtype=float)
-        if z.shape != (self.height, self.width):
-            raise ValueError(f"depth: expected shape {(self.height, self.width)}, got {z.shape}")
-        u = (np.arange(self.width) - self.cx) / self.fx
-        v = (np.arange(self.height) - self.cy) / self.fy
-        return np.stack([z * u[None, :], z * v[:, None], z], axis=-1)
+# Frames (the pinhole model is :class:`qpcastle.cell.CameraIntrinsics`)
 
 
 def _readonly(a: np.ndarray) -> np.ndarray:
@@ -140,7 +72,9 @@ def _readonly(a: np.ndarray) -> np.ndarray:
 
 @dataclass(frozen=True, eq=False)
 class CameraFrame:
-    """One capture of the RGB-D camera.
+    """One capture of the RGB-D camera, with ground truth (the simulator's own frame, for
+    evaluation and training data; the supervisor gets a :class:`qpcastle.cell.Frame` without
+    the segmentation from :class:`qpcastle.sim.robot_io.SimCamera`).
 
     rgb: (H, W, 3) uint8.
     depth: (H, W) float32, metres along the optical axis (z of the optical frame); NaN where

@@ -1,9 +1,10 @@
-"""The MuJoCo world behind the supervisor's interfaces (:mod:`qpcastle.supervisor.interfaces`):
-:class:`SimArm` (joint states, gripper width, trajectory execution, the simulated clock) and
-:class:`SimCamera` (RGB-D frames of the workcell camera).  :class:`VideoRecorder` renders an
+"""The MuJoCo world behind the cell interfaces (:mod:`qpcastle.cell`): :class:`SimArm` (joint
+states, gripper width, trajectory execution, the simulated clock) and :class:`SimCamera` (RGB-D
+frames of the workcell camera).  :class:`VideoRecorder` renders an
 overview camera at a fixed rate of simulated time while the arm moves, and writes an MP4.
 
-Nothing here hands out ground truth: the supervisor gets encoder values and camera frames only.
+Nothing here hands out ground truth: the supervisor gets encoder values and camera frames
+(:class:`qpcastle.cell.Frame`, without the simulator's segmentation) only.
 """
 
 from __future__ import annotations
@@ -15,7 +16,7 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
-from ..supervisor.interfaces import MotionOutcome
+from ..cell import Frame, MotionOutcome
 from ..traj.trajectory import JointTrajectory
 from .camera import DepthNoise, RenderQuality, RGBDCamera
 from .executor import Executor
@@ -25,7 +26,7 @@ __all__ = ["SimArm", "SimCamera", "VideoRecorder"]
 
 
 class SimArm:
-    """:class:`~qpcastle.supervisor.interfaces.ArmInterface` of a :class:`World`.
+    """:class:`~qpcastle.cell.ArmInterface` of a :class:`World`.
 
     Args:
         world: the simulation; executor: its executor (default a new one).
@@ -63,8 +64,10 @@ class SimArm:
 
 
 class SimCamera:
-    """:class:`~qpcastle.supervisor.interfaces.CameraInterface` of the world's RGB-D camera
-    (depth noise on by default; the frames' segmentation is for evaluation only)."""
+    """:class:`~qpcastle.cell.CameraInterface` of the world's RGB-D camera (depth noise on by
+    default).  :meth:`capture` returns a :class:`~qpcastle.cell.Frame`: colour, depth,
+    intrinsics, pose and time, without the segmentation of the simulator's
+    :class:`~qpcastle.sim.camera.CameraFrame` (ground truth, for evaluation only)."""
 
     def __init__(
         self,
@@ -85,9 +88,16 @@ class SimCamera:
             seed=seed,
         )
 
-    def capture(self):
+    def capture(self) -> Frame:
         self.world.forward()
-        return self.camera.capture(self.world.data)
+        f = self.camera.capture(self.world.data)
+        return Frame(
+            rgb=f.rgb,
+            depth=f.depth,
+            intrinsics=f.intrinsics,
+            T_world_camera=f.T_world_camera,
+            time=f.timestamp,
+        )
 
     def close(self) -> None:
         self.camera.close()

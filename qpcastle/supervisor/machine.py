@@ -35,7 +35,7 @@ from ..perception.service import VisionService, similar_classes
 from ..perception.types import BlockObservation
 from .clearance import Obstacle, shared_volume
 from .config import RunConfig
-from .interfaces import ArmInterface, CameraInterface
+from ..cell import ArmInterface, CameraInterface
 from .motion import Motion, MotionError, ProtectiveStop
 from .planner import Target, assign, footprint_radius, free_spot, task_targets
 from .report import BlockOutcome, EventLog

@@ -7,32 +7,15 @@ both for the MuJoCo world; a driver for a real UR5 and camera would implement th
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from typing import Protocol
 
 import numpy as np
 
 from ..traj.trajectory import JointTrajectory
+from .frame import Frame
+from .outcome import MotionOutcome
 
-__all__ = ["ArmInterface", "CameraInterface", "MotionOutcome"]
-
-
-@dataclass(frozen=True)
-class MotionOutcome:
-    """What executing a trajectory took and how well it was tracked.
-
-    duration_s: time the motion (and any settling) took on the robot's clock (s).
-    max_tcp_err_mm: largest tcp position tracking error during the motion (mm).
-    max_torque_ratio: largest |joint torque| / the joint's torque limit during the motion
-    (1.0: a drive saturated; a real UR5 reports its joint currents).
-    stopped: why the controller's protective stop halted the motion where the arm was ("" if
-    it ran to its end; a UR5 reports a protective stop and its cause).
-    """
-
-    duration_s: float
-    max_tcp_err_mm: float
-    max_torque_ratio: float = 0.0
-    stopped: str = ""
+__all__ = ["ArmInterface", "CameraInterface"]
 
 
 class ArmInterface(Protocol):
@@ -68,7 +51,9 @@ class ArmInterface(Protocol):
 
 
 class CameraInterface(Protocol):
-    """An RGB-D camera: each call returns a frame with ``rgb``, ``depth`` (m), ``intrinsics``
-    and ``T_world_camera`` (see :class:`qpcastle.sim.camera.CameraFrame`)."""
+    """An RGB-D camera of the cell."""
 
-    def capture(self): ...
+    def capture(self) -> Frame:
+        """One frame of the current scene (:class:`~qpcastle.cell.frame.Frame`: ``rgb``,
+        ``depth`` (m), ``intrinsics``, ``T_world_camera`` and ``time``; no ground truth)."""
+        ...

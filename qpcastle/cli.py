@@ -180,8 +180,29 @@ def _cmd_run(args) -> int:
         viewer=args.viewer,
         quiet=args.quiet,
         perception_s=args.perception_s,
+        planning_s=args.planning_s,
     )
     return main_run(opts)
+
+
+def _cmd_graph(args) -> int:
+    """Write the supervisor's per-target state machine, from the table it runs."""
+    from .supervisor.states import mermaid
+
+    text = mermaid()
+    if args.out is None:
+        print(text, end="")
+        return 0
+    from pathlib import Path
+
+    from .supervisor.report import write_text_atomic
+
+    path = Path(args.out)
+    if path.suffix == ".md":
+        text = "```mermaid\n" + text + "```\n"
+    write_text_atomic(path, text)
+    print(f"wrote {path}")
+    return 0
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -246,7 +267,18 @@ def _parser() -> argparse.ArgumentParser:
         help="charge this many simulated seconds per camera frame instead of the measured "
         "compute time (repeatable runs)",
     )
+    run.add_argument(
+        "--planning-s",
+        type=float,
+        help="charge this many simulated seconds per arm command instead of the measured "
+        "planning compute (0: none; with --perception-s, repeatable runs)",
+    )
     run.set_defaults(func=_cmd_run)
+    graph = sub.add_parser(
+        "graph", help="write the supervisor's state machine (Mermaid) from the table it runs"
+    )
+    graph.add_argument("--out", help="file to write (.md: a fenced block; default: stdout)")
+    graph.set_defaults(func=_cmd_graph)
     return p
 
 

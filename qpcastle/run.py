@@ -38,6 +38,7 @@ class RunOptions:
     viewer: bool = False
     quiet: bool = False
     perception_s: float | None = None  # fixed perception charge (s): repeatable runs
+    planning_s: float | None = None  # fixed planning charge per arm command (s)
 
 
 def _out_dir(opts: RunOptions, cfg: RunConfig | None) -> Path:
@@ -62,6 +63,15 @@ def _load(opts: RunOptions) -> RunConfig:
             raise ConfigError(opts.config, "--perception-s", "seconds in (0, 10]")
         sup = cfg.supervisor.model_copy(update={"perception_charge_s": float(opts.perception_s)})
         update["supervisor"] = sup
+    if opts.planning_s is not None:
+        if not 0.0 <= opts.planning_s <= 10.0:
+            raise ConfigError(opts.config, "--planning-s", "seconds in [0, 10]")
+        sup = update.get("supervisor", cfg.supervisor)
+        charge = {
+            "planning_charge_s": float(opts.planning_s),
+            "charge_planning": opts.planning_s > 0,
+        }
+        update["supervisor"] = sup.model_copy(update=charge)
     return cfg.model_copy(update=update) if update else cfg
 
 
@@ -190,7 +200,8 @@ def _run(cfg, opts, out: Path, report_path: Path, rep: RunReport, wall0: float):
     # Every move in the event log (not on the progress lines): which one lagged, or stopped.
     motion.on_move = lambda kind, detail: log("MOVE", kind, detail, progress=False)
     sup = Supervisor(
-        cfg,
+        cfg.task,
+        cfg.supervisor,
         workcell,
         arm,
         camera,
@@ -208,6 +219,7 @@ def _run(cfg, opts, out: Path, report_path: Path, rep: RunReport, wall0: float):
         rep.blocks = result.blocks
         rep.kpis = {
             "perception_s": result.perception_s,
+            "planning_s": result.planning_s,
             "motion_s": result.motion_s,
             "total_sim_s": result.total_sim_s,
             "wall_s": time.perf_counter() - wall0,
@@ -223,6 +235,7 @@ def _run(cfg, opts, out: Path, report_path: Path, rep: RunReport, wall0: float):
         rep.blocks = sup.outcomes or [BlockOutcome(-1, "", "")]
         rep.kpis = {
             "perception_s": sup.perception_s,
+            "planning_s": sup.planning_s,
             "motion_s": sup.motion.motion_s,
             "total_sim_s": arm.time(),
             "wall_s": time.perf_counter() - wall0,
@@ -303,7 +316,8 @@ def main_run(opts: RunOptions) -> int:
         f"{sc.get('placed_ok')}/{sc.get('required')}, max err {_f(sc.get('max_pos_err_mm'))} mm "
         f"/ {_f(sc.get('max_yaw_err_deg'))} deg, collisions {sc.get('collisions')}; "
         f"sim {k.get('total_sim_s', 0):.1f} s (perception {k.get('perception_s', 0):.1f} s, "
-        f"motion {k.get('motion_s', 0):.1f} s), wall {k.get('wall_s', 0):.1f} s"
+        f"planning {k.get('planning_s', 0):.1f} s, motion {k.get('motion_s', 0):.1f} s), "
+        f"wall {k.get('wall_s', 0):.1f} s"
     )
     for name, path in rep.files.items():
         print(f"  {name}: {path}")

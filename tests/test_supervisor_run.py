@@ -407,3 +407,30 @@ def test_ctrl_c_midway_writes_an_interrupted_report_with_the_outcomes_so_far(tmp
     report = json.loads((tmp_path / "out" / "report.json").read_text())
     assert report["status"] == "interrupted" and report["blocks"][0]["held"] == 1
     assert 0.5 < report["kpis"]["total_sim_s"] < 12.0
+
+
+def test_a_castle_is_built_among_blocks_the_design_does_not_use(tmp_path):
+    """The supervisor is given the design, not the scene: two blocks of classes the design
+    lacks lie on the table (tests/scenes/castle_column_with_distractors.yaml).  The column is
+    built, placed within the scoring's 5 mm / 5 deg, with no block off the table and no arm
+    contact."""
+    scene = Path(__file__).parent / "scenes" / "castle_column_with_distractors.yaml"
+    raw = {
+        "seed": 0,
+        "task": {
+            "kind": "castle",
+            "design": [
+                {"class": "X2-Y2-Z2", "x": 0.780, "y": 0.620, "z": 0.0},
+                {"class": "X1-Y1-Z2", "x": 0.764, "y": 0.604, "z": 0.0375},
+            ],
+        },
+        "scene": {"file": str(scene)},
+    }
+    cfg = tmp_path / "castle.yaml"
+    cfg.write_text(yaml.safe_dump(raw))
+    rep, code = _run(tmp_path, cfg)
+    assert code == 0 and rep.status == "success", rep.message
+    assert rep.score["placed_ok"] == rep.score["required"] == 2
+    assert rep.score["max_pos_err_mm"] <= 5.0 and rep.score["max_yaw_err_deg"] <= 5.0
+    assert rep.score["off_table"] == 0
+    assert rep.score["collisions"] == 0  # the arm touched no block it was not handling

@@ -32,6 +32,7 @@ __all__ = [
     "DesignBlock",
     "IKChoice",
     "PerceptionConfig",
+    "RecoverySettings",
     "RunConfig",
     "SceneConfig",
     "SupervisorSettings",
@@ -141,6 +142,40 @@ class TaskConfig(StrictModel):
         return self
 
 
+class RecoverySettings(StrictModel):
+    """The budgets of the supervisor's recovery policies, per target (see
+    :mod:`qpcastle.supervisor.states` for where each applies).
+
+    searches: moves a castle block not seen is searched for with (its first grasp may miss
+        and push the block).
+    slides: pushes of a block by the box, out of every grasp, straight away from the box.
+    tip_pushes: tip-over pushes of a block whose stud axis lies horizontal (then turns).
+    tip_after_turns: turns started from one face after which the block is tipped instead
+        (it fell back onto that face: a tipping turn settles it by itself).
+    turn_refusals: a turn (axis, direction) the arm refused midway this often with the block
+        where it lies now is not tried again there.
+    room_moves: relocations of a block too near other blocks or an edge to turn it.
+    reach_moves: relocations of a block to where its turn is in reach (a spot where the turn
+        is just in reach may not be once the block is put there a few mm and degrees off).
+    reach_yaw_deg: such a spot is first choice when the turn stays in reach with the block
+        put this far either way about the vertical.
+    stop_backoff: after a protective stop the arm backs this far (m) along its approach axis
+        before it opens (a pad may be pressed onto a block).
+    repick_mm: a placed block measured this near its target is picked again from there.
+    """
+
+    searches: int = Field(2, ge=0, le=5)
+    slides: int = Field(1, ge=0, le=3)
+    tip_pushes: int = Field(2, ge=0, le=5)
+    tip_after_turns: int = Field(2, ge=1, le=5)
+    turn_refusals: int = Field(2, ge=1, le=5)
+    room_moves: int = Field(1, ge=0, le=3)
+    reach_moves: int = Field(2, ge=0, le=5)
+    reach_yaw_deg: float = Field(6.0, ge=0, le=45)
+    stop_backoff: float = Field(0.03, ge=0, le=0.1)
+    repick_mm: float = Field(25.0, gt=0, le=60)
+
+
 class SupervisorSettings(StrictModel):
     """The state machine's bounds and tolerances.
 
@@ -153,15 +188,15 @@ class SupervisorSettings(StrictModel):
         one 0.85); a located block needs that fitness too.
     confirm_lying_below_fitness: A1-A3, a lying block read this weakly (fitness) has its
         class checked on a new frame before its first turn, against the longer classes of
-        its width and height and its look-alikes, if there are longer ones (towers 115: an
-        X1-Y3-Z2-FILLET read as an X1-Y2-Z2-TWINFILLET on its fillet, fitness 0.79-0.83,
-        was turned as one and thrown off the table).
+        its width and height and its look-alikes, if there are longer ones (a long block on
+        a shaped face, partly seen, fits a shorter class at fitness 0.8; turned as that
+        class, it is thrown off the table).
     verify_yaw_repeat_deg, verify_yaw_bias_deg: a placement off in yaw only, by at most
         ``verify_yaw_deg + verify_yaw_bias_deg``, is accepted when the placement before it
         was off in yaw only too and the camera read the block's yaw within
         ``verify_yaw_repeat_deg`` of the same: re-placing by a squared grasp at the target's
         yaw did not change the reading, which is then the camera's (the yaw of a small
-        square block is biased by up to 3.5 degrees beside its neighbours: castle 135).
+        square block is biased by up to 3.5 degrees beside its neighbours).
     verify_top_mm: and the top of the block at most this far above where a seated block's
         top would be (seated blocks measured -0.5 to +2.4 mm over 330 placements, a lintel
         resting on the studs of its columns +5.1 mm).
@@ -171,8 +206,8 @@ class SupervisorSettings(StrictModel):
     verify_tilt_repeat_deg: a placement off by its tilt only, lifting its end at most twice
         ``verify_rise_mm``, is accepted when the placement before it was off by its tilt
         only too and read within this of the same tilt: re-placing did not change how it
-        seats there (towers 110: an X1-Y3-Z2-FILLET on another read 3.9-4.8 deg five
-        placements running, 4.2 deg in truth, within the scoring's 5).
+        seats there (a FILLET on another block read 3.9-4.8 deg five placements running,
+        4.2 deg in truth, within the scoring's 5).
     verify_support_pos_mm: a block that others will stand on must be measured this close to
         where it was put (its studs must enter their cells), and within ``verify_pos_mm`` of
         its design.
@@ -185,9 +220,8 @@ class SupervisorSettings(StrictModel):
         was accepted for; it is moved nearer the camera if one fits its class this well.
     search_tolerance: the search prunes its class's faces by footprint, height and overhang
         this loosely (m; perception's own: 10-12 mm).  A far block looks wider than it is:
-        depth noise spreads its points along the camera's rays (castles 105 and 130: a
-        TWINFILLET 1.3 m from the camera stuck out of its templates' footprints by 10.8 and
-        11.7 mm, and was never found).
+        depth noise spreads its points along the camera's rays (a block 1.3 m from the
+        camera sticks out of its templates' footprints by 11-12 mm).
     box_clearance: blocks closer than this to the electronics box (m, in y) are relocated
         before they are turned (the arm must not tilt toward the box).
     spot_clearance: gap (m) kept between a relocated block's footprint and other blocks.
@@ -195,6 +229,11 @@ class SupervisorSettings(StrictModel):
     perception_charge_s: simulated seconds charged for each perception call (the arm holds
         still that long) instead of its measured compute time, which varies with the
         machine's load: with it set, a seed's run is repeatable.  None: the measured time.
+    charge_planning: the arm also waits for the planning compute before each command (IK
+        conversion, timing, clearance checks), as a real arm does.
+    planning_charge_s: simulated seconds charged per arm command instead of the measured
+        planning compute (with ``perception_charge_s``: a repeatable run).
+    recovery: the recovery policies' budgets (:class:`RecoverySettings`).
     """
 
     max_attempts: int = Field(5, ge=1, le=10)
@@ -216,6 +255,9 @@ class SupervisorSettings(StrictModel):
     spot_clearance: float = Field(0.04, ge=0)
     keep_clear: tuple[tuple[float, float, float, float], ...] = ((0.58, 0.48, 1.0, 0.8),)
     perception_charge_s: float | None = Field(None, gt=0, le=10)
+    charge_planning: bool = True
+    planning_charge_s: float | None = Field(None, ge=0, le=10)
+    recovery: RecoverySettings = RecoverySettings()
     skills: SkillSettings = SkillSettings()
 
 

@@ -16,25 +16,29 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
-__all__ = ["BlockOutcome", "EventLog", "RunReport", "write_json_atomic"]
+__all__ = ["BlockOutcome", "EventLog", "RunReport", "write_json_atomic", "write_text_atomic"]
 
 Status = Literal["success", "failed", "interrupted", "invalid"]
 
 
-def write_json_atomic(path: str | Path, data: Any) -> Path:
-    """Write ``data`` as indented JSON to ``path`` via a temporary file and a rename."""
+def write_text_atomic(path: str | Path, text: str) -> Path:
+    """Write ``text`` to ``path`` via a temporary file and a rename (never half-written)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(suffix=".json", dir=path.parent)
+    fd, tmp = tempfile.mkstemp(suffix=path.suffix, dir=path.parent)
     try:
         with os.fdopen(fd, "w") as f:
-            json.dump(data, f, indent=2)
-            f.write("\n")
+            f.write(text)
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
     return path
+
+
+def write_json_atomic(path: str | Path, data: Any) -> Path:
+    """Write ``data`` as indented JSON to ``path`` via a temporary file and a rename."""
+    return write_text_atomic(path, json.dumps(data, indent=2) + "\n")
 
 
 @dataclass
@@ -74,6 +78,7 @@ class BlockOutcome:
 @dataclass
 class RunReport:
     """What a run did.  KPIs: ``perception_s`` (time spent perceiving, on the robot's clock),
+    ``planning_s`` (waiting for planning's compute, on the robot's clock),
     ``motion_s`` (moving arm and gripper), ``total_sim_s`` (the whole run on the robot's
     clock), ``wall_s``; ``score`` is filled by the evaluation (ground truth), outside the
     supervisor."""

@@ -1,0 +1,176 @@
+"""Moving a block elsewhere on the table: free spots, relocations and the slide off the box.
+
+A lying block in the inner zone (only vertical grasps reach there) or by the box (no room for
+a tilted grasp) is carried to a free spot before it is turned; a block by the box that no
+grasp reaches is pushed straight away from the box first (once, :class:`RecoverySettings`).
+Free spots keep clear of every block the camera saw and of whatever stood on the table at
+the last perception, seen as a block or not.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..model.blocks import BLOCK_CLASSES
+from ..perception.types import BlockObservation
+from .context import Context
+from .looking import Observer
+from .motion import MotionError, ProtectiveStop
+from .planner import footprint_radius, free_spot
+from .progress import TargetProgress
+from .recovery import let_go
+from .skills import DescentStopped, SkillError, Skills, Unreachable
+from .world import xy_dist
+
+__all__ = ["Mover"]
+
+# a block's own points lie within its footprint circle and this much (m): the depth noise
+_OWN_POINTS = 0.015
+
+
+class Mover:
+    """Relocation decisions and moves, on the shared :class:`Context`."""
+
+    def __init__(self, ctx: Context, eyes: Observer):
+        self.c = ctx
+        self.eyes = eyes
+
+    def needs_relocation(self, o: BlockObservation) -> bool:
+        """A lying block in the inner zone (only vertical grasps there) or by the box (no room
+        for a tilted grasp) is moved out before it is turned.  An upright block is not: the
+        relocation's own vertical grasp can carry it to its target directly."""
+        wc = self.c.workcell
+        c = o.T_world_block.translation[:2]
+        axis = np.array(wc.mount.position[:2])
+        inner = np.linalg.norm(c - axis) < wc.zones.r_vertical_only
+        return bool((inner or self.near_box(o)) and o.face != "upright")
+
+    def near_box(self, o: BlockObservation) -> bool:
+        """Whether ``o``'s footprint circle comes ``box_clearance`` near the box's far side."""
+        box = self.c.workcell.box
+        c = o.T_world_block.translation[:2]
+        return bool(
+            c[1] - footprint_radius(o.class_name)
+            < box.center[1] + box.size[1] / 2 + self.c.s.box_clearance
+        )
+
+    def landing_clear(self, o: BlockObservation, xy: np.ndarray, r: float) -> bool:
+        """Whether a disc of radius ``r`` (m) at ``xy`` keeps 10 mm from every other block seen
+        and every placed target (their footprint circles).  Observations that may be ``o``
+        itself from an earlier frame (its class within 0.12 m, any class within 0.03 m) are
+        not counted."""
+        c0 = o.T_world_block.translation
+
+        def maybe_o(x: BlockObservation) -> bool:
+            dist = xy_dist(x, c0)
+            return dist < 0.03 or (x.class_name == o.class_name and dist < 0.12)
+
+        others = self.c.world.occupied(maybe_o)
+        return all(np.linalg.norm(np.asarray(xy) - c) >= r + rc + 0.01 for c, rc in others)
+
+    def spot(
+        self,
+        o: BlockObservation,
+        count: int | None = None,
+        near: np.ndarray | None = None,
+        edge: float | None = None,
+    ) -> np.ndarray | None:
+        """Free spots for ``o`` (see :func:`free_spot`), ``edge`` (m; default its footprint
+        radius and 35 mm) from the table's edges, clear also of what the last perception saw
+        standing on the table but ``o`` (a block no detector box held is still there)."""
+        c = self.c
+        occupied = c.world.occupied(lambda x: x is o)
+        r = footprint_radius(o.class_name)
+        cells = c.world.scene_xy
+        if len(cells):
+            own = np.linalg.norm(cells - Skills.centre_xy(o), axis=1) <= r + _OWN_POINTS
+            cells = cells[~own]
+        margin = {} if edge is None else {"edge_margin": max(edge - r, 0.0)}
+        return free_spot(
+            o.class_name,
+            o.T_world_block.translation[:2] if near is None else near,
+            occupied,
+            c.workcell,
+            c.workcell.zones.r_relocate_min,
+            c.s.box_clearance + 0.04,
+            c.s.spot_clearance,
+            c.s.keep_clear,
+            count=count,
+            points_xy=cells,
+            **margin,
+        )
+
+    def carry(self, p: TargetProgress, o: BlockObservation, xy, dyaw: float):
+        """:meth:`Skills.relocate` of ``p``'s block to ``xy`` turned by ``dyaw``, counted in
+        ``p.relocations`` unless its grasp was out of reach (nothing moved) or stopped on its
+        way down (it may have met another block: it proves nothing); the block located where
+        it was put.  A relocation that lost its block touched it: it is no false detection.
+        The block keeps its face in the grasp, so it is tracked from where it was put."""
+        try:
+            T = self.c.skills.relocate(o, xy, dyaw)
+        except (Unreachable, DescentStopped):
+            raise
+        except (SkillError, MotionError):
+            p.relocations += 1
+            raise
+        p.relocations += 1
+        p.relocated = True
+        return self.eyes.locate_moved(p, T, o.class_name, track=True)
+
+    def slide(self, p: TargetProgress, o: BlockObservation, why: Exception):
+        """Push ``p``'s block, lying by the box where its relocation's grasp is out of reach
+        (``why``), straight away from the box (:meth:`Skills.slide`): within the slide budget
+        (``recovery.slides``), if the push is in reach and the spot it pushes the block to
+        keeps clear of the other blocks.  The block is then located where it was pushed (not
+        tracked: a block pushed on a corner turns).  None if it is not pushed."""
+        c = self.c
+        if p.slides >= c.r.slides or not self.near_box(o):
+            return None
+        p.slides += 1
+        try:
+            plan = c.skills.slide_plan(o)
+        except SkillError:
+            return None
+        xy = Skills.centre_xy(o) + plan.distance * plan.d[:2]
+        if not self.landing_clear(o, xy, reach(o.class_name)):
+            return None
+        c.log(
+            "RELOCATE",
+            p.label,
+            f"not possible: {why}; pushed {plan.distance * 1e3:.0f} mm away from the box, "
+            f"to ({xy[0]:.3f}, {xy[1]:.3f})",
+        )
+        return self.eyes.locate_moved(p, c.skills.slide(o, plan), o.class_name)
+
+    def clear_build_area(self) -> None:
+        """Move every block lying where a target will stand to a free spot first."""
+        c = self.c
+        targets = c.book.targets
+        for o in list(c.world.observations):
+            r = reach(o.class_name)
+            at = o.T_world_block.translation[:2]
+            if not any(
+                np.linalg.norm(at - t.T_world_block.translation[:2])
+                < r + footprint_radius(t.class_name) + 0.01
+                for t in targets
+            ):
+                continue
+            label = f"{o.class_name} (in the build area)"
+            spot = self.spot(o)
+            try:
+                if spot is None:
+                    raise SkillError("no free spot")
+                c.log("CLEAR", label, f"to ({spot[0]:.3f}, {spot[1]:.3f})")
+                T = c.skills.relocate(o, spot)
+            except (SkillError, MotionError) as exc:
+                c.log("CLEAR", label, f"failed: {str(exc)[:160]}")
+                if isinstance(exc, ProtectiveStop):
+                    let_go(c, label, exc)
+                continue
+            c.world.track(o, self.eyes.locate(o.class_name, T, label, track=True))
+
+
+def reach(name: str) -> float:
+    """Half the largest extent of a block of class ``name``, studs included (m)."""
+    block = BLOCK_CLASSES[name]
+    return 0.5 * float(max(block.size[0], block.size[1], block.height))

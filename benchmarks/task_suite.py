@@ -89,7 +89,9 @@ def _init_worker() -> None:
         pass
 
 
-def run_one(task: str, ik: str, seed: int, out_root: str, perception_s=None) -> dict:
+def run_one(
+    task: str, ik: str, seed: int, out_root: str, perception_s=None, planning_s=None
+) -> dict:
     """One run in a worker; never raises (an exception becomes a failed run)."""
     _init_worker()
     t0 = time.perf_counter()
@@ -106,6 +108,7 @@ def run_one(task: str, ik: str, seed: int, out_root: str, perception_s=None) -> 
                 video=False,
                 quiet=True,
                 perception_s=perception_s,
+                planning_s=planning_s,
             )
         )
     except Exception as exc:  # noqa: BLE001 - recorded, the sweep goes on
@@ -400,6 +403,13 @@ def main(argv: list[str] | None = None) -> int:
         help="charge this many simulated s per camera frame, not the measured compute time "
         "(repeatable runs; default: measured)",
     )
+    p.add_argument(
+        "--planning-s",
+        type=float,
+        default=None,
+        help="charge this many simulated s per arm command, not the measured planning "
+        "compute (0: none; default: measured)",
+    )
     args = p.parse_args(argv)
     if args.seeds < 1 or args.seed_offset < 0 or args.workers < 1:
         p.error("--seeds and --workers must be >= 1 and --seed-offset >= 0")
@@ -413,6 +423,7 @@ def main(argv: list[str] | None = None) -> int:
         "seed_offset": args.seed_offset,
         "workers": args.workers,
         "perception_s": args.perception_s,
+        "planning_s": args.planning_s,
         "argv": sys.argv[1:] if argv is None else list(argv),
     }
     prov = provenance(seeds, args_dict["argv"])
@@ -436,7 +447,11 @@ def main(argv: list[str] | None = None) -> int:
     )
     try:
         futures = {
-            pool.submit(run_one, t, ik, s, out_root, args.perception_s): (t, ik, s)
+            pool.submit(run_one, t, ik, s, out_root, args.perception_s, args.planning_s): (
+                t,
+                ik,
+                s,
+            )
             for t, ik, s in jobs
         }
         for fut in as_completed(futures):

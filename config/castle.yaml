@@ -36,3 +36,8 @@ supervisor:
   max_turns: 6                     # re-orientation turns per block
   verify_pos_mm: 4.0               # the camera must see each placed block this close ...
   verify_yaw_deg: 4.0              # ... and this well aligned (scoring: 5 mm, 5 deg)
+  recovery:                        # the recovery policies' budgets, per block
+    searches: 2                    # moves of a block searched for among unread segments
+    slides: 1                      # pushes of a block by the box away from it
+    tip_pushes: 2                  # tip-over pushes, then turns
+    reach_moves: 2                 # relocations to where its turn is in reach

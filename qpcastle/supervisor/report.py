@@ -47,7 +47,8 @@ class BlockOutcome:
     ``pending`` if the run stopped first); attempts (grasp/place tries), held (grasps whose
     width check passed), turns (re-orientation turns), relocations (relocation grasps tried),
     relocated (one of them carried it); reason of a failure; the camera's last measurement
-    of the placed block against its target (mm, degrees)."""
+    of the placed block against its target (mm, degrees).  A record for the report, derived
+    from :class:`~qpcastle.supervisor.progress.TargetProgress` (which steers the run)."""
 
     slot: int
     label: str
@@ -61,18 +62,6 @@ class BlockOutcome:
     reason: str = ""
     measured_pos_err_mm: float | None = None
     measured_yaw_err_deg: float | None = None
-
-    @property
-    def carried(self) -> bool:
-        """Whether its block was picked or relocated (held within its width and carried): a
-        grasp whose width check failed held something else, or nothing."""
-        return bool(self.held or self.relocated)
-
-    @property
-    def touched(self) -> bool:
-        """Whether the arm acted on its block at all (a grasp tried, for a relocation too,
-        carried or turned)."""
-        return self.carried or bool(self.attempts or self.turns or self.relocations)
 
 
 @dataclass

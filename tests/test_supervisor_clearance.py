@@ -14,8 +14,8 @@ from qpcastle.perception.types import BlockObservation
 from qpcastle.sim import World
 from qpcastle.sim.robot_io import SimArm
 from qpcastle.supervisor.clearance import Carried, Obstacle, clears, shared_volume
-from qpcastle.supervisor.machine import _distinct
 from qpcastle.supervisor.motion import Motion
+from qpcastle.supervisor.world import distinct
 from qpcastle.traj import KinematicLimits
 from qpcastle.traj.paths import grasp_pose, transfer_path
 from qpcastle.traj.settings import load_traj_settings
@@ -163,7 +163,7 @@ def test_one_block_seen_twice_is_kept_once():
 
     a, b = seen(_tilted(0.9, 0.5), 0.10), seen(_tilted(0.9, 0.5, 0.033), 0.17)
     far = seen(_tilted(0.7, 0.5), 0.05)
-    kept = _distinct([a, b, far])
+    kept = distinct([a, b, far])
     assert len(kept) == 2 and kept[0] is b and kept[1] is far
 
 

@@ -1,11 +1,13 @@
 """Which block is which after the last target (A1-A3): a target whose block was lost is that of
 a block of another class seen later where it was last seen (a hold proves a block of its width
 exists, not its class: towers 115); never held nor turned, also where the two blocks' extents
-overlap.  The supervisor's bookkeeping alone (no simulation): observations, outcomes and where
-each target's block was last seen."""
+overlap.  The supervisor's bookkeeping alone (no simulation): on an offline
+:class:`Context`, the world model's observations and where each target's block was last seen,
+and the targets' progress."""
 
 from __future__ import annotations
 
+import dataclasses
 from types import SimpleNamespace
 
 import numpy as np
@@ -14,12 +16,20 @@ import pytest
 
 from qpcastle.model import RobotModel
 from qpcastle.perception.types import BlockObservation
-from qpcastle.supervisor.config import DEFAULT_PLACES
-from qpcastle.supervisor.machine import _NOT_SEEN, Supervisor
+from qpcastle.supervisor.acceptance import Acceptance
+from qpcastle.supervisor.config import SupervisorSettings, TaskConfig
+from qpcastle.supervisor.context import Context
+from qpcastle.supervisor.identity import Identity
+from qpcastle.supervisor.looking import Observer
+from qpcastle.supervisor.moving import Mover, reach
 from qpcastle.supervisor.planner import Target
-from qpcastle.supervisor.report import BlockOutcome
+from qpcastle.supervisor.progress import NOT_SEEN, TargetBook
+from qpcastle.supervisor.turning import TurnPolicy, barely_stands, turn_edge
+from qpcastle.supervisor.world import xy_text
 
-Z0 = RobotModel().workcell.table.top_z
+WC = RobotModel().workcell
+Z0 = WC.table.top_z
+TOWERS = TaskConfig(kind="towers")
 
 
 def _seen(name: str, face: str, x: float, y: float) -> BlockObservation:
@@ -28,22 +38,35 @@ def _seen(name: str, face: str, x: float, y: float) -> BlockObservation:
     )
 
 
-def _supervisor(outcome: BlockOutcome, last_xy, seen: list[BlockObservation]) -> Supervisor:
-    """A towers supervisor after its last target: one target (X1-Y1-Z2) whose block was not
-    found, last seen at ``last_xy``; ``seen``: the blocks the camera sees now."""
-    sup = object.__new__(Supervisor)
-    sup.cfg = SimpleNamespace(task=SimpleNamespace(kind="towers", places=dict(DEFAULT_PLACES)))
-    sup.targets = None
-    t = Target(0, "X1-Y1-Z2", pin.SE3.Identity(), (), "X1-Y1-Z2#0")
-    sup._targets, sup.outcomes = [t], [outcome]
-    sup._last_seen = {0: np.array([*last_xy, Z0])}
-    sup.observations = seen
-    sup.log = lambda *a: None
-    return sup
+class _Blind(Observer):
+    """A camera that finds nothing where it looks (no points there)."""
+
+    def measure(self, *a, **k):
+        return None
 
 
-def _lost(**kw) -> BlockOutcome:
-    return BlockOutcome(0, "X1-Y1-Z2#0", "X1-Y1-Z2", status="failed", reason=_NOT_SEEN, **kw)
+def _context(
+    last_xy, seen: list[BlockObservation], target: Target | None = None, **progress
+) -> Context:
+    """A towers belief after its last target: one target (X1-Y1-Z2, or ``target``) with the
+    ``progress`` given (e.g. lost: status failed, its block not seen), its block last seen at
+    ``last_xy``; ``seen``: the blocks the camera sees now."""
+    t = target or Target(0, "X1-Y1-Z2", pin.SE3.Identity(), (), "X1-Y1-Z2#0")
+    book = TargetBook(TOWERS, [t], design=False, workcell=WC)
+    ctx = Context.offline(TOWERS, workcell=WC, book=book)
+    ctx.world.last_seen = {0: np.array([*last_xy, Z0])}
+    ctx.world.observations = list(seen)
+    for k, v in progress.items():
+        setattr(ctx.book[0], k, v)
+    return ctx
+
+
+def _lost(**kw) -> dict:
+    return dict(status="failed", reason=NOT_SEEN, **kw)
+
+
+def _identity(ctx: Context, eyes: Observer | None = None) -> Identity:
+    return Identity(ctx, eyes if eyes is not None else _Blind(ctx))
 
 
 @pytest.mark.parametrize(
@@ -67,13 +90,13 @@ def test_a_lost_block_never_held_was_part_of_the_block_seen_where_it_was(
 ):
     """Towers 137: an "upright X1-Y1-Z2" seen at (0.572, 0.695) was the end of a lying
     X1-Y2-Z2-CHAMFER centred 62 mm away, seen only after the last target."""
-    out = _lost(**outcome)
     chamfer = _seen("X1-Y2-Z2-CHAMFER", "side_x-", *chamfer_xy)
-    sup = _supervisor(out, (0.572, 0.695), [chamfer])
-    new = sup._unplanned()
+    ctx = _context((0.572, 0.695), [chamfer], **_lost(**outcome))
+    out, ident = ctx.book[0], _identity(ctx)
+    new = ident.unplanned()
     assert new == ([chamfer] if planned else [])
     for o in new:
-        sup._lost_was(o)
+        ident.lost_was(o)
     assert (out.status == "dropped") == dropped
     if dropped:
         assert out.reason.startswith("misidentified: a X1-Y2-Z2-CHAMFER")
@@ -84,15 +107,16 @@ def test_more_blocks_seen_as_a_class_than_its_targets_is_a_surplus():
     another class (it is measured as the lost block's class without its own as a rival).
     Towers 115: once the class's targets are done, a block seen as it may be one the first
     perception took for another class: not a surplus (its own class stays a rival)."""
-    out = BlockOutcome(0, "X1-Y1-Z2#0", "X1-Y1-Z2")  # pending: the X1-Y1-Z2 target itself
-    sup = _supervisor(out, (0.3, 0.3), [_seen("X1-Y2-Z2", "upright", 0.3, 0.3)])
-    sup._targets[0] = Target(0, "X1-Y2-Z2", pin.SE3.Identity(), (), "X1-Y2-Z2#0")
-    assert not sup._surplus("X1-Y2-Z2")
-    sup.observations.append(_seen("X1-Y2-Z2", "upright", 0.5, 0.6))
-    assert sup._surplus("X1-Y2-Z2")
-    out.status = "done"  # its block placed: what is seen as it now may be one
-    sup.observations.pop()
-    assert not sup._surplus("X1-Y2-Z2")
+    t = Target(0, "X1-Y2-Z2", pin.SE3.Identity(), (), "X1-Y2-Z2#0")
+    ctx = _context((0.3, 0.3), [_seen("X1-Y2-Z2", "upright", 0.3, 0.3)], target=t)
+    book, seen = ctx.book, ctx.world.observations
+    assert book[0].status == "pending"  # the X1-Y2-Z2 target itself
+    assert not book.surplus("X1-Y2-Z2", seen)
+    seen.append(_seen("X1-Y2-Z2", "upright", 0.5, 0.6))
+    assert book.surplus("X1-Y2-Z2", seen)
+    book[0].status = "done"  # its block placed: what is seen as it now may be one
+    seen.pop()
+    assert not book.surplus("X1-Y2-Z2", seen)
 
 
 _OUT_OF_TURNS = "still not upright after the turns"
@@ -119,20 +143,20 @@ def test_a_failed_block_seen_again_where_it_was_put_is_tried_again(outcome, seen
     on a side.  A failed target whose block never reached its place, seen again as its class
     within 6 cm of where it was last seen, is dropped ("tried again") and returned, to be
     planned once more; so is no other (and the block is then no new block to
-    :meth:`_unplanned`)."""
-    kw = {"reason": _NOT_SEEN, **outcome}
-    out = BlockOutcome(0, "X1-Y1-Z2#0", "X1-Y1-Z2", status="failed", **kw)
+    :meth:`Identity.unplanned`)."""
+    kw = {"reason": NOT_SEEN, **outcome}
     again = _seen("X1-Y1-Z2", "upside_down", *seen_xy)
-    sup = _supervisor(out, (0.902, 0.322), [again])
-    got = sup._found_again()
+    ctx = _context((0.902, 0.322), [again], status="failed", **kw)
+    out, ident = ctx.book[0], _identity(ctx)
+    got = ident.found_again()
     assert got == ([again] if found else [])
     assert out.status == ("dropped" if found else "failed")
     if found:
         assert (
             out.reason
-            == f"tried again after the last target, seen at {sup._xy(again)}: " + (kw["reason"])
+            == f"tried again after the last target, seen at {xy_text(again)}: " + (kw["reason"])
         )
-        assert sup._unplanned() == []
+        assert ident.unplanned() == []
 
 
 @pytest.mark.parametrize("touch, false", [({}, True), ({"relocations": 1}, False)])
@@ -140,32 +164,25 @@ def test_a_block_a_relocation_lost_is_no_false_detection(touch, false):
     """Towers 137: a relocation's grasp lost the block (it was never carried); where it was
     seen the camera now finds nothing.  A block never touched is a false detection there; one
     the arm tried to relocate existed."""
-    out = BlockOutcome(0, "X1-Y1-Z2#0", "X1-Y1-Z2", **touch)
-    sup = _supervisor(out, (0.572, 0.695), [])
-    sup.workcell = RobotModel().workcell
-    sup._measure = lambda *a, **k: None  # no points where it was
+    ctx = _context((0.572, 0.695), [], **touch)
+    ident = Identity(ctx, _Blind(ctx))  # no points where it was
     last = _seen("X1-Y1-Z2", "side_x+", 0.572, 0.695)
-    assert sup._false_detection(sup._targets[0], last, out) == false
+    assert ident.false_detection(ctx.book[0], last) == false
 
 
 def test_a_tower_goes_on_without_a_block_that_never_reached_it():
     """Towers 140: the bottom X1-Y3-Z2-FILLET's turns were out of reach.  The two above it
     move down one block (37.5 mm) each and stand on what it stood on (the stand), not on it."""
-    from qpcastle.supervisor.config import TaskConfig
     from qpcastle.supervisor.planner import task_targets
 
     name = "X1-Y3-Z2-FILLET"
-    task = TaskConfig(kind="towers")
-    workcell = RobotModel().workcell
-    targets = task_targets(task, [name] * 3, workcell)
+    targets = task_targets(TOWERS, [name] * 3, WC)
     assert [t.supports for t in targets] == [(), (targets[0].slot,), (targets[1].slot,)]
-    sup = object.__new__(Supervisor)
-    sup._targets = list(targets)
-    sup.outcomes = [BlockOutcome(t.slot, t.label, name) for t in targets]
-    sup.outcomes[0].status = "failed"
+    book = TargetBook(TOWERS, list(targets), design=False, workcell=WC)
+    book[0].status = "failed"
     z = [t.T_world_block.translation[2] for t in targets]
-    sup._lower_above(targets[0])
-    new = sup._targets
+    book.lower_above(targets[0])
+    new = book.targets
     assert new[0] is targets[0]
     assert [1e3 * (new[k].T_world_block.translation[2] - z[k - 1]) for k in (1, 2)] == (
         pytest.approx([0.0, 0.0], abs=1e-9)
@@ -174,48 +191,68 @@ def test_a_tower_goes_on_without_a_block_that_never_reached_it():
     assert new[1].supports == () and new[2].supports == (targets[1].slot,)
 
 
-def _turn_mover(reachable) -> tuple[Supervisor, list]:
-    """A supervisor whose free spots are three fixed points and whose turn is in reach where
+class _FixedSpots(Mover):
+    """Free spots: three fixed points; a carry records (x, y, yaw deg) and moves nothing."""
+
+    SPOTS = np.array([[0.10, 0.30], [0.50, 0.70], [0.70, 0.60]])
+
+    def __init__(self, ctx, eyes):
+        super().__init__(ctx, eyes)
+        self.carried: list = []
+
+    def spot(self, o, count=None, near=None, edge=None):
+        return self.SPOTS
+
+    def carry(self, p, o, xy, dyaw):
+        self.carried.append((*xy, np.rad2deg(dyaw)))
+
+
+class _ReachWhere(TurnPolicy):
+    """No turn sequences; a turn in reach where ``reachable(x, y, yaw_deg)`` says."""
+
+    def __init__(self, ctx, eyes, mover, reachable):
+        super().__init__(ctx, eyes, mover)
+        self.reachable = reachable
+
+    def turn_plans(self, o, tipping=False):
+        return []
+
+    def turn_reachable(self, o):
+        R = o.T_world_block.rotation
+        yaw = np.rad2deg(np.arctan2(R[1, 0], R[0, 0]))
+        return self.reachable(*o.T_world_block.translation[:2], yaw)
+
+
+def _turn_mover(ctx: Context, reachable) -> tuple[TurnPolicy, list]:
+    """A turn policy whose free spots are three fixed points and whose turn is in reach where
     ``reachable(x, y, yaw_deg)`` says; ``carried``: the relocations it made (x, y, yaw)."""
-    sup = object.__new__(Supervisor)
-    sup.log = lambda *a: None
-    spots = np.array([[0.10, 0.30], [0.50, 0.70], [0.70, 0.60]])
-    sup._spot = lambda o, count=None, near=None, edge=None: spots
-    sup._turn_plans = lambda o, tipping=False: []
-    sup._turn_edge = lambda o, plans, put=False: 0.05
-    carried = []
 
     def relocated_pose(o, xy, dyaw):
         return pin.SE3(pin.utils.rotate("z", float(dyaw)), np.r_[xy, Z0])
 
-    sup.skills = SimpleNamespace(relocated_pose=relocated_pose)
-
-    def turn_reachable(o):
-        R = o.T_world_block.rotation
-        yaw = np.rad2deg(np.arctan2(R[1, 0], R[0, 0]))
-        return reachable(*o.T_world_block.translation[:2], yaw)
-
-    sup._turn_reachable = turn_reachable
-    sup._carry = lambda t, o, xy, dyaw, out: carried.append((*xy, np.rad2deg(dyaw)))
-    return sup, carried
+    ctx = dataclasses.replace(ctx, skills=SimpleNamespace(relocated_pose=relocated_pose))
+    eyes = _Blind(ctx)
+    mover = _FixedSpots(ctx, eyes)
+    return _ReachWhere(ctx, eyes, mover, reachable), mover.carried
 
 
 def test_a_block_is_relocated_where_its_turn_stays_in_reach_a_few_degrees_off():
     """Castle 134: put where its turn was just in reach, an X1-Y1-Z2 landed a few degrees off
     and the turn was out of reach.  The first spot here is in reach only at exactly 0 deg, the
     second within 10 deg: the second is chosen; with no spot like that, the first."""
-    t = Target(0, "X1-Y1-Z2", pin.SE3.Identity(), (), "X1-Y1-Z2#0")
     o = _seen("X1-Y1-Z2", "side_x+", 0.90, 0.20)
-    out = BlockOutcome(0, t.label, t.class_name)
+    ctx = _context((0.90, 0.20), [o])
+    p = ctx.book[0]
 
     def tolerant(x, y, yaw):
         return (x < 0.2 and abs(yaw) < 0.5) or (0.4 < x < 0.6 and abs(yaw) < 10.0)
 
-    sup, carried = _turn_mover(tolerant)
-    sup._relocate_for_turn(t, o, out)
+    assert ctx.r.reach_yaw_deg < 10.0  # the second spot stays in reach that far off
+    turns, carried = _turn_mover(ctx, tolerant)
+    turns.relocate_for_turn(p, o)
     assert carried == [pytest.approx((0.50, 0.70, 0.0))]
-    sup, carried = _turn_mover(lambda x, y, yaw: x < 0.2 and abs(yaw) < 0.5)
-    sup._relocate_for_turn(t, o, out)
+    turns, carried = _turn_mover(ctx, lambda x, y, yaw: x < 0.2 and abs(yaw) < 0.5)
+    turns.relocate_for_turn(p, o)
     assert carried == [pytest.approx((0.10, 0.30, 0.0))]
 
 
@@ -230,13 +267,13 @@ def test_edge_margins_of_turns_and_of_relocations_for_them():
     end = _seen("X1-Y3-Z2", "end_y+", 0.5, 0.4)
     plain = [[Turn(0, np.pi / 2, 0.0318, "upright")]]
     tipping = [[Turn(0, np.pi / 2, 0.0318, "unstable")]]
-    ext = 2.0 * Supervisor._reach("X1-Y3-Z2")
+    ext = 2.0 * reach("X1-Y3-Z2")
     assert ext == pytest.approx(0.095, abs=0.001)
-    assert Supervisor._turn_edge(side, plain) == pytest.approx(0.5 * ext + 0.01)
-    assert Supervisor._turn_edge(side, plain, put=True) == pytest.approx(0.5 * ext + 0.01)
-    assert Supervisor._turn_edge(end, plain) == pytest.approx(0.5 * ext + 0.035)
-    assert Supervisor._turn_edge(end, plain, put=True) == pytest.approx(ext + 0.035)
-    assert Supervisor._turn_edge(side, tipping) == pytest.approx(ext + 0.035)
+    assert turn_edge(side, plain) == pytest.approx(0.5 * ext + 0.01)
+    assert turn_edge(side, plain, put=True) == pytest.approx(0.5 * ext + 0.01)
+    assert turn_edge(end, plain) == pytest.approx(0.5 * ext + 0.035)
+    assert turn_edge(end, plain, put=True) == pytest.approx(ext + 0.035)
+    assert turn_edge(side, tipping) == pytest.approx(ext + 0.035)
 
 
 def test_a_turn_onto_a_face_the_block_barely_stands_on_keeps_the_falling_margin():
@@ -245,21 +282,20 @@ def test_a_turn_onto_a_face_the_block_barely_stands_on_keeps_the_falling_margin(
     from or onto that face keeps half its extent + 35 mm (the margin of a block that may
     fall), not + 10 mm.  No other resting face of any class tips over so easily."""
     from qpcastle.model.blocks import BLOCK_CLASSES
-    from qpcastle.supervisor.machine import _barely_stands
     from qpcastle.supervisor.skills import Turn
 
     barely = {(n, f.name) for n, b in BLOCK_CLASSES.items() for f in b.resting_faces}
-    barely = {x for x in barely if _barely_stands(*x)}
+    barely = {x for x in barely if barely_stands(*x)}
     assert barely == {("X1-Y4-Z1", "tilted_0"), ("X1-Y4-Z1", "tilted_1")}
-    ext = 2.0 * Supervisor._reach("X1-Y4-Z1")
+    ext = 2.0 * reach("X1-Y4-Z1")
     side = _seen("X1-Y4-Z1", "tilted_2", 0.5, 0.4)
     leaning = _seen("X1-Y4-Z1", "tilted_0", 0.5, 0.4)
     onto = [[Turn(2, -np.pi / 2, 0.019, "tilted_0"), Turn(0, -np.pi / 2, 0.031, "upright")]]
     onto_side = [[Turn(2, np.pi / 2, 0.019, "tilted_3")]]
-    assert Supervisor._turn_edge(side, onto) == pytest.approx(0.5 * ext + 0.035)
-    assert Supervisor._turn_edge(side, onto_side) == pytest.approx(0.5 * ext + 0.01)
+    assert turn_edge(side, onto) == pytest.approx(0.5 * ext + 0.035)
+    assert turn_edge(side, onto_side) == pytest.approx(0.5 * ext + 0.01)
     up = [[Turn(0, -np.pi / 2, 0.031, "upright")]]
-    assert Supervisor._turn_edge(leaning, up) == pytest.approx(0.5 * ext + 0.035)
+    assert turn_edge(leaning, up) == pytest.approx(0.5 * ext + 0.035)
 
 
 def test_the_castle_search_looks_where_a_block_of_no_design_class_was_seen():
@@ -267,33 +303,40 @@ def test_the_castle_search_looks_where_a_block_of_no_design_class_was_seen():
     design class), later not segmented at all, and its target failed unsearched.  The search
     now also measures where such a block was seen (not inside the build), farthest first."""
     from qpcastle.perception.registration import RegistrationSettings
+    from qpcastle.supervisor.recovery import Search
     from qpcastle.supervisor.skills import Skills
 
-    sup = object.__new__(Supervisor)
     frame = SimpleNamespace(T_world_camera=pin.SE3(np.eye(3), np.array([-0.4, 0.475, 1.45])))
-    sup._frame = lambda: frame
-    sup.arm = SimpleNamespace(joint_positions=lambda: np.zeros(6), gripper_width=lambda: 0.05)
-    sup._timed = lambda fn, *a: fn(*a)
     settings = SimpleNamespace(registration=RegistrationSettings())
-    sup.vision = SimpleNamespace(observe_all=lambda *a: ([], []), settings=settings)
-    sup.workcell = RobotModel().workcell
-    sup.s = SimpleNamespace(search_tolerance=0.02, search_min_fitness=0.55)
     twin = "X1-Y2-Z2-TWINFILLET"
-    t = Target(7, twin, pin.SE3(np.eye(3), np.array([0.78, 0.62, Z0 + 0.1125])), (), "top")
-    sup.placed = [Target(0, "X2-Y2-Z2", pin.SE3(np.eye(3), np.array([0.64, 0.62, Z0])), (), "b")]
-    sup._misfits = [
+    base = Target(0, "X2-Y2-Z2", pin.SE3(np.eye(3), np.array([0.64, 0.62, Z0])), (), "b")
+    t = Target(1, twin, pin.SE3(np.eye(3), np.array([0.78, 0.62, Z0 + 0.1125])), (), "top")
+    book = TargetBook(TOWERS, [base, t], design=True, workcell=WC)
+    s = SupervisorSettings(search_tolerance=0.02, search_min_fitness=0.55)
+    ctx = dataclasses.replace(
+        Context.offline(TOWERS, settings=s, workcell=WC, book=book),
+        arm=SimpleNamespace(joint_positions=lambda: np.zeros(6), gripper_width=lambda: 0.05),
+        camera=SimpleNamespace(capture=lambda: frame),
+        vision=SimpleNamespace(observe_all=lambda *a: ([], []), settings=settings),
+    )
+    ctx.world.placed = [base]
+    ctx.world.misfits = [
         _seen("X1-Y2-Z1", "tilted_0", 0.913, 0.474),
         _seen("X1-Y2-Z1", "tilted_0", 0.64, 0.62),
     ]
     measured = []
 
-    def measure(name, T, upright, z, rivals=(), reg=None):
-        measured.append((name, *np.round(T.translation[:2], 2), reg.overhang_tolerance))
-        return None
+    class Recorded(Observer):
+        def measure(self, name, T, upright=True, z=None, rivals=(), reg=None, track=False):
+            measured.append((name, *np.round(T.translation[:2], 2), reg.overhang_tolerance))
+            return None
 
-    sup._measure = measure
-    assert sup._sought(t) == (None, None)
-    centre = np.round(Skills.centre_xy(sup._misfits[0]), 2)
+    def no_spot(*a, **k):
+        raise AssertionError("nothing fits: no spot is looked for")
+
+    search = Search(ctx, Recorded(ctx), no_spot)
+    assert search._sought(book[1]) == (None, None)
+    centre = np.round(Skills.centre_xy(ctx.world.misfits[0]), 2)
     assert measured == [(twin, centre[0], centre[1], 0.02)]  # not the one in the build
 
 
@@ -317,21 +360,19 @@ def test_a_turn_by_the_edge_is_judged_by_where_it_puts_the_block(gap, turned_her
     across its studs slipped; the block went off the table.  Its turns (about the studs, onto
     either end) put it down where it lies across, 30 mm inside that edge: it is turned
     there.  Lying 1.5 mm from the edge, its turns would too: less than 10 mm, relocated."""
-    from qpcastle.supervisor.skills import Skills
+    from qpcastle.supervisor.skills import Skills, SkillSettings
 
-    wc = RobotModel().workcell
-    sup = object.__new__(Supervisor)
-    sup.workcell = wc
-    skills = object.__new__(Skills)
-    skills.workcell = wc
-    sup.skills = skills
-    sup.s = SimpleNamespace(skills=SimpleNamespace(max_width=0.075))
+    skills = Skills(None, WC, SkillSettings(max_width=0.075), 0.09)  # no motion: no arm
+    s = SupervisorSettings(skills=skills.s)
+    ctx = dataclasses.replace(Context.offline(TOWERS, settings=s, workcell=WC), skills=skills)
+    eyes = _Blind(ctx)
+    turns = TurnPolicy(ctx, eyes, Mover(ctx, eyes))
     o = _lying_at("X1-Y4-Z2", "side_x+", (0.29, 0.8 - gap), np.pi / 2)  # its length along x
-    plans = sup._turn_plans(o)
+    plans = turns.turn_plans(o)
     assert plans and all(p[0].axis == 2 and p[0].face.startswith("end") for p in plans)
-    assert sup._edge_distance(Skills.centre_xy(o)) == pytest.approx(gap)
-    assert sup._turn_edge(o, plans) == pytest.approx(0.0735)  # the old rule: relocate
-    here = sup._here(o, plans)
+    assert turns.edge_distance(Skills.centre_xy(o)) == pytest.approx(gap)
+    assert turn_edge(o, plans) == pytest.approx(0.0735)  # the old rule: relocate
+    here = turns.here(o, plans)
     assert (len(here) == len(plans)) if turned_here else not here
     for p in here:
         y = Skills.turn_landing(o, p[0])[:, 1]
@@ -346,18 +387,21 @@ def test_a_turn_the_arm_refused_is_not_tried_again_where_the_block_lies():
     are."""
     from qpcastle.supervisor.skills import Skills, Turn
 
-    sup = object.__new__(Supervisor)
-    sup.skills = SimpleNamespace(turn_poses=lambda o, turn: [("T_pre", "T", turn.angle, "x")])
+    skills = SimpleNamespace(turn_poses=lambda o, turn: [("T_pre", "T", turn.angle, "x")])
+    ctx = dataclasses.replace(Context.offline(TOWERS, workcell=WC), skills=skills)
+    assert ctx.r.turn_refusals == 2
+    eyes = _Blind(ctx)
+    turns = TurnPolicy(ctx, eyes, Mover(ctx, eyes))
     o = _lying_at("X1-Y2-Z1", "tilted_2", (0.83, 0.42), 0.3)
     plans = [[Turn(1, np.deg2rad(98.0), 0.019, "upright")]]
     plans.append([Turn(1, -np.deg2rad(98.0), 0.019, "upright")])
     xy = Skills.centre_xy(o)
     both = [plans[0][0], plans[1][0]]
-    assert [t for t, _ in sup._turn_options(o, plans, [(1, 1.0, xy)])] == both  # once
+    assert [t for t, _ in turns.turn_options(o, plans, [(1, 1.0, xy)])] == both  # once
     twice = [(1, 1.0, xy), (1, 1.0, xy + 0.01)]
-    assert [t for t, _ in sup._turn_options(o, plans, twice)] == [plans[1][0]]
+    assert [t for t, _ in turns.turn_options(o, plans, twice)] == [plans[1][0]]
     moved = [(1, 1.0, xy + np.array([0.05, 0.0]))] * 2
-    assert [t for t, _ in sup._turn_options(o, plans, moved)] == both
+    assert [t for t, _ in turns.turn_options(o, plans, moved)] == both
 
 
 @pytest.mark.parametrize("stop, counted", [(True, False), (False, True)])
@@ -372,12 +416,13 @@ def test_a_relocation_stopped_on_its_way_down_proves_no_block(stop, counted):
     def relocate(o, xy, dyaw):
         raise DescentStopped("a pad met something") if stop else SkillError("closed on nothing")
 
-    out = BlockOutcome(0, "X1-Y2-Z1#0", "X1-Y2-Z1")
-    sup = _supervisor(out, (0.5, 0.5), [])
-    sup.skills = SimpleNamespace(relocate=relocate)
+    t = Target(0, "X1-Y2-Z1", pin.SE3.Identity(), (), "X1-Y2-Z1#0")
+    ctx = _context((0.5, 0.5), [], target=t)
+    ctx = dataclasses.replace(ctx, skills=SimpleNamespace(relocate=relocate))
+    out = ctx.book[0]
     o = _seen("X1-Y2-Z1", "tilted_0", 0.5, 0.5)
     with pytest.raises(SkillError if not stop else DescentStopped):
-        sup._carry(sup._targets[0], o, np.array([0.6, 0.5]), 0.0, out)
+        Mover(ctx, _Blind(ctx)).carry(out, o, np.array([0.6, 0.5]), 0.0)
     assert out.relocations == (1 if counted else 0) and not out.relocated
     assert out.touched == counted
 
@@ -391,18 +436,20 @@ def test_a_block_whose_re_pick_failed_is_measured_at_its_target(dx, fitness, fou
     blocks, did not see it where it still stood.  After a failed re-pick from within 25 mm
     of the target, the block is measured at the target as the verification measures it
     (credible: the usual fitness), and picked from there."""
-    from qpcastle.supervisor.config import SupervisorSettings
     from qpcastle.supervisor.verify import Measurement
 
-    out = BlockOutcome(0, "X1-Y1-Z2#0", "X1-Y1-Z2")
-    sup = _supervisor(out, (0.78, 0.62), [])
-    sup.s = SupervisorSettings()
     T = pin.SE3(np.eye(3), np.array([0.78, 0.62, Z0]))
-    sup._targets[0] = t = Target(0, "X1-Y1-Z2", T, (), "X1-Y1-Z2#0")
+    t = Target(0, "X1-Y1-Z2", T, (), "X1-Y1-Z2#0")
+    ctx = _context((0.78, 0.62), [], target=t)
+    assert ctx.r.repick_mm == 25.0
     at = pin.SE3(np.eye(3), np.array([0.78 + 0.0024, 0.62, Z0]))
-    sup._measure = lambda *a, **k: Measurement(at, "upright", 2.4, 0.1, fitness, 400)
+
+    class AtTarget(Observer):
+        def measure(self, *a, **k):
+            return Measurement(at, "upright", 2.4, 0.1, fitness, 400)
+
     o = _seen("X1-Y1-Z2", "upright", 0.78 + dx, 0.62)
-    got = sup._still_at_target(t, o)
+    got = Acceptance(ctx, AtTarget(ctx)).still_at_target(t, o)
     assert (got is not None) == found
     if found:
         assert got.class_name == "X1-Y1-Z2" and got.face == "upright"
@@ -424,10 +471,19 @@ def test_a_planned_block_not_seen_again_is_looked_for_if_nothing_stands_there(ce
     nothing stood: its grasp closed on nothing, and the run failed with every block placed.
     A target whose planned block the last perception did not see again keeps that
     observation only if points still stand at its centre; else it looks for its block."""
-    sup = _supervisor(_lost(), (0.365, 0.659), [])
-    sup._scene_xy = np.array(cells, dtype=float).reshape(-1, 2)
+    ctx = _context((0.365, 0.659), [], **_lost())
+    ctx.world.scene_xy = np.array(cells, dtype=float).reshape(-1, 2)
+    # the arm has not moved since the last perception: judged on its frame
+    ctx = dataclasses.replace(ctx, motion=SimpleNamespace(motion_s=ctx.world.perceived_at))
     seen = _seen("X1-Y1-Z2", "upside_down", 0.365, 0.659)
-    got = sup._still_standing(sup._targets[0], seen)
+
+    class NoFrame(_Blind):
+        def perceive(self, label=""):
+            raise AssertionError("no new frame: the arm has not moved")
+
+    eyes = NoFrame(ctx)
+    assert eyes.stands(seen) == kept
+    got = eyes.seen_again(ctx.book[0], seen)
     assert (got is seen) == kept and (got is None) == (not kept)
 
 
@@ -445,26 +501,27 @@ def test_a_planned_block_is_judged_on_a_new_frame_once_the_arm_has_moved(moved_s
     points at (0.156, 0.722), and it was relocated from there: its grasp closed on nothing
     and it failed as not seen, with every block placed.  A planned block not seen again is
     judged on a new frame if the arm has moved since the last one."""
-    sup = _supervisor(_lost(), (0.156, 0.722), [])
-    sup._scene_xy = np.array([[0.156, 0.722]])  # the old frame: the block stood there
-    sup.motion = SimpleNamespace(motion_s=10.0 + moved_s)
-    sup._perceived_at = 10.0
+    ctx = _context((0.156, 0.722), [], **_lost())
+    world = ctx.world
+    world.scene_xy = np.array([[0.156, 0.722]])  # the old frame: the block stood there
+    ctx = dataclasses.replace(ctx, motion=SimpleNamespace(motion_s=10.0 + moved_s))
+    world.perceived_at = 10.0
     frames = []
 
-    def perceive(label=""):
-        frames.append(label)
-        sup.observations = [_seen("X1-Y1-Z2", "upright", *xy) for xy in now]
-        sup._scene_xy = np.array(now, dtype=float).reshape(-1, 2)
-        sup._perceived_at = sup.motion.motion_s
-        return sup.observations
+    class NewFrame(Observer):
+        def perceive(self, label=""):
+            frames.append(label)
+            world.observations = [_seen("X1-Y1-Z2", "upright", *xy) for xy in now]
+            world.scene_xy = np.array(now, dtype=float).reshape(-1, 2)
+            world.perceived_at = self.c.motion.motion_s
+            return world.observations
 
-    sup.perceive = perceive
     seen = _seen("X1-Y1-Z2", "upright", 0.156, 0.722)
-    got = sup._seen_again(sup._targets[0], seen)
+    got = NewFrame(ctx).seen_again(ctx.book[0], seen)
     assert len(frames) == (1 if moved_s else 0)
     if expected == "seen":
         assert got is seen
     elif expected == "again":
-        assert got is sup.observations[0]
+        assert got is world.observations[0]
     else:
         assert got is None

@@ -101,15 +101,15 @@ def test_turn_plans_avoid_the_stud_axis_when_they_can():
 
 def test_one_block_taken_for_two_classes_is_kept_once():
     from qpcastle.perception.types import BlockObservation
-    from qpcastle.supervisor.machine import _distinct
+    from qpcastle.supervisor.world import distinct
 
     def obs(cls, x, conf):
         T = pin.SE3(np.eye(3), np.array([x, 0.5, 0.866]))
         return BlockObservation(cls, "upright", T, conf, conf, 1.0, 0.0, 100)
 
     a, b, c = obs("X1-Y4-Z2", 0.300, 0.9), obs("X1-Y4-Z1", 0.310, 0.6), obs("X2-Y2-Z2", 0.4, 0.8)
-    assert _distinct([b, a, c]) == [a, c]  # 10 mm apart: the more confident; order kept
-    assert _distinct([a, c]) == [a, c]
+    assert distinct([b, a, c]) == [a, c]  # 10 mm apart: the more confident; order kept
+    assert distinct([a, c]) == [a, c]
 
 
 def test_free_spot_keeps_clear_of_points_no_block_accounts_for():

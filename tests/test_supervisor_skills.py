@@ -521,20 +521,27 @@ def test_a_turn_sequence_that_would_put_a_long_block_over_the_edge_is_not_chosen
     round.  The second turn puts it down about 50 mm aside (see above), toward the edge
     one way, away from it the other: only that way is kept.  In the middle of the table
     both are."""
-    from types import SimpleNamespace
+    import dataclasses
 
-    from qpcastle.supervisor.machine import Supervisor
+    from qpcastle.supervisor.config import SupervisorSettings, TaskConfig
+    from qpcastle.supervisor.context import Context
+    from qpcastle.supervisor.looking import Observer
+    from qpcastle.supervisor.moving import Mover
+    from qpcastle.supervisor.turning import TurnPolicy
 
-    sup = object.__new__(Supervisor)
-    sup.skills = _skills()
-    sup.s = SimpleNamespace(skills=sup.skills.s)
+    sk = _skills()
+    task = TaskConfig(kind="towers")
+    ctx = Context.offline(task, SupervisorSettings(skills=sk.s), ROBOT.workcell)
+    ctx = dataclasses.replace(ctx, skills=sk, motion=sk.motion)
+    eyes = Observer(ctx)
+    turns = TurnPolicy(ctx, eyes, Mover(ctx, eyes))
     obs = _lying("X1-Y4-Z2", "upside_down", xy, np.pi)
-    plans = sup._turn_plans(obs)
+    plans = turns.turn_plans(obs)
     assert sorted(round(np.rad2deg(p[0].angle)) for p in plans) == [-90, 90]
     for plan in plans:
         assert len(plan) == 2 and {t.axis for t in plan} == {0}
-    assert [round(np.rad2deg(p[0].angle)) for p in sup._landing_plans(obs, plans)] == kept
-    assert sup._lands_on_table(obs)
+    assert [round(np.rad2deg(p[0].angle)) for p in turns.landing_plans(obs, plans)] == kept
+    assert turns.lands_on_table(obs)
 
 
 def test_a_lying_block_by_the_box_out_of_every_grasp_is_pushed_away_from_it():

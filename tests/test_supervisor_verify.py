@@ -15,10 +15,19 @@ from qpcastle.sim import Scene, SceneBlock
 from qpcastle.sim.robot_io import SimCamera
 from qpcastle.sim.scenes import resting_pose, scene_world, settle
 from qpcastle.sim.truth import block_poses
+from qpcastle.supervisor.acceptance import Acceptance
+from qpcastle.supervisor.config import SupervisorSettings, TaskConfig, load_run_config
+from qpcastle.supervisor.context import Context
+from qpcastle.supervisor.identity import Identity
+from qpcastle.supervisor.looking import Observer
+from qpcastle.supervisor.planner import Target, design_targets
+from qpcastle.supervisor.progress import TargetBook, TargetProgress
 from qpcastle.supervisor.verify import measure_block
 
 ROBOT = RobotModel()
 Z0 = ROBOT.workcell.table.top_z
+CASTLE = load_run_config("config/castle.yaml").task
+TOWERS = TaskConfig(kind="towers")
 
 
 def _frame(cls: str, face: str, xy, yaw: float):
@@ -116,13 +125,12 @@ def test_a_block_seated_askew_is_measured_tilted(tilt_deg):
     target = pin.SE3(pin.utils.rotate("z", yaw), np.r_[xy, Z0])
     m = _measure(world, frame, cls, target)
     assert m is not None and m.face == "upright"
-    sup, t = _yaw_supervisor()
+    acc, p = _verifier(Target(0, cls, target, (), "tower"))
     if tilt_deg:
-        assert 4.0 < m.tilt_deg < 7.0 and m.rise_mm > sup.s.verify_rise_mm
+        assert 4.0 < m.tilt_deg < 7.0 and m.rise_mm > acc.c.s.verify_rise_mm
     else:
         assert m.tilt_deg < 2.0 and m.rise_mm < 3.0
-    t = type(t)(0, cls, target, (), "tower")
-    assert sup._accepted(m, t) == (tilt_deg == 0.0)
+    assert acc.accepted(m, p.target) == (tilt_deg == 0.0)
 
 
 def test_a_long_block_measured_as_a_short_one_is_told_apart_by_its_rival():
@@ -228,22 +236,17 @@ def test_a_far_upside_down_block_is_located_allowing_for_the_depth_noise_there(x
 # -- a yaw reading that re-placing does not change --------------------------------------------
 
 
-def _yaw_supervisor():
-    """The supervisor's verification bookkeeping alone: one castle target, an X1-Y1-Z2 on the
-    table at yaw 0 that nothing stands on."""
-    from types import SimpleNamespace
+COLUMN = np.array([0.828, 0.62, Z0])  # a castle column's place on the table
 
-    from qpcastle.supervisor.config import SupervisorSettings
-    from qpcastle.supervisor.machine import Supervisor
-    from qpcastle.supervisor.planner import Target
 
-    sup = object.__new__(Supervisor)
-    sup.s = SupervisorSettings()
-    z0 = RobotModel().workcell.table.top_z
-    t = Target(0, "X1-Y1-Z2", pin.SE3(np.eye(3), np.array([0.828, 0.62, z0])), (), "col")
-    sup._targets, sup._yaw_read = [SimpleNamespace(supports=())], {}
-    sup._tilt_read = {}
-    return sup, t
+def _verifier(t: Target | None = None) -> tuple[Acceptance, TargetProgress]:
+    """The verification bookkeeping alone, on an offline belief: one castle target (``t``, by
+    default an X1-Y1-Z2 on the table at yaw 0) that nothing stands on, and its progress."""
+    if t is None:
+        t = Target(0, "X1-Y1-Z2", pin.SE3(np.eye(3), COLUMN), (), "col")
+    book = TargetBook(CASTLE, [t], design=True, workcell=ROBOT.workcell)
+    ctx = Context.offline(CASTLE, workcell=ROBOT.workcell, book=book)
+    return Acceptance(ctx, Observer(ctx)), book[0]
 
 
 def _read(t, yaw_deg: float, pos_mm: float = 0.6, top_mm: float = 0.5):
@@ -270,21 +273,23 @@ def _read(t, yaw_deg: float, pos_mm: float = 0.6, top_mm: float = 0.5):
     ],
 )
 def test_a_yaw_reading_that_re_placing_does_not_change_is_accepted(readings, accepted):
-    sup, t = _yaw_supervisor()
+    acc, p = _verifier()
+    t = p.target
     got = []
     for yaw in readings:
         m = _read(t, yaw)
-        assert not sup._accepted(m, t)  # each is over the 4-degree tolerance
-        got.append(sup._yaw_repeats(t, m))
+        assert not acc.accepted(m, t)  # each is over the 4-degree tolerance
+        got.append(acc.yaw_repeats(p, m))
     assert got == accepted
 
 
 def test_a_repeated_yaw_reading_does_not_excuse_a_placement_off_in_position_or_height():
-    sup, t = _yaw_supervisor()
-    assert not sup._yaw_repeats(t, _read(t, 4.6, pos_mm=5.0))
-    assert not sup._yaw_repeats(t, _read(t, 4.7, pos_mm=5.0))  # 5 mm > the 4 mm tolerance
-    assert not sup._yaw_repeats(t, _read(t, 4.6, top_mm=4.0))
-    assert not sup._yaw_repeats(t, _read(t, 4.7, top_mm=4.0))  # resting on a stud
+    acc, p = _verifier()
+    t = p.target
+    assert not acc.yaw_repeats(p, _read(t, 4.6, pos_mm=5.0))
+    assert not acc.yaw_repeats(p, _read(t, 4.7, pos_mm=5.0))  # 5 mm > the 4 mm tolerance
+    assert not acc.yaw_repeats(p, _read(t, 4.6, top_mm=4.0))
+    assert not acc.yaw_repeats(p, _read(t, 4.7, top_mm=4.0))  # resting on a stud
 
 
 @pytest.mark.parametrize(
@@ -303,34 +308,28 @@ def test_a_tilt_that_re_placing_does_not_change_is_accepted(tilts, repeats):
     block seats there (its rise within twice the limit)."""
     from qpcastle.supervisor.verify import Measurement
 
-    sup, t = _yaw_supervisor()
     cls = "X1-Y3-Z2-FILLET"
-    t = type(t)(0, cls, pin.SE3(np.eye(3), t.T_world_block.translation), (), "tower")
+    acc, p = _verifier(Target(0, cls, pin.SE3(np.eye(3), COLUMN), (), "tower"))
+    t = p.target
     got = []
     for tilt in tilts:
         m = Measurement(t.T_world_block, "upright", 0.8, 0.3, 0.85, 600, 1.5, cls, tilt)
-        assert not sup._accepted(m, t)
-        got.append(sup._tilt_repeats(t, m))
+        assert not acc.accepted(m, t)
+        got.append(acc.tilt_repeats(p, m))
     assert got == repeats
 
 
 # -- blocks under a bridge are placed to fit each other -----------------------------------------
 
 
-def _castle_supervisor():
-    """The supervisor's placement bookkeeping alone, on the default castle's design: two
-    columns of two X1-Y1-Z2s 96 mm apart under an X1-Y4-Z2, beside two X2-Y2-Z2s."""
-    from qpcastle.supervisor.config import SupervisorSettings, load_run_config
-    from qpcastle.supervisor.machine import Supervisor
-    from qpcastle.supervisor.planner import design_targets
-
-    sup = object.__new__(Supervisor)
-    sup.s = SupervisorSettings()
-    cfg = load_run_config("config/castle.yaml")
-    sup._targets = design_targets(cfg.task.design, Z0)
-    sup.measured = {}
-    by = {t.label: t for t in sup._targets}
-    return sup, by
+def _castle_verifier() -> tuple[Acceptance, dict]:
+    """The placement bookkeeping alone, on an offline belief of the default castle's design:
+    two columns of two X1-Y1-Z2s 96 mm apart under an X1-Y4-Z2, beside two X2-Y2-Z2s."""
+    targets = design_targets(CASTLE.design, Z0)
+    book = TargetBook(CASTLE, targets, design=True, workcell=ROBOT.workcell)
+    ctx = Context.offline(CASTLE, workcell=ROBOT.workcell, book=book)
+    assert ctx.world.measured == {}
+    return Acceptance(ctx, Observer(ctx)), {t.label: t for t in book.targets}
 
 
 def test_a_column_under_a_bridge_is_placed_to_fit_the_column_already_there():
@@ -341,21 +340,22 @@ def test_a_column_under_a_bridge_is_placed_to_fit_the_column_already_there():
     to be, relative to its design, and is checked against where it was put."""
     from qpcastle.supervisor.verify import Measurement
 
-    sup, by = _castle_supervisor()
+    acc, by = _castle_verifier()
+    book, measured = acc.c.book, acc.c.world.measured
     first, second = by["X1-Y1-Z2@(0.732,0.620,0.0000)"], by["X1-Y1-Z2@(0.828,0.620,0.0000)"]
     upper = by["X1-Y1-Z2@(0.828,0.620,0.0375)"]
     lintel = by["X1-Y4-Z2@(0.780,0.620,0.0750)"]
     base = by["X2-Y2-Z2@(0.920,0.620,0.0000)"]
     cols = {first.slot, second.slot, upper.slot, by["X1-Y1-Z2@(0.732,0.620,0.0375)"].slot}
-    assert set(sup._partners(second)) == cols - {second.slot}
-    assert sup._partners(base) == () and sup._partners(lintel) == ()
-    assert np.allclose(sup._place_pose(second).translation, second.T_world_block.translation)
+    assert set(book.partners(second)) == cols - {second.slot}
+    assert book.partners(base) == () and book.partners(lintel) == ()
+    assert np.allclose(acc.place_pose(second).translation, second.T_world_block.translation)
     off = np.array([-0.0018, 0.0006, 0.0])  # the first column, as measured
     T1 = first.T_world_block
-    sup.measured[first.slot] = pin.SE3(T1.rotation, T1.translation + off)
-    P = sup._place_pose(second)
+    measured[first.slot] = pin.SE3(T1.rotation, T1.translation + off)
+    P = acc.place_pose(second)
     assert np.allclose(P.translation - second.T_world_block.translation, off, atol=1e-9)
-    assert np.allclose(sup._place_pose(base).translation, base.T_world_block.translation)
+    assert np.allclose(acc.place_pose(base).translation, base.T_world_block.translation)
     # 2.4 mm from its design, 0.5 mm from where it was put: accepted (the design alone
     # would have it placed again); 0.8 mm from its design but 2.3 mm from where it was put,
     # that much farther from the first column than the design has it: not
@@ -363,7 +363,7 @@ def test_a_column_under_a_bridge_is_placed_to_fit_the_column_already_there():
         at = pin.SE3(P.rotation, P.translation + np.array([d, 0.0, 0.0]))
         pos_mm = 1e3 * float(np.linalg.norm(at.translation - second.T_world_block.translation))
         m = Measurement(at, "upright", pos_mm, 0.5, 0.9, 400, 0.5, second.class_name)
-        assert sup._accepted(m, second) == ok
+        assert acc.accepted(m, second) == ok
 
 
 @pytest.mark.parametrize("truth", ["X1-Y3-Z2-FILLET", "X1-Y2-Z2-TWINFILLET"])
@@ -372,11 +372,8 @@ def test_a_lying_block_read_weakly_has_its_class_checked_before_it_is_turned(tru
     fillet (fitness 0.79-0.83), was turned as one and thrown off the table.  Checked against
     the longer classes and the look-alikes before its first turn, every face of each on one
     crop, it is the FILLET, within 3 mm; a TWINFILLET lying so is left as it was read."""
+    import dataclasses
     from types import SimpleNamespace
-
-    from qpcastle.supervisor.config import DEFAULT_PLACES, SupervisorSettings
-    from qpcastle.supervisor.machine import Supervisor
-    from qpcastle.supervisor.planner import Target
 
     world, frame = _frame(truth, "tilted_0", (0.30, 0.70), np.deg2rad(315.0))
     (T,) = block_poses(world).values()
@@ -384,17 +381,20 @@ def test_a_lying_block_read_weakly_has_its_class_checked_before_it_is_turned(tru
     vis = VisionService(ROBOT)
     read = measure_block(vis, frame, q, 0.09, "X1-Y2-Z2-TWINFILLET", T, False, Z0)
     assert read is not None and read.face == "tilted_0"
-    sup = object.__new__(Supervisor)
-    sup.cfg = SimpleNamespace(task=SimpleNamespace(kind="towers", places=dict(DEFAULT_PLACES)))
-    sup.targets, sup.s, sup.workcell, sup.vision = None, SupervisorSettings(), ROBOT.workcell, vis
-    sup.arm = SimpleNamespace(joint_positions=lambda: q, gripper_width=lambda: 0.09)
-    sup._frame, sup._timed, sup.log = (lambda: frame), (lambda fn, *a: fn(*a)), (lambda *a: None)
     t = Target(0, "X1-Y2-Z2-TWINFILLET", pin.SE3.Identity(), (), "X1-Y2-Z2-TWINFILLET#0")
-    other = sup._confirm_class(t, read.observation("X1-Y2-Z2-TWINFILLET"))
+    book = TargetBook(TOWERS, [t], design=False, workcell=ROBOT.workcell)
+    ctx = dataclasses.replace(
+        Context.offline(TOWERS, SupervisorSettings(), ROBOT.workcell, book),
+        arm=SimpleNamespace(joint_positions=lambda: q, gripper_width=lambda: 0.09),
+        camera=SimpleNamespace(capture=lambda: frame),  # the frame rendered above
+        vision=vis,
+    )
+    ident = Identity(ctx, Observer(ctx))
+    other = ident.confirm_class(book[0], read.observation("X1-Y2-Z2-TWINFILLET"))
     if truth == "X1-Y2-Z2-TWINFILLET":
         assert other is None
         return
-    assert read.fitness < sup.s.confirm_lying_below_fitness  # weak: the check runs
+    assert read.fitness < ctx.s.confirm_lying_below_fitness  # weak: the check runs
     assert other is not None and (other.class_name, other.face) == (truth, "tilted_0")
     assert 1e3 * np.linalg.norm(other.T_world_block.translation - T.translation) < 3.0
 
@@ -404,23 +404,22 @@ def test_a_lying_block_of_a_class_with_no_longer_ones_is_not_checked_against_loo
     against its look-alike X2-Y2-Z2-FILLET, was taken for the FILLET (its fillet hidden),
     then back again.  No class is longer than an X2-Y2-Z2: its lying read is kept unchecked
     (its first pick upright is checked)."""
-    from types import SimpleNamespace
-
-    from qpcastle.supervisor.config import DEFAULT_PLACES, SupervisorSettings
-    from qpcastle.supervisor.machine import Supervisor
-    from qpcastle.supervisor.planner import Target
-
-    sup = object.__new__(Supervisor)
-    sup.cfg = SimpleNamespace(task=SimpleNamespace(kind="towers", places=dict(DEFAULT_PLACES)))
-    sup.targets, sup.s, sup.workcell = None, SupervisorSettings(), ROBOT.workcell
     calls = []
-    sup._measure = lambda *a, **k: calls.append(a) or None
+
+    class Recorded(Observer):
+        def measure(self, *a, **k):
+            calls.append(a)
+            return None
+
     t = Target(0, "X2-Y2-Z2", pin.SE3.Identity(), (), "X2-Y2-Z2#0")
+    book = TargetBook(TOWERS, [t], design=False, workcell=ROBOT.workcell)
+    ctx = Context.offline(TOWERS, SupervisorSettings(), ROBOT.workcell, book)
+    ident = Identity(ctx, Recorded(ctx))
     T = pin.SE3(pin.utils.rotate("y", np.pi / 2), np.array([0.6, 0.6, Z0 + 0.031]))
     seen = BlockObservation("X2-Y2-Z2", "side_x+", T, 0.8, 0.8, 0.9, 1.0, 500)
-    assert sup._confirm_class(t, seen) is None and not calls
+    assert ident.confirm_class(book[0], seen) is None and not calls
     upright = BlockObservation(
         "X2-Y2-Z2", "upright", pin.SE3(np.eye(3), T.translation), 0.8, 0.8, 0.9, 1.0, 500
     )
-    assert sup._confirm_class(t, upright) is None
+    assert ident.confirm_class(book[0], upright) is None
     assert [a[0] for a in calls] == ["X2-Y2-Z2"] and calls[0][4] == ("X2-Y2-Z2-FILLET",)

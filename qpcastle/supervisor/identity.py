@@ -53,7 +53,7 @@ class Identity:
     def misidentified(self, p: TargetProgress, last: BlockObservation | None):
         """A1-A3: ``p``'s block, not found as its class, seen now as a class that no pending
         target waits for, where it was (within 25 mm if it was never touched; else within
-        half that class's largest extent and 3 cm: a long block turned on its end moves by
+        half that class's footprint length and 3 cm: a long block turned on its end moves by
         half its length): the first perception misidentified it.  That observation, or
         None."""
         book = self.c.book
@@ -62,7 +62,8 @@ class Identity:
         wanted = book.wanted(p)
         at = last.T_world_block.translation
         for o in self.c.world.observations:
-            r = half_extent(o.class_name) + 0.03 if p.touched else 0.025
+            size = BLOCK_CLASSES[o.class_name].size
+            r = 0.5 * max(size[0], size[1]) + 0.03 if p.touched else 0.025
             if o.class_name in wanted or xy_dist(o, at) > r or not book.possible(o.class_name):
                 continue
             return o

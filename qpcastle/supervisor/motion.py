@@ -43,6 +43,13 @@ _SWEEP_CLEARANCE = 0.02
 _KNOWN_CLEAR_LINKS = ("forearm_link", "wrist_1_link", "wrist_2_link", "wrist_3_link")
 
 
+def _best_plan(plans: list[tuple]) -> tuple:
+    """The transfer plan to run: the fastest of those ending at least 1 rad (joint positions)
+    from the joint limits, else the one ending farthest from them."""
+    good = [p for p in plans if p[0] >= 1.0]
+    return min(good, key=lambda p: p[1]) if good else max(plans, key=lambda p: p[0])
+
+
 class MotionError(RuntimeError):
     """A move that cannot be planned (no IK solution outside the keep-outs, a path the IK
     cannot follow); raised before the arm moves."""
@@ -346,34 +353,32 @@ class Motion:
         T0 = self.tcp_pose()
         h = self.traj.path.bezier_lift if lift is None else lift
         checked: tuple[float, ...] = ()  # lifts whose curve must clear the obstacles
+        obstacles: list[Obstacle] = []  # with no lift checked, neither is consulted
+        gap = 0.0
         if lift is None and self.obstacles is not None:
             checked = (*sorted(self.traj.path.low_lifts), h, 1.4 * h, 1.8 * h)
             obstacles = self._known(skip)
             carried = carried or self._open_gripper(gripper_width)
             gap = self.traj.path.obstacle_clearance
+        plans, notes = self._transfer_plans(
+            cands, T0, h, checked, rise, land, carried, obstacles, gap
+        )
+        if plans:
+            _, _, T, traj, k = _best_plan(plans)
+            self._run(traj, gripper_width, "transfer", f" (lift {k:.2f} m)")
+            return T
+        return self._fallback_transfer(cands, gripper_width, notes, carried)
+
+    def _transfer_plans(self, cands, T0, h, checked, rise, land, carried, obstacles, gap):
+        """The curves' plans (joint-limit margin in rad, duration in s, target, trajectory,
+        lift in m), one per candidate in turn until one ends 1 rad from the limits, and the
+        refusals of the candidates with none."""
         plans, notes = [], []
         lines = rise > 0.0 or land > 0.0
         for T in cands:
-            found, err, h_tried = [], "", False
-            # the lowest that clears and can be followed (and h, with lines); none clears: h,
-            # as without obstacles
-            for k, check in [*((k, True) for k in checked), (h, False)]:
-                if found and k != h:
-                    continue  # with lines, h is still timed; no other lift
-                if not check and (h_tried or found):
-                    break  # the unchecked h only when no lift that clears could be followed
-                try:
-                    path = transfer_path(
-                        self.robot, T0, T, k, self.keepout.r_shoulder, rise=rise, land=land
-                    )
-                    if check and not self._clears(path, carried, obstacles, gap):
-                        continue
-                    h_tried = h_tried or k == h
-                    found.append((self._convert(path), k))
-                    if not lines or k >= h:
-                        break
-                except (MotionError, ValueError) as exc:
-                    err = str(exc)
+            found, err = self._transfer_curves(
+                T0, T, h, checked, lines, rise, land, carried, obstacles, gap
+            )
             if not found:
                 notes.append(err)
                 continue
@@ -381,12 +386,37 @@ class Motion:
             plans.append((self._limit_margin(traj.q[-1]), traj.duration, T, traj, k))
             if plans[-1][0] >= 1.0:
                 break
-        if plans:
-            good = [p for p in plans if p[0] >= 1.0]
-            best = min(good, key=lambda p: p[1]) if good else max(plans, key=lambda p: p[0])
-            _, _, T, traj, k = best
-            self._run(traj, gripper_width, "transfer", f" (lift {k:.2f} m)")
-            return T
+        return plans, notes
+
+    def _transfer_curves(self, T0, T, h, checked, lines, rise, land, carried, obstacles, gap):
+        """The transfer curves from ``T0`` to ``T`` (world tcp poses) the IK can follow, as
+        (joint trajectory, lift in m): the lowest ``checked`` lift whose curve clears the
+        obstacles (and ``h`` too, with lines), else ``h`` unchecked; and the last refusal."""
+        found, err, h_tried = [], "", False
+        # the lowest that clears and can be followed (and h, with lines); none clears: h,
+        # as without obstacles
+        for k, check in [*((k, True) for k in checked), (h, False)]:
+            if found and k != h:
+                continue  # with lines, h is still timed; no other lift
+            if not check and (h_tried or found):
+                break  # the unchecked h only when no lift that clears could be followed
+            try:
+                path = transfer_path(
+                    self.robot, T0, T, k, self.keepout.r_shoulder, rise=rise, land=land
+                )
+                if check and not self._clears(path, carried, obstacles, gap):
+                    continue
+                h_tried = h_tried or k == h
+                found.append((self._convert(path), k))
+                if not lines or k >= h:
+                    break
+            except (MotionError, ValueError) as exc:
+                err = str(exc)
+        return found, err
+
+    def _fallback_transfer(self, cands, gripper_width, notes, carried) -> pin.SE3:
+        """The first candidate (world tcp pose) :meth:`_high_joint_transfer` reaches, moved
+        to; raises :class:`MotionError` if none."""
         last: Exception | None = None
         for T in cands:
             try:

@@ -136,25 +136,42 @@ def validate_design(
     Raises:
         ConfigError: the first broken rule, naming ``task.design[i]``.
     """
-    table = workcell.table
-    z0 = float(table.top_z)
-    o = np.array(workcell.mount.position[:2], dtype=float)
+    z0 = float(workcell.table.top_z)
     targets = design_targets(design, z0)
-    by_slot = {t.slot: t for t in targets}
+    _check_on_table(targets, workcell, source)
+    _check_no_overlap(targets, source)
+    _check_supports(targets, z0, source)
+    _check_reach(targets, z0, reachable, source)
+    return targets
 
-    def err(i: int, what: str) -> ConfigError:
-        return ConfigError(source, f"task.design[{i}]", what)
 
+def _design_error(source: str, i: int, what: str) -> ConfigError:
+    """The ConfigError of a broken design rule, naming ``task.design[i]`` in ``source``."""
+    return ConfigError(source, f"task.design[{i}]", what)
+
+
+def _check_on_table(targets: list[Target], workcell: Workcell, source: str) -> None:
+    """Each footprint (world xy, m) inside the table top, and its circle (half the diagonal)
+    outside the unreachable zone around the shoulder axis."""
+    table = workcell.table
+    o = np.array(workcell.mount.position[:2], dtype=float)
     for t in targets:
         block = BLOCK_CLASSES[t.class_name]
         T = t.T_world_block
         xy = _corners_xy(block, T)
         if np.any(xy < np.array(table.min_xy)) or np.any(xy > np.array(table.max_xy)):
-            raise err(t.slot, "a footprint inside the table top")
+            raise _design_error(source, t.slot, "a footprint inside the table top")
         if np.linalg.norm(T.translation[:2] - o) < workcell.zones.r_unreachable + footprint_radius(
             t.class_name
         ):
-            raise err(t.slot, "a position outside the unreachable zone around the shoulder axis")
+            raise _design_error(
+                source, t.slot, "a position outside the unreachable zone around the shoulder axis"
+            )
+
+
+def _check_no_overlap(targets: list[Target], source: str) -> None:
+    """No two bodies overlap: of two blocks whose z spans (world, m) overlap by more than
+    1 mm, the footprints (oriented boxes in world xy, each shrunk by 0.5 mm) do not."""
     for a in targets:
         ba = BLOCK_CLASSES[a.class_name]
         za = a.T_world_block.translation[2]
@@ -168,39 +185,66 @@ def validate_design(
             if polygons_overlap(
                 _corners_xy(ba, a.T_world_block, 0.0005), _corners_xy(bb, b.T_world_block, 0.0005)
             ):
-                raise err(
-                    max(a.slot, b.slot), f"no overlap with task.design[{min(a.slot, b.slot)}]"
+                raise _design_error(
+                    source,
+                    max(a.slot, b.slot),
+                    f"no overlap with task.design[{min(a.slot, b.slot)}]",
                 )
+
+
+def _check_supports(targets: list[Target], z0: float, source: str) -> None:
+    """Each block above the table top (``z0``, world m) stands body on body on the blocks
+    below, its centre of mass (world xy) over their studs by ``_COM_MARGIN``."""
+    by_slot = {t.slot: t for t in targets}
     for t in targets:
         block = BLOCK_CLASSES[t.class_name]
         z = t.T_world_block.translation[2] - z0
         if z <= _Z_TOL:
             continue
         if not t.supports:
-            raise err(t.slot, f"support at z = {z:.4f} m (the table, or a block body top below)")
-        foot = _corners_xy(block, t.T_world_block)
-        cells = _cells_world(block, t.T_world_block)
-        region = []
-        for j in t.supports:
-            lower = by_slot[j]
-            lb = BLOCK_CLASSES[lower.class_name]
-            studs = np.c_[lb.studs, np.zeros(len(lb.studs))]
-            studs = (studs @ lower.T_world_block.rotation.T + lower.T_world_block.translation)[
-                :, :2
-            ]
-            for s in studs:
-                if not _inside(foot, s, -1e-9):
-                    continue
-                if np.min(np.linalg.norm(cells - s, axis=1)) > _NEST_TOL:
-                    raise err(
-                        t.slot,
-                        f"body on body: a stud of task.design[{j}] under it, in one of its cells",
-                    )
-                h = _CELL / 2
-                region += [s + np.array([dx, dy]) for dx in (-h, h) for dy in (-h, h)]
+            raise _design_error(
+                source, t.slot, f"support at z = {z:.4f} m (the table, or a block body top below)"
+            )
+        region = _support_region(t, by_slot, source)
         com = t.T_world_block.act(block.com)[:2]
         if len(region) < 3 or not _inside(np.array(region), com, _COM_MARGIN):
-            raise err(t.slot, "its centre of mass over the studs of the blocks below")
+            raise _design_error(
+                source, t.slot, "its centre of mass over the studs of the blocks below"
+            )
+
+
+def _studs_xy(target: Target) -> np.ndarray:
+    """The stud centres (N, 2) of a target's block in world xy (m)."""
+    lb = BLOCK_CLASSES[target.class_name]
+    studs = np.c_[lb.studs, np.zeros(len(lb.studs))]
+    return (studs @ target.T_world_block.rotation.T + target.T_world_block.translation)[:, :2]
+
+
+def _support_region(t: Target, by_slot: dict[int, Target], source: str) -> list[np.ndarray]:
+    """The corners (world xy, m) of the 32 mm cells of the supports' studs under ``t``'s
+    footprint; raises if such a stud sits in none of ``t``'s cells (within 2 mm)."""
+    block = BLOCK_CLASSES[t.class_name]
+    foot = _corners_xy(block, t.T_world_block)
+    cells = _cells_world(block, t.T_world_block)
+    region = []
+    for j in t.supports:
+        for s in _studs_xy(by_slot[j]):
+            if not _inside(foot, s, -1e-9):
+                continue
+            if np.min(np.linalg.norm(cells - s, axis=1)) > _NEST_TOL:
+                raise _design_error(
+                    source,
+                    t.slot,
+                    f"body on body: a stud of task.design[{j}] under it, in one of its cells",
+                )
+            h = _CELL / 2
+            region += [s + np.array([dx, dy]) for dx in (-h, h) for dy in (-h, h)]
+    return region
+
+
+def _check_reach(targets: list[Target], z0: float, reachable, source: str) -> None:
+    """Each block's vertical grasp (world ``T_world_tcp``) and its approach 0.15 m above are
+    ``reachable``, with the grasp as planned or turned half a turn about the tcp z."""
     for t in targets:
         plan = plan_vertical_grasp(BLOCK_CLASSES[t.class_name], t.T_world_block, z0)
         pre = pin.SE3(plan.T_world_tcp.rotation, plan.T_world_tcp.translation + [0, 0, 0.15])
@@ -209,8 +253,9 @@ def validate_design(
             reachable(T) and reachable(P)
             for T, P in ((plan.T_world_tcp, pre), (plan.T_world_tcp * flip, pre * flip))
         ):
-            raise err(t.slot, "a pose the arm reaches with a vertical grasp outside the keep-outs")
-    return targets
+            raise _design_error(
+                source, t.slot, "a pose the arm reaches with a vertical grasp outside the keep-outs"
+            )
 
 
 def task_targets(task: TaskConfig, class_names: list[str], workcell: Workcell) -> list[Target]:

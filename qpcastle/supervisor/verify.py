@@ -104,6 +104,39 @@ def measure_block(
     (fitness about 0.7), while from the carried pose the right face fits it at fitness
     near 1, within 1 mm."""
     pts, px = vision.points(frame, q_arm, gripper_width)
+    res, seg, top_err = _fit_and_refit(
+        vision,
+        frame,
+        pts,
+        px,
+        class_name,
+        T_target,
+        expect_upright,
+        z_bottom,
+        rivals,
+        registration,
+        track,
+    )
+    if res is None:
+        return None
+    return _measurement(res, seg, top_err, class_name, T_target)
+
+
+def _fit_and_refit(
+    vision,
+    frame,
+    pts,
+    px,
+    class_name,
+    T_target,
+    expect_upright,
+    z_bottom,
+    rivals,
+    registration,
+    track,
+):
+    """The fit around ``T_target``, then once more around the fit unless it lies within 3 mm
+    (world xy) of its guess: (result, crop points, top error in mm), or (None, None, 0.0)."""
     T_guess, res, seg, top_err = T_target, None, None, 0.0
     for _ in range(2):  # fit, then crop again around the fit (a block far off the target
         # is cut by a crop centred on the target, which biases the fit toward it)
@@ -129,8 +162,12 @@ def measure_block(
         T_guess = pin.SE3(T_target.rotation, res.T_world_block.translation.copy())
         if not expect_upright:
             T_guess = res.T_world_block
-    if res is None:
-        return None
+    return res, seg, top_err
+
+
+def _measurement(res, seg: np.ndarray, top_err: float, class_name: str, T_target: pin.SE3):
+    """The :class:`Measurement` of a registration ``res`` on the crop ``seg`` (world, m):
+    errors against ``T_target`` in mm and deg, and the tilt of the fit freed from the plane."""
     T = res.T_world_block
     return Measurement(
         T,
@@ -164,6 +201,20 @@ def _fit(
     block = BLOCK_CLASSES[class_name]
     classes = (class_name, *rivals)
     z_b = float(T_target.translation[2]) if z_bottom is None else float(z_bottom)
+    seg, seg_px = _crop(pts, px, classes, T_guess, z_b, expect_upright)
+    if len(seg) < vision.settings.min_points:
+        return None
+    res = _register_crop(frame, seg, seg_px, classes, T_guess, z_b, expect_upright, track, reg)
+    if res is None:
+        return None
+    return res, seg, _top_err_mm(seg, res, z_b + block.height)
+
+
+def _crop(pts, px, classes, T_guess, z_b, expect_upright):
+    """The points (world, m) and their pixels around ``T_guess`` between 4 mm above the
+    plane ``z_b`` and 20 mm above the tallest class: within the largest footprint rectangle
+    plus 8 mm (upright), else within half the largest extent plus 10 mm of the centre."""
+    block = BLOCK_CLASSES[classes[0]]
     if expect_upright:
         # the target's footprint rectangle (the largest of the classes' along each axis),
         # 8 mm wider each side: neighbours stay out
@@ -177,31 +228,46 @@ def _fit(
         top = max(max(b.size[0], b.size[1], b.height) for b in map(BLOCK_CLASSES.get, classes))
         inside = np.linalg.norm(pts[:, :2] - c[:2], axis=1) <= 0.5 * top + 0.010
     sel = inside & (pts[:, 2] >= z_b + 0.004) & (pts[:, 2] <= z_b + top + 0.02)
-    seg, seg_px = pts[sel], px[sel]
-    if len(seg) < vision.settings.min_points:
-        return None
+    return pts[sel], px[sel]
+
+
+def _register_crop(frame, seg, seg_px, classes, T_guess, z_b, expect_upright, track, reg):
+    """The best registration (world pose on the plane ``z_b``, m) of the crop ``seg`` against
+    the distinct templates of ``classes``, and from the guess too (:func:`_guess_hypothesis`);
+    None if none."""
     labels = np.full(np.shape(frame.depth), -1, dtype=np.int32)
     labels[seg_px[:, 0], seg_px[:, 1]] = 0
     view = SceneView.from_frame(frame, labels, z_b + 0.004)
     cam = np.asarray(frame.T_world_camera.translation, dtype=float)
     res = identify(seg, z_b, distinct_templates(classes), cam, reg, view=view, label=0)
-    # From the guess too: upright (yaw +-2 deg: on small square blocks the footprint
-    # hypotheses leave the yaw loosely determined), or tracked on its face (yaw +-3 deg)
-    guess = None
-    if expect_upright:
-        yaw_t = float(np.arctan2(T_guess.rotation[1, 0], T_guess.rotation[0, 0]))
-        guess = get_template(class_name, "upright"), (float(c[0]), float(c[1]), yaw_t), 2.0
-    elif track:
-        rest = _resting_guess(class_name, T_guess)
-        guess = None if rest is None else (*rest, 3.0)
+    guess = _guess_hypothesis(classes[0], T_guess, expect_upright, track)
     if guess is not None:
         template, (x, y, yaw), spread = guess
         hyps = [(x, y, yaw + np.deg2rad(d)) for d in (0.0, -spread, spread)]
         local = register(seg, template, hyps, z_b, cam, reg, view=view, label=0)
         if res is None or local.score > res.score:
             res = local
-    if res is None:
-        return None
+    return res
+
+
+def _guess_hypothesis(class_name, T_guess, expect_upright, track):
+    """The template, planar pose (world x, y in m, yaw in rad) and yaw spread (deg) to
+    register from the guess too; None for none."""
+    # From the guess too: upright (yaw +-2 deg: on small square blocks the footprint
+    # hypotheses leave the yaw loosely determined), or tracked on its face (yaw +-3 deg)
+    if expect_upright:
+        c = T_guess.translation
+        yaw_t = float(np.arctan2(T_guess.rotation[1, 0], T_guess.rotation[0, 0]))
+        return get_template(class_name, "upright"), (float(c[0]), float(c[1]), yaw_t), 2.0
+    if track:
+        rest = _resting_guess(class_name, T_guess)
+        return None if rest is None else (*rest, 3.0)
+    return None
+
+
+def _top_err_mm(seg: np.ndarray, res, z_top: float) -> float:
+    """How far (mm) the top of the crop ``seg`` (the 98th height percentile of the highest
+    half of its footprint, world z) lies above ``z_top``."""
     # The top of each half of the footprint (split along x, then y): a block tilted on the
     # studs below stands high on one side.
     local = (seg[:, :2] - res.T_world_block.translation[:2]) @ res.T_world_block.rotation[:2, :2]
@@ -212,7 +278,7 @@ def _fit(
         if half.sum() >= 20
     ]
     top = max(tops) if tops else float(np.percentile(seg[:, 2], 98.0))
-    return res, seg, 1e3 * (top - (z_b + block.height))
+    return 1e3 * (top - z_top)
 
 
 def _resting_guess(class_name: str, T_world_block: pin.SE3):

@@ -25,7 +25,6 @@ from qpcastle.sim.scenes import (
     settle,
 )
 from qpcastle.sim.truth import block_poses
-from qpcastle.supervisor import skills as skills_mod
 from qpcastle.supervisor.clearance import Obstacle
 from qpcastle.supervisor.motion import Motion
 from qpcastle.supervisor.skills import (
@@ -40,6 +39,11 @@ from qpcastle.supervisor.skills import (
     reorientation_plans,
     tipping_turns,
 )
+from qpcastle.supervisor.skills import pick as pick_mod
+from qpcastle.supervisor.skills.geometry import above_table, lifted
+from qpcastle.supervisor.skills.grip import within_reach
+from qpcastle.supervisor.skills.pick import both_ways, grasp_plans
+from qpcastle.supervisor.skills.turn import put_down, turned_up
 from qpcastle.traj import KinematicLimits
 from qpcastle.traj.settings import load_traj_settings
 
@@ -147,9 +151,9 @@ def test_an_askew_grasp_is_squared_before_the_place(tmp_path, monkeypatch, deg):
     block askew, the width says so, and the regrasp squares it (placed within 3 deg).  At 14
     deg (castle 110) the pads stand about 37 mm apart on the 31 mm block, beyond the 5 mm of
     the width check: still squared, not failed."""
-    original = skills_mod.Skills.pick
+    original = Skills.pick
     calls = {"square": 0}
-    square = skills_mod.Skills._square_up
+    square = pick_mod.square_up
 
     def pick(self, obs, strict=True):
         if strict and obs.face == "upright" and calls["square"] == 0:
@@ -160,12 +164,12 @@ def test_an_askew_grasp_is_squared_before_the_place(tmp_path, monkeypatch, deg):
             )
         return original(self, obs, strict)
 
-    def spy(self, *a, **k):
+    def spy(*a, **k):
         calls["square"] += 1
-        return square(self, *a, **k)
+        return square(*a, **k)
 
-    monkeypatch.setattr(skills_mod.Skills, "pick", pick)
-    monkeypatch.setattr(skills_mod.Skills, "_square_up", spy)
+    monkeypatch.setattr(Skills, "pick", pick)
+    monkeypatch.setattr(pick_mod, "square_up", spy)
     blocks = [{"class": "X1-Y1-Z2", "posture": "upright", "xy": [0.30, 0.62], "yaw": 0.3}]
     rep, code = _run(tmp_path, _config(tmp_path, blocks))
     assert calls["square"] >= 1
@@ -311,7 +315,10 @@ def test_a_block_goes_onto_and_off_studs_on_vertical_lines(from_z, to_z, rise, l
 
     class Motion_:
         traj = load_traj_settings()
-        arm = SimpleNamespace(gripper_width=lambda: 0.031)
+        arm = SimpleNamespace(gripper_width=lambda: 0.031, time=lambda: 0.0)
+
+        def goal_configuration(self, T, q_ref=None, clearance=None):
+            return np.zeros(6)  # every pose within reach
 
         def transfer(self, cands, carried=None, rise=0.0, land=0.0, skip=None):
             got.update(rise=rise, land=land, skip=skip)
@@ -327,13 +334,12 @@ def test_a_block_goes_onto_and_off_studs_on_vertical_lines(from_z, to_z, rise, l
             pass
 
     skills = Skills(Motion_(), ROBOT.workcell, SkillSettings(), 0.085)
-    skills._reachable = lambda cands, clearance=0.012: cands
     seen = BlockObservation(
         "X1-Y1-Z2", "upright", pin.SE3(np.eye(3), np.array([0.5, 0.6, Z0 + from_z])), 1, 1, 1, 0, 0
     )
     source = Obstacle.of_block("X1-Y1-Z2", seen.T_world_block)
     held = Held(
-        "X1-Y1-Z2", pin.SE3.Identity(), 0.031, skills._above_table(seen.T_world_block), source
+        "X1-Y1-Z2", pin.SE3.Identity(), 0.031, above_table(skills, seen.T_world_block), source
     )
     skills.place(held, pin.SE3(np.eye(3), np.array([0.8, 0.62, Z0 + to_z])))
     skip = got.pop("skip")
@@ -355,8 +361,8 @@ def _housing_hits(sk: Skills, obs: BlockObservation, turn, option, ob: Obstacle)
     g = [np.linspace(-0.065, 0.065, 14), np.linspace(-0.03, 0.03, 7), np.linspace(-0.15, -0.06, 10)]
     box = Carried(np.array(np.meshgrid(*g)).reshape(3, -1).T)
     T_pre, T, theta, x = option
-    T_up = sk._turned_up(T, x, theta, obs)
-    T_down, back = sk._put_down(T_up, T.inverse() * obs.T_world_block, obs, turn.width)
+    T_up = turned_up(sk, T, x, theta, obs)
+    T_down, back = put_down(sk, T_up, T.inverse() * obs.T_world_block, obs, turn.width)
     for a, b in ((T_pre, T), (T, T_up), (T_up, T_down), (T_down, back)):
         _, poses = LinePath(a, b).sample(0.005, 0.05, 0.1)
         if not clears(poses, box, [ob], 0.0, 0.0):
@@ -435,7 +441,7 @@ def test_a_block_picked_off_two_columns_comes_down_on_a_vertical_line_and_lifts_
     assert np.rad2deg(np.linalg.norm(pin.log3(T0.rotation.T @ T1.rotation))) < 0.5
     body_top = before[f"block_4_{lintel}"].translation[2] + BLOCK_CLASSES[lintel].size[2]
     assert (T0.translation[2] - 0.012) - body_top > 0.0095  # the pads start above it
-    sk.motion.line(sk._lifted(sk.motion.tcp_pose(), 0.05))
+    sk.motion.line(lifted(sk.motion.tcp_pose(), 0.05))
     after = block_poses(world)
     assert (
         after[f"block_4_{lintel}"].translation[2] - before[f"block_4_{lintel}"].translation[2]
@@ -563,9 +569,8 @@ def test_a_lying_block_by_the_box_out_of_every_grasp_is_pushed_away_from_it():
     sk = _skills(world)
 
     def grasps(o: BlockObservation) -> list:
-        flip = pin.SE3(pin.utils.rotate("z", np.pi), np.zeros(3))
-        poses = [p.T_world_tcp * f for p in sk._grasp_plans(o) for f in (pin.SE3.Identity(), flip)]
-        return sk._within_reach(poses, 0.012)
+        poses = [T for T, _ in both_ways(grasp_plans(sk, o))]
+        return within_reach(sk, poses, 0.012)
 
     assert grasps(obs) == []
     with pytest.raises(Unreachable):
@@ -623,7 +628,7 @@ def test_a_turn_keeps_the_wrist_off_a_long_block_stood_on_its_end(yaw_deg, refus
     for T_pre, T, theta, x in free:
         q_pre = sk.motion.goal_configuration(T_pre, None, 0.03)
         q = sk.motion.goal_configuration(T, q_pre)
-        q_up = sk.motion.goal_configuration(sk._turned_up(T, x, theta, obs), q)
+        q_up = sk.motion.goal_configuration(turned_up(sk, T, x, theta, obs), q)
         gaps.append(min(_wrist_gap(world, v) for v in (q_pre, q, q_up)))
     sk.motion.obstacles = lambda: [tall]
     if refused:

@@ -1,0 +1,332 @@
+"""Pick: the vertical grasp of an observed block.
+
+:func:`plan_pick` chooses the grasp (the planner's axis, the others that fit the gripper,
+shifted along the pads, closer to the box, across the studs) and its reachable tcp poses;
+:func:`execute_pick` comes down onto one, closes, checks the width the gripper reports,
+squares an upright block held askew, and hands over the :class:`Held` block (it is lifted by
+the next move: a place leaves vertically).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pinocchio as pin
+
+from ...model.blocks import BLOCK_CLASSES
+from ...perception.types import BlockObservation
+from ...traj.grasps import GraspPlan, plan_vertical_grasp
+from ..clearance import Obstacle
+from ..motion import ProtectiveStop
+from .base import DescentStopped, Held, Refusal, SkillContext, SkillError, SkillResult
+from .geometry import above_table, extent, lifted
+from .grip import NO_REACH, grip, opening, release_and_retreat, within_reach
+
+__all__ = [
+    "PickPlan",
+    "Picked",
+    "askew_angle",
+    "askew_width",
+    "both_ways",
+    "closing_axis",
+    "descent",
+    "execute_pick",
+    "grasp_plans",
+    "plan_pick",
+    "shifted",
+    "square_up",
+    "stud_plans",
+]
+
+# the arm's clearance (m) from the table and the box a grasp may keep when none keeps the usual
+# 12 mm: the QP IK holds 10 mm (ik.yaml collision_min_distance)
+TIGHT_CLEARANCE = 0.0102
+_FLIP = pin.SE3(pin.utils.rotate("z", np.pi), np.zeros(3))  # the other way round, same grasp
+
+
+@dataclass(frozen=True)
+class PickPlan:
+    """A vertical grasp of ``obs``: ``grasp`` the grasp plan (the gripper opens for its
+    width), ``poses`` its reachable tcp poses (the transfer chooses among them), ``descent``
+    the slow vertical line (m) that ends the way down (0: none); ``strict``: the width the
+    gripper reports is checked against the block's (else only that it holds something)."""
+
+    obs: BlockObservation
+    strict: bool
+    grasp: GraspPlan
+    poses: tuple[pin.SE3, ...]
+    descent: float
+
+
+@dataclass(frozen=True)
+class Picked(SkillResult):
+    """A pick's result: ``pose_after`` the block's pose where it was grasped, ``held`` the
+    block in the gripper."""
+
+    held: Held | None = None
+
+
+def askew_width(width: float, theta: float, pad: float = 0.022) -> float:
+    """How far apart (m) pads ``pad`` wide hold the faces of a block ``width`` (m) wide
+    when turned by ``theta`` (rad) against them: (width + pad sin(theta)) / cos(theta) (the
+    inverse of :func:`askew_angle`)."""
+    return (width + pad * np.sin(theta)) / np.cos(theta)
+
+
+def askew_angle(reported: float, width: float, pad: float = 0.022) -> float:
+    """The angle (rad, >= 0) between the pads and the faces of a block ``width`` (m) wide
+    that they hold ``reported`` (m) apart.  Pads narrower than the faces touch them with
+    their edges, ``pad`` apart: reported = (width + pad sin(theta)) / cos(theta), solved by
+    fixed-point iteration (0 if reported <= width)."""
+    theta = 0.0
+    for _ in range(4):
+        theta = float(np.arcsin(np.clip((reported * np.cos(theta) - width) / pad, 0.0, 1.0)))
+    return theta
+
+
+# -- plan ------------------------------------------------------------------------------------
+def grasp_plans(ctx: SkillContext, obs: BlockObservation) -> list[GraspPlan]:
+    """Vertical grasps of the block, best first: the planner's choice, then the other
+    horizontal axes that fit the gripper (near the box the housing may only fit one way);
+    on a block whose top is shaped along y (chamfer, fillets), closing along x first (its
+    x faces are full height where the pads touch)."""
+    block = BLOCK_CLASSES[obs.class_name]
+    T_b = obs.T_world_block
+    best = plan_vertical_grasp(block, T_b, ctx.table_z, ctx.s.max_width)
+    plans = [best]
+    for k in (0, 1):
+        try:
+            p = plan_vertical_grasp(block, T_b, ctx.table_z, ctx.s.max_width, axis=k)
+        except ValueError:
+            continue
+        same = abs(p.T_world_tcp.rotation[:, 0] @ best.T_world_tcp.rotation[:, 0]) > 0.99
+        if p.width <= ctx.s.max_width and not same:
+            plans.append(p)
+    if block.variant is not None:
+        plans.sort(key=lambda p: abs(p.T_world_tcp.rotation[:, 0] @ T_b.rotation[:, 0]) < 0.9)
+    return plans
+
+
+def stud_plans(ctx: SkillContext, obs: BlockObservation) -> list[GraspPlan]:
+    """The vertical grasp of a lying block across its stud axis, if that axis is horizontal,
+    fits the gripper and the block has two studs or more: one pad on the stud tops, the other
+    in the open bottom, enough to move the block.  By the box it may be the only grasp: across
+    the block's x the housing's long side may come within millimetres of the box, across its
+    studs the housing lies along it.  On one stud a block swings in the grasp (by 5 cm, off
+    the table's edge), so a block with fewer studs has none."""
+    block = BLOCK_CLASSES[obs.class_name]
+    if len(block.studs) < 2:
+        return []
+    try:
+        p = plan_vertical_grasp(block, obs.T_world_block, ctx.table_z, axis=2)
+    except ValueError:
+        return []
+    return [p] if p.width <= ctx.s.max_width else []
+
+
+def both_ways(plans: list[GraspPlan]) -> list[tuple[pin.SE3, GraspPlan]]:
+    """(tcp pose, plan) for each plan's pose and that pose turned half about the tool axis."""
+    return [(T, p) for p in plans for T in (p.T_world_tcp, p.T_world_tcp * _FLIP)]
+
+
+def shifted(obs: BlockObservation, T: pin.SE3) -> list[pin.SE3]:
+    """A vertical grasp ``T`` moved along the pads (tcp y) by 16 and 32 mm each way, as far
+    as the 22 mm pads stay 5 mm inside the block's ends there; none on a block whose top
+    is shaped (chamfer, fillets: its faces are not full height along its length)."""
+    block = BLOCK_CLASSES[obs.class_name]
+    if block.variant is not None:
+        return []
+    pts = block.box_points(obs.T_world_block, 2)
+    e = (pts - T.translation) @ T.rotation[:, 1]
+    room = min(-e.min(), e.max()) - 0.011 - 0.005
+    return [
+        pin.SE3(T.rotation, T.translation + d * T.rotation[:, 1])
+        for d in (0.016, -0.016, 0.032, -0.032)
+        if abs(d) <= room
+    ]
+
+
+def _first_reachable(ctx: SkillContext, tries: list) -> tuple[list[pin.SE3], GraspPlan] | None:
+    """The reachable poses of the first plan that has any, and that plan: ``tries`` is a
+    list of ((pose, plan) options, clearance), each try's plans in their order (None if no
+    plan has any).  The gripper opens for that plan's width, and the transfer chooses among
+    its poses."""
+    for opts, clearance in tries:
+        for plan in dict.fromkeys(p for _, p in opts):
+            cands = within_reach(ctx, [T for T, p in opts if p is plan], clearance)
+            if cands:
+                return cands, plan
+    return None
+
+
+def descent(ctx: SkillContext, obs: BlockObservation, T: pin.SE3) -> float:
+    """The length (m) of the slow vertical line that ends a grasp's descent onto ``T``:
+    ``slow_descent`` for a lying block; for an upright one standing on other blocks, at
+    least enough to start with the pads' lower edges (12 mm below the tcp) 10 mm above
+    the block's body; 0 (no line) for an upright block on the table.
+
+    A lying block's pose is read less well than an upright one's, and a pad that meets a
+    block at transfer speed bats it away before any lag or finger push shows (one control
+    tick of contact, 0.2 mm deep at about 0.6 m/s, sends a block stood on its end off the
+    table at 1 m/s): a lying block's grasp ends on a slow vertical line.  On a castle or a
+    tower the pads pass 6 mm from the block's sides on the way down past its top, while the
+    transfer's curve, low over the placed blocks, may still be turning the wrist (a 1.5 mm
+    lag, or a finger pushed open, stops it there): its line comes down at the grasp's
+    orientation."""
+    d = ctx.s.slow_descent
+    if d <= 0.0 or obs.face != "upright":
+        return d
+    if not above_table(ctx, obs.T_world_block):
+        return 0.0
+    body_top = obs.T_world_block.translation[2] + BLOCK_CLASSES[obs.class_name].size[2]
+    return max(d, body_top + 0.010 - (T.translation[2] - 0.012))
+
+
+def plan_pick(ctx: SkillContext, obs: BlockObservation, strict: bool = True) -> PickPlan | Refusal:
+    """The vertical grasp of an observed block and its reachable poses, tried in this order:
+    the usual 12 mm of the arm from the table and the box; grasps moved off the middle along
+    the block (by the box, the housing of a grasp across a long block's middle may come
+    11 mm from it, and clear it 32 mm along); closer to the box, still outside the QP's
+    10 mm (a short block by the box has no room to shift its grasp, whose housing may keep
+    10.4-11.3 mm from the box as the yaw read varies by 2 deg between frames); with
+    ``strict=False`` (a lying block to be moved, held at all), across its studs too
+    (:func:`stud_plans`).  A :class:`Refusal` if none is reachable."""
+    options = both_ways(grasp_plans(ctx, obs))
+    moved = [(T, p) for T0, p in options for T in shifted(obs, T0)]
+    tries = [(options, 0.012), (moved, 0.012), (options, TIGHT_CLEARANCE)]
+    studs = [] if strict else both_ways(stud_plans(ctx, obs))
+    if studs:
+        tries.append((studs, 0.012))
+    found = _first_reachable(ctx, tries)
+    if found is None:
+        return Refusal("pick", NO_REACH)
+    poses, grasp = found
+    return PickPlan(obs, strict, grasp, tuple(poses), descent(ctx, obs, poses[0]))
+
+
+# -- execute ---------------------------------------------------------------------------------
+def closing_axis(obs: BlockObservation, T_tcp: pin.SE3) -> int:
+    """The block axis (0, 1, 2: x, y, studs) nearest the tcp's closing axis."""
+    return int(np.argmax(np.abs(obs.T_world_block.rotation.T @ T_tcp.rotation[:, 0])))
+
+
+def _check_width(ctx: SkillContext, reported: float, width: float, nominal: float | None = None):
+    ok = abs(reported - width) <= ctx.s.grasp_width_tol
+    if nominal is not None:
+        ok = ok or abs(reported - nominal) <= ctx.s.grasp_width_tol
+    if not ok:
+        raise SkillError(
+            f"grasp check: gripper reports {reported * 1e3:.1f} mm, expected {width * 1e3:.1f} mm"
+        )
+
+
+def _close(ctx: SkillContext, width: float, nominal: float | None = None, askew: bool = False):
+    """Close on a block expected ``width`` wide (or ``nominal``: its box extent, when the
+    planned slice came out wider, e.g. from a slightly tilted pose estimate); the width
+    reported.  With ``askew`` (an upright block, squared next by the caller), a width up to
+    that of pads ``square_max_deg`` askew on its faces passes too (a small block's yaw read
+    14 deg off puts its pads 36.5-37.6 mm apart on its 31 mm: squared, not failed)."""
+    reported = grip(ctx, min(width, nominal or width))
+    if askew and width < reported <= askew_width(width, np.deg2rad(ctx.s.square_max_deg)):
+        return reported
+    _check_width(ctx, reported, width, nominal)
+    return reported
+
+
+def square_up(
+    ctx: SkillContext, T: pin.SE3, width: float, reported: float
+) -> tuple[pin.SE3, float]:
+    """An upright block held askew: the pads (22 mm wide, narrower than the block's
+    faces) press its faces with their edges, and friction (1.2) keeps the couple from
+    squaring it.  The width they report tells the angle: two faces ``width`` apart,
+    turned by theta against the pads, hold them (width + 22 mm sin(theta)) / cos(theta)
+    apart.  Open, turn the tcp by +theta about its z (then -theta), close again; the
+    first grasp within ``square_tol`` of ``width`` is kept, else the narrowest.
+    Returns the tcp pose and the reported width."""
+    theta = askew_angle(reported, width)
+    best = (reported, T)
+    for sign in (1.0, -1.0):
+        ctx.motion.gripper(opening(ctx, width))
+        T_try = T * pin.SE3(pin.utils.rotate("z", sign * theta), np.zeros(3))
+        ctx.motion.line(T_try)
+        w = ctx.motion.gripper(max(width - ctx.s.squeeze, 0.0))
+        if w < best[0]:
+            best = (w, T_try)
+        if w - width <= ctx.s.square_tol:
+            return T_try, w
+    w, T_best = best
+    if T_best is not T_try:
+        ctx.motion.gripper(opening(ctx, width))
+        ctx.motion.line(T_best)
+        w = ctx.motion.gripper(max(width - ctx.s.squeeze, 0.0))
+    return T_best, w
+
+
+def _descend(ctx: SkillContext, plan: PickPlan) -> pin.SE3:
+    """The transfer onto one of the plan's poses with the gripper opened for its width; with
+    a :func:`descent`, onto the pose that far straight above it and then down a vertical
+    line at ``descent_speed``.  Returns the grasp pose moved to."""
+    width = opening(ctx, plan.grasp.width)
+    cands = list(plan.poses)
+    if plan.descent <= 0.0:
+        return ctx.motion.transfer(cands, gripper_width=width)
+    above = [lifted(T, plan.descent) for T in cands]
+    T_pre = ctx.motion.transfer(above, gripper_width=width)  # one of ``above`` itself
+    T = cands[next(i for i, A in enumerate(above) if A is T_pre)]
+    ctx.motion.line(T, speed=ctx.s.descent_speed)
+    return T
+
+
+def _hold(ctx: SkillContext, plan: PickPlan, T: pin.SE3) -> tuple[pin.SE3, float]:
+    """Close at the grasp ``T`` and check the width reported (not ``strict``: only that it
+    holds something; an upright block held askew is squared); the grasp pose and width."""
+    obs, width = plan.obs, plan.grasp.width
+    nominal = extent(BLOCK_CLASSES[obs.class_name], closing_axis(obs, T))
+    if plan.strict:
+        reported = _close(ctx, width, nominal, askew=obs.face == "upright")
+    else:  # holding it at all is enough (a lying block picked to be moved elsewhere)
+        reported = grip(ctx, width, closing_axis(obs, T) == 2)
+        if not reported <= width + ctx.s.grasp_width_tol:
+            raise SkillError(f"grasp check: gripper reports {reported * 1e3:.1f} mm")
+    if plan.strict and obs.face == "upright" and reported - width > ctx.s.square_tol:
+        T, reported = square_up(ctx, T, width, reported)
+        _check_width(ctx, reported, width, nominal)
+    return T, reported
+
+
+def _held(ctx: SkillContext, obs: BlockObservation, T: pin.SE3, reported: float) -> Held:
+    """The block held at the grasp ``T``, the gripper reporting ``reported`` (m)."""
+    T_tcp_block = T.inverse() * obs.T_world_block
+    p = T_tcp_block.translation.copy()
+    p[0] = 0.0  # the fingers centre the block along the closing axis
+    R = T_tcp_block.rotation
+    if obs.face == "upright":
+        # The grasp is square (square_up): the block's axes are along the tcp's.  With
+        # R = Rx(pi) Rz(phi) (block z down the tcp z), phi snaps to a multiple of 90 deg,
+        # so the placement's yaw no longer carries the camera's yaw error.
+        down = pin.utils.rotate("x", np.pi)
+        M = down.T @ R
+        phi = np.arctan2(M[1, 0], M[0, 0])
+        R = down @ pin.utils.rotate("z", float(np.round(phi / (np.pi / 2)) * (np.pi / 2)))
+    on_blocks = obs.face == "upright" and above_table(ctx, obs.T_world_block)
+    source = Obstacle.of_block(obs.class_name, obs.T_world_block)
+    return Held(obs.class_name, pin.SE3(R, p), reported, on_blocks, source)
+
+
+def execute_pick(ctx: SkillContext, plan: PickPlan) -> Picked:
+    """Come down onto the grasp (the gripper opening on the way), close, check the width the
+    gripper reports.  Raises :class:`DescentStopped` if the way down was stopped, a
+    :class:`SkillError` on a failed grasp (the gripper opened and lifted first)."""
+    t0 = ctx.motion.arm.time()
+    try:
+        T = _descend(ctx, plan)
+    except ProtectiveStop as exc:
+        raise DescentStopped(str(exc)) from exc
+    try:
+        T, reported = _hold(ctx, plan, T)
+    except SkillError:
+        release_and_retreat(ctx, plan.grasp.width, ctx.s.approach_height)
+        raise
+    held = _held(ctx, plan.obs, T, reported)
+    return Picked("ok", plan.obs.T_world_block, "", ctx.motion.arm.time() - t0, held)

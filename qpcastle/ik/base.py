@@ -53,18 +53,20 @@ def as_target(T: pin.SE3 | np.ndarray) -> pin.SE3:
         ValueError: wrong shape, non-finite entries, a non-orthonormal or reflected rotation,
             or a homogeneous matrix whose last row is not [0, 0, 0, 1].
     """
-    if isinstance(T, pin.SE3):
+    if isinstance(T, pin.SE3):  # its last row is [0, 0, 0, 1] by construction
         M = T.homogeneous
+        if not np.isfinite(M).all():
+            raise ValueError("target pose: contains NaN or infinite entries")
     else:
         M = np.asarray(T, dtype=float)
         if M.shape != (4, 4):
             raise ValueError(
                 f"target pose: expected a (4, 4) matrix or pin.SE3, got shape {M.shape}"
             )
-    if not np.all(np.isfinite(M)):
-        raise ValueError("target pose: contains NaN or infinite entries")
-    if not np.allclose(M[3], [0.0, 0.0, 0.0, 1.0], atol=_ORTHO_TOL):
-        raise ValueError(f"target pose: last row must be [0, 0, 0, 1], got {M[3]}")
+        if not np.all(np.isfinite(M)):
+            raise ValueError("target pose: contains NaN or infinite entries")
+        if not np.allclose(M[3], [0.0, 0.0, 0.0, 1.0], atol=_ORTHO_TOL):
+            raise ValueError(f"target pose: last row must be [0, 0, 0, 1], got {M[3]}")
     R = M[:3, :3]
     ortho = np.abs(R.T @ R - np.eye(3)).max()
     if ortho > _ORTHO_TOL:

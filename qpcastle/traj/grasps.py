@@ -12,11 +12,12 @@ above the table.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cache
 
 import numpy as np
 import pinocchio as pin
 
-from ..model.blocks import BlockClass, surface_points
+from ..model.blocks import BLOCK_CLASSES, BlockClass, surface_points
 from .paths import grasp_pose
 
 __all__ = ["GraspPlan", "plan_vertical_grasp"]
@@ -35,6 +36,21 @@ class GraspPlan:
 def _extent(points: np.ndarray, axis_xy: np.ndarray) -> tuple[float, float]:
     e = points[:, :2] @ axis_xy
     return float(e.min()), float(e.max())
+
+
+def _grasp_points(block: BlockClass) -> np.ndarray:
+    """The block's outer surface points, 2 mm apart (m, block frame), computed once per
+    class (the sampling is seeded, so they are the same every time)."""
+    if BLOCK_CLASSES.get(block.name) is block:
+        return _class_points(block.name)
+    return surface_points(block, 0.002)
+
+
+@cache
+def _class_points(name: str) -> np.ndarray:
+    pts = surface_points(BLOCK_CLASSES[name], 0.002)
+    pts.flags.writeable = False
+    return pts
 
 
 def plan_vertical_grasp(
@@ -60,7 +76,7 @@ def plan_vertical_grasp(
     Raises:
         ValueError: no block axis lies within 20 degrees of horizontal (or ``axis`` is not).
     """
-    P = surface_points(block, 0.002) @ T_world_block.rotation.T + T_world_block.translation
+    P = _grasp_points(block) @ T_world_block.rotation.T + T_world_block.translation
     top = float(P[:, 2].max())
     zg = max(table_z + 0.5 * (top - table_z), top - reach, table_z + min_height)
     sl = P[np.abs(P[:, 2] - zg) <= pad_half_height]

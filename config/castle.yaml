@@ -39,5 +39,6 @@ supervisor:
   recovery:                        # the recovery policies' budgets, per block
     searches: 2                    # moves of a block searched for among unread segments
     slides: 1                      # pushes of a block by the box away from it
+    box_carries: 1                 # tilted carries of an upright block by the box, no grasp
     tip_pushes: 2                  # tip-over pushes, then turns
     reach_moves: 2                 # relocations to where its turn is in reach

@@ -142,6 +142,29 @@ def test_a_slide_plan_pushes_a_block_by_the_box_away_from_it(ctx):
     assert plan.T_start.translation[1] < obs.T_world_block.translation[1]  # on the box's side
 
 
+def test_an_upright_block_hugging_the_box_is_moved_by_a_grasp_tilted_away_from_it(ctx):
+    """An upright X1-Y1-Z2 15 mm from the box (its far side at y = 0.155): no vertical grasp
+    keeps the housing off the box, so the pick is refused; a relocation's pick (not strict)
+    tilts the grasp 20-40 deg about its closing axis, which lies along the box, the tool
+    axis turned toward the box (the housing leaning away), the open pads 12 mm or more off
+    the box and above the table."""
+    from qpcastle.supervisor.skills.turn import fingertips
+
+    obs = _seen("X1-Y1-Z2", "upright", (0.20, 0.186), 0.0)
+    assert isinstance(plan_pick(ctx, obs), Refusal)
+    plan = plan_pick(ctx, obs, strict=False)
+    assert isinstance(plan, PickPlan) and plan.poses
+    box_far_y = ROBOT.workcell.box.center[1] + 0.5 * ROBOT.workcell.box.size[1]
+    for T in plan.poses:
+        tilt = _deg(T.rotation[:, 2], np.array([0.0, 0.0, -1.0]))
+        assert 19.0 < tilt < 41.0
+        assert abs(T.rotation[1, 0]) < 0.02  # closing along the box (world x)
+        assert T.rotation[1, 2] < 0.0  # the tool axis toward the box: the housing away
+        tips = fingertips(T, plan.grasp.width + ctx.s.open_margin)
+        assert (tips[:, 1].min() - box_far_y) * 1e3 >= 12.0
+        assert (tips[:, 2].min() - Z0) * 1e3 >= 4.9
+
+
 def test_a_failure_on_the_robot_comes_back_as_a_result_through_attempt(ctx):
     def missed(ctx, plan):
         raise Missed("the gripper closed on nothing")

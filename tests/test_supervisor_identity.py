@@ -525,3 +525,36 @@ def test_a_planned_block_is_judged_on_a_new_frame_once_the_arm_has_moved(moved_s
         assert got is world.observations[0]
     else:
         assert got is None
+
+
+@pytest.mark.parametrize(
+    "cells, dropped",
+    [
+        ([], True),  # nothing stands on the table
+        ([(0.78, 0.62), (0.79, 0.63)], True),  # only the placed block's own points
+        ([(0.78, 0.62), (0.78, 0.74)], False),  # something stands 120 mm from it, unread
+    ],
+)
+def test_a_lost_block_is_called_never_there_only_when_nothing_unexplained_stands(cells, dropped):
+    """Towers: a lost target, turned but never carried (a turn's hold proves less than a
+    carry), is dropped as "no such block" only when the last frame shows no block and no
+    point standing outside the placed blocks' footprints: a block the camera saw but could
+    not read (lying against the build, say) is still there, and calling it never there
+    would report a success that ground truth denies."""
+    placed = Target(1, "X1-Y1-Z2", pin.SE3(np.eye(3), np.array([0.78, 0.62, Z0])), (), "p")
+    ctx = _context((0.40, 0.50), [], **_lost(turns=2))
+    ctx.world.placed = [placed]
+    ctx.world.scene_xy = np.array(cells, dtype=float).reshape(-1, 2)
+    clear = _identity(ctx).never_there()
+    assert clear == dropped
+    out = ctx.book[0]
+    assert (out.status == "dropped") == dropped
+    assert out.status == ("dropped" if dropped else "failed")
+
+
+def test_a_lost_block_that_was_carried_stays_failed_on_a_clear_table():
+    """A block held within its width and carried exists: lost, it stays failed even when
+    the table is clear (it may lie where the camera does not see it)."""
+    ctx = _context((0.40, 0.50), [], **_lost(held=1, attempts=1))
+    assert _identity(ctx).never_there()
+    assert ctx.book[0].status == "failed"

@@ -434,3 +434,28 @@ def test_a_castle_is_built_among_blocks_the_design_does_not_use(tmp_path):
     assert rep.score["max_pos_err_mm"] <= 5.0 and rep.score["max_yaw_err_deg"] <= 5.0
     assert rep.score["off_table"] == 0
     assert rep.score["collisions"] == 0  # the arm touched no block it was not handling
+
+
+@pytest.mark.parametrize(
+    "scene", ["upright_square_block_hugging_the_box.yaml", "upright_chamfer_hugging_the_box.yaml"]
+)
+def test_an_upright_block_out_of_every_vertical_grasp_by_the_box_is_carried_away_tilted(
+    tmp_path, scene
+):
+    """An upright block 15 mm from the box: no vertical grasp keeps the housing off the box
+    (the first pick is refused before the arm moves), so a grasp tilted about its closing
+    axis, the housing leaning away from the box, carries it to a free spot, upright; it is
+    then picked as usual and placed within 5 mm and 5 deg, with no arm contact."""
+    path = Path(__file__).parent / "scenes" / scene
+    raw = {"seed": 0, "task": {"kind": "single"}, "scene": {"file": str(path)}}
+    cfg = tmp_path / "run.yaml"
+    cfg.write_text(yaml.safe_dump(raw))
+    rep, code = _run(tmp_path, cfg)
+    _assert_placed(rep, code)
+    events = _events(tmp_path)
+    first = _first_action(events)
+    assert first["state"] == "PICK"
+    carried = [e for e in events if e["state"] == "RELOCATE" and "tilted grasp" in e["detail"]]
+    assert len(carried) == 1
+    assert rep.blocks[0].relocated and rep.blocks[0].held == 1
+    assert not any(e["state"] == "STOP" for e in events)

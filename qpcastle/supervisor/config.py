@@ -149,6 +149,8 @@ class RecoverySettings(StrictModel):
     searches: moves a castle block not seen is searched for with (its first grasp may miss
         and push the block).
     slides: pushes of a block by the box, out of every grasp, straight away from the box.
+    box_carries: relocations of an upright block by the box that no vertical grasp reaches,
+        by a tilted grasp, to a free spot away from the box.
     tip_pushes: tip-over pushes of a block whose stud axis lies horizontal (then turns).
     tip_after_turns: turns started from one face after which the block is tipped instead
         (it fell back onto that face: a tipping turn settles it by itself).
@@ -166,6 +168,7 @@ class RecoverySettings(StrictModel):
 
     searches: int = Field(2, ge=0, le=5)
     slides: int = Field(1, ge=0, le=3)
+    box_carries: int = Field(1, ge=0, le=3)
     tip_pushes: int = Field(2, ge=0, le=5)
     tip_after_turns: int = Field(2, ge=1, le=5)
     turn_refusals: int = Field(2, ge=1, le=5)

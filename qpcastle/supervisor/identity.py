@@ -23,6 +23,10 @@ from .world import xy_dist, xy_text
 
 __all__ = ["Identity", "longer_classes"]
 
+# points within this of a seen or placed block's footprint circle are its own (m): the depth
+# noise and the cells' size
+_UNEXPLAINED = 0.015
+
 
 def longer_classes(name: str) -> tuple[str, ...]:
     """The classes of ``name``'s width (x) and height but longer (y): what a partly seen long
@@ -140,15 +144,28 @@ class Identity:
         return other
 
     # -- after the last target (A1-A3) -----------------------------------------------------
-    def never_there(self) -> None:
-        """The table shows no block outside the placed ones after the last target, so a
-        target whose block was not found and never picked had none: the first perception saw
-        a block that is not there, or took part of another block for one (it is dropped, not
-        failed).  A block that was picked or relocated was carried, held within its width, so
-        it exists: lost, it stays failed (it may lie where the camera does not see it).  So
-        does one whose relocation grasp closed on nothing: the block was seen where the grasp
-        went, and not after it (a pad touching it on the way down can shoot it off the
-        table).  A turn's hold proves less (a turned "block" may be the end of another)."""
+    def never_there(self) -> bool:
+        """After every target, lost targets whose block the arm never carried, judged on the
+        last frame: if the table shows no block outside the placed ones and nothing standing
+        that they do not account for (no point outside their footprints and
+        ``_UNEXPLAINED`` beyond), such a target had no block: the first perception saw a block
+        that is not there, or took part of another block for one (it is dropped, not
+        failed).  While anything stands unexplained, it may be that block, unread: the target
+        stays failed.  A block that was picked or relocated was carried, held within its
+        width, so it exists: lost, it stays failed (it may lie where the camera does not see
+        it).  So does one whose relocation grasp closed on nothing: the block was seen where
+        the grasp went, and not after it (a pad touching it on the way down can shoot it off
+        the table).  A turn's hold proves less (a turned "block" may be the end of another).
+        Returns whether the table was judged clear."""
+        world = self.c.world
+        rest = world.unexplained(_UNEXPLAINED)
+        if world.observations or len(rest):
+            if len(rest):
+                x, y = rest.mean(axis=0)
+                self.c.log(
+                    "SEEN", "", f"{len(rest)} cells stand unexplained, about ({x:.3f}, {y:.3f})"
+                )
+            return False
         for p in self.c.book.lost():
             if p.relocations and not p.carried:
                 p.reason = (
@@ -159,6 +176,7 @@ class Identity:
             elif not p.carried:
                 p.end("dropped", "no such block: the table is clear after the last target")
                 self.c.log("PLAN", p.label, p.reason)
+        return True
 
     def found_again(self) -> list[BlockObservation]:
         """The failed targets whose block never reached its place (never held at a pick) and

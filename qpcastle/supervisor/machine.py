@@ -227,6 +227,19 @@ class Supervisor:
                     c.log("PLAN", t.label, "its tower goes on without it")
                 else:
                     failed.add(t.slot)
+        if not book.design:
+            self._judge_lost()
+
+    def _judge_lost(self) -> None:
+        """A1-A3, after every target (those planned after the last look too): the lost
+        targets the arm never carried are judged on a frame taken after the arm's last move
+        (:meth:`Identity.never_there`)."""
+        c = self.c
+        if not any(p.lost and not p.carried for p in c.book):
+            return
+        if c.motion.motion_s > c.world.perceived_at:
+            self.eyes.perceive("after every target")
+        self.identity.never_there()
 
     def _after_last(self, chosen: dict[int, BlockObservation]) -> None:
         """The look after the last target: blocks found again where a failed target's block

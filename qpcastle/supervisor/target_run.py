@@ -199,10 +199,21 @@ class TargetMachine:
         return r.located()
 
     def pick(self, r: TargetRun) -> Outcome:
-        p = r.p
-        self.c.log("PICK", p.label, f"from {xy_text(r.o)}")
+        """The vertical grasp.  An upright block by the box that no vertical grasp reaches
+        (the housing would come too near the box) is carried away from the box first, by a
+        tilted grasp (``recovery.box_carries`` times at most)."""
+        c, p = self.c, r.p
+        c.log("PICK", p.label, f"from {xy_text(r.o)}")
         p.attempts += 1
-        r.held = self.c.skills.pick(r.o)
+        try:
+            r.held = c.skills.pick(r.o)
+        except Unreachable as exc:
+            if p.box_carries >= c.r.box_carries or not self.mover.near_box(r.o):
+                raise
+            p.box_carries += 1
+            r.error = exc
+            c.log("RELOCATE", p.label, f"{exc}: carried away from the box by a tilted grasp")
+            return O.UNREACHABLE
         p.held += 1
         return O.HELD
 

@@ -332,8 +332,9 @@ class TurnPolicy:
 
     def relocate(self, p: TargetProgress, o: BlockObservation):
         """Move a lying block out of the inner zone or away from the box, to a free spot far
-        enough from the table's edges to turn it there if there is one."""
-        spot = self.turn_spots(o)
+        enough from the table's edges to turn it there if there is one; an upright block
+        (by the box, out of every vertical grasp: carried by a tilted one) to a free spot."""
+        spot = self.turn_spots(o) if o.face != "upright" else None
         if spot is None:
             spot = self.mover.spot(o)
         if spot is None:

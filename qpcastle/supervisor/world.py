@@ -231,6 +231,18 @@ class WorldModel:
             if not skip(x)
         ] + [(t.T_world_block.translation[:2], footprint_radius(t.class_name)) for t in self.placed]
 
+    def unexplained(self, margin: float) -> np.ndarray:
+        """The cells (K, 2) of what stood on the table at the last perception that lie
+        outside every footprint circle of :meth:`occupied`, widened by ``margin`` (m: the
+        depth noise and the cells' size): something stands there that no block seen or
+        placed accounts for."""
+        cells = self.scene_xy
+        for c, r in self.occupied(lambda x: False):
+            if not len(cells):
+                break
+            cells = cells[np.linalg.norm(cells - c, axis=1) > r + margin]
+        return cells
+
     def stands_near(self, xy: np.ndarray, radius: float) -> bool:
         """Whether the last perception found points standing within ``radius`` (m) of ``xy``."""
         cells = self.scene_xy

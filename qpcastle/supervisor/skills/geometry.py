@@ -87,6 +87,15 @@ def on_free_table(ctx: SkillContext, xy: np.ndarray, margin: float) -> bool:
     return not np.any(np.all(np.abs(xy - c) <= h, axis=1))
 
 
+def box_offset(ctx: SkillContext, xy: np.ndarray) -> np.ndarray:
+    """The horizontal offsets (..., 2; m) of the points ``xy`` (..., 2) from the nearest
+    points of the electronics box's footprint (zero on it)."""
+    box = ctx.workcell.box
+    lo = np.array(box.center[:2]) - 0.5 * np.array(box.size[:2])
+    hi = np.array(box.center[:2]) + 0.5 * np.array(box.size[:2])
+    return xy - np.clip(xy, lo, hi)
+
+
 def centre_xy(obs: BlockObservation) -> np.ndarray:
     """World xy of the centre of the block's box, studs included (where it is relocated
     to)."""

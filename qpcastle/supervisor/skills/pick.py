@@ -20,7 +20,7 @@ from ...traj.grasps import GraspPlan, plan_vertical_grasp
 from ..clearance import Obstacle
 from ..motion import ProtectiveStop
 from .base import DescentStopped, Held, Refusal, SkillContext, SkillError, SkillResult
-from .geometry import above_table, extent, lifted
+from .geometry import above_table, box_offset, centre_xy, extent, lifted
 from .grip import NO_REACH, grip, opening, release_and_retreat, within_reach
 
 __all__ = [
@@ -37,12 +37,16 @@ __all__ = [
     "shifted",
     "square_up",
     "stud_plans",
+    "tilted",
 ]
 
 # the arm's clearance (m) from the table and the box a grasp may keep when none keeps the usual
 # 12 mm: the QP IK holds 10 mm (ik.yaml collision_min_distance)
 TIGHT_CLEARANCE = 0.0102
 _FLIP = pin.SE3(pin.utils.rotate("z", np.pi), np.zeros(3))  # the other way round, same grasp
+# the tilts (deg) of a grasp about its closing axis that may keep the housing off the box
+_TILTS_DEG = (20.0, -20.0, 30.0, -30.0, 40.0, -40.0)
+_PADS_OFF_BOX = 0.012  # m: the open pads of a tilted grasp keep this off the box
 
 
 @dataclass(frozen=True)
@@ -147,6 +151,41 @@ def shifted(obs: BlockObservation, T: pin.SE3) -> list[pin.SE3]:
     ]
 
 
+def tilted(ctx: SkillContext, obs: BlockObservation, T: pin.SE3, width: float) -> list[pin.SE3]:
+    """A vertical grasp ``T`` (pads opened for a block ``width`` wide) tilted about its
+    closing axis (tcp x) by each of ``_TILTS_DEG``, about the tcp, smallest first, leaning
+    the housing away from the box (the tool axis, pointing down, turns toward it); lifted
+    where a pad's lower corner would come below ``finger_clearance`` above the table; kept
+    where the open pads' corners stay ``_PADS_OFF_BOX`` off the box's footprint.  The pads
+    keep their faces on the block's (the tilt turns them in their own plane): by the box,
+    the only grasps of an upright block whose every vertical grasp brings the housing too
+    near the box."""
+    from .turn import fingertips  # the pads' corners, as a turn's tilted grasp has them
+
+    away = box_offset(ctx, centre_xy(obs))
+    if np.linalg.norm(away) < 1e-6:
+        return []
+    d = away / np.linalg.norm(away)
+    open_ = opening(ctx, width)
+    out = []
+    for deg in _TILTS_DEG:
+        Tt = T * pin.SE3(pin.utils.rotate("x", np.deg2rad(deg)), np.zeros(3))
+        if Tt.rotation[:2, 2] @ d >= 0.0:
+            continue  # the housing leans toward the box
+        lack = ctx.table_z + ctx.s.finger_clearance - fingertips(Tt, 0.0)[:, 2].min()
+        if lack > 0:
+            Tt = lifted(Tt, lack)
+        gaps = np.linalg.norm(box_offset(ctx, fingertips(Tt, open_)[:, :2]), axis=1)
+        if gaps.min() >= _PADS_OFF_BOX:
+            out.append(Tt)
+    return out
+
+
+def vertical(T: pin.SE3) -> bool:
+    """Whether the tcp pose ``T`` points its tool axis straight down (within 0.1 deg)."""
+    return bool(T.rotation[2, 2] < -0.999998)
+
+
 def _first_reachable(ctx: SkillContext, tries: list) -> tuple[list[pin.SE3], GraspPlan] | None:
     """The reachable poses of the first plan that has any, and that plan: ``tries`` is a
     list of ((pose, plan) options, clearance), each try's plans in their order (None if no
@@ -190,14 +229,19 @@ def plan_pick(ctx: SkillContext, obs: BlockObservation, strict: bool = True) -> 
     11 mm from it, and clear it 32 mm along); closer to the box, still outside the QP's
     10 mm (a short block by the box has no room to shift its grasp, whose housing may keep
     10.4-11.3 mm from the box as the yaw read varies by 2 deg between frames); with
-    ``strict=False`` (a lying block to be moved, held at all), across its studs too
-    (:func:`stud_plans`).  A :class:`Refusal` if none is reachable."""
+    ``strict=False`` (a block to be moved, held at all), across its studs too
+    (:func:`stud_plans`) and, for an upright block, tilted about the closing axis
+    (:func:`tilted`: it is put down at the same tilt, upright).  A :class:`Refusal` if none
+    is reachable."""
     options = both_ways(grasp_plans(ctx, obs))
     moved = [(T, p) for T0, p in options for T in shifted(obs, T0)]
     tries = [(options, 0.012), (moved, 0.012), (options, TIGHT_CLEARANCE)]
     studs = [] if strict else both_ways(stud_plans(ctx, obs))
     if studs:
         tries.append((studs, 0.012))
+    if not strict and obs.face == "upright":
+        tilts = [(T, p) for T0, p in options for T in tilted(ctx, obs, T0, p.width)]
+        tries.append((tilts, 0.012))
     found = _first_reachable(ctx, tries)
     if found is None:
         return Refusal("pick", NO_REACH)
@@ -301,7 +345,7 @@ def _held(ctx: SkillContext, obs: BlockObservation, T: pin.SE3, reported: float)
     p = T_tcp_block.translation.copy()
     p[0] = 0.0  # the fingers centre the block along the closing axis
     R = T_tcp_block.rotation
-    if obs.face == "upright":
+    if obs.face == "upright" and vertical(T):
         # The grasp is square (square_up): the block's axes are along the tcp's.  With
         # R = Rx(pi) Rz(phi) (block z down the tcp z), phi snaps to a multiple of 90 deg,
         # so the placement's yaw no longer carries the camera's yaw error.

@@ -20,7 +20,7 @@ import pinocchio as pin
 from ...model.blocks import BLOCK_CLASSES
 from ...perception.types import BlockObservation
 from .base import Refusal, SkillContext, SkillResult, finished
-from .geometry import UP, centre_xy, frame, lifted, on_free_table, surface_at
+from .geometry import UP, box_offset, centre_xy, frame, lifted, on_free_table, surface_at
 from .grip import all_within_reach, push_through
 
 __all__ = ["Slide", "execute_slide", "plan_slide"]
@@ -45,11 +45,7 @@ class Slide:
 def _away(ctx: SkillContext, obs: BlockObservation) -> np.ndarray:
     """The horizontal offset (m) of the block's centre from the nearest point of the box's
     footprint (zero on the box)."""
-    box = ctx.workcell.box
-    c = centre_xy(obs)
-    lo = np.array(box.center[:2]) - 0.5 * np.array(box.size[:2])
-    hi = np.array(box.center[:2]) + 0.5 * np.array(box.size[:2])
-    return c - np.clip(c, lo, hi)
+    return box_offset(ctx, centre_xy(obs))
 
 
 def plan_slide(ctx: SkillContext, obs: BlockObservation) -> Slide | Refusal:

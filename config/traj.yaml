@@ -12,6 +12,8 @@ path:
   # A block put onto blocks lands on a vertical line this long (m), at its final orientation,
   # and one picked off blocks rises on one: its cells take the 19.5 mm studs below straight
   landing: 0.025
+  # An iterative IK (QP, DLS) steps on each path sample until it is this close (m, rad)
+  track_tol: [1.0e-4, 1.0e-4]
 constant_speed:
   # The seed report's law: t_i = t_{i-1} + max|dq_i| / v
   v_transfer: 2.0

@@ -9,6 +9,7 @@ import pytest
 
 from qpcastle.ik import IKSolver, make_solver
 from qpcastle.ik.analytic import solve_all
+from qpcastle.ik.base import pose_error
 from qpcastle.traj import JointPath
 from qpcastle.traj.convert import PathInfeasible, to_joint_path
 from qpcastle.traj.paths import (
@@ -23,6 +24,7 @@ from qpcastle.traj.paths import (
     slerp,
     transfer_path,
 )
+from qpcastle.traj.settings import PathSettings
 
 R_KEEP = 0.15  # m, the QP's shoulder keep-out (config/ik.yaml)
 MM, DEG = 1e-3, np.deg2rad(1.0)
@@ -180,7 +182,13 @@ def test_joint_path_reproduces_the_cartesian_path(robot, transfer_joint_path):
 def test_analytic_solver_converts_the_same_path(robot, across, q_start, transfer_joint_path):
     path, jp_qp = transfer_joint_path
     jp = to_joint_path(path, make_solver("analytic", robot), q_start)
-    assert np.abs(jp.q - jp_qp.q).max() < 1e-4  # rad: same branch, same samples
+    # same branch, same samples: the QP stops within track_tol (0.1 mm, 0.1 mrad) of each
+    # sample, the closed form is exact
+    assert np.abs(jp.q - jp_qp.q).max() < 1e-3  # rad
+    tol = PathSettings().track_tol
+    for q, T in zip(jp_qp.q, jp_qp.T_world_tcp, strict=True):
+        pe, re = pose_error(robot.fk(q), pin.SE3(T))
+        assert pe <= tol[0] * 1.0001 and re <= tol[1] * 1.0001
 
 
 def test_straight_line_through_the_keepout_is_refused_before_moving(robot, qp, across, q_start):

@@ -88,7 +88,7 @@ def to_joint_path(
     robot: RobotModel | None = None,
     dt: float = 0.05,
     max_steps: int = 20,
-    tol: tuple[float, float] = (1e-6, 1e-6),
+    tol: tuple[float, float] | None = None,
     max_jump: float = 0.2,
     kind: str | None = None,
 ) -> JointPath:
@@ -107,7 +107,8 @@ def to_joint_path(
         max_err: (m, rad) largest tracking error accepted at any sample.
         dt: virtual period (s) of each solver step.
         max_steps: solver steps per sample at most; stepping stops earlier when the error is
-            within ``tol`` (m, rad) or the step stalls (|Δq| < 1e-12 rad).
+            within ``tol`` (m, rad; default ``settings.track_tol``) or the step stalls
+            (|Δq| < 1e-12 rad).
         max_jump: largest |Δq| (rad, any joint) between consecutive samples.
         kind: JointPath kind (default: ``path.kind``).
 
@@ -136,6 +137,7 @@ def to_joint_path(
     if not (np.isfinite(max_jump) and max_jump > 0):
         raise ValueError(f"max_jump: expected a positive angle (rad), got {max_jump}")
     q = as_configuration(q_start, solver.robot, "q_start")
+    tol = ps.track_tol if tol is None else tol
 
     s, poses = path.sample(ps.step_pos, ps.step_ang, ps.angle_weight)
     M = s.size

@@ -39,6 +39,13 @@ class PathSettings(StrictModel):
         ge=0,
         description="vertical line (m) a block lands on onto blocks, and rises on off them",
     )
+    track_tol: tuple[Annotated[float, Field(gt=0)], Annotated[float, Field(gt=0)]] = Field(
+        (1e-4, 1e-4),
+        description=(
+            "an iterative IK's stepping on one path sample stops within this error (m, rad): "
+            "a tenth of a millimetre, the arm's own tracking lag"
+        ),
+    )
 
     def model_post_init(self, __context) -> None:
         if any(not 0.0 <= h < self.bezier_lift for h in self.low_lifts):

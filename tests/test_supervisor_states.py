@@ -172,3 +172,76 @@ def test_the_supervisor_page_shows_the_table_it_runs():
 
     page = (Path(__file__).parents[1] / "docs" / "supervisor.md").read_text()
     assert "```mermaid\n" + mermaid() + "```\n" in page
+
+
+@pytest.mark.parametrize(
+    "budget, used, y, carried",
+    [(1, 0, 0.186, True), (1, 1, 0.186, False), (0, 0, 0.186, False), (1, 0, 0.45, False)],
+)
+def test_an_upright_block_out_of_reach_by_the_box_is_carried_within_its_budget(
+    budget, used, y, carried
+):
+    """An upright block by the box (y 0.186; the box's far side is at 0.155) whose every
+    vertical grasp is out of reach goes to RELOCATE (a tilted grasp carries it away) at most
+    ``recovery.box_carries`` times; past the budget, or away from the box (y 0.45), the
+    refusal is the pick's skill failure."""
+    from qpcastle.supervisor.skills import Unreachable
+
+    m, r = _machine(box_carries=budget)
+    r.o = BlockObservation(
+        "X1-Y1-Z2", "upright", pin.SE3(np.eye(3), np.array([0.2, y, 0.866])), 0.9, 0.9, 0.9, 1, 400
+    )
+    r.p.box_carries = used
+
+    class Skills:  # every vertical grasp refused before the arm moves
+        def pick(self, o, strict=True, across=None):
+            raise Unreachable("no reachable grasp pose")
+
+    m.c.skills = Skills()
+    if carried:
+        assert m.pick(r) is Outcome.UNREACHABLE
+        assert next_state(State.PICK, Outcome.UNREACHABLE) is State.RELOCATE
+        assert r.p.box_carries == used + 1
+    else:
+        with pytest.raises(Unreachable):
+            m.pick(r)
+        assert r.p.box_carries == used
+    assert r.p.attempts == 1 and r.p.held == 0
+
+
+@pytest.mark.parametrize("z, checked_at", [(0.866, 2), (0.866 + 0.0375, None)])
+def test_a_block_placed_off_twice_on_the_table_has_its_class_checked(z, checked_at):
+    """A1-A3: a block on the table measured 3 mm and 9 deg off its target is re-picked
+    from there; the ``recovery.doubt_after_off``-th time (2) its class is checked first, and
+    a block that is another class is dropped as misidentified (then re-planned as what it
+    is).  A block on other blocks is not checked (its crop would hold the blocks below)."""
+    from qpcastle.supervisor.acceptance import Acceptance
+    from qpcastle.supervisor.verify import Measurement
+
+    m, r = _machine()
+    t = Target(0, "X1-Y2-Z2", pin.SE3(np.eye(3), np.array([0.8, 0.62, z])), (), "X1-Y2-Z2#0")
+    r.p.target = t
+    m.c.book.entries[0] = r.p
+    off = pin.SE3(pin.utils.rotate("z", np.deg2rad(9.0)), t.T_world_block.translation + 0.003)
+
+    class Camera(Acceptance):
+        def measure_target(self, t, frames=5):
+            return Measurement(off, "upright", 3.0, 9.0, 0.9, 400, 0.5, t.class_name, 1.0)
+
+    other = BlockObservation("X1-Y2-Z2-CHAMFER", "tilted_0", off, 0.9, 0.9, 0.9, 1, 400)
+    checks = []
+
+    class Identity:
+        def dropped_as_other(self, p, o):
+            checks.append(o)
+            p.end("dropped", "misidentified: a X1-Y2-Z2-CHAMFER (re-planned)")
+            return other
+
+    m.acceptance, m.identity = Camera(m.c, m.eyes), Identity()
+    outcomes = [m.verify(r) for _ in range(3)]
+    if checked_at is None:
+        assert outcomes == [Outcome.OFF_TARGET] * 3 and not checks
+    else:
+        assert outcomes[: checked_at - 1] == [Outcome.OFF_TARGET] * (checked_at - 1)
+        assert outcomes[checked_at - 1] is Outcome.MISIDENTIFIED and r.other is other
+        assert len(checks) == 1 and next_state(State.VERIFY, Outcome.MISIDENTIFIED) is State.DROPPED

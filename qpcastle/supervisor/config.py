@@ -164,6 +164,8 @@ class RecoverySettings(StrictModel):
     stop_backoff: after a protective stop the arm backs this far (m) along its approach axis
         before it opens (a pad may be pressed onto a block).
     repick_mm: a placed block measured this near its target is picked again from there.
+    doubt_after_off: A1-A3, a block placed off its target this many times has its class
+        checked against its look-alikes and longer classes, every face (0: never).
     """
 
     searches: int = Field(2, ge=0, le=5)
@@ -177,6 +179,7 @@ class RecoverySettings(StrictModel):
     reach_yaw_deg: float = Field(6.0, ge=0, le=45)
     stop_backoff: float = Field(0.03, ge=0, le=0.1)
     repick_mm: float = Field(25.0, gt=0, le=60)
+    doubt_after_off: int = Field(2, ge=0, le=10)
 
 
 class SupervisorSettings(StrictModel):

@@ -42,10 +42,10 @@ class TargetProgress:
     passed; turns: re-orientation turns and tip pushes; relocations: relocation grasps tried,
     relocated: one of them carried the block.  The recovery policies' bookkeeping: moves for
     room or off an edge, moves for reach, whether it must be turned where it lies, slides off
-    the box, carries away from the box by a tilted grasp, tip pushes, its class checked
-    upright and lying, searched for, turns started from each face, turns the arm refused
-    midway (axis, direction, block xy), and the last readings of a placement off in yaw only
-    (rotation) or tilt only (deg).
+    the box, carries away from the box by a tilted grasp, placements measured off target,
+    tip pushes, its class checked upright and lying, searched for, turns started from each
+    face, turns the arm refused midway (axis, direction, block xy), and the last readings of
+    a placement off in yaw only (rotation) or tilt only (deg).
     """
 
     target: Target
@@ -64,6 +64,7 @@ class TargetProgress:
     stays: bool = False
     slides: int = 0
     box_carries: int = 0
+    off_target: int = 0
     pushes: int = 0
     confirmed: bool = False
     confirmed_lying: bool = False

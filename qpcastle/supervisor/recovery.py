@@ -14,7 +14,7 @@ from .context import Context
 from .looking import Observer
 from .motion import MotionError, ProtectiveStop
 from .progress import TargetProgress
-from .skills import SkillError, Skills
+from .skills import DescentStopped, SkillError, Skills
 from .world import xy_text
 
 __all__ = ["Search", "let_go"]
@@ -57,7 +57,9 @@ class Search:
     (a far block looks wider than it is), a rough fit (``search_min_fitness``) is enough to
     carry it with a vertical grasp to a free spot 0.3 m nearer the camera, where it is
     located as usual.  A move that fails (the arm lets go) is tried again from a new frame,
-    ``recovery.searches`` moves in all (its grasp may miss and push the block)."""
+    ``recovery.searches`` moves in all (its grasp may miss and push the block); after a
+    grasp whose descent was stopped (a pad landed on the block: the rough fit erred across
+    its faces), by a grasp closing across the other axis."""
 
     def __init__(self, ctx: Context, eyes: Observer, spot):
         self.c = ctx
@@ -71,14 +73,17 @@ class Search:
         if not c.book.design or p.searched:
             return None
         p.searched = True
+        across = None
         for _ in range(c.r.searches):
             o, spot = self._sought(p)
             if o is None:
                 return None
             try:
-                T_put = c.skills.relocate(o, spot)
+                T_put = c.skills.relocate(o, spot, across=across)
             except (SkillError, MotionError) as exc:
                 c.log("SEARCH", p.label, f"failed: {str(exc)[:160]}")
+                if isinstance(exc, DescentStopped) and exc.closing is not None:
+                    across = exc.closing
                 let_go(c, p.label, exc)
                 c.motion.home(c.q_home)
                 # seen now as its class where the failed move left it, perhaps

@@ -241,7 +241,10 @@ class TargetMachine:
     def verify(self, r: TargetRun) -> Outcome:
         """The camera's verdict at the target (from home if the arm hides the block): accepted
         (or read as before re-placing: how it seats there); near but off (re-picked from
-        where the camera sees it); else not there."""
+        where the camera sees it; A1-A3, on the table and off for the
+        ``recovery.doubt_after_off``-th time, its class is checked first: a block of another
+        class, or on another face, placed as this one seats off every time); else not
+        there."""
         c, p = self.c, r.p
         t, acc = p.target, self.acceptance
         m = acc.measure_target(t)
@@ -274,6 +277,12 @@ class TargetMachine:
             )
             c.log("RETRY", t.label, p.reason)
             r.o = m.observation(t.class_name)
+            p.off_target += 1
+            if p.off_target == c.r.doubt_after_off and on_table:
+                # placed off again by a squared grasp: it may not be this class (or face)
+                r.other = self.identity.dropped_as_other(p, r.o)
+                if r.other is not None:
+                    return O.MISIDENTIFIED
             return O.OFF_TARGET
         p.reason = "block not found at its target after placing"
         c.log("RETRY", t.label, p.reason)

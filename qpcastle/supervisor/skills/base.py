@@ -30,6 +30,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Literal
 
+import numpy as np
 import pinocchio as pin
 
 from ...model.workcell import Workcell
@@ -62,7 +63,14 @@ class Unreachable(SkillError):
 
 class DescentStopped(ProtectiveStop):
     """A grasp's descent halted by the protective stop before the gripper closed: a pad met
-    something where the block was thought to be, the block or another one."""
+    something where the block was thought to be, the block or another one.  ``closing``:
+    the grasp's closing axis (world, unit), when the grasp pose is known (the pads are 22
+    mm wide along the block's face, so a pad lands on the block when the estimate errs
+    across its faces, along this axis)."""
+
+    def __init__(self, message: str, closing: np.ndarray | None = None):
+        super().__init__(message)
+        self.closing = None if closing is None else np.asarray(closing, dtype=float).copy()
 
 
 class Missed(SkillError):

@@ -44,16 +44,17 @@ class Skills(SkillContext):
         pads stop more than ``empty_width`` apart (:func:`~.grip.check_empty`)."""
         _check_empty(self)
 
-    def pick(self, obs: BlockObservation, strict: bool = True) -> Held:
+    def pick(self, obs: BlockObservation, strict: bool = True, across=None) -> Held:
         """Vertical grasp of an observed block: a transfer that lands vertically on the grasp
         pose with the gripper opening on the way, close, check the width the gripper reports
         (``strict=False``: only that it holds something, for a lying block being moved; then,
-        if no other grasp is reachable, across its studs too: :func:`~.pick.stud_plans`).
+        if no other grasp is reachable, across its studs too: :func:`~.pick.stud_plans`;
+        ``across``: a stopped grasp's closing axis, see :func:`~.pick.plan_pick`).
         Raises :class:`Unreachable` if no grasp pose is reachable, :class:`SkillError` on a
         failed grasp (the gripper is opened and lifted first), :class:`DescentStopped` if the
         way down was stopped.  The block is lifted by the next move (:meth:`place` leaves
         vertically)."""
-        plan = _or_raise(plan_pick(self, obs, strict), Unreachable)
+        plan = _or_raise(plan_pick(self, obs, strict, across), Unreachable)
         return execute_pick(self, plan).held
 
     def place(self, held: Held, T_world_block: pin.SE3, symmetric: bool = True) -> pin.SE3:
@@ -70,12 +71,15 @@ class Skills(SkillContext):
         """The block pose after :meth:`relocate` to ``xy`` turned by ``dyaw`` about world z."""
         return _relocated_pose(obs, xy, dyaw)
 
-    def relocate(self, obs: BlockObservation, xy: np.ndarray, dyaw: float = 0.0) -> pin.SE3:
+    def relocate(
+        self, obs: BlockObservation, xy: np.ndarray, dyaw: float = 0.0, across=None
+    ) -> pin.SE3:
         """Vertical grasp, carry to ``xy`` (world, m) keeping the posture (turned by ``dyaw``
-        about the vertical), put down.  Returns the commanded block pose.  (Through
-        :meth:`pick` and :meth:`place`, as :func:`~.relocate.execute_relocate` does, so that
-        what stands in for either serves here too.)"""
-        held = self.pick(obs, strict=False)
+        about the vertical), put down.  Returns the commanded block pose.  ``across``: see
+        :func:`~.pick.plan_pick`.  (Through :meth:`pick` and :meth:`place`, as
+        :func:`~.relocate.execute_relocate` does, so that what stands in for either serves
+        here too.)"""
+        held = self.pick(obs, strict=False, across=across)
         return self.place(held, self.relocated_pose(obs, xy, dyaw), symmetric=False)
 
     @staticmethod

@@ -222,7 +222,12 @@ def descent(ctx: SkillContext, obs: BlockObservation, T: pin.SE3) -> float:
     return max(d, body_top + 0.010 - (T.translation[2] - 0.012))
 
 
-def plan_pick(ctx: SkillContext, obs: BlockObservation, strict: bool = True) -> PickPlan | Refusal:
+def plan_pick(
+    ctx: SkillContext,
+    obs: BlockObservation,
+    strict: bool = True,
+    across: np.ndarray | None = None,
+) -> PickPlan | Refusal:
     """The vertical grasp of an observed block and its reachable poses, tried in this order:
     the usual 12 mm of the arm from the table and the box; grasps moved off the middle along
     the block (by the box, the housing of a grasp across a long block's middle may come
@@ -231,9 +236,14 @@ def plan_pick(ctx: SkillContext, obs: BlockObservation, strict: bool = True) -> 
     10.4-11.3 mm from the box as the yaw read varies by 2 deg between frames); with
     ``strict=False`` (a block to be moved, held at all), across its studs too
     (:func:`stud_plans`) and, for an upright block, tilted about the closing axis
-    (:func:`tilted`: it is put down at the same tilt, upright).  A :class:`Refusal` if none
-    is reachable."""
-    options = both_ways(grasp_plans(ctx, obs))
+    (:func:`tilted`: it is put down at the same tilt, upright).  ``across``: the closing
+    axis (world) of a grasp of this block whose descent was stopped: grasps closing across
+    it come first (the estimate erred along it, and along a face the pads still hold).  A
+    :class:`Refusal` if none is reachable."""
+    plans = grasp_plans(ctx, obs)
+    if across is not None:
+        plans.sort(key=lambda p: abs(p.T_world_tcp.rotation[:, 0] @ across) > 0.5)
+    options = both_ways(plans)
     moved = [(T, p) for T0, p in options for T in shifted(obs, T0)]
     tries = [(options, 0.012), (moved, 0.012), (options, TIGHT_CLEARANCE)]
     studs = [] if strict else both_ways(stud_plans(ctx, obs))
@@ -318,7 +328,10 @@ def _descend(ctx: SkillContext, plan: PickPlan) -> pin.SE3:
     above = [lifted(T, plan.descent) for T in cands]
     T_pre = ctx.motion.transfer(above, gripper_width=width)  # one of ``above`` itself
     T = cands[next(i for i, A in enumerate(above) if A is T_pre)]
-    ctx.motion.line(T, speed=ctx.s.descent_speed)
+    try:
+        ctx.motion.line(T, speed=ctx.s.descent_speed)
+    except ProtectiveStop as exc:
+        raise DescentStopped(str(exc), T.rotation[:, 0]) from exc
     return T
 
 
@@ -365,6 +378,8 @@ def execute_pick(ctx: SkillContext, plan: PickPlan) -> Picked:
     t0 = ctx.motion.arm.time()
     try:
         T = _descend(ctx, plan)
+    except DescentStopped:
+        raise
     except ProtectiveStop as exc:
         raise DescentStopped(str(exc)) from exc
     try:

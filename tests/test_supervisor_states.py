@@ -245,3 +245,34 @@ def test_a_block_placed_off_twice_on_the_table_has_its_class_checked(z, checked_
         assert outcomes[: checked_at - 1] == [Outcome.OFF_TARGET] * (checked_at - 1)
         assert outcomes[checked_at - 1] is Outcome.MISIDENTIFIED and r.other is other
         assert len(checks) == 1 and next_state(State.VERIFY, Outcome.MISIDENTIFIED) is State.DROPPED
+
+
+@pytest.mark.parametrize("turned, checked", [(1, False), (2, True), (3, False)])
+def test_a_block_that_falls_back_onto_its_face_has_its_class_checked_once(turned, checked):
+    """A1-A3: a lying block turned ``recovery.tip_after_turns`` (2) times from the face it
+    lies on again (each turn put it back there: a turn planned from its class does not do
+    what it should) has its class checked once before the next turn; a block that is another
+    class is dropped as misidentified (TURN -misidentified-> DROPPED)."""
+    m, r = _machine()
+    r.p.turns_from[r.o.face] = turned
+    other = BlockObservation("X1-Y3-Z2", "side_x+", r.o.T_world_block, 0.9, 0.9, 0.9, 1, 400)
+    checks, turns = [], []
+
+    class Identity:
+        def dropped_as_other(self, p, o):
+            checks.append(o)
+            return other
+
+    class Turning:
+        def turn(self, p, o):
+            turns.append(o)
+            return o
+
+    m.identity, m.turning = Identity(), Turning()
+    got = m.turn(r)
+    assert len(checks) == (1 if checked else 0)
+    if checked:
+        assert got is Outcome.MISIDENTIFIED and r.other is other and not turns
+        assert next_state(State.TURN, Outcome.MISIDENTIFIED) is State.DROPPED
+    else:
+        assert got is Outcome.LOCATED and len(turns) == 1

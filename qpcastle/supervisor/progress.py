@@ -44,8 +44,9 @@ class TargetProgress:
     room or off an edge, moves for reach, whether it must be turned where it lies, slides off
     the box, carries away from the box by a tilted grasp, placements measured off target,
     tip pushes, its class checked upright and lying, searched for, turns started from each
-    face, turns the arm refused midway (axis, direction, block xy), and the last readings of
-    a placement off in yaw only (rotation) or tilt only (deg).
+    face and the faces after whose turns its class was checked, turns the arm refused midway
+    (axis, direction, block xy), and the last readings of a placement off in yaw only
+    (rotation) or tilt only (deg).
     """
 
     target: Target
@@ -65,6 +66,7 @@ class TargetProgress:
     slides: int = 0
     box_carries: int = 0
     off_target: int = 0
+    doubted: set = field(default_factory=set)
     pushes: int = 0
     confirmed: bool = False
     confirmed_lying: bool = False

@@ -195,7 +195,18 @@ class TargetMachine:
         return O.MISIDENTIFIED if r.other is not None else O.CONFIRMED
 
     def turn(self, r: TargetRun) -> Outcome:
-        r.o = self.c.world.track(r.o, self.turning.turn(r.p, r.o))
+        """One re-orientation step (:meth:`TurnPolicy.turn`).  A1-A3: a block that came back
+        onto the face it was turned from ``recovery.tip_after_turns`` times (a turn predicted
+        from its class does not do what it should) has its class checked first, against its
+        look-alikes and longer classes, every face; another class is dropped as
+        misidentified."""
+        p = r.p
+        if p.turns_from[r.o.face] == self.c.r.tip_after_turns and r.o.face not in p.doubted:
+            p.doubted.add(r.o.face)
+            r.other = self.identity.dropped_as_other(p, r.o)
+            if r.other is not None:
+                return O.MISIDENTIFIED
+        r.o = self.c.world.track(r.o, self.turning.turn(p, r.o))
         return r.located()
 
     def pick(self, r: TargetRun) -> Outcome:

@@ -109,22 +109,6 @@ def test_self_filter_removes_the_arm_in_view(clean_frame, world, robot):
     assert len(p) - len(kept) < 1.2 * before  # the blocks stay
 
 
-@pytest.mark.parametrize("width", [0.085, 0.035, 0.0])
-def test_self_filter_removes_the_housing_whatever_the_opening(robot, scene, width):
-    """The housing (0.13 m along the closing axis) does not close with the fingers: with the
-    gripper closed to 35 mm or shut, no point of it is left more than 0.1 m above the table
-    at the home configuration (it stood there as 15 mm strips before)."""
-    w = scenes.scene_world(scene, robot)
-    w.gripper.set_width(w.data, width)
-    w.forward()
-    frame = _capture(w, 640, 360, noise=False)
-    p = depth_to_points(frame.depth, frame.intrinsics, frame.T_world_camera)
-    p = p[remove_workcell(p, robot.workcell, max_height=1.5)]
-    kept = SelfFilter(robot).filter(p, w.arm_qpos(), w.gripper.width(w.data))
-    assert abs(w.gripper.width(w.data) - width) < 1e-3
-    assert int(np.sum(kept[:, 2] > TABLE_Z + 0.1)) == 0
-
-
 def test_kiss_icp_recovers_a_known_pose_from_a_perturbed_start():
     t = get_template("X1-Y3-Z2", "upright")
     x, y, yaw = 0.40, 0.55, 0.7

@@ -99,10 +99,7 @@ class SelfFilter:
     The arm is approximated by capsules of radius ``link_radius`` (m) between the origins of
     the frames of :data:`ARM_CHAIN` (shoulder to flange); the gripper by a box in the tcp frame
     (x closing, z approach): |x| <= width / 2 + ``finger_margin``, |y| <= ``gripper_half_y``,
-    z in [``gripper_z_min``, ``gripper_z_max``] (m), which the housing widens to |x| <=
-    ``housing_half_x`` for z <= ``housing_z_max``: the housing (0.13 x 0.06 m, 0.06 to 0.15
-    m behind the tcp) does not close with the fingers (a gripper closed to 35 mm left its
-    ends, 15 mm strips 0.25 m above the table, as points standing on the table).
+    z in [``gripper_z_min``, ``gripper_z_max``] (m).
     """
 
     robot: RobotModel
@@ -111,8 +108,6 @@ class SelfFilter:
     gripper_half_y: float = 0.04
     gripper_z_min: float = -0.17
     gripper_z_max: float = 0.02
-    housing_half_x: float = 0.075
-    housing_z_max: float = -0.05
     default_width: float = 0.09
 
     def __post_init__(self) -> None:
@@ -150,13 +145,8 @@ class SelfFilter:
             hit |= _segment_distance(pn, a, b) <= self.link_radius
         w = self.default_width if gripper_width is None else float(gripper_width)
         local = (pn - T_world_tcp.translation) @ T_world_tcp.rotation
-        half_x = np.where(
-            local[:, 2] <= self.housing_z_max,
-            max(0.5 * w + self.finger_margin, self.housing_half_x),
-            0.5 * w + self.finger_margin,
-        )
         hit |= (
-            (np.abs(local[:, 0]) <= half_x)
+            (np.abs(local[:, 0]) <= 0.5 * w + self.finger_margin)
             & (np.abs(local[:, 1]) <= self.gripper_half_y)
             & (local[:, 2] >= self.gripper_z_min)
             & (local[:, 2] <= self.gripper_z_max)

@@ -21,7 +21,8 @@ from dataclasses import dataclass
 import numpy as np
 import pinocchio as pin
 
-from qpcastle.traj.paths import grasp_pose, polyline_path
+from qpcastle.traj.paths import grasp_pose
+from qpcastle.traj.task_paths import polyline_path
 
 __all__ = ["TrackingPath", "make_paths", "Q_HOME"]
 

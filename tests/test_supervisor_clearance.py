@@ -17,8 +17,9 @@ from qpcastle.supervisor.clearance import Carried, Obstacle, clears, shared_volu
 from qpcastle.supervisor.motion import Motion
 from qpcastle.supervisor.world import distinct
 from qpcastle.traj import KinematicLimits
-from qpcastle.traj.paths import grasp_pose, transfer_path
+from qpcastle.traj.paths import grasp_pose
 from qpcastle.traj.settings import load_traj_settings
+from qpcastle.traj.task_paths import transfer_path
 
 ROBOT = RobotModel()
 Z0 = ROBOT.workcell.table.top_z

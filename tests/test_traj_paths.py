@@ -17,14 +17,11 @@ from qpcastle.traj.paths import (
     BezierPath,
     CompositePath,
     LinePath,
-    approach_path,
     grasp_pose,
-    polyline_path,
-    retreat_path,
     slerp,
-    transfer_path,
 )
 from qpcastle.traj.settings import PathSettings
+from qpcastle.traj.task_paths import approach_path, polyline_path, retreat_path, transfer_path
 
 R_KEEP = 0.15  # m, the QP's shoulder keep-out (config/ik.yaml)
 MM, DEG = 1e-3, np.deg2rad(1.0)

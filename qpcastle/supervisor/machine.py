@@ -245,8 +245,6 @@ class Supervisor:
         """The look after the last target: blocks found again where a failed target's block
         was, and blocks no target accounts for, planned as new targets."""
         self.eyes.perceive("after the last target")
-        if not self.c.world.observations:
-            self.identity.never_there()
         for o in self.identity.found_again():
             self._plan_seen(chosen, o, f"planned again: its block lies at {xy_text(o)}")
         for o in self.identity.unplanned():

@@ -27,8 +27,8 @@ from ..model.mjcf import OBSTACLE_GEOMS, arm_geom_names, build_arm_model
 from ..model.robot import RobotModel
 from ..traj import KinematicLimits, LinePath, to_joint_path
 from ..traj.convert import PathInfeasible
-from ..traj.paths import transfer_path
 from ..traj.settings import TrajSettings
+from ..traj.task_paths import transfer_path
 from ..traj.timing import ruckig_joint_move, ruckig_path
 from .clearance import Carried, Obstacle, clears
 
@@ -330,7 +330,7 @@ class Motion:
         """A long move to ``targets`` (one pose, or equivalent poses to choose from, e.g. the
         two grasps of a symmetric gripper): the Bézier transfer that keeps the wrist centre out
         of the shoulder zone and lands vertically; ``rise`` and ``land`` (m): on vertical
-        lines that long at the start and the end (:func:`~qpcastle.traj.paths.transfer_path`:
+        lines that long at the start and the end (:func:`~qpcastle.traj.task_paths.transfer_path`:
         a block stood on studs comes off them, and goes onto them, straight; they cost about
         0.5 s).  Its lift is the lowest of
         ``traj.path.low_lifts``, ``bezier_lift`` and 1.4 and 1.8 times that whose curve keeps

@@ -9,18 +9,8 @@ timing law (:mod:`qpcastle.traj.timing`) turns the JointPath into a :class:`Join
 from .convert import PathInfeasible, to_joint_path
 from .joint_path import JointPath
 from .limits import KinematicLimits
-from .paths import (
-    BezierPath,
-    CartesianPath,
-    CompositePath,
-    LinePath,
-    approach_path,
-    grasp_pose,
-    polyline_path,
-    retreat_path,
-    slerp,
-    transfer_path,
-)
+from .paths import BezierPath, CartesianPath, CompositePath, LinePath, grasp_pose, slerp
+from .task_paths import approach_path, polyline_path, retreat_path, transfer_path
 from .trajectory import JointTrajectory
 
 __all__ = [

@@ -61,7 +61,7 @@ class Skills(SkillContext):
         """Put the held block at ``T_world_block`` (its bottom ``place_clearance`` above the
         support), release and retreat.  The transfer rises on a vertical line off the blocks
         it was picked from, and lands on one onto the blocks it is put on
-        (``traj.path.landing``; see :func:`~qpcastle.traj.paths.transfer_path`).
+        (``traj.path.landing``; see :func:`~qpcastle.traj.task_paths.transfer_path`).
         ``symmetric``: any yaw of the class's symmetry will do (the one nearest the wrist is
         used).  Returns the block pose commanded."""
         plan = _or_raise(plan_place(self, held, T_world_block, symmetric), Unreachable)

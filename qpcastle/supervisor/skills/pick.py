@@ -22,6 +22,7 @@ from ..motion import ProtectiveStop
 from .base import DescentStopped, Held, Refusal, SkillContext, SkillError, SkillResult
 from .geometry import above_table, box_offset, centre_xy, extent, lifted
 from .grip import NO_REACH, grip, opening, release_and_retreat, within_reach
+from .turn import fingertips
 
 __all__ = [
     "PickPlan",
@@ -160,8 +161,6 @@ def tilted(ctx: SkillContext, obs: BlockObservation, T: pin.SE3, width: float) -
     keep their faces on the block's (the tilt turns them in their own plane): by the box,
     the only grasps of an upright block whose every vertical grasp brings the housing too
     near the box."""
-    from .turn import fingertips  # the pads' corners, as a turn's tilted grasp has them
-
     away = box_offset(ctx, centre_xy(obs))
     if np.linalg.norm(away) < 1e-6:
         return []

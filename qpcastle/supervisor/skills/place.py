@@ -42,7 +42,7 @@ def plan_place(
     """The place of the held block at ``T_world_block`` (its bottom ``place_clearance``
     above the support).  The transfer rises on a vertical line off the blocks it was picked
     from, and lands on one onto the blocks it is put on (``traj.path.landing``; see
-    :func:`~qpcastle.traj.paths.transfer_path`): their studs enter its cells.
+    :func:`~qpcastle.traj.task_paths.transfer_path`): their studs enter its cells.
     ``symmetric``: any yaw of the class's symmetry will do (the transfer takes the one
     nearest the wrist).  A :class:`Refusal` if no tcp pose is within reach."""
     block = BLOCK_CLASSES[held.class_name]

@@ -12,13 +12,12 @@ import numpy as np
 import pytest
 from scipy.spatial import ConvexHull, cKDTree
 
+from qpcastle.model.block_collision import add_block_to_spec, collision_pieces
 from qpcastle.model.blocks import (
     BLOCK_CLASSES,
     COLLISION_GROUP,
     FACE_NAMES,
     RENDER_GROUP,
-    add_block_to_spec,
-    collision_pieces,
     get_block_class,
     mass_properties,
     render_mesh,

@@ -45,11 +45,11 @@ from pydantic import Field, field_validator, model_validator
 from scipy.spatial import ConvexHull
 
 from ..ik.analytic import AnalyticIK
+from ..model.block_collision import add_block_to_spec
 from ..model.blocks import (
     BLOCK_CLASSES,
     BlockClass,
     RestingFace,
-    add_block_to_spec,
     render_mesh,
 )
 from ..model.config_io import ConfigError, StrictModel, load_yaml_model

@@ -459,3 +459,29 @@ def test_an_upright_block_out_of_every_vertical_grasp_by_the_box_is_carried_away
     assert len(carried) == 1
     assert rep.blocks[0].relocated and rep.blocks[0].held == 1
     assert not any(e["state"] == "STOP" for e in events)
+
+
+def test_a_class_read_on_two_blocks_in_per_class_is_looked_at_again_turned(tmp_path):
+    """A2 has one block of each class.  An upright CHAMFER lies along the camera's view with
+    its slope turned away, hidden behind its own full-height end: the first perception reads
+    it as an X1-Y1-Z2, the class of another block (tests/scenes/
+    chamfer_hidden_slope_beside_a_square_block.yaml).  A block of the class read twice is
+    turned 90 degrees where it stands before any is placed; seen again, the CHAMFER is read
+    as itself and every block goes to its own class's place, within 5 mm and 5 deg."""
+    scene = Path(__file__).parent / "scenes" / "chamfer_hidden_slope_beside_a_square_block.yaml"
+    raw = {"seed": 0, "task": {"kind": "per_class"}, "scene": {"file": str(scene)}}
+    cfg = tmp_path / "run.yaml"
+    cfg.write_text(yaml.safe_dump(raw))
+    rep, code = _run(tmp_path, cfg)
+    events = _events(tmp_path)
+    first_seen = next(e for e in events if e["state"] == "SEEN")["detail"]
+    assert first_seen.count("X1-Y1-Z2/") == 2 and "CHAMFER" not in first_seen
+    turned = [
+        e for e in events if e["state"] == "RELOCATE" and "read on more than one" in e["detail"]
+    ]
+    assert 1 <= len(turned) <= 3
+    assert code == 0 and rep.status == "success", rep.message
+    sc = rep.score
+    assert sc["placed_ok"] == sc["required"] == 3
+    assert sc["max_pos_err_mm"] <= 5.0 and sc["max_yaw_err_deg"] <= 5.0
+    assert sc["off_table"] == 0

@@ -18,7 +18,10 @@ from ..perception.service import similar_classes
 from ..perception.types import BlockObservation
 from .context import Context
 from .looking import Observer
+from .motion import MotionError
 from .progress import FINAL, NOT_SEEN, TargetProgress
+from .recovery import let_go
+from .skills import SkillError, Skills
 from .world import xy_dist, xy_text
 
 __all__ = ["Identity", "longer_classes"]
@@ -52,6 +55,63 @@ class Identity:
     def __init__(self, ctx: Context, eyes: Observer):
         self.c = ctx
         self.eyes = eyes
+
+    # -- before the first target (A2) -------------------------------------------------------
+    def one_per_class(self) -> None:
+        """per_class: the task has one block of each class, so a class read on more than one
+        block is read wrongly on all but one.  A longer block whose far part the camera cannot
+        see reads as a shorter class of its width and height, and no fit on that frame tells
+        them apart (e.g. a CHAMFER lying along the camera's view, its slope turned away,
+        hidden behind its own full-height end and studs: from the camera the same points as
+        the one-unit block of its width).  So each block of such a class, worst fit first, is
+        carried back to where it stands turned 90 degrees about the vertical (its length now
+        across the view), and the table is perceived again from home, until the class is
+        read on one block or each of its blocks was turned once (a turn that failed is tried
+        once more).  The grasp closes across the camera's line of sight if it can (a grasp
+        across it may land a pad on the part the camera cannot see).  A block the arm cannot
+        carry is left as it is."""
+        c = self.c
+        cam = np.asarray(c.camera.capture().T_world_camera.translation, dtype=float)
+        turned: list[np.ndarray] = []  # where a block was turned
+        tried: list[np.ndarray] = []  # where a turn was tried
+        while True:
+            o = self._doubled(turned, tried)
+            if o is None:
+                return
+            xy = Skills.centre_xy(o)
+            tried.append(xy)
+            c.log(
+                "RELOCATE",
+                "",
+                f"{o.class_name} read on more than one block (the task has one per class): "
+                f"the one at {xy_text(o)} turned +90 deg where it stands, to be seen again",
+            )
+            sight = np.r_[xy - cam[:2], 0.0]
+            try:
+                c.skills.relocate(o, xy, np.pi / 2, across=sight / np.linalg.norm(sight))
+                turned.append(xy)
+            except (SkillError, MotionError) as exc:
+                c.log("RELOCATE", "", f"not turned: {str(exc)[:160]}")
+                let_go(c, "", exc)
+            c.motion.home(c.q_home)
+            self.eyes.perceive("after turning a block read twice")
+
+    def _doubled(self, turned: list[np.ndarray], tried: list[np.ndarray]):
+        """The worst-fitting block of a class read on more than one block, not within 2 cm
+        of a spot in ``turned`` nor of two in ``tried`` (a turn that failed is tried once
+        more: a protective stop puts the block down where it was); None if there is none."""
+        obs = self.c.world.observations
+        names = [o.class_name for o in obs]
+
+        def near(o: BlockObservation, spots: list[np.ndarray]) -> int:
+            return sum(np.linalg.norm(Skills.centre_xy(o) - xy) <= 0.02 for xy in spots)
+
+        cands = [
+            o
+            for o in obs
+            if names.count(o.class_name) > 1 and not near(o, turned) and near(o, tried) < 2
+        ]
+        return min(cands, key=lambda o: o.fitness, default=None)
 
     # -- during a target -------------------------------------------------------------------
     def misidentified(self, p: TargetProgress, last: BlockObservation | None):

@@ -160,6 +160,8 @@ class Supervisor:
         self.eyes.perceive()
         c.log("PLAN", "", f"{c.task.kind}")
         if c.book is None:
+            if c.task.kind == "per_class":
+                self.identity.one_per_class()
             names = [o.class_name for o in c.world.observations]
             c.book = TargetBook(c.task, task_targets(c.task, names, c.workcell), False, c.workcell)
         try:

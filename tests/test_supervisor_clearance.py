@@ -253,3 +253,42 @@ def test_the_fallback_joint_move_is_refused_where_it_sweeps_the_arm_into_the_tab
     with pytest.raises(MotionError, match="from the table or the box"):
         motion._high_joint_transfer(T, 0.055, "")
     assert motion.moves == moves_before  # nothing ran
+
+
+@pytest.mark.parametrize(
+    ("a", "yaw_a", "b", "yaw_b"),
+    [
+        ((0.952, 0.527), 1.748, (0.954, 0.677), 2.441),  # short, the IK branch changes
+        ((0.058, 0.676), -2.685, (0.933, 0.255), -2.951),  # across the table
+    ],
+)
+def test_a_fallback_joint_move_that_would_dip_goes_through_a_higher_waypoint(
+    motion, a, yaw_a, b, yaw_b
+):
+    """From the safe height above ``a`` to a grasp 30 mm above the table at ``b``: the one
+    joint move at the safe height between them dips toward the table (pairs found by
+    sampling grasps over the table); the fallback transfer goes through a waypoint above and
+    between them instead.  It arrives within 1 mm, and no arm link touches the table, the
+    box or a block."""
+    from qpcastle.eval import ContactMonitor
+    from qpcastle.supervisor.motion import MotionError
+
+    T_b = grasp_pose(b[0], b[1], Z0 + 0.03, yaw_b)
+    up = grasp_pose(a[0], a[1], motion.safe_z, yaw_a)
+    above = grasp_pose(b[0], b[1], motion.safe_z, yaw_b)
+    q_up = motion.goal_configuration(up, SimArm(World(ROBOT)).joint_positions())  # as sampled
+    motion.arm.world.set_arm_qpos(q_up)
+    q_above = motion.goal_configuration(above, motion.goal_configuration(T_b, q_up))
+    with pytest.raises(MotionError, match="dips to"):
+        motion._check_joint_move(q_up, q_above, Carried.gripper(0.055), "")
+    monitor = ContactMonitor(motion.arm.world)
+    monitor.attach(motion.arm.executor)
+    try:
+        moves = motion.moves
+        motion._high_joint_transfer(T_b, 0.055, "")
+        assert motion.moves - moves == 3  # to the waypoint, above b, down
+    finally:
+        motion.arm.executor.tick_callbacks.remove(monitor.check)
+    T = motion.tcp_pose()
+    assert np.linalg.norm(T.translation - T_b.translation) < 1e-3
+    assert monitor.count == 0

@@ -37,6 +37,8 @@ __all__ = ["Motion", "MotionError", "ProtectiveStop"]
 #: The least distance (m) of the arm's links from the table and the box along the fallback
 #: transfer's joint move (its ends are at the safe height; the branches between may dip).
 _SWEEP_CLEARANCE = 0.02
+# how much higher than the higher of its ends a waypoint of a fallback joint move goes (m)
+_VIA_RISES = (0.10, 0.20)
 
 
 #: the links whose cylinders :meth:`Motion.links_clear` keeps off the known blocks
@@ -440,7 +442,8 @@ class Motion:
         checked against what is there, as a bound on the dip refuses moves over empty
         table), and unless the arm's links keep ``_SWEEP_CLEARANCE`` from the table and the
         box all along (a joint move between two IK branches can sweep wrist 1 through the
-        table while the tcp stays high)."""
+        table while the tcp stays high).  A joint move refused so goes through a waypoint
+        higher up if two moves through it keep clear (:meth:`_high_legs`)."""
         T0 = self.tcp_pose()
         up = pin.SE3(T0.rotation, np.r_[T0.translation[:2], max(T0.translation[2], self.safe_z)])
         above = pin.SE3(T.rotation, np.r_[T.translation[:2], max(T.translation[2], self.safe_z)])
@@ -451,26 +454,78 @@ class Motion:
         q_above = None if q_goal is None else self.goal_configuration(above, q_goal)
         if q_up is None or q_above is None:
             raise MotionError(f"no IK solution outside the keep-outs at the safe height{note}")
-        if np.max(np.abs(q_above - q_up)) > 1e-6:
-            traj = ruckig_joint_move(q_up, q_above, self.limits, self.traj.ruckig.control_rate_hz)
-            poses = np.array([self.robot.fk(q).homogeneous for q in traj.q[::10]])
-            carried = carried or self._open_gripper(gripper_width)
-            gap = self.traj.path.obstacle_clearance
-            if not clears(poses, carried, [*self._cell, *self._known()], gap, 0.005):
-                z = poses[:, 2, 3].min()
-                raise MotionError(
-                    f"joint move at the safe height dips to z = {z:.3f} m, too near the table, "
-                    f"the box or a known block{note}"
-                )
-            low = min(self.clearance(q) for q in traj.q[::10])
-            if low < _SWEEP_CLEARANCE:
-                raise MotionError(
-                    f"joint move at the safe height brings the arm {1e3 * low:.0f} mm from the "
-                    f"table or the box{note}"
-                )
+        carried = carried or self._open_gripper(gripper_width)
+        legs = self._high_legs(q_up, q_above, up, above, carried, note)
         self.line(up, gripper_width)
-        self.joint_move(q_above, gripper_width, note)
+        for q in legs:
+            self.joint_move(q, gripper_width, note)
         return self.line(T, gripper_width)
+
+    def _high_legs(self, q_up, q_above, up: pin.SE3, above: pin.SE3, carried, note: str):
+        """The joint moves (their end configurations) from ``q_up`` to ``q_above``: one
+        straight joint move if it keeps clear (:meth:`_check_joint_move`), else two through
+        a waypoint above the middle of the two tcp positions (:meth:`_via_xy`), ``_VIA_RISES``
+        higher than the higher of them, the tcp turned half way (a joint move between far
+        configurations dips most at its middle; two shorter ones dip less), in the IK branch
+        nearest ``q_up``, else nearest ``q_above`` (the branch may change on the way).
+        Raises the straight move's :class:`MotionError` if no waypoint helps."""
+        try:
+            self._check_joint_move(q_up, q_above, carried, note)
+            return [q_above]
+        except MotionError as exc:
+            refusal = exc
+        R = pin.exp3(0.5 * pin.log3(up.rotation.T @ above.rotation))
+        z = max(up.translation[2], above.translation[2])
+        xy = self._via_xy(up.translation[:2], above.translation[:2])
+        for rise in _VIA_RISES:
+            via = pin.SE3(up.rotation @ R, np.r_[xy, z + rise])
+            for ref in (q_up, q_above):
+                q_via = self.goal_configuration(via, ref, clearance=_SWEEP_CLEARANCE)
+                if q_via is None:
+                    continue
+                try:
+                    self._check_joint_move(q_up, q_via, carried, note)
+                    self._check_joint_move(q_via, q_above, carried, note)
+                except MotionError:
+                    continue
+                return [q_via, q_above]
+        raise refusal
+
+    def _via_xy(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        """World xy (m) of a fallback joint move's waypoint between the tcp positions ``a``
+        and ``b``: their middle, moved out from the shoulder axis to twice the shoulder
+        keep-out radius if it lies nearer (the wrist cannot pass near the axis; a move
+        across the table goes round it, on the side of the middle)."""
+        o = self.robot.shoulder_axis[0][:2]
+        mid = 0.5 * (a + b)
+        d = mid - o
+        if np.linalg.norm(d) < 1e-6:
+            d = np.array([-(b - a)[1], (b - a)[0]])
+        r = max(float(np.linalg.norm(d)), 2.0 * self.keepout.r_shoulder)
+        return o + r * d / np.linalg.norm(d)
+
+    def _check_joint_move(self, qa: np.ndarray, qb: np.ndarray, carried, note: str) -> None:
+        """Refuses (:class:`MotionError`) the joint move ``qa`` -> ``qb`` unless, at its
+        samples, ``carried`` keeps ``obstacle_clearance`` above the table, the box and the
+        known obstacles and the arm's links keep ``_SWEEP_CLEARANCE`` from the table and the
+        box (see :meth:`_high_joint_transfer`)."""
+        if np.max(np.abs(qb - qa)) <= 1e-6:
+            return
+        traj = ruckig_joint_move(qa, qb, self.limits, self.traj.ruckig.control_rate_hz)
+        poses = np.array([self.robot.fk(q).homogeneous for q in traj.q[::10]])
+        gap = self.traj.path.obstacle_clearance
+        if not clears(poses, carried, [*self._cell, *self._known()], gap, 0.005):
+            z = poses[:, 2, 3].min()
+            raise MotionError(
+                f"joint move at the safe height dips to z = {z:.3f} m, too near the table, "
+                f"the box or a known block{note}"
+            )
+        low = min(self.clearance(q) for q in traj.q[::10])
+        if low < _SWEEP_CLEARANCE:
+            raise MotionError(
+                f"joint move at the safe height brings the arm {1e3 * low:.0f} mm from the "
+                f"table or the box{note}"
+            )
 
     def _open_gripper(self, gripper_width: float | None) -> Carried:
         """The empty gripper as a transfer carries it: opened to ``gripper_width`` on the way,

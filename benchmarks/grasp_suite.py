@@ -1,6 +1,6 @@
 """Grasp benchmark: every block class in every stable resting posture, picked by friction alone.
 
-    python benchmarks/grasp_suite.py [--quick] --json PATH
+    python benchmarks/grasp_suite.py [--quick] --json PATH [--workers W] [--address ADDR]
 
 For each (class, posture): the block rests on the table at a fixed spot; with its true pose
 (no perception here) the motion core plans a vertical grasp across the block's narrower
@@ -9,12 +9,16 @@ horizontal side, the arm approaches, the gripper closes (force-limited), lifts 0
 puts the block down and releases it.  Slip is the block's pose relative to the tcp, from the
 moment the fingers closed to just before release (max over the segment ends), in mm and degrees.
 Tower: four X1-Y2-Z2 stacked and left alone for 5 s; drift is the largest block displacement.
-rtf: simulated time over wall time of all the physics stepping (rendering off).
+rtf: simulated time over wall time of all the physics stepping (rendering off).  The cases
+run on ``W`` Ray actors (:mod:`engine`), each with its own :class:`Runner`; a case that raised
+or whose worker died is a failed case with the reason.  Provenance (commit, command, machine,
+start time) is recorded in the JSON.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import time
 from pathlib import Path
@@ -24,7 +28,9 @@ import pinocchio as pin
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from common import machine_info, write_json_atomic  # noqa: E402
+from common import eta, machine_info, provenance, write_json_atomic  # noqa: E402
+from engine import sweep  # noqa: E402
+from stats import rate  # noqa: E402
 
 from qpcastle.ik import make_solver, pose_error  # noqa: E402
 from qpcastle.model import RobotModel  # noqa: E402
@@ -234,10 +240,39 @@ def print_table(result: dict) -> None:
         )
     Console(width=130).print(t)
     tw = result["tower"]
+    if tw.get("drift_mm") is None:
+        print(f"tower: not run ({tw.get('error')}); rtf {result['rtf']:.1f}")
+        return
     print(
         f"tower: {tw['blocks']} blocks, standing={tw['standing']}, drift {tw['drift_mm']:.3f} mm,"
         f" pitch {tw['pitch_mm']} mm; rtf {result['rtf']:.1f}"
     )
+
+
+def make_runner() -> Runner:
+    """A worker's :class:`Runner` (its solvers built once)."""
+    return Runner(RobotModel())
+
+
+def run_job(kind: str, class_name: str = "", face_name: str = "", *, state: Runner) -> dict:
+    """One job on a worker's runner: a grasp case (``kind`` "case") or the tower ("tower"),
+    with the physics time it stepped (``sim_s``, ``physics_wall_s``)."""
+    s0, w0 = state.sim_s, state.wall_s
+    if kind == "tower":
+        row = state.tower()
+    else:
+        row = state.case(class_name, BLOCK_CLASSES[class_name].resting_face(face_name))
+    return row | {"sim_s": state.sim_s - s0, "physics_wall_s": state.wall_s - w0}
+
+
+def failed_row(job: tuple, reason: str, tb: str | None = None) -> dict:
+    kind, class_name, face_name = job
+    if kind == "tower":
+        return {"blocks": None, "standing": False, "drift_mm": None, "error": reason}
+    return {
+        "class": class_name, "posture": face_name, "width_mm": None, "success": False,
+        "slip_mm": None, "slip_deg": None, "error": reason, "traceback": tb,
+    }  # fmt: skip
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -245,45 +280,66 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--quick", action="store_true", help="upright and one lying posture per class")
     p.add_argument("--json", type=Path, required=True)
     p.add_argument("--classes", help="comma-separated subset of classes")
+    p.add_argument("--workers", type=int, default=os.cpu_count() or 1, help="Ray actors")
+    p.add_argument("--address", default=None, help="an existing Ray cluster (default: start one)")
     args = p.parse_args(argv)
-    robot = RobotModel()
-    runner = Runner(robot)
+    prov = provenance(None, sys.argv[1:] if argv is None else list(argv))
     classes = args.classes.split(",") if args.classes else list(BLOCK_CLASSES)
-    cases = []
-    t0 = time.perf_counter()
+    jobs = []
     for cname in classes:
         faces = BLOCK_CLASSES[cname].resting_faces
         if args.quick:
             faces = [f for f in faces if f.name == "upright"] + [
                 f for f in faces if f.name != "upright"
             ][:1]
-        for face in faces:
-            row = runner.case(cname, face)
-            cases.append(row)
-            print(
-                f"  {cname:22s} {face.name:12s} {'ok' if row['success'] else 'FAILED'} "
-                f"slip {row.get('slip_mm')} mm {row.get('slip_deg')} deg "
-                f"{row.get('error', '')}",
-                file=sys.stderr,
-            )
-    tower = runner.tower()
+        jobs += [("case", cname, face.name) for face in faces]
+    jobs.append(("tower", "", ""))
+    t0 = time.perf_counter()
+    done = [0]
+
+    def on_row(job: tuple, row: dict) -> None:
+        done[0] += 1
+        what = "tower" if job[0] == "tower" else f"{job[1]:22s} {job[2]:12s}"
+        ok = row.get("standing") if job[0] == "tower" else row.get("success")
+        print(
+            f"  [{done[0]:2d}/{len(jobs)} {eta(done[0], len(jobs), t0)}] {what} "
+            f"{'ok' if ok else 'FAILED'} slip {row.get('slip_mm')} mm {row.get('slip_deg')} deg "
+            f"{row.get('error', '')}",
+            file=sys.stderr,
+        )
+
+    rows = sweep(
+        "grasp_suite:run_job",
+        jobs,
+        args.workers,
+        failed_row,
+        on_row,
+        address=args.address,
+        setup_ref="grasp_suite:make_runner",
+    )
+    cases, tower = rows[:-1], rows[-1]
+    sim_s = sum(r.get("sim_s") or 0.0 for r in rows)
+    phys = sum(r.get("physics_wall_s") or 0.0 for r in rows)
+    ok = sum(bool(c["success"]) for c in cases)
     result = {
         "cases": cases,
         "tower": tower,
-        "rtf": runner.sim_s / max(runner.wall_s, 1e-9),
+        "rtf": sim_s / max(phys, 1e-9),
         "summary": {
             "cases": len(cases),
-            "succeeded": sum(c["success"] for c in cases),
+            "succeeded": ok,
+            "success": rate(ok, len(cases)),
             "max_slip_mm": max(
                 (c["slip_mm"] for c in cases if c.get("slip_mm") is not None), default=None
             ),
             "max_slip_deg": max(
                 (c["slip_deg"] for c in cases if c.get("slip_deg") is not None), default=None
             ),
-            "sim_s": runner.sim_s,
-            "physics_wall_s": runner.wall_s,
+            "sim_s": sim_s,
+            "physics_wall_s": phys,
         },
         "machine": machine_info() | {"wall_s": time.perf_counter() - t0, "quick": args.quick},
+        "provenance": prov | {"workers": args.workers},
     }
     write_json_atomic(args.json, result)
     print_table(result)

@@ -24,7 +24,7 @@ import pinocchio as pin
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from common import machine_info, save_figure, write_json_atomic  # noqa: E402
+from common import machine_info, provenance, save_figure, write_json_atomic  # noqa: E402
 from tracking_paths import make_paths  # noqa: E402
 
 from qpcastle.ik import load_ik_settings, make_solver, pose_error  # noqa: E402
@@ -77,7 +77,8 @@ def bench_global(robot: RobotModel, n: int, seed: int) -> dict:
     q_mid = robot.limits.mid
     out: dict = {}
 
-    # analytic: batched over all poses, time per pose
+    # analytic: timed per call (median and p99 measured), and batched over all poses (the
+    # batch's mean time per pose, apart)
     analytic = make_solver("analytic", robot)
     H = np.stack([T.homogeneous for T in targets])
     analytic.solve_batch(H[:10], q_mid)  # warm-up
@@ -85,18 +86,26 @@ def bench_global(robot: RobotModel, n: int, seed: int) -> dict:
     Qc, okc = analytic.solve_batch(H, q_mid)
     dt = (time.perf_counter() - t0) / n
     ok = [bool(o) and _ok(robot, q, T) for q, o, T in zip(Qc, okc, targets, strict=True)]
+    per_call, ok_call = [], []
+    for T in targets:
+        t1 = time.perf_counter()
+        res = analytic.solve(T, q_mid)
+        per_call.append(time.perf_counter() - t1)
+        ok_call.append(bool(res.success) and _ok(robot, res.q, T))
     Qall, valid = analytic.solve_all(H)
     worst = 0.0
     for T, Qs, vs in zip(targets, Qall, valid, strict=True):
         for q in Qs[vs]:
             worst = max(worst, np.abs(robot.fk(q).homogeneous - T.homogeneous).max())
-    out["analytic"] = _stats([dt] * n, ok) | {
-        "batched": True,
+    out["analytic"] = _stats(per_call, ok_call) | {
+        "batched_mean_us": dt * 1e6,
+        "batched_solve_rate": float(np.mean(ok)),
         "max_solution_err": float(worst),
         "mean_solutions": float(valid.sum(axis=1).mean()),
     }
     print(
-        f"  analytic: {dt * 1e6:.2f} us/pose, max error of any returned solution {worst:.1e}",
+        f"  analytic: {np.median(per_call) * 1e6:.2f} us per call (median), {dt * 1e6:.2f} us/pose"
+        f" batched, max error of any returned solution {worst:.1e}",
         file=sys.stderr,
     )
 
@@ -177,9 +186,11 @@ def _peers_global(robot: RobotModel, targets: list, q_mid: np.ndarray) -> dict:
         task = FrameTask("tcp", position_cost=1.0, orientation_cost=1.0)
         times, oks = [], []
         for i, T in enumerate(targets):
+            # the configuration (its data and forward kinematics) is built outside the timed
+            # part, as our solvers get their model before they are timed
+            conf = pink.Configuration(robot.model, robot.model.createData(), q_mid.copy())
             t0 = time.perf_counter()
             deadline = t0 + BUDGET_S
-            conf = pink.Configuration(robot.model, robot.model.createData(), q_mid.copy())
             task.set_target(T)
             ok = False
             while time.perf_counter() < deadline:
@@ -446,6 +457,7 @@ def main(argv: list[str] | None = None) -> int:
         "tracking": track,
         "tracking_paths": paths_info,
         "machine": machine_info() | {"wall_s": time.perf_counter() - t0, "quick": args.quick},
+        "provenance": provenance(None, sys.argv[1:] if argv is None else list(argv)),
     }
     write_json_atomic(args.json, result)
     print_tables(result)

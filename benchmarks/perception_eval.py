@@ -2,6 +2,7 @@
 against ground truth on held-out scenes.
 
     python benchmarks/perception_eval.py --scenes N --seed S --json PATH [--width W --height H]
+        [--workers W] [--address RAY_ADDRESS]
 
 Scenes: generated from seeds S, S+1, ... (never the detector's training seeds), alternating
 per_class (upright, 5 blocks) and towers (5 blocks, lying and upright), depth noise on; every
@@ -9,16 +10,25 @@ third frame has the arm moved into view over the table (the joint state goes to 
 as on the robot).  Rows: ``detector+icp`` (the shipped detector's boxes, then kiss-icp) when
 weights exist, and the geometric-only ablation (depth clustering, no detector).
 
-Matching: an observation matches the nearest unmatched true block whose geometric centre is
-within 20 mm of the observed one.  Pose error is symmetry-aware: the smallest rotation over the
-class's yaw symmetries; "face" is right when the same block axis points up (up to symmetry).
-ADD-S 10 %: mean closest-point distance of the surface under the two poses below 10 % of the
-block's diameter.  Time per frame: everything after the render.
+Matching: the (true block, observation) pairs closest first, each used once, whose geometric
+centres lie within ``MATCH_MM`` (60 mm: about half the longest block, so that a block seen far
+off its pose is a matched block with a large error, not a miss and a false positive).  Every
+matched block's position error counts, whatever its class read (``pos_err_mm``; the class-right
+ones apart, ``pos_err_class_ok_mm``); true blocks left unmatched are ``misses``, observations
+left unmatched ``false_positives``.  ``class_accuracy`` is over all true blocks (a miss is a
+wrong class); ``face_accuracy`` over the blocks whose class was right.  Pose error is
+symmetry-aware: the smallest rotation over the class's yaw symmetries; "face" is right when the
+same block axis points up (up to symmetry).  ADD-S 10 %: mean closest-point distance of the
+surface under the two poses below 10 % of the block's diameter, over all true blocks.  Time per
+frame: everything after the render.  The scenes run on Ray actors (:mod:`engine`), each with
+the services built once; a scene that raised or whose worker died is counted in
+``failed_scenes`` (its blocks are misses).  Rates come with their Wilson 95 % interval.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import time
 from pathlib import Path
@@ -29,7 +39,9 @@ from scipy.spatial import cKDTree
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from common import machine_info, write_json_atomic  # noqa: E402
+from common import eta, machine_info, provenance, write_json_atomic  # noqa: E402
+from engine import sweep  # noqa: E402
+from stats import rate  # noqa: E402
 
 from qpcastle.model import RobotModel  # noqa: E402
 from qpcastle.model.blocks import BLOCK_CLASSES, render_mesh, surface_points  # noqa: E402
@@ -37,7 +49,7 @@ from qpcastle.perception import VisionService  # noqa: E402
 from qpcastle.sim import RGBDCamera, SceneSettings, generate_scene, scene_world  # noqa: E402
 from qpcastle.sim.truth import block_poses  # noqa: E402
 
-MATCH_MM = 20.0
+MATCH_MM = 60.0
 
 
 def _centre_local(name: str) -> np.ndarray:
@@ -79,91 +91,137 @@ def _arm_in_view(rng, world) -> np.ndarray:
     return q
 
 
-def evaluate(robot, services: dict, n_scenes: int, seed: int, width: int, height: int) -> dict:
-    rows = {
-        name: {
-            "frames": 0,
-            "objects": 0,
-            "tp": 0,
-            "fp": 0,
-            "class_ok": 0,
-            "face_ok": 0,
-            "pos": [],
-            "rot": [],
-            "adds": 0,
-            "times": [],
-        }
-        for name in services
-    }
-    rng = np.random.default_rng(seed)
-    for k in range(n_scenes):
-        kind = "per_class" if k % 2 == 0 else "towers"
-        postures = ("upright",) if kind == "per_class" else ("upright", "side", "upside_down")
-        scene = generate_scene(
-            SceneSettings(kind=kind, n_blocks=5, postures=postures), seed + k, robot
-        )
-        world = scene_world(scene, robot)
-        q_arm = None
-        if k % 3 == 2:
-            q_arm = _arm_in_view(rng, world)
-            world.set_arm_qpos(q_arm)
-        with RGBDCamera(world.model, width=width, height=height, seed=seed + k) as cam:
-            frame = cam.capture(world.data)
-        truth = block_poses(world)
-        true = []
-        for i, b in enumerate(scene.blocks):
-            T = truth[f"block_{i}_{b.class_name}"]
-            true.append((b.class_name, T, T.act(_centre_local(b.class_name))))
-        for name, service in services.items():
-            r = rows[name]
-            t0 = time.perf_counter()
-            obs = service.observe(
-                frame,
-                q_arm=q_arm if q_arm is not None else world.arm_qpos(),
-                gripper_width=world.gripper.width(world.data),
-            )
-            r["times"].append(time.perf_counter() - t0)
-            r["frames"] += 1
-            r["objects"] += len(true)
-            free = list(range(len(true)))
-            for o in obs:
-                c_obs = o.T_world_block.act(_centre_local(o.class_name))
-                d = [np.linalg.norm(c_obs - true[j][2]) * 1e3 for j in free]
-                if not d or min(d) > MATCH_MM:
-                    r["fp"] += 1
-                    continue
-                j = free.pop(int(np.argmin(d)))
-                cname, T, c_true = true[j]
-                r["tp"] += 1
-                if o.class_name != cname:
-                    continue
-                r["class_ok"] += 1
-                R_o = o.T_world_block.rotation
-                r["face_ok"] += _face_ok(cname, T.rotation, R_o)
-                r["pos"].append(float(np.linalg.norm(c_obs - c_true) * 1e3))
-                r["rot"].append(_rot_err_deg(cname, T.rotation, R_o))
-                r["adds"] += _adds_ok(cname, T, o.T_world_block)
-        print(f"  scene {k + 1}/{n_scenes}", end="\r", file=sys.stderr, flush=True)
+def make_services(weights: str | None = None) -> dict:
+    """A worker's vision services: ``detector+icp`` (when the detector loads) and
+    ``geometric``, with the robot model."""
+    robot = RobotModel()
+    services = {}
+    try:
+        from qpcastle.perception.detector import Detector
+
+        det = Detector.load(weights) if weights else Detector.load()
+        services["detector+icp"] = VisionService(robot, detector=det)
+    except (ImportError, FileNotFoundError, ValueError, TypeError) as exc:
+        print(f"  no detector ({exc}): geometric-only ablation alone", file=sys.stderr)
+    services["geometric"] = VisionService(robot)
+    return {"robot": robot, "services": services}
+
+
+def _match(true: list, obs: list) -> list[tuple[int, int]]:
+    """(true index, observation index) pairs, closest centres first, each used once, within
+    ``MATCH_MM``."""
+    pairs = sorted(
+        (float(np.linalg.norm(c_obs - t[2]) * 1e3), i, j)
+        for j, (_, c_obs) in enumerate(obs)
+        for i, t in enumerate(true)
+    )
+    used_t, used_o, out = set(), set(), []
+    for d, i, j in pairs:
+        if d > MATCH_MM or i in used_t or j in used_o:
+            continue
+        used_t.add(i)
+        used_o.add(j)
+        out.append((i, j))
+    return out
+
+
+def eval_scene(k: int, seed: int, width: int, height: int, *, state: dict) -> dict:
+    """Scene ``k`` of the sweep from ``seed`` (per_class on even k, towers on odd; the arm in
+    view every third): per service, its counts and per-block errors."""
+    robot, services = state["robot"], state["services"]
+    rng = np.random.default_rng([seed, k])
+    kind = "per_class" if k % 2 == 0 else "towers"
+    postures = ("upright",) if kind == "per_class" else ("upright", "side", "upside_down")
+    scene = generate_scene(SceneSettings(kind=kind, n_blocks=5, postures=postures), seed + k, robot)
+    world = scene_world(scene, robot)
+    q_arm = None
+    if k % 3 == 2:
+        q_arm = _arm_in_view(rng, world)
+        world.set_arm_qpos(q_arm)
+    with RGBDCamera(world.model, width=width, height=height, seed=seed + k) as cam:
+        frame = cam.capture(world.data)
+    truth = block_poses(world)
+    true = []
+    for i, b in enumerate(scene.blocks):
+        T = truth[f"block_{i}_{b.class_name}"]
+        true.append((b.class_name, T, T.act(_centre_local(b.class_name))))
     out = {}
-    for name, r in rows.items():
+    for name, service in services.items():
+        t0 = time.perf_counter()
+        obs = service.observe(
+            frame,
+            q_arm=q_arm if q_arm is not None else world.arm_qpos(),
+            gripper_width=world.gripper.width(world.data),
+        )
+        dt = time.perf_counter() - t0
+        seen = [(o, o.T_world_block.act(_centre_local(o.class_name))) for o in obs]
+        r = {"objects": len(true), "observations": len(obs), "time_s": dt, "matched": 0}
+        r |= {"class_ok": 0, "face_ok": 0, "adds": 0, "pos": [], "pos_class_ok": [], "rot": []}
+        for i, j in _match(true, seen):
+            cname, T, c_true = true[i]
+            o, c_obs = seen[j]
+            r["matched"] += 1
+            err = float(np.linalg.norm(c_obs - c_true) * 1e3)
+            r["pos"].append(err)
+            if o.class_name != cname:
+                continue
+            r["class_ok"] += 1
+            r["pos_class_ok"].append(err)
+            R_o = o.T_world_block.rotation
+            r["face_ok"] += int(_face_ok(cname, T.rotation, R_o))
+            r["rot"].append(_rot_err_deg(cname, T.rotation, R_o))
+            r["adds"] += int(_adds_ok(cname, T, o.T_world_block))
+        out[name] = r
+    return {"scene": k, "rows": out}
 
-        def stats(v):
-            return {
-                "median": float(np.median(v)) if v else None,
-                "p95": float(np.percentile(v, 95)) if v else None,
-            }
 
+def failed_scene(job: tuple, reason: str, tb: str | None = None) -> dict:
+    return {"scene": job[0], "error": reason, "traceback": tb, "rows": {}}
+
+
+def _stats(v: list[float]) -> dict:
+    return {
+        "median": float(np.median(v)) if v else None,
+        "p95": float(np.percentile(v, 95)) if v else None,
+        "max": float(np.max(v)) if v else None,
+    }
+
+
+def summarise(scenes: list[dict], names: list[str], n_objects: int) -> dict:
+    """Per service, the rates (with Wilson intervals) and error statistics over ``scenes``
+    (their per-scene rows; a failed scene's ``n_objects`` blocks count as misses)."""
+    out = {}
+    for name in names:
+        rows = [s["rows"][name] for s in scenes if name in s["rows"]]
+        failed = len(scenes) - len(rows)
+        objects = sum(r["objects"] for r in rows) + failed * n_objects
+        matched = sum(r["matched"] for r in rows)
+        observations = sum(r["observations"] for r in rows)
+        class_ok = sum(r["class_ok"] for r in rows)
+        face_ok = sum(r["face_ok"] for r in rows)
+        adds = sum(r["adds"] for r in rows)
+
+        def cat(key: str, rows=rows) -> list[float]:
+            return [x for r in rows for x in r[key]]
+
+        rec, cls = rate(matched, objects), rate(class_ok, objects)
         out[name] = {
-            "scenes": n_scenes,
-            "objects": r["objects"],
-            "recall": r["tp"] / max(r["objects"], 1),
-            "precision": r["tp"] / max(r["tp"] + r["fp"], 1),
-            "class_accuracy": r["class_ok"] / max(r["tp"], 1),
-            "face_accuracy": r["face_ok"] / max(r["class_ok"], 1),
-            "pos_err_mm": stats(r["pos"]),
-            "yaw_err_deg": stats(r["rot"]),
-            "adds_10pct": r["adds"] / max(r["objects"], 1),
-            "time_per_frame_s": stats(r["times"]),
+            "scenes": len(scenes),
+            "failed_scenes": failed,
+            "objects": objects,
+            "misses": objects - matched,
+            "false_positives": observations - matched,
+            "recall": rec["rate"],
+            "recall_ci95": rec["ci95"],
+            "precision": matched / max(observations, 1),
+            "class_accuracy": cls["rate"],
+            "class_accuracy_ci95": cls["ci95"],
+            "face_accuracy": face_ok / max(class_ok, 1),
+            "pos_err_mm": _stats(cat("pos")),
+            "pos_err_class_ok_mm": _stats(cat("pos_class_ok")),
+            "yaw_err_deg": _stats(cat("rot")),
+            "adds_10pct": adds / max(objects, 1),
+            "time_per_frame_s": _stats([r["time_s"] for r in rows]),
         }
     return out
 
@@ -176,25 +234,46 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--width", type=int, default=1280)
     p.add_argument("--height", type=int, default=720)
     p.add_argument("--weights", type=Path, default=None, help="detector weights (default: shipped)")
+    p.add_argument("--workers", type=int, default=os.cpu_count() or 1, help="Ray actors")
+    p.add_argument("--address", default=None, help="an existing Ray cluster (default: start one)")
     args = p.parse_args(argv)
-    robot = RobotModel()
-    services = {}
-    try:
-        from qpcastle.perception.detector import Detector
-
-        det = Detector.load(args.weights) if args.weights else Detector.load()
-        services["detector+icp"] = VisionService(robot, detector=det)
-    except (ImportError, FileNotFoundError, ValueError, TypeError) as exc:
-        print(f"  no detector ({exc}): geometric-only ablation alone", file=sys.stderr)
-    services["geometric"] = VisionService(robot)
+    prov = provenance(
+        list(range(args.seed, args.seed + args.scenes)),
+        sys.argv[1:] if argv is None else list(argv),
+    )
     t0 = time.perf_counter()
-    res = evaluate(robot, services, args.scenes, args.seed, args.width, args.height)
-    main_row = res.get("detector+icp", res["geometric"])
+    jobs = [(k, args.seed, args.width, args.height) for k in range(args.scenes)]
+    done = [0]
+
+    def on_row(job: tuple, row: dict) -> None:
+        done[0] += 1
+        note = f"  {row['error']}" if row.get("error") else ""
+        print(
+            f"  scene {done[0]}/{args.scenes} {eta(done[0], args.scenes, t0)}{note}",
+            file=sys.stderr,
+        )
+
+    weights = str(args.weights) if args.weights else None
+    scenes = sweep(
+        "perception_eval:eval_scene",
+        jobs,
+        args.workers,
+        failed_scene,
+        on_row,
+        address=args.address,
+        setup_ref="perception_eval:make_services",
+        setup_args=(weights,),
+    )
+    names = sorted({n for s in scenes for n in s["rows"]}, key=lambda n: n != "detector+icp")
+    res = summarise(scenes, names or ["geometric"], 5)
+    main_row = res.get("detector+icp", res.get("geometric"))
     out = dict(main_row) | {
-        "ablation": res["geometric"],
+        "ablation": res.get("geometric"),
         "rows": res,
+        "failures": [{"scene": s["scene"], "error": s["error"]} for s in scenes if s.get("error")],
         "machine": machine_info()
         | {"wall_s": time.perf_counter() - t0, "resolution": [args.width, args.height]},
+        "provenance": prov | {"workers": args.workers},
     }
     write_json_atomic(args.json, out)
     from rich.console import Console

@@ -1,34 +1,41 @@
-"""Task suite: the four end-to-end tasks, each IK solver, many seeds, run in a process pool.
+"""Task suite: the four end-to-end tasks, each IK solver, many seeds, run on Ray.
 
     python benchmarks/task_suite.py --tasks single,per_class,towers,castle --seeds N \\
-        --seed-offset S --workers W --json PATH [--ik qp,dls] [--md PATH] [--keep-runs DIR]
+        --seed-offset S --workers W --json PATH [--ik qp,dls] [--md PATH] [--keep-runs DIR] \\
+        [--address RAY_ADDRESS]
 
 Protocol.  For every task (configuration ``config/<task>.yaml``), every IK solver (default
 ``qp`` and ``dls``) and every seed in ``S .. S+N-1``, one run of the whole pipeline
 (:func:`qpcastle.run.run_task`: scene generated from the seed, perception, planning, motion in
 simulation, ground-truth scoring) is made with video off and the event log quiet, each in its
-own output folder (a temporary one unless ``--keep-runs`` names a folder).  Runs go to a local
-``ProcessPoolExecutor`` of ``W`` workers (spawned processes; each sets ``MUJOCO_GL=egl`` unless
-set and limits torch to one thread, so W workers use about W cores).
+own output folder (a temporary one unless ``--keep-runs`` names a folder).  Runs go to ``W``
+Ray actors (:mod:`engine`: Ray started on this machine with ``W`` CPUs, or the cluster at
+``--address``; each actor sets ``MUJOCO_GL=egl`` unless set and limits torch to one thread, so
+W workers use about W cores).
 
 A run counts as a success only when the supervisor reports ``success`` *and* ground truth
 agrees: ``score.placed_ok == score.required`` (:func:`gt_success`).  A *clean* success is a
 success with no arm contact (``score.collisions == 0``: no onset of contact of an arm link with
 the table, the box or a block); a *false success* is a run the supervisor reported as a
 success that ground truth does not confirm (``placed_ok < required``; :func:`false_success`,
-the run report's message says so too).  An exception inside a worker is recorded as a failed
-run with the error text as its reason.  Times are the report's KPIs: ``total_sim_s``
-(the whole task on the robot's clock, which is what the seed project's times and the targets
-are about), ``perception_s`` and ``motion_s`` (its parts), ``wall_s`` (this machine's wall
-clock, which depends on the load of the machine: compare it only between runs of one sweep),
-and ``planning_s`` where the report has it (the planning compute charged to the robot's clock).
+the run report's message says so too).  An exception inside a worker, or a worker that died
+under its run (killed, out of memory), is recorded as a failed run with the error as its reason
+and the traceback in ``per_run``: it counts in every rate.  Rates come with their Wilson 95 %
+interval (``success_ci95``, ``clean_success_ci95``, ``false_success_ci95``: :mod:`stats`).
+Times are the report's KPIs: ``total_sim_s`` (the whole task on the robot's clock, which is
+what the seed project's times and the targets are about), ``perception_s`` and ``motion_s``
+(its parts), ``wall_s`` (this machine's wall clock, which depends on the load of the machine:
+compare it only between runs of one sweep), and ``planning_s`` where the report has it (the
+planning compute charged to the robot's clock).
 
 Output: one progress line per finished run on stderr; the JSON (written atomically after every
 finished run, so an interrupted sweep leaves what it did): per task and solver the number of
 runs, the success rate, ``clean_successes`` and ``clean_success_rate``, ``false_success`` (a
 count), means over all runs (``mean_total_sim_s`` also over the successful ones only,
 ``mean_total_sim_s_success``; ``mean_planning_s`` over the runs whose report has
-``planning_s``, null when none has), the mean fraction of required blocks placed within
+``planning_s``, null when none has), ``times``: for ``total_sim_s``, ``perception_s``,
+``planning_s``, ``motion_s`` and ``wall_s``, ``{"all": ..., "successes": ...}`` each with n,
+mean, median and p95 (:func:`stats.time_stats`), the mean fraction of required blocks placed within
 tolerance, the total of arm collisions, the largest |joint torque| / torque limit of any run
 (``max_torque_ratio``), the failures (seed, status, reasons) and every run's numbers
 (``per_run``, with ``clean_success``, ``false_success`` and ``planning_s``); ``machine``
@@ -43,22 +50,18 @@ or to ``--md``.  ``benchmarks/compare_suites.py`` puts two such JSON files side 
 from __future__ import annotations
 
 import argparse
-import datetime
 import os
-import platform
-import shlex
-import subprocess
 import sys
 import tempfile
 import time
 import traceback
-from concurrent.futures import ProcessPoolExecutor, as_completed
-from multiprocessing import get_context
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from common import machine_info, write_json_atomic  # noqa: E402
+from common import eta, machine_info, provenance, write_json_atomic, write_text_atomic  # noqa: E402
+from engine import sweep  # noqa: E402
+from stats import rate, time_stats  # noqa: E402
 
 TASKS = ("single", "per_class", "towers", "castle")
 IK_SOLVERS = ("qp", "dls")
@@ -78,22 +81,10 @@ DEFAULT_JSON = Path(__file__).resolve().parent / "results" / "task_suite.json"
 # -- worker ------------------------------------------------------------------------------------
 
 
-def _init_worker() -> None:
-    os.environ.setdefault("MUJOCO_GL", "egl")
-    os.environ.setdefault("OMP_NUM_THREADS", "1")
-    try:
-        import torch
-
-        torch.set_num_threads(1)
-    except ImportError:  # geometric-only installs
-        pass
-
-
 def run_one(
     task: str, ik: str, seed: int, out_root: str, perception_s=None, planning_s=None
 ) -> dict:
     """One run in a worker; never raises (an exception becomes a failed run)."""
-    _init_worker()
     t0 = time.perf_counter()
     row: dict = {"task": task, "ik": ik, "seed": seed}
     try:
@@ -112,18 +103,10 @@ def run_one(
             )
         )
     except Exception as exc:  # noqa: BLE001 - recorded, the sweep goes on
-        tb = traceback.format_exc(limit=4)
-        row.update(
-            status="failed",
-            success=False,
-            code=None,
-            placed_ok=0,
-            required=None,
-            kpis={"wall_s": time.perf_counter() - t0},
-            score=None,
-            reasons=[f"exception: {type(exc).__name__}: {exc}"],
-            traceback=tb,
+        row = failed_row(
+            (task, ik, seed), f"exception: {type(exc).__name__}: {exc}", traceback.format_exc(6)
         )
+        row["kpis"] = {"wall_s": time.perf_counter() - t0}
         return row
     score = rep.score or {}
     placed_ok, required = score.get("placed_ok"), score.get("required")
@@ -148,6 +131,17 @@ def run_one(
         reasons=reasons,
     )
     return row
+
+
+def failed_row(job: tuple, reason: str, tb: str | None = None) -> dict:
+    """The row of a run that did not finish (``job``: task, IK solver, seed, ...): failed,
+    nothing placed, ``reason`` and the traceback ``tb`` recorded."""
+    task, ik, seed = job[:3]
+    return {
+        "task": task, "ik": ik, "seed": seed, "status": "failed", "success": False,
+        "code": None, "placed_ok": 0, "required": None, "kpis": {}, "score": None,
+        "reasons": [reason], "traceback": tb,
+    }  # fmt: skip
 
 
 # -- outcomes (pure functions of report dicts) -------------------------------------------------
@@ -205,13 +199,24 @@ def summarise(rows: list[dict]) -> dict:
     fractions = [(r["placed_ok"] or 0) / r["required"] if r.get("required") else 0.0 for r in rows]
     collisions = [(r["score"] or {}).get("collisions") for r in rows]
     counts = outcome_counts(rows)
+    n = len(rows)
     return {
-        "runs": len(rows),
+        "runs": n,
         "successes": len(ok),
-        "success_rate": len(ok) / len(rows) if rows else None,
+        "success_rate": len(ok) / n if rows else None,
+        "success_ci95": rate(len(ok), n)["ci95"],
         "clean_successes": counts["clean_successes"],
         "clean_success_rate": counts["clean_success_rate"],
+        "clean_success_ci95": rate(counts["clean_successes"], n)["ci95"],
         "false_success": counts["false_success"],
+        "false_success_ci95": rate(counts["false_success"], n)["ci95"],
+        "times": {
+            k: {
+                "all": time_stats(kpi(r, k) for r in rows),
+                "successes": time_stats(kpi(r, k) for r in ok),
+            }
+            for k in ("total_sim_s", "perception_s", "planning_s", "motion_s", "wall_s")
+        },
         "mean_total_sim_s": _mean(kpi(r, "total_sim_s") for r in rows),
         "mean_total_sim_s_success": _mean(kpi(r, "total_sim_s") for r in ok),
         "max_total_sim_s_success": max(
@@ -254,43 +259,10 @@ def summarise(rows: list[dict]) -> dict:
                 "max_pos_err_mm": (r["score"] or {}).get("max_pos_err_mm"),
                 "max_yaw_err_deg": (r["score"] or {}).get("max_yaw_err_deg"),
                 "collisions": (r["score"] or {}).get("collisions"),
+                **({"traceback": r["traceback"]} if r.get("traceback") else {}),
             }
             for r in rows
         ],
-    }
-
-
-def _git(*args: str) -> str | None:
-    try:
-        out = subprocess.run(
-            ["git", *args],
-            cwd=Path(__file__).resolve().parent.parent,
-            capture_output=True,
-            text=True,
-            timeout=30,
-            check=True,
-        )
-    except (OSError, subprocess.SubprocessError):
-        return None
-    return out.stdout
-
-
-def provenance(seeds: list[int], argv: list[str]) -> dict:
-    """Where the numbers come from: the commit (and whether the working tree differed from it:
-    modified or untracked files, listed), the seed range, the date (UTC), the machine and the
-    command line."""
-    commit = _git("rev-parse", "HEAD")
-    status = _git("status", "--porcelain")
-    dirty = None if status is None else [line[3:] for line in status.splitlines() if line]
-    return {
-        "git_commit": commit.strip() if commit else None,
-        "git_dirty": None if dirty is None else bool(dirty),
-        "git_dirty_paths": dirty,
-        "seeds": {"first": seeds[0], "last": seeds[-1], "count": len(seeds)},
-        "date": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
-        "platform": platform.platform(),
-        "cpu_count": os.cpu_count(),
-        "command": shlex.join([Path(sys.executable).name, sys.argv[0], *argv]),
     }
 
 
@@ -356,12 +328,12 @@ def markdown_table(result: dict, tasks, iks) -> str:
 # -- main --------------------------------------------------------------------------------------
 
 
-def _write_text_atomic(path: Path, text: str) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    with os.fdopen(fd, "w") as f:
-        f.write(text)
-    os.replace(tmp, path)
+def _pids_file(path: Path | None):
+    """A callback writing the workers' process ids to ``path`` (one per line; for the test
+    that kills a worker mid-sweep), or None."""
+    if path is None:
+        return None
+    return lambda pids: path.write_text("\n".join(map(str, pids)) + "\n")
 
 
 def _csv(value: str, allowed, what: str) -> list[str]:
@@ -392,7 +364,11 @@ def main(argv: list[str] | None = None) -> int:
     )
     p.add_argument("--seeds", type=int, default=5, help="number of seeds per task and solver")
     p.add_argument("--seed-offset", type=int, default=0, help="first seed")
-    p.add_argument("--workers", type=int, default=max(1, (os.cpu_count() or 2) - 1))
+    p.add_argument(
+        "--workers", type=int, default=os.cpu_count() or 1, help="Ray actors (default: cores)"
+    )
+    p.add_argument("--address", default=None, help="an existing Ray cluster (default: start one)")
+    p.add_argument("--pids-file", type=Path, default=None, help=argparse.SUPPRESS)
     p.add_argument("--json", type=Path, default=DEFAULT_JSON)
     p.add_argument("--md", type=Path, default=None, help="default: the JSON path with .md")
     p.add_argument("--keep-runs", type=Path, default=None, help="keep each run's folder here")
@@ -442,48 +418,37 @@ def main(argv: list[str] | None = None) -> int:
         file=sys.stderr,
     )
     interrupted = False
-    pool = ProcessPoolExecutor(
-        max_workers=args.workers, mp_context=get_context("spawn"), initializer=_init_worker
-    )
+
+    def on_row(job: tuple, row: dict) -> None:
+        task, ik, seed = job[:3]
+        rows.append(row)
+        k = row["kpis"]
+        print(
+            f"[{len(rows):3d}/{len(jobs)} {eta(len(rows), len(jobs), t0)}] {task:<9} {ik:<3} "
+            f"seed {seed:<4} {row['status']:<11}{'' if row['success'] else ' (not a success)'} "
+            f"placed_ok {row['placed_ok']}/{row['required']} "
+            f"sim {_fmt(k.get('total_sim_s'))} s wall {_fmt(k.get('wall_s'))} s"
+            + (f"  {'; '.join(row['reasons'])[:200]}" if not row["success"] else ""),
+            file=sys.stderr,
+        )
+        write_json_atomic(
+            args.json, build_result(rows, args.tasks, args.ik, args_dict, len(jobs), t0, prov)
+        )
+
+    work = [(t, ik, s, out_root, args.perception_s, args.planning_s) for t, ik, s in jobs]
     try:
-        futures = {
-            pool.submit(run_one, t, ik, s, out_root, args.perception_s, args.planning_s): (
-                t,
-                ik,
-                s,
-            )
-            for t, ik, s in jobs
-        }
-        for fut in as_completed(futures):
-            task, ik, seed = futures[fut]
-            try:
-                row = fut.result()
-            except Exception as exc:  # noqa: BLE001 - a worker that died (e.g. killed)
-                row = {
-                    "task": task, "ik": ik, "seed": seed, "status": "failed", "success": False,
-                    "code": None, "placed_ok": 0, "required": None, "kpis": {}, "score": None,
-                    "reasons": [f"worker error: {type(exc).__name__}: {exc}"],
-                }  # fmt: skip
-            rows.append(row)
-            k = row["kpis"]
-            print(
-                f"[{len(rows):3d}/{len(jobs)}] {task:<9} {ik:<3} seed {seed:<4} "
-                f"{row['status']:<11}{'' if row['success'] else ' (not a success)'} "
-                f"placed_ok {row['placed_ok']}/{row['required']} "
-                f"sim {_fmt(k.get('total_sim_s'))} s wall {_fmt(k.get('wall_s'))} s"
-                + (f"  {'; '.join(row['reasons'])[:200]}" if not row["success"] else ""),
-                file=sys.stderr,
-            )
-            write_json_atomic(
-                args.json,
-                build_result(rows, args.tasks, args.ik, args_dict, len(jobs), t0, prov),
-            )
+        sweep(
+            "task_suite:run_one",
+            work,
+            args.workers,
+            failed_row,
+            on_row,
+            address=args.address,
+            on_start=_pids_file(args.pids_file),
+        )
     except KeyboardInterrupt:
         interrupted = True
         print("interrupted: writing what finished", file=sys.stderr)
-        pool.shutdown(wait=False, cancel_futures=True)
-    else:
-        pool.shutdown(wait=True)
     finally:
         if tmp is not None:
             tmp.cleanup()
@@ -491,7 +456,7 @@ def main(argv: list[str] | None = None) -> int:
     write_json_atomic(args.json, result)
     table = markdown_table(result, args.tasks, args.ik)
     commit = (prov["git_commit"] or "unknown")[:10] + (" (dirty)" if prov["git_dirty"] else "")
-    _write_text_atomic(
+    write_text_atomic(
         md_path,
         f"# Task suite\n\n{len(rows)}/{len(jobs)} runs, seeds {seeds[0]}..{seeds[-1]}, "
         f"{args.workers} workers, commit {commit}, {prov['date']}; times are the robot's "

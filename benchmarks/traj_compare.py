@@ -26,7 +26,7 @@ import pinocchio as pin
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from common import machine_info, save_figure, write_json_atomic  # noqa: E402
+from common import machine_info, provenance, save_figure, write_json_atomic  # noqa: E402
 from tracking_paths import Q_HOME  # noqa: E402
 
 from qpcastle.ik import make_solver  # noqa: E402
@@ -382,6 +382,7 @@ def main(argv: list[str] | None = None) -> int:
         "moves": per_move,
         "limits": {"velocity": limits.velocity.tolist(), "acceleration": 8.0, "jerk": 80.0},
         "machine": machine_info() | {"wall_s": time.perf_counter() - t0, "quick": args.quick},
+        "provenance": provenance(None, sys.argv[1:] if argv is None else list(argv)),
     }
     # The JSON shape: {NAME: {...}} at the top, with the details beside it.
     out = dict(methods) | {"_details": result}

@@ -467,7 +467,8 @@ def test_a_class_read_on_two_blocks_in_per_class_is_looked_at_again_turned(tmp_p
     it as an X1-Y1-Z2, the class of another block (tests/scenes/
     chamfer_hidden_slope_beside_a_square_block.yaml).  A block of the class read twice is
     turned 90 degrees where it stands before any is placed; seen again, the CHAMFER is read
-    as itself and every block goes to its own class's place, within 5 mm and 5 deg."""
+    as itself and every block goes to its own class's place, within 5 mm and 5 deg.  The
+    look after the last target is from home."""
     scene = Path(__file__).parent / "scenes" / "chamfer_hidden_slope_beside_a_square_block.yaml"
     raw = {"seed": 0, "task": {"kind": "per_class"}, "scene": {"file": str(scene)}}
     cfg = tmp_path / "run.yaml"
@@ -481,6 +482,15 @@ def test_a_class_read_on_two_blocks_in_per_class_is_looked_at_again_turned(tmp_p
     ]
     assert 1 <= len(turned) <= 3
     assert code == 0 and rep.status == "success", rep.message
+    # the table is judged after the last target on a frame taken from home (the arm out of
+    # the camera's view)
+    look = next(
+        i
+        for i, e in enumerate(events)
+        if e["state"] == "PERCEIVE" and e["block"] == "after the last target"
+    )
+    done = max(i for i, e in enumerate(events[:look]) if e["state"] == "DONE")
+    assert any(e["state"] == "MOVE" and e["detail"].endswith("(home)") for e in events[done:look])
     sc = rep.score
     assert sc["placed_ok"] == sc["required"] == 3
     assert sc["max_pos_err_mm"] <= 5.0 and sc["max_yaw_err_deg"] <= 5.0

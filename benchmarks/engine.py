@@ -10,9 +10,9 @@ workers)`` when this process starts Ray on this machine, or on an existing clust
 ``address``), each set up once: ``MUJOCO_GL=egl`` unless set, one torch, one OpenMP and one
 Mesa (llvmpipe) thread, the repository as working directory, and an optional ``setup_ref``
 function (e.g. one that loads the detector and the templates, called with ``setup_args``)
-whose result the job function gets as the keyword ``state``.  Every actor runs one job at a time; as each finishes
-(``ray.wait``) its row is handed to ``on_row`` and the actor gets the next job, so results
-stream back in completion order.
+whose result the job function gets as the keyword ``state``.  Every actor runs one job at a
+time; as each finishes (``ray.wait``) its row is handed to ``on_row`` and the actor gets the
+next job, so results stream back in completion order.
 
 A job whose function raises gives ``failed_row(job, reason, traceback)``; so does a job whose
 actor died under it (killed, out of memory, a crash in native code): the actor is replaced and

@@ -33,6 +33,7 @@ from qpcastle.ik import make_solver  # noqa: E402
 from qpcastle.model import RobotModel  # noqa: E402
 from qpcastle.traj import JointPath, KinematicLimits  # noqa: E402
 from qpcastle.traj import paths as P  # noqa: E402
+from qpcastle.traj import task_paths as TP  # noqa: E402
 from qpcastle.traj.convert import to_joint_path  # noqa: E402
 from qpcastle.traj.settings import load_traj_settings  # noqa: E402
 from qpcastle.traj.timing import constant_speed, ruckig_joint_move, ruckig_path  # noqa: E402
@@ -106,18 +107,18 @@ def make_moves(robot, n_random: int, n_task: int, seed: int = 11) -> list[Move]:
         attempt += 1
         T0 = P.grasp_pose(a[0], a[1], top + 0.15, rng.uniform(-np.pi / 2, np.pi / 2))
         T1 = P.grasp_pose(b[0], b[1], top + 0.15, np.pi / 2)
-        k += add(f"transfer_{k}", "transfer", P.transfer_path(robot, T0, T1), cs.v_transfer)
+        k += add(f"transfer_{k}", "transfer", TP.transfer_path(robot, T0, T1), cs.v_transfer)
     k = 0
     while k < n_task:  # approach (descend 0.15 m to a grasp) and landing at a stand place
         a = _spawn_point(rng, robot)
         T = P.grasp_pose(a[0], a[1], top + 0.03, rng.uniform(-np.pi / 2, np.pi / 2))
-        k += add(f"approach_{k}", "approach", P.approach_path(T, 0.15), cs.v_approach)
+        k += add(f"approach_{k}", "approach", TP.approach_path(T, 0.15), cs.v_approach)
     k = attempt = 0
     while k < n_task and attempt < 10 * n_task:
         b = STAND[(3 * k + attempt) % len(STAND)]
         attempt += 1
         T = P.grasp_pose(b[0], b[1], top + 0.03, np.pi / 2)
-        k += add(f"landing_{k}", "landing", P.approach_path(T, 0.15), cs.v_landing)
+        k += add(f"landing_{k}", "landing", TP.approach_path(T, 0.15), cs.v_landing)
     k = 0
     while k < n_task:  # re-orientation: from a 45-degree grasp, rotate 90 degrees while lifting
         a = _spawn_point(rng, robot, 0.45)
@@ -138,7 +139,7 @@ def make_moves(robot, n_random: int, n_task: int, seed: int = 11) -> list[Move]:
         z = top + rng.uniform(0.05, 0.3, size=2)
         T0 = P.grasp_pose(a[0], a[1], z[0], rng.uniform(-np.pi / 2, np.pi / 2))
         T1 = P.grasp_pose(b[0], b[1], z[1], rng.uniform(-np.pi / 2, np.pi / 2))
-        k += add(f"random_{k}", "random", P.transfer_path(robot, T0, T1), cs.v_transfer)
+        k += add(f"random_{k}", "random", TP.transfer_path(robot, T0, T1), cs.v_transfer)
     for k in range(n_task):  # homing: joint-space moves
         q0 = seed_q(P.grasp_pose(*_spawn_point(rng, robot), top + 0.1, rng.uniform(-1.5, 1.5)))
         if q0 is not None and np.linalg.norm(q0 - q_home) > 1e-6:

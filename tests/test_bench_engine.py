@@ -117,3 +117,17 @@ def test_a_task_table_gives_each_rate_with_its_wilson_interval():
     line = next(r for r in rows if r.startswith("| towers | dev"))
     assert "49/50 (98 %, 90-100)" in line and "| 47/50 | 0 |" in line
     assert "44.5 / 44.5 / 66.5" in line  # mean / median / p95 of 20..69 s
+
+
+def test_the_timing_benchmark_runs_its_quick_move_set(tmp_path):
+    """traj_compare.py --quick (4 s): the tasks' moves built from the path library, each timed
+    by each law (TOPP-RA too where it is installed); the ruckig timing keeps the limits
+    (ratios at most 1)."""
+    out = tmp_path / "traj.json"
+    cmd = [sys.executable, str(BENCH / "traj_compare.py"), "--quick", "--json", str(out)]
+    done = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr[-2000:]
+    res = json.loads(out.read_text())
+    r = res["ruckig"]
+    assert r["paths"] >= 10
+    assert max(r["max_vel_ratio"], r["max_acc_ratio"], r["max_jerk_ratio"]) <= 1.0 + 1e-6

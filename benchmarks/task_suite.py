@@ -11,7 +11,8 @@ simulation, ground-truth scoring) is made with video off and the event log quiet
 own output folder (a temporary one unless ``--keep-runs`` names a folder).  Runs go to ``W``
 Ray actors (:mod:`engine`: Ray started on this machine with ``W`` CPUs, or the cluster at
 ``--address``; each actor sets ``MUJOCO_GL=egl`` unless set and limits torch to one thread, so
-W workers use about W cores).
+W workers use about W cores) and builds every registration template once before its first run
+(:func:`warm_up`: no run's perception time pays for them).
 
 A run counts as a success only when the supervisor reports ``success`` *and* ground truth
 agrees: ``score.placed_ok == score.required`` (:func:`gt_success`).  A *clean* success is a
@@ -79,6 +80,14 @@ DEFAULT_JSON = Path(__file__).resolve().parent / "results" / "task_suite.json"
 
 
 # -- worker ------------------------------------------------------------------------------------
+
+
+def warm_up() -> None:
+    """A worker's set-up, once: every registration template built (they are cached in the
+    process), so that no run's perception time pays for building them."""
+    from qpcastle.perception.templates import distinct_templates
+
+    distinct_templates()
 
 
 def run_one(
@@ -444,6 +453,7 @@ def main(argv: list[str] | None = None) -> int:
             failed_row,
             on_row,
             address=args.address,
+            setup_ref="task_suite:warm_up",
             on_start=_pids_file(args.pids_file),
         )
     except KeyboardInterrupt:

@@ -44,7 +44,8 @@ from engine import sweep  # noqa: E402
 from stats import rate  # noqa: E402
 
 from qpcastle.model import RobotModel  # noqa: E402
-from qpcastle.model.blocks import BLOCK_CLASSES, render_mesh, surface_points  # noqa: E402
+from qpcastle.model.block_mesh import render_mesh, surface_points  # noqa: E402
+from qpcastle.model.blocks import BLOCK_CLASSES  # noqa: E402
 from qpcastle.perception import VisionService  # noqa: E402
 from qpcastle.sim import RGBDCamera, SceneSettings, generate_scene, scene_world  # noqa: E402
 from qpcastle.sim.truth import block_poses  # noqa: E402

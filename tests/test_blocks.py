@@ -13,15 +13,13 @@ import pytest
 from scipy.spatial import ConvexHull, cKDTree
 
 from qpcastle.model.block_collision import add_block_to_spec, collision_pieces
+from qpcastle.model.block_mesh import mass_properties, render_mesh, surface_points
 from qpcastle.model.blocks import (
     BLOCK_CLASSES,
     COLLISION_GROUP,
     FACE_NAMES,
     RENDER_GROUP,
     get_block_class,
-    mass_properties,
-    render_mesh,
-    surface_points,
 )
 
 NAMES = list(BLOCK_CLASSES)

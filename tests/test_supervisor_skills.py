@@ -10,7 +10,8 @@ import yaml
 
 from qpcastle.ik import load_ik_settings, make_solver
 from qpcastle.model import RobotModel
-from qpcastle.model.blocks import BLOCK_CLASSES, surface_points
+from qpcastle.model.block_mesh import surface_points
+from qpcastle.model.blocks import BLOCK_CLASSES
 from qpcastle.model.mjcf import quat_wxyz
 from qpcastle.perception.types import BlockObservation
 from qpcastle.run import RunOptions, run_task

@@ -10,6 +10,7 @@ from typing import Literal
 import mujoco
 import numpy as np
 
+from .block_mesh import _circle, render_mesh
 from .blocks import (
     _ARC_TOL_COLLISION,
     _CORE_BOTTOM,
@@ -24,9 +25,7 @@ from .blocks import (
     COLLISION_GROUP,
     RENDER_GROUP,
     BlockClass,
-    _circle,
     _sorted_unique,
-    render_mesh,
 )
 
 __all__ = ["Piece", "add_block_to_spec", "collision_pieces"]

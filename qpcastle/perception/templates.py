@@ -15,14 +15,8 @@ from functools import cache
 import numpy as np
 import pinocchio as pin
 
-from ..model.blocks import (
-    BLOCK_CLASSES,
-    BlockClass,
-    get_block_class,
-    render_mesh,
-    sample_surface,
-    surface_points,
-)
+from ..model.block_mesh import render_mesh, sample_surface, surface_points
+from ..model.blocks import BLOCK_CLASSES, BlockClass, get_block_class
 
 __all__ = ["Template", "all_templates", "distinct_templates", "get_template"]
 

@@ -17,7 +17,8 @@ from functools import cache
 import numpy as np
 import pinocchio as pin
 
-from ..model.blocks import BLOCK_CLASSES, BlockClass, surface_points
+from ..model.block_mesh import surface_points
+from ..model.blocks import BLOCK_CLASSES, BlockClass
 from .paths import grasp_pose
 
 __all__ = ["GraspPlan", "plan_vertical_grasp"]

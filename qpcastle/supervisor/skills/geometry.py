@@ -7,7 +7,8 @@ from functools import lru_cache
 import numpy as np
 import pinocchio as pin
 
-from ...model.blocks import BLOCK_CLASSES, BlockClass, surface_points
+from ...model.block_mesh import surface_points
+from ...model.blocks import BLOCK_CLASSES, BlockClass
 from ...perception.types import BlockObservation
 from .base import SkillContext
 

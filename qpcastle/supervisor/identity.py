@@ -93,8 +93,7 @@ class Identity:
             except (SkillError, MotionError) as exc:
                 c.log("RELOCATE", "", f"not turned: {str(exc)[:160]}")
                 let_go(c, "", exc)
-            c.motion.home(c.q_home)
-            self.eyes.perceive("after turning a block read twice")
+            self.eyes.perceive_from_home("after turning a block read twice")
 
     def _doubled(self, turned: list[np.ndarray], tried: list[np.ndarray]):
         """The worst-fitting block of a class read on more than one block, not within 2 cm

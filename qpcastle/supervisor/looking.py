@@ -13,6 +13,7 @@ import pinocchio as pin
 
 from ..perception.types import BlockObservation
 from .context import Context
+from .motion import MotionError
 from .planner import Target, assign
 from .progress import TargetProgress
 from .skills import Skills
@@ -61,6 +62,19 @@ class Observer:
         c.log("SEEN", label, ", ".join(f"{o.class_name}/{o.face}" for o in seen) or "nothing")
         return seen
 
+    def perceive_from_home(self, label: str = "", must_reach: bool = True):
+        """Home first (the arm out of the camera's view), then :meth:`perceive`.  With
+        ``must_reach`` False an arm that cannot go home is logged and the table perceived from
+        where it is (else the :class:`MotionError` propagates)."""
+        c = self.c
+        try:
+            c.motion.home(c.q_home)
+        except MotionError as exc:
+            if must_reach:
+                raise
+            c.log("HOME", "", f"not reached: {exc}")
+        return self.perceive(label)
+
     def observe_all(self):
         """A new frame: (observations, centres of the segments no block was accepted for)."""
         c = self.c
@@ -91,8 +105,7 @@ class Observer:
         m = self.measure(class_name, T_predicted, False, c.table_z, reg=reg, track=track)
         if m is not None and m.pos_err_mm < 60.0 and m.fitness >= c.s.verify_min_fitness:
             return m.observation(class_name)
-        c.motion.home(c.q_home)
-        self.perceive(label)
+        self.perceive_from_home(label)
         found = c.world.nearest(T_predicted.translation, 0.10, class_name)
         if found is not None:
             return found

@@ -240,24 +240,15 @@ class Supervisor:
         if not any(p.lost and not p.carried for p in c.book):
             return
         if c.motion.motion_s > c.world.perceived_at:
-            self._look_from_home("after every target")
+            # a frame to judge the table by has the arm out of the camera's view (the
+            # self-filter keeps a few cells of the gripper's housing standing over the table)
+            self.eyes.perceive_from_home("after every target", must_reach=False)
         self.identity.never_there()
-
-    def _look_from_home(self, label: str) -> None:
-        """Home first, then the whole table perceived: a frame to judge what stands on the
-        table by has the arm out of the camera's view (the self-filter keeps a few cells of
-        the gripper's housing above the table, which would stand unexplained).  If the arm
-        cannot go home, from where it is."""
-        try:
-            self.c.motion.home(self.c.q_home)
-        except MotionError as exc:
-            self.c.log("HOME", "", f"not reached: {exc}")
-        self.eyes.perceive(label)
 
     def _after_last(self, chosen: dict[int, BlockObservation]) -> None:
         """The look after the last target: blocks found again where a failed target's block
         was, and blocks no target accounts for, planned as new targets."""
-        self._look_from_home("after the last target")
+        self.eyes.perceive_from_home("after the last target", must_reach=False)
         for o in self.identity.found_again():
             self._plan_seen(chosen, o, f"planned again: its block lies at {xy_text(o)}")
         for o in self.identity.unplanned():

@@ -85,9 +85,8 @@ class Search:
                 if isinstance(exc, DescentStopped) and exc.closing is not None:
                     across = exc.closing
                 let_go(c, p.label, exc)
-                c.motion.home(c.q_home)
                 # seen now as its class where the failed move left it, perhaps
-                self.eyes.perceive(p.label)
+                self.eyes.perceive_from_home(p.label)
                 found = self.eyes.pick_candidate(p.target, near=o)
                 if found is not None:
                     return found

@@ -1,17 +1,8 @@
 """Scene data: blocks, postures and the settings of scenes (see :mod:`qpcastle.sim.scenes`).
 
-A :class:`Scene` is plain data (class, posture and pose of each block).  It comes from
-
-- :func:`generate_scene`: a seeded generator for the four task kinds (facts.md sections 2, 4):
-  rejection sampling under the seed project's spawn rules (:class:`SpawnRules`), only poses a
-  vertical grasp can reach, then the blocks are dropped from 3 cm and left to settle in
-  MuJoCo; the scene holds the settled poses.  The same settings and seed give the same scene,
-  bit for bit (one seeded ``numpy.random.Generator``; MuJoCo is deterministic);
-- :func:`load_scene_yaml`: explicit poses from a YAML file (tests, demos), validated before
-  anything is simulated (:class:`~qpcastle.model.ConfigError` naming the file and the field).
-
-In the simulation the blocks are free-joint bodies named ``block_<i>_<class>`` (joint
-``block_<i>_<class>_free``), added to the world's spec by the hook :func:`build_scene`.
+A :class:`Scene` is plain data (class, posture and pose of each block); where scenes come
+from is said in :mod:`qpcastle.sim.scenes`.  In the simulation the blocks are free-joint bodies
+named :func:`block_body_name` (``block_<i>_<class>``).
 
 Frames and words.  Poses are those of the block frame (:mod:`qpcastle.model.blocks`: origin at
 the centre of the body's bottom face, z up when upright) in the world, position (m) and

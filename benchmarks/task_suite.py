@@ -64,7 +64,7 @@ from common import eta, machine_info, provenance, write_json_atomic, write_text_
 from engine import sweep  # noqa: E402
 from stats import rate, time_stats  # noqa: E402
 
-TASKS = ("single", "per_class", "towers", "castle")
+TASKS = ("single", "per_class", "towers", "castle")  # in the order of their work per run
 IK_SOLVERS = ("qp", "dls")
 
 # The seed project's time for each task (robot clock), and the target, in seconds.
@@ -444,6 +444,9 @@ def main(argv: list[str] | None = None) -> int:
             args.json, build_result(rows, args.tasks, args.ik, args_dict, len(jobs), t0, prov)
         )
 
+    # longest runs first (castle .. single, by TASKS' order of work): a sweep's last jobs are
+    # then short ones, and no worker idles while the other finishes a castle
+    jobs.sort(key=lambda j: -TASKS.index(j[0]))
     work = [(t, ik, s, out_root, args.perception_s, args.planning_s) for t, ik, s in jobs]
     try:
         sweep(

@@ -91,9 +91,18 @@ def warm_up() -> None:
 
 
 def run_one(
-    task: str, ik: str, seed: int, out_root: str, perception_s=None, planning_s=None
+    task: str,
+    ik: str,
+    seed: int,
+    out_root: str,
+    perception_s=None,
+    planning_s=None,
+    faults=(),
+    config: str | None = None,
 ) -> dict:
-    """One run in a worker; never raises (an exception becomes a failed run)."""
+    """One run in a worker; never raises (an exception becomes a failed run).  ``faults``:
+    names of faults injected into the simulation; ``config``: the run configuration
+    (default ``config/<task>.yaml``)."""
     t0 = time.perf_counter()
     row: dict = {"task": task, "ik": ik, "seed": seed}
     try:
@@ -101,14 +110,15 @@ def run_one(
 
         rep, code = run_task(
             RunOptions(
-                config=f"config/{task}.yaml",
+                config=config or f"config/{task}.yaml",
                 seed=seed,
                 ik=ik,
-                out=f"{out_root}/{task}-{ik}-{seed}",
+                out=f"{out_root}/{task}-{ik}-{seed}" + "".join(f"-{f}" for f in faults),
                 video=False,
                 quiet=True,
                 perception_s=perception_s,
                 planning_s=planning_s,
+                faults=tuple(faults),
             )
         )
     except Exception as exc:  # noqa: BLE001 - recorded, the sweep goes on
@@ -138,6 +148,7 @@ def run_one(
         kpis=dict(rep.kpis),
         score=dict(score) if score else None,
         reasons=reasons,
+        faults=list(rep.faults),
     )
     return row
 

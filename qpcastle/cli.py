@@ -17,6 +17,8 @@ import sys
 
 import numpy as np
 
+from .model.faults import FAULT_NAMES
+
 __all__ = ["main"]
 
 
@@ -181,6 +183,7 @@ def _cmd_run(args) -> int:
         quiet=args.quiet,
         perception_s=args.perception_s,
         planning_s=args.planning_s,
+        faults=tuple(args.fault or ()),
     )
     return main_run(opts)
 
@@ -272,6 +275,13 @@ def _parser() -> argparse.ArgumentParser:
         type=float,
         help="charge this many simulated seconds per arm command instead of the measured "
         "planning compute (0: none; with --perception-s, repeatable runs)",
+    )
+    run.add_argument(
+        "--fault",
+        action="append",
+        choices=FAULT_NAMES,
+        help="inject this fault into the simulation, with its defaults (repeatable; "
+        "the configuration's faults: section sets them in full)",
     )
     run.set_defaults(func=_cmd_run)
     graph = sub.add_parser(

@@ -39,6 +39,7 @@ class RunOptions:
     quiet: bool = False
     perception_s: float | None = None  # fixed perception charge (s): repeatable runs
     planning_s: float | None = None  # fixed planning charge per arm command (s)
+    faults: tuple[str, ...] = ()  # faults injected (qpcastle.model.faults), with their defaults
 
 
 def _out_dir(opts: RunOptions, cfg: RunConfig | None) -> Path:
@@ -72,6 +73,13 @@ def _load(opts: RunOptions) -> RunConfig:
             "charge_planning": opts.planning_s > 0,
         }
         update["supervisor"] = sup.model_copy(update=charge)
+    if opts.faults:
+        from .model.faults import FAULT_NAMES, FaultSpec
+
+        bad = [f for f in opts.faults if f not in FAULT_NAMES]
+        if bad:
+            raise ConfigError(opts.config, "--fault", f"one of {', '.join(FAULT_NAMES)}")
+        update["faults"] = list(cfg.faults) + [FaultSpec(name=f) for f in opts.faults]
     return cfg.model_copy(update=update) if update else cfg
 
 
@@ -192,6 +200,20 @@ def _run(cfg, opts, out: Path, report_path: Path, rep: RunReport, wall0: float):
     if opts.video:
         recorder = VideoRecorder(world)
         recorder.attach(arm.executor)
+    if targets is not None:
+        score_targets = [(t.class_name, t.T_world_block) for t in targets]
+    else:
+        names = [b.class_name for b in scene.blocks]
+        score_targets = [
+            (t.class_name, t.T_world_block) for t in task_targets(cfg.task, names, workcell)
+        ]
+    faults = None
+    if cfg.faults:
+        from .sim.faults import FaultInjector
+
+        faults = FaultInjector(
+            world, arm.executor, camera, cfg.faults, cfg.seed, score_targets, robot
+        ).attach()
     viewer = _open_viewer(world, arm, opts.viewer)
     vision = VisionService(robot, workcell, detector, cfg.perception.settings)
     _warm_up(vision, camera)
@@ -248,13 +270,9 @@ def _run(cfg, opts, out: Path, report_path: Path, rep: RunReport, wall0: float):
     rep.kpis["protective_stops"] = sup.motion.stops
     rep.kpis["max_torque_ratio"] = sup.motion.max_torque_ratio
     # -- scoring (ground truth; the supervisor is done) --------------------------------------
-    if targets is not None:
-        score_targets = [(t.class_name, t.T_world_block) for t in targets]
-    else:
-        names = [b.class_name for b in scene.blocks]
-        score_targets = [
-            (t.class_name, t.T_world_block) for t in task_targets(cfg.task, names, workcell)
-        ]
+    if faults is not None:
+        faults.detach()
+        rep.faults = faults.report()
     rep.score = score_run(world, arm.executor, score_targets, monitor)
     if status == "success" and rep.score["placed_ok"] < rep.score["required"]:
         message = "the supervisor's camera accepted every placement; ground truth did not"

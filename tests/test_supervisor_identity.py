@@ -302,12 +302,15 @@ def test_the_castle_search_looks_where_a_block_of_no_design_class_was_seen():
     """Castle seed 0: an upside-down TWINFILLET in the far corner was seen as an X1-Y2-Z1 (no
     design class), later not segmented at all, and its target failed unsearched.  The search
     now also measures where such a block was seen (not inside the build), farthest first."""
+    from qpcastle.perception.frame_check import FrameCheckSettings
     from qpcastle.perception.registration import RegistrationSettings
     from qpcastle.supervisor.recovery import Search
     from qpcastle.supervisor.skills import Skills
 
     frame = SimpleNamespace(T_world_camera=pin.SE3(np.eye(3), np.array([-0.4, 0.475, 1.45])))
-    settings = SimpleNamespace(registration=RegistrationSettings())
+    settings = SimpleNamespace(
+        registration=RegistrationSettings(), frame_check=FrameCheckSettings(enabled=False)
+    )
     twin = "X1-Y2-Z2-TWINFILLET"
     base = Target(0, "X2-Y2-Z2", pin.SE3(np.eye(3), np.array([0.64, 0.62, Z0])), (), "b")
     t = Target(1, twin, pin.SE3(np.eye(3), np.array([0.78, 0.62, Z0 + 0.1125])), (), "top")

@@ -17,6 +17,7 @@ from ..model.blocks import BLOCK_CLASSES
 from ..model.config_io import StrictModel
 from ..model.robot import RobotModel
 from ..model.workcell import Workcell
+from .frame_check import FrameCheckSettings
 from .pointcloud import SelfFilter, cluster, depth_to_points, remove_workcell
 from .registration import RegistrationSettings, identify
 from .templates import distinct_templates
@@ -53,6 +54,7 @@ class VisionSettings(StrictModel):
         "none", description="restrict the templates to the detected class's size, or not"
     )
     registration: RegistrationSettings = RegistrationSettings()
+    frame_check: FrameCheckSettings = FrameCheckSettings()
 
 
 class DetectionLike(Protocol):

@@ -17,7 +17,8 @@ over joints) and tcp position error |p_tcp(q) - p_tcp(q_ref)| (mm, by the Pinocc
 forward kinematics, the same as the MuJoCo tcp site).
 
 Protective stop (:class:`~qpcastle.sim.settings.ProtectiveStopSettings`), checked at every tick
-before the command is sent.  It halts the motion where the arm is when
+before the command is sent.  It halts the motion where the arm is when one of
+:attr:`Executor.stop_checks` says so, or when
 - the tcp error passes ``tcp_err_mm`` (``contact_tcp_err_mm`` in a contact move: a push) (the
   arm is held back by something it ran into), or
 - the pads are more than ``finger_push_mm`` wider than both their narrowest so far in the
@@ -136,6 +137,10 @@ class Executor:
         self._nominal_data = mujoco.MjData(nominal)
         #: Called after every control tick (e.g. a video recorder); keep them cheap.
         self.tick_callbacks: list[Callable[[], None]] = []
+        #: More protective-stop conditions (a safety system's, or a fault injector's): called
+        #: at every tick of a motion with (tick, ticks of the motion), each returns why the arm
+        #: stops there ("" to go on).
+        self.stop_checks: list[Callable[[int, int], str]] = []
         robot = world.robot
         self._T_world_dhbase = robot.T_world_dhbase.homogeneous
         self._p_tool0_tcp = robot.T_tool0_tcp.translation.copy()
@@ -277,6 +282,8 @@ class Executor:
         for k in range(n):
             q_meas[k] = d.qpos[:6]
             stopped = self._stop_reason(q_ref[k], q_meas[k], width, widths, limits)
+            for check in self.stop_checks:
+                stopped = stopped or check(k, n)
             if stopped:
                 tau[k] = d.qfrc_actuator[dof]
                 ticks, n = k, k + 1

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import os
 import tempfile
+from collections.abc import Callable
 from pathlib import Path
 
 import mujoco
@@ -87,17 +88,22 @@ class SimCamera:
             noise=noise,
             seed=seed,
         )
+        #: What happens to every frame on its way out (a fault injector's dead frames).
+        self.filters: list[Callable[[Frame], Frame]] = []
 
     def capture(self) -> Frame:
         self.world.forward()
         f = self.camera.capture(self.world.data)
-        return Frame(
+        frame = Frame(
             rgb=f.rgb,
             depth=f.depth,
             intrinsics=f.intrinsics,
             T_world_camera=f.T_world_camera,
             time=f.timestamp,
         )
+        for fn in self.filters:
+            frame = fn(frame)
+        return frame
 
     def close(self) -> None:
         self.camera.close()

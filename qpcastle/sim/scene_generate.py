@@ -28,10 +28,10 @@ from .scene_types import (
     SceneBlock,
     SceneSettings,
     SpawnRules,
-    _faces_by_category,
     _footprint,
     _geometry,
     _rot_z,
+    faces_by_category,
 )
 from .settings import SimSettings
 from .world import World
@@ -41,8 +41,9 @@ from .world import World
 
 
 @dataclass
-class _Checker:
-    """The spawn rules of one scene kind, with an extra ``margin`` (m) on each."""
+class SpawnChecker:
+    """The spawn rules of one scene kind, with an extra ``margin`` (m) on each (also where a
+    fault of :mod:`qpcastle.sim.faults` may put a block)."""
 
     rules: SpawnRules
     workcell: Workcell
@@ -94,6 +95,19 @@ class _Checker:
         return bool(np.all(ok))
 
 
+def spawn_checker(
+    robot: RobotModel,
+    kind: str,
+    rules: SpawnRules | None = None,
+    workcell: Workcell | None = None,
+) -> SpawnChecker:
+    """The :class:`SpawnChecker` of scene kind ``kind`` in ``workcell`` (default the
+    robot's); reach checked from the home pose."""
+    rules = rules if rules is not None else SpawnRules()
+    cell = workcell if workcell is not None else robot.workcell
+    return SpawnChecker(rules, cell, kind, AnalyticIK(robot), World.Q_HOME.copy())
+
+
 def validate_scene(
     scene: Scene,
     robot: RobotModel,
@@ -103,8 +117,7 @@ def validate_scene(
     """The spawn rules a scene breaks (empty: none), for each block against those before it
     (a leaning block and the block it leans on are exempt from the clearance rule), and each
     block on the table (its lowest point within 2 mm of the table top)."""
-    rules = rules if rules is not None else SpawnRules()
-    checker = _Checker(rules, robot.workcell, scene.kind, AnalyticIK(robot), World.Q_HOME.copy())
+    checker = spawn_checker(robot, scene.kind, rules)
     top = robot.workcell.table.top_z
     problems = []
     for i, b in enumerate(scene.blocks):
@@ -150,7 +163,7 @@ def _free_area(rules: SpawnRules, kind: str, workcell: Workcell) -> float:
 
 
 class _Sampler:
-    def __init__(self, settings: SceneSettings, rng: np.random.Generator, checker: _Checker):
+    def __init__(self, settings: SceneSettings, rng: np.random.Generator, checker: SpawnChecker):
         self.s = settings
         self.rules = settings.spawn
         self.rng = rng
@@ -171,14 +184,14 @@ class _Sampler:
         return list(names)
 
     def category(self, class_name: str, leaning_ok: bool) -> str:
-        faces = _faces_by_category(BLOCK_CLASSES[class_name])
+        faces = faces_by_category(BLOCK_CLASSES[class_name])
         options = [p for p in self.s.postures if p in faces or (p == "leaning" and leaning_ok)]
         if not options:
             options = ["upright"]
         return options[self.rng.integers(len(options))]
 
     def face(self, class_name: str, category: str) -> RestingFace:
-        faces = _faces_by_category(BLOCK_CLASSES[class_name])[category]
+        faces = faces_by_category(BLOCK_CLASSES[class_name])[category]
         return faces[self.rng.integers(len(faces))]
 
     def colour(self) -> tuple[float, ...]:
@@ -207,7 +220,7 @@ class _Sampler:
         j = partners[rng.integers(len(partners))]
         partner = placed[j]
         base_options = [p for p in self.s.postures if p != "leaning"]
-        faces = _faces_by_category(BLOCK_CLASSES[class_name])
+        faces = faces_by_category(BLOCK_CLASSES[class_name])
         base_options = [p for p in base_options if p in faces] or ["upright"]
         face = self.face(class_name, base_options[rng.integers(len(base_options))])
         # the partner's horizontal axes; lean across one of its four sides
@@ -314,9 +327,8 @@ def generate_scene(
         ValueError: the blocks do not fit (raised before anything is simulated), or no
             attempt gave a valid settled scene.
     """
-    cell = workcell if workcell is not None else robot.workcell
     rng = np.random.default_rng(seed)
-    checker = _Checker(settings.spawn, cell, settings.kind, AnalyticIK(robot), World.Q_HOME.copy())
+    checker = spawn_checker(robot, settings.kind, settings.spawn, workcell)
     sampler = _Sampler(settings, rng, checker)
     problems: list[str] = []
     for _ in range(settings.max_attempts):

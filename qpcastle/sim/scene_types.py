@@ -128,7 +128,8 @@ def posture_category(face: RestingFace) -> str:
 
 
 @cache
-def _faces_by_category(block: BlockClass) -> dict[str, list[RestingFace]]:
+def faces_by_category(block: BlockClass) -> dict[str, list[RestingFace]]:
+    """A class's resting faces by posture category (``upright``, ``side``, ...)."""
     out: dict[str, list[RestingFace]] = {}
     for face in block.resting_faces:
         out.setdefault(posture_category(face), []).append(face)

@@ -23,6 +23,7 @@ from pydantic import Field, field_validator, model_validator
 
 from ..model.blocks import BLOCK_CLASSES
 from ..model.config_io import ConfigError, StrictModel, load_yaml_model, resolve_path
+from ..model.faults import FaultSpec
 from ..model.kinds import Posture, TaskKind
 from ..perception.service import VisionSettings
 from .skills import SkillSettings
@@ -166,6 +167,11 @@ class RecoverySettings(StrictModel):
     repick_mm: a placed block measured this near its target is picked again from there.
     doubt_after_off: A1-A3, a block placed off its target this many times has its class
         checked against its look-alikes and longer classes, every face (0: never).
+    frame_retakes: a frame that cannot be read (dead, black, implausibly noisy:
+        :mod:`qpcastle.perception.frame_check`) is captured again this many times at most.
+    rebuilds: rounds of the final check of the build: before the task ends, every placed
+        block is measured again and what is missing or off is rebuilt (the blocks on it too),
+        then checked again.
     """
 
     searches: int = Field(2, ge=0, le=5)
@@ -180,6 +186,8 @@ class RecoverySettings(StrictModel):
     stop_backoff: float = Field(0.03, ge=0, le=0.1)
     repick_mm: float = Field(25.0, gt=0, le=60)
     doubt_after_off: int = Field(2, ge=0, le=10)
+    frame_retakes: int = Field(5, ge=0, le=50)
+    rebuilds: int = Field(2, ge=0, le=5)
 
 
 class SupervisorSettings(StrictModel):
@@ -280,6 +288,8 @@ class RunConfig(StrictModel):
     scene: SceneConfig = SceneConfig()
     task: TaskConfig
     supervisor: SupervisorSettings = SupervisorSettings()
+    #: faults injected into the simulation (qpcastle.model.faults; the supervisor is not told)
+    faults: list[FaultSpec] = []
 
 
 def load_run_config(path: str | Path) -> RunConfig:

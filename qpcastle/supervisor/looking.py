@@ -11,6 +11,7 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
+from ..perception.frame_check import frame_problem
 from ..perception.types import BlockObservation
 from .context import Context
 from .motion import MotionError
@@ -25,6 +26,7 @@ __all__ = ["Observer"]
 # a planned block not seen again is still there if points stand this near its centre (m):
 # the cells' size and the depth noise's spread
 _STANDING = 0.01
+_FRAME_PERIOD_S = 1.0 / 15.0  # the camera's frame period (a ZED2 at full resolution: 15 Hz)
 
 
 class Observer:
@@ -34,16 +36,40 @@ class Observer:
         self.c = ctx
 
     def frame(self):
-        return self.c.camera.capture()
+        """A new frame that can be read: one that cannot (dead, black, implausibly noisy:
+        :func:`frame_problem`) is captured again, a frame period later, up to
+        ``recovery.frame_retakes`` times (the last one is used then, logged)."""
+        c = self.c
+        settings = c.vision.settings.frame_check
+        frame = c.camera.capture()
+        for k in range(c.r.frame_retakes + 1):
+            why = frame_problem(frame, settings)
+            if not why:
+                return frame
+            if k == c.r.frame_retakes:
+                break
+            c.log("RETAKE", "", f"a frame that cannot be read ({why}): captured again")
+            c.arm.wait(_FRAME_PERIOD_S)
+            frame = c.camera.capture()
+        c.log("RETAKE", "", f"still no readable frame after {c.r.frame_retakes} retakes ({why})")
+        return frame
 
     def measure(
-        self, class_name, T, expect_upright=True, z_bottom=None, rivals=(), reg=None, track=False
+        self,
+        class_name,
+        T,
+        expect_upright=True,
+        z_bottom=None,
+        rivals=(),
+        reg=None,
+        track=False,
+        frame=None,
     ):
-        """A new frame, and the block of ``class_name`` measured near ``T`` in it (see
-        :func:`measure_block`; ``reg``: its registration settings; ``track``: also from
-        ``T``'s own face)."""
+        """A new frame (or ``frame``, taken where the arm still is), and the block of
+        ``class_name`` measured near ``T`` in it (see :func:`measure_block`; ``reg``: its
+        registration settings; ``track``: also from ``T``'s own face)."""
         c = self.c
-        frame = self.frame()
+        frame = self.frame() if frame is None else frame
         q, w = c.arm.joint_positions(), c.arm.gripper_width()
         args = (c.vision, frame, q, w, class_name, T, expect_upright, z_bottom, rivals, reg)
         return c.clock.perceive(measure_block, *args, track)

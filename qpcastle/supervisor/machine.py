@@ -9,6 +9,7 @@ A run is a plain loop over targets::
         a target dropped as misidentified is re-planned as what it is;
         a failed one fails the targets that stand on it (towers: its tower goes on without it)
     A1-A3: one more look after the last target, for blocks missed or to try again
+    CHECK: the whole build measured again; what is missing or off is rebuilt (build_check)
     -> END (the task's time ends here) -> HOME
 
 The supervisor is given the task and its own settings, not how the scene was made.  It talks
@@ -29,6 +30,7 @@ from ..model.workcell import Workcell
 from ..perception.service import VisionService
 from ..perception.types import BlockObservation
 from .acceptance import Acceptance
+from .build_check import BuildCheck
 from .clock import ClockedArm, RobotClock
 from .config import SupervisorSettings, TaskConfig
 from .context import Context
@@ -123,6 +125,7 @@ class Supervisor:
         self.turning = TurnPolicy(c, self.eyes, self.mover)
         self.acceptance = Acceptance(c, self.eyes)
         search = Search(c, self.eyes, self.mover.spot)
+        self.check = BuildCheck(c, self.eyes, self.acceptance)
         self.machine = TargetMachine(
             c, self.eyes, self.identity, self.mover, self.turning, self.acceptance, search
         )
@@ -166,7 +169,9 @@ class Supervisor:
             c.book = TargetBook(c.task, task_targets(c.task, names, c.workcell), False, c.workcell)
         try:
             self.mover.clear_build_area()
-            self._run_targets(assign(c.book.targets, c.world.observations))
+            chosen = assign(c.book.targets, c.world.observations)
+            self._run_targets(chosen, look_again=not c.book.design and c.task.kind != "single")
+            self._check_build(chosen)
         except StillHeld as exc:
             # the arm carries what its clearance model does not know of: the run stops
             c.log("STOP", "", str(exc))
@@ -183,13 +188,13 @@ class Supervisor:
             time.perf_counter() - wall0,
         )
 
-    def _run_targets(self, chosen: dict[int, BlockObservation]) -> None:
-        """Each target in turn (``chosen``: the observed block assigned to each slot);
-        re-planning may append targets.  A1-A3 (not single): one more look after the last
-        target, for blocks the first perception did not see (hidden or missed)."""
+    def _run_targets(self, chosen: dict[int, BlockObservation], look_again: bool) -> None:
+        """Each pending target in turn (``chosen``: the observed block assigned to each slot);
+        re-planning may append targets.  ``look_again`` (A1-A3 but single, the first time):
+        one more look after the last target, for blocks the first perception did not see
+        (hidden or missed)."""
         c, book = self.c, self.c.book
         failed: set[int] = set()
-        look_again = not book.design and c.task.kind != "single"
         i = 0
         while i < len(book) or look_again:
             if i == len(book):
@@ -198,6 +203,8 @@ class Supervisor:
                 continue
             p = book[i]
             i += 1
+            if p.status != "pending":
+                continue
             t = p.target
             if any(s in failed for s in t.supports):
                 p.end("failed", BELOW_FAILED)
@@ -231,6 +238,31 @@ class Supervisor:
                     failed.add(t.slot)
         if not book.design:
             self._judge_lost()
+
+    def _check_build(self, chosen: dict[int, BlockObservation]) -> None:
+        """The final check of the whole build (:class:`BuildCheck`), ``recovery.rebuilds``
+        rounds: what is missing or off is reopened with what stands on it, the table seen
+        again, whatever stands where a reopened target goes cleared, and the reopened targets
+        run again; what the last check still finds off fails."""
+        c = self.c
+        for k in range(c.r.rebuilds + 1):
+            off = self.check()
+            if not off:
+                return
+            for p, why in off:
+                if k == c.r.rebuilds:
+                    p.end("failed", f"off at the final check of the build: {why}")
+                    c.log("FAILED", p.label, p.reason)
+                    continue
+                c.world.unplace(p.target)
+                p.reopen()
+                chosen.pop(p.slot, None)
+                c.log("REBUILD", p.label, why)
+            if k == c.r.rebuilds:
+                return
+            self.eyes.perceive_from_home("the blocks to rebuild", must_reach=False)
+            self.mover.clear_build_area()
+            self._run_targets(chosen, look_again=False)
 
     def _judge_lost(self) -> None:
         """A1-A3, after every target (those planned after the last look too): the lost

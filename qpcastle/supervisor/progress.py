@@ -46,7 +46,8 @@ class TargetProgress:
     tip pushes, its class checked upright and lying, searched for, turns started from each
     face and the faces after whose turns its class was checked, turns the arm refused midway
     (axis, direction, block xy), and the last readings of a placement off in yaw only
-    (rotation) or tilt only (deg).
+    (rotation) or tilt only (deg).  rebuilds: times the final check of the build reopened
+    it (:meth:`reopen`).
     """
 
     target: Target
@@ -75,6 +76,7 @@ class TargetProgress:
     refused: list[tuple[int, float, np.ndarray]] = field(default_factory=list)
     yaw_read: np.ndarray | None = None
     tilt_read: float | None = None
+    rebuilds: int = 0
 
     @property
     def slot(self) -> int:
@@ -103,6 +105,17 @@ class TargetProgress:
     def end(self, status: str, reason: str = "") -> None:
         self.status, self.reason = status, reason
 
+    def reopen(self) -> None:
+        """A done target to place again (the final check found its block missing or off):
+        pending, with fresh budgets for its skills and policies; its class stays confirmed,
+        and the counts of the report start again."""
+        fresh = TargetProgress(self.target)
+        keep = {"target", "confirmed", "confirmed_lying", "rebuilds"}
+        for name in self.__dataclass_fields__:
+            if name not in keep:
+                setattr(self, name, getattr(fresh, name))
+        self.rebuilds += 1
+
     @property
     def lost(self) -> bool:
         """Failed because its block was not found."""
@@ -130,6 +143,7 @@ class TargetProgress:
             self.reason,
             self.measured_pos_err_mm,
             self.measured_yaw_err_deg,
+            self.rebuilds,
         )
 
 

@@ -47,7 +47,8 @@ class BlockOutcome:
     ``pending`` if the run stopped first); attempts (grasp/place tries), held (grasps whose
     width check passed), turns (re-orientation turns), relocations (relocation grasps tried),
     relocated (one of them carried it); reason of a failure; the camera's last measurement
-    of the placed block against its target (mm, degrees).  A record for the report, derived
+    of the placed block against its target (mm, degrees); rebuilds: times the final check of
+    the build found it missing or off and it was placed again.  A record for the report, derived
     from :class:`~qpcastle.supervisor.progress.TargetProgress` (which steers the run)."""
 
     slot: int
@@ -62,6 +63,7 @@ class BlockOutcome:
     reason: str = ""
     measured_pos_err_mm: float | None = None
     measured_yaw_err_deg: float | None = None
+    rebuilds: int = 0
 
 
 @dataclass
@@ -70,7 +72,8 @@ class RunReport:
     ``planning_s`` (waiting for planning's compute, on the robot's clock),
     ``motion_s`` (moving arm and gripper), ``total_sim_s`` (the whole run on the robot's
     clock), ``wall_s``; ``score`` is filled by the evaluation (ground truth), outside the
-    supervisor."""
+    supervisor, and so are ``faults`` (the faults injected into a simulated run: per fault
+    its trigger, how often it fired, and each firing's time and what it did)."""
 
     status: Status
     task: str
@@ -83,6 +86,7 @@ class RunReport:
     score: dict[str, Any] | None = None
     message: str = ""
     files: dict[str, str] = field(default_factory=dict)
+    faults: list[dict[str, Any]] = field(default_factory=list)
 
     def to_dict(self) -> dict:
         return asdict(self)

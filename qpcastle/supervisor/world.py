@@ -157,6 +157,11 @@ class WorldModel:
         self.placed.append(t)
         self.measured[t.slot] = T_measured
 
+    def unplace(self, t: Target) -> None:
+        """``t``'s block is no longer taken as placed (it is to be placed again)."""
+        self.placed = [x for x in self.placed if x.slot != t.slot]
+        self.measured.pop(t.slot, None)
+
     def saw_at(self, slot: int, o: BlockObservation | pin.SE3) -> None:
         """Where the block of target ``slot`` was last seen (or last put)."""
         T = o.T_world_block if isinstance(o, BlockObservation) else o

@@ -133,10 +133,10 @@ def markdown(result: dict, faults: list[str]) -> str:
         if r is None:
             continue
         lo, hi = r["success_ci95"] or (None, None)
+        ci = "-" if lo is None else f"{100 * lo:.0f}-{100 * hi:.0f} %"
         lines.append(
             f"| {name} | {r['runs']} | {r['fired']} | {r['successes']}/{r['runs']} "
-            f"({f(100 * r['success_rate'], '.0f')} %) | {f(100 * lo, '.0f') if lo is not None else '-'}"
-            f"-{f(100 * hi, '.0f') if hi is not None else '-'} % | {r['false_success']} "
+            f"({f(100 * r['success_rate'], '.0f')} %) | {ci} | {r['false_success']} "
             f"| {f(r['extra_sim_s'])} | {r['blocks_off_table']} | {r['crashes']} |"
         )
     return "\n".join(lines) + "\n"

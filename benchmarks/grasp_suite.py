@@ -9,10 +9,14 @@ horizontal side, the arm approaches, the gripper closes (force-limited), lifts 0
 puts the block down and releases it.  Slip is the block's pose relative to the tcp, from the
 moment the fingers closed to just before release (max over the segment ends), in mm and degrees.
 Tower: four X1-Y2-Z2 stacked and left alone for 5 s; drift is the largest block displacement.
-rtf: simulated time over wall time of all the physics stepping (rendering off).  The cases
-run on ``W`` Ray actors (:mod:`engine`), each with its own :class:`Runner`; a case that raised
-or whose worker died is a failed case with the reason.  Provenance (commit, command, machine,
-start time) is recorded in the JSON.
+rtf: simulated time over wall time of all the physics stepping (rendering off).  A posture
+whose grasp fails is then given to the supervisor (:func:`skill_case`: the single task on that
+block alone, perception and the turning skills included); every case says what handles it
+(``handled_by``: ``grasp``, ``turn`` when the supervisor turned it upright and placed it, or
+``none``), and the summary counts them (``grasped``, ``turned``, ``handled``,
+``not_handled``).  The cases run on ``W`` Ray actors (:mod:`engine`), each with its own
+:class:`Runner`; a case that raised or whose worker died is a failed case with the reason.
+Provenance (commit, command, machine, start time) is recorded in the JSON.
 """
 
 from __future__ import annotations
@@ -20,6 +24,7 @@ from __future__ import annotations
 import argparse
 import os
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -216,6 +221,7 @@ def print_table(result: dict) -> None:
         "class",
         "posture",
         "ok",
+        "handled by",
         "width mm",
         "reported mm",
         "slip mm",
@@ -232,6 +238,7 @@ def print_table(result: dict) -> None:
             r["class"],
             r["posture"],
             "yes" if r["success"] else "NO",
+            r.get("handled_by", "-"),
             f(r["width_mm"], "{:.1f}"),
             f(r.get("reported_width_mm"), "{:.1f}"),
             f(r.get("slip_mm")),
@@ -254,9 +261,14 @@ def make_runner() -> Runner:
     return Runner(RobotModel())
 
 
-def run_job(kind: str, class_name: str = "", face_name: str = "", *, state: Runner) -> dict:
-    """One job on a worker's runner: a grasp case (``kind`` "case") or the tower ("tower"),
-    with the physics time it stepped (``sim_s``, ``physics_wall_s``)."""
+def run_job(
+    kind: str, class_name: str = "", face_name: str = "", out_root: str = "", *, state: Runner
+) -> dict:
+    """One job on a worker's runner: a grasp case (``kind`` "case"), the tower ("tower") or a
+    posture turned by the supervisor's skills ("skill", :func:`skill_case`), with the physics
+    time it stepped (``sim_s``, ``physics_wall_s``; not for "skill")."""
+    if kind == "skill":
+        return skill_case(class_name, face_name, out_root)
     s0, w0 = state.sim_s, state.wall_s
     if kind == "tower":
         row = state.tower()
@@ -265,8 +277,53 @@ def run_job(kind: str, class_name: str = "", face_name: str = "", *, state: Runn
     return row | {"sim_s": state.sim_s - s0, "physics_wall_s": state.wall_s - w0}
 
 
+def skill_case(class_name: str, face_name: str, out_root: str) -> dict:
+    """A block the friction grasp cannot carry in this posture, given to the supervisor: the
+    single task (perception, the turning skills, pick, place; qp IK, fixed charges) on a scene
+    of that block alone, resting on ``face_name`` at the grasp cases' spot.  Which skills
+    turned it (the REORIENT events: turns and tip pushes), and whether it was placed
+    (ground truth)."""
+    import json
+
+    import yaml
+
+    from qpcastle.run import RunOptions, run_task
+
+    out = Path(out_root) / f"{class_name}-{face_name}"
+    out.mkdir(parents=True, exist_ok=True)
+    scene = {
+        "kind": "single",
+        "blocks": [{"class": class_name, "posture": face_name, "xy": SPOT.tolist(), "yaw": 0.3}],
+    }
+    (out / "scene.yaml").write_text(yaml.safe_dump(scene))
+    cfg = {"seed": 0, "task": {"kind": "single"}, "scene": {"file": str(out / "scene.yaml")}}
+    (out / "run.yaml").write_text(yaml.safe_dump(cfg))
+    rep, _ = run_task(
+        RunOptions(
+            str(out / "run.yaml"), out=str(out), video=False, quiet=True, perception_s=0.2,
+            planning_s=0.0,
+        )
+    )  # fmt: skip
+    events = [json.loads(x) for x in (out / "events.jsonl").open()]
+    turns = [e["detail"] for e in events if e["state"] == "REORIENT"]
+    score = rep.score or {}
+    placed = rep.status == "success" and score.get("placed_ok") == score.get("required") == 1
+    return {
+        "class": class_name,
+        "posture": face_name,
+        "success": bool(placed and turns),
+        "status": rep.status,
+        "turns": turns,
+        "reason": "" if placed else (rep.message or "; ".join(b.reason for b in rep.blocks)),
+        "sim_s": rep.kpis.get("total_sim_s"),
+    }
+
+
 def failed_row(job: tuple, reason: str, tb: str | None = None) -> dict:
-    kind, class_name, face_name = job
+    kind, class_name, face_name = job[:3]
+    if kind == "skill":
+        return {"class": class_name, "posture": face_name, "success": False, "status": "failed",
+                "turns": [], "reason": reason, "traceback": tb}  # fmt: skip
     if kind == "tower":
         return {"blocks": None, "standing": False, "drift_mm": None, "error": reason}
     return {
@@ -318,6 +375,32 @@ def main(argv: list[str] | None = None) -> int:
         setup_ref="grasp_suite:make_runner",
     )
     cases, tower = rows[:-1], rows[-1]
+    # what the grasp cannot carry, the supervisor's turning skills must handle
+    tmp = tempfile.TemporaryDirectory(prefix="grasp_suite-")
+    skill_jobs = [("skill", c["class"], c["posture"], tmp.name) for c in cases if not c["success"]]
+    print(f"  {len(skill_jobs)} postures to the turning skills (the single task)", file=sys.stderr)
+    skills = sweep(
+        "grasp_suite:run_job",
+        skill_jobs,
+        args.workers,
+        failed_row,
+        lambda job, row: print(
+            f"  skill {job[1]:22s} {job[2]:12s} "
+            f"{'turned and placed' if row['success'] else 'FAILED'}"
+            f" {'; '.join(row['turns'])[:120]} {row['reason'][:160]}",
+            file=sys.stderr,
+        ),
+        address=args.address,
+        setup_ref="grasp_suite:make_runner",
+    ) if skill_jobs else []  # fmt: skip
+    tmp.cleanup()
+    by_case = {(r["class"], r["posture"]): r for r in skills}
+    for c in cases:
+        sk = by_case.get((c["class"], c["posture"]))
+        c["handled_by"] = "grasp" if c["success"] else ("turn" if sk and sk["success"] else "none")
+        if sk is not None:
+            c["skill"] = sk
+    handled = sum(c["handled_by"] != "none" for c in cases)
     sim_s = sum(r.get("sim_s") or 0.0 for r in rows)
     phys = sum(r.get("physics_wall_s") or 0.0 for r in rows)
     ok = sum(bool(c["success"]) for c in cases)
@@ -337,6 +420,12 @@ def main(argv: list[str] | None = None) -> int:
             ),
             "sim_s": sim_s,
             "physics_wall_s": phys,
+            "grasped": ok,
+            "turned": sum(c["handled_by"] == "turn" for c in cases),
+            "handled": rate(handled, len(cases)),
+            "not_handled": [
+                f"{c['class']} {c['posture']}" for c in cases if c["handled_by"] == "none"
+            ],
         },
         "machine": machine_info() | {"wall_s": time.perf_counter() - t0, "quick": args.quick},
         "provenance": prov | {"workers": args.workers},

@@ -83,11 +83,14 @@ DEFAULT_JSON = Path(__file__).resolve().parent / "results" / "task_suite.json"
 
 
 def warm_up() -> None:
-    """A worker's set-up, once: every registration template built (they are cached in the
-    process), so that no run's perception time pays for building them."""
+    """A worker's set-up, once: every registration template built and the shipped detector
+    loaded (both are cached in the process), so that no run pays for them."""
+    from qpcastle.perception.detector import DEFAULT_WEIGHTS
     from qpcastle.perception.templates import distinct_templates
+    from qpcastle.run import load_detector
 
     distinct_templates()
+    load_detector(DEFAULT_WEIGHTS)
 
 
 def run_one(

@@ -11,6 +11,7 @@ is checked against geometry and reach, before the scene is generated or the arm 
 
 from __future__ import annotations
 
+import functools
 import sys
 import time
 from dataclasses import dataclass
@@ -22,7 +23,7 @@ from .model.config_io import ConfigError, resolve_path
 from .supervisor.config import RunConfig, config_hash, load_run_config
 from .supervisor.report import BlockOutcome, RunReport
 
-__all__ = ["RunOptions", "run_task", "main_run"]
+__all__ = ["RunOptions", "load_detector", "run_task", "main_run"]
 
 
 @dataclass
@@ -174,11 +175,11 @@ def _run(cfg, opts, out: Path, report_path: Path, rep: RunReport, wall0: float):
         targets = validate_design(cfg.task.design, workcell, motion_for(None).reachable, src)
     detector = None
     if cfg.perception.detector:
-        from .perception.detector import DEFAULT_WEIGHTS, Detector
+        from .perception.detector import DEFAULT_WEIGHTS
 
         w = resolve_path(cfg.perception.weights) if cfg.perception.weights else DEFAULT_WEIGHTS
         try:
-            detector = Detector.load(w)
+            detector = load_detector(w)
         except (OSError, ValueError) as exc:
             raise ConfigError(
                 src, "perception.weights", f"a readable weights file ({exc})"
@@ -293,6 +294,21 @@ def _run(cfg, opts, out: Path, report_path: Path, rep: RunReport, wall0: float):
     rep.write(report_path)
     rep.files["report"] = str(report_path)
     return rep, 0 if status == "success" else 1
+
+
+def load_detector(path):
+    """The detector of the weights file ``path``, loaded once per process (and again when the
+    file changes): a sweep's worker runs many tasks, and inference leaves the network as it
+    was."""
+    from .perception.detector import Detector
+
+    p = Path(path).resolve()
+    return _load_detector(str(p), p.stat().st_mtime_ns, Detector)
+
+
+@functools.lru_cache(maxsize=4)
+def _load_detector(path: str, mtime_ns: int, cls):
+    return cls.load(path)
 
 
 def _warm_up(vision, camera) -> None:

@@ -11,7 +11,7 @@ When each fires (``after``; its default in brackets):
   ``after`` blocks stand at their targets [2] (by ground truth), with the tcp at least 0.2 m
   from it (someone bumped the table);
 - ``knock``: the topmost block of the build is knocked off onto the table, once ``after``
-  blocks stand at their targets [all the task's targets] and the tcp is 0.2 m from the build;
+  blocks stand at their targets [all the task's targets] and the tcp is 0.2 m from that block;
 - ``slip``: the block held falls out of the gripper during the ``after``-th carry [2], with the
   tcp at least 0.06 m above the table and 0.15 m from every target (its grip's friction
   fails);

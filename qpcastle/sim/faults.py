@@ -276,12 +276,9 @@ class FaultInjector:
         standing = self._standing()
         if len(standing) < self.after[i] or not standing:
             return
-        tcp = self._tcp()
-        if any(
-            np.linalg.norm(self._pose(b).translation[:2] - tcp[:2]) < _ARM_CLEAR for b in standing
-        ):
-            return
         top = max(standing, key=lambda b: self._pose(b).translation[2])
+        if np.linalg.norm(self._pose(top).translation[:2] - self._tcp()[:2]) < _ARM_CLEAR:
+            return
         rng = self.rng[i]
         faces = [f for fs in faces_by_category(BLOCK_CLASSES[top.class_name]).values() for f in fs]
         r = self.rules

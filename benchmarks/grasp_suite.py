@@ -9,14 +9,16 @@ horizontal side, the arm approaches, the gripper closes (force-limited), lifts 0
 puts the block down and releases it.  Slip is the block's pose relative to the tcp, from the
 moment the fingers closed to just before release (max over the segment ends), in mm and degrees.
 Tower: four X1-Y2-Z2 stacked and left alone for 5 s; drift is the largest block displacement.
-rtf: simulated time over wall time of all the physics stepping (rendering off).  A posture
-whose grasp fails is then given to the supervisor (:func:`skill_case`: the single task on that
-block alone, perception and the turning skills included); every case says what handles it
+rtf: simulated time over wall time of all the physics stepping (rendering off). A posture whose
+grasp fails is then given to the supervisor (:func:`skill_case`: the single task on that block
+alone, perception and the turning skills included); every case says what handles it
 (``handled_by``: ``grasp``, ``turn`` when the supervisor turned it upright and placed it, or
-``none``), and the summary counts them (``grasped``, ``turned``, ``handled``,
-``not_handled``).  The cases run on ``W`` Ray actors (:mod:`engine`), each with its own
-:class:`Runner`; a case that raised or whose worker died is a failed case with the reason.
-Provenance (commit, command, machine, start time) is recorded in the JSON.
+``none``), and the summary counts them (``grasped``, ``turned``, ``handled``, ``not_handled``);
+``--turn-all`` gives every posture but upright to the supervisor (``given_to_the_supervisor``,
+``supervisor_placed``, ``supervisor_failed``). The cases run on ``W`` Ray actors
+(:mod:`engine`), each with its own :class:`Runner`; a case that raised or whose worker died is
+a failed case with the reason. Provenance (commit, command, machine, start time) is recorded in
+the JSON.
 """
 
 from __future__ import annotations
@@ -337,6 +339,11 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--quick", action="store_true", help="upright and one lying posture per class")
     p.add_argument("--json", type=Path, required=True)
     p.add_argument("--classes", help="comma-separated subset of classes")
+    p.add_argument(
+        "--turn-all",
+        action="store_true",
+        help="give every posture but upright to the supervisor, not only those the grasp fails",
+    )
     p.add_argument("--workers", type=int, default=os.cpu_count() or 1, help="Ray actors")
     p.add_argument("--address", default=None, help="an existing Ray cluster (default: start one)")
     args = p.parse_args(argv)
@@ -377,7 +384,11 @@ def main(argv: list[str] | None = None) -> int:
     cases, tower = rows[:-1], rows[-1]
     # what the grasp cannot carry, the supervisor's turning skills must handle
     tmp = tempfile.TemporaryDirectory(prefix="grasp_suite-")
-    skill_jobs = [("skill", c["class"], c["posture"], tmp.name) for c in cases if not c["success"]]
+    skill_jobs = [
+        ("skill", c["class"], c["posture"], tmp.name)
+        for c in cases
+        if not c["success"] or (args.turn_all and c["posture"] != "upright")
+    ]
     print(f"  {len(skill_jobs)} postures to the turning skills (the single task)", file=sys.stderr)
     skills = sweep(
         "grasp_suite:run_job",
@@ -397,7 +408,8 @@ def main(argv: list[str] | None = None) -> int:
     by_case = {(r["class"], r["posture"]): r for r in skills}
     for c in cases:
         sk = by_case.get((c["class"], c["posture"]))
-        c["handled_by"] = "grasp" if c["success"] else ("turn" if sk and sk["success"] else "none")
+        turned = sk is not None and sk["success"]
+        c["handled_by"] = "grasp" if c["success"] else ("turn" if turned else "none")
         if sk is not None:
             c["skill"] = sk
     handled = sum(c["handled_by"] != "none" for c in cases)
@@ -422,6 +434,13 @@ def main(argv: list[str] | None = None) -> int:
             "physics_wall_s": phys,
             "grasped": ok,
             "turned": sum(c["handled_by"] == "turn" for c in cases),
+            "given_to_the_supervisor": len(skills),
+            "supervisor_placed": sum(r["success"] for r in skills),
+            "supervisor_failed": [
+                f"{r['class']} {r['posture']}: {r['reason'][:120]}"
+                for r in skills
+                if not r["success"]
+            ],
             "handled": rate(handled, len(cases)),
             "not_handled": [
                 f"{c['class']} {c['posture']}" for c in cases if c["handled_by"] == "none"

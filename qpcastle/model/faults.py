@@ -12,9 +12,9 @@ When each fires (``after``; its default in brackets):
   from it (someone bumped the table);
 - ``knock``: the topmost block of the build is knocked off onto the table, once ``after``
   blocks stand at their targets [all the task's targets] and the tcp is 0.2 m from that block;
-- ``slip``: the block held falls out of the gripper during the ``after``-th carry [2], with the
-  tcp at least 0.06 m above the table and 0.15 m from every target (its grip's friction
-  fails);
+- ``slip``: the block held falls out of the gripper during the ``after``-th carry [2], in a
+  vertical grasp with the tcp at least 0.06 m above the table and 0.15 m from every target
+  (its grip's friction fails);
 - ``dropout``: a dead camera frame (no depth, a black image), each frame with probability
   ``rate`` from the ``after``-th frame on [1];
 - ``burst``: a frame with heavy depth noise (``noise_mm`` standard deviation), each frame with

@@ -39,7 +39,8 @@ __all__ = ["FaultEvent", "FaultInjector"]
 
 _ARM_CLEAR = 0.20  # bump, knock: the tcp at least this far (m, xy) from the block moved
 _SLIP_HEIGHT = 0.06  # slip: the tcp at least this high above the table (m) ...
-_SLIP_CLEAR = 0.15  # ... and this far (m, xy) from every target
+_SLIP_CLEAR = 0.15  # ... and this far (m, xy) from every target, ...
+_SLIP_VERTICAL_COS = float(np.cos(np.deg2rad(15.0)))  # ... in a vertical grasp (within 15 deg)
 _AT_TARGET = 0.010  # a block within this (m) of a target of its class stands there
 _SLIP_FRICTION = np.array([1e-4, 1e-5, 1e-6])  # the pads' friction while the grip fails
 _LET_GO_TICKS = 50  # a carry ends when the pads have not held its block for this many ticks
@@ -316,6 +317,8 @@ class FaultInjector:
         tcp = self._tcp()
         if tcp[2] < self.table_z + _SLIP_HEIGHT or self._near_target(tcp[:2], _SLIP_CLEAR):
             return
+        if -float(self.world.tcp_rotation()[2, 2]) < _SLIP_VERTICAL_COS:
+            return  # a tilted grasp (a turn): the block would wedge between the pads, not fall
         for i in self._live("slip"):
             if self._carries == self.after[i]:
                 # MuJoCo's contact takes the larger friction of the two geoms: both drop

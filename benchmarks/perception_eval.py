@@ -2,10 +2,13 @@
 against ground truth on held-out scenes.
 
     python benchmarks/perception_eval.py --scenes N --seed S --json PATH [--width W --height H]
-        [--workers W] [--address RAY_ADDRESS]
+        [--workers W] [--address RAY_ADDRESS] [--kinds castle,towers,leaning,heap]
 
 Scenes: generated from seeds S, S+1, ... (never the detector's training seeds), alternating
-per_class (upright, 5 blocks) and towers (5 blocks, lying and upright), depth noise on; every
+per_class (upright, 5 blocks) and towers (5 blocks, lying and upright), or the ``--kinds``
+in turn (``castle``: config/castle.yaml's eight blocks in any lying posture; ``leaning``: the
+same with blocks leaning on others; ``heap``: six towers blocks with heaps of two or three;
+results per kind in ``by_kind``), depth noise on; every
 third frame has the arm moved into view over the table (the joint state goes to the service,
 as on the robot).  Rows: ``detector+icp`` (the shipped detector's boxes, then kiss-icp) when
 weights exist, and the geometric-only ablation (depth clustering, no detector).
@@ -126,14 +129,34 @@ def _match(true: list, obs: list) -> list[tuple[int, int]]:
     return out
 
 
-def eval_scene(k: int, seed: int, width: int, height: int, *, state: dict) -> dict:
-    """Scene ``k`` of the sweep from ``seed`` (per_class on even k, towers on odd; the arm in
-    view every third): per service, its counts and per-block errors."""
+#: The scene kinds of ``--kinds``: the castle ones use config/castle.yaml's eight classes.
+_CASTLE_CLASSES = (
+    "X2-Y2-Z2", "X2-Y2-Z2", "X1-Y1-Z2", "X1-Y1-Z2", "X1-Y1-Z2", "X1-Y1-Z2", "X1-Y4-Z2",
+    "X1-Y2-Z2-TWINFILLET",
+)  # fmt: skip
+_LYING = ("upright", "side", "upside_down", "end")
+SCENE_KINDS = {
+    "per_class": {"kind": "per_class", "n_blocks": 5, "postures": ("upright",)},
+    "towers": {"kind": "towers", "n_blocks": 5, "postures": ("upright", "side", "upside_down")},
+    "castle": {"kind": "castle", "classes": _CASTLE_CLASSES, "postures": _LYING},
+    "leaning": {"kind": "castle", "classes": _CASTLE_CLASSES, "postures": (*_LYING, "leaning")},
+    "heap": {"kind": "towers", "n_blocks": 6, "postures": (*_LYING, "heap")},
+}
+
+
+def scene_settings(kind: str) -> SceneSettings:
+    """The generator's settings of the ``--kinds`` entry ``kind``."""
+    return SceneSettings(**SCENE_KINDS[kind])
+
+
+def eval_scene(k: int, seed: int, width: int, height: int, kind: str = "", *, state: dict) -> dict:
+    """Scene ``k`` of the sweep from ``seed``, of ``kind`` (default: per_class on even k,
+    towers on odd; the arm in view every third): per service, its counts and per-block
+    errors."""
     robot, services = state["robot"], state["services"]
     rng = np.random.default_rng([seed, k])
-    kind = "per_class" if k % 2 == 0 else "towers"
-    postures = ("upright",) if kind == "per_class" else ("upright", "side", "upside_down")
-    scene = generate_scene(SceneSettings(kind=kind, n_blocks=5, postures=postures), seed + k, robot)
+    kind = kind or ("per_class" if k % 2 == 0 else "towers")
+    scene = generate_scene(scene_settings(kind), seed + k, robot)
     world = scene_world(scene, robot)
     q_arm = None
     if k % 3 == 2:
@@ -173,11 +196,21 @@ def eval_scene(k: int, seed: int, width: int, height: int, *, state: dict) -> di
             r["rot"].append(_rot_err_deg(cname, T.rotation, R_o))
             r["adds"] += int(_adds_ok(cname, T, o.T_world_block))
         out[name] = r
-    return {"scene": k, "rows": out}
+    return {"scene": k, "kind": kind, "rows": out, "blocks": len(true)}
 
 
 def failed_scene(job: tuple, reason: str, tb: str | None = None) -> dict:
-    return {"scene": job[0], "error": reason, "traceback": tb, "rows": {}}
+    kind = job[4] if len(job) > 4 else ""
+    spec = SCENE_KINDS[kind or "towers"]
+    n = spec.get("n_blocks") or len(spec["classes"])
+    return {
+        "scene": job[0],
+        "kind": kind,
+        "error": reason,
+        "traceback": tb,
+        "rows": {},
+        "blocks": n,
+    }
 
 
 def _stats(v: list[float]) -> dict:
@@ -190,12 +223,14 @@ def _stats(v: list[float]) -> dict:
 
 def summarise(scenes: list[dict], names: list[str], n_objects: int) -> dict:
     """Per service, the rates (with Wilson intervals) and error statistics over ``scenes``
-    (their per-scene rows; a failed scene's ``n_objects`` blocks count as misses)."""
+    (their per-scene rows; a failed scene's blocks, ``n_objects`` if it does not say, count as
+    misses)."""
     out = {}
     for name in names:
         rows = [s["rows"][name] for s in scenes if name in s["rows"]]
         failed = len(scenes) - len(rows)
-        objects = sum(r["objects"] for r in rows) + failed * n_objects
+        lost = sum(s.get("blocks", n_objects) for s in scenes if name not in s["rows"])
+        objects = sum(r["objects"] for r in rows) + lost
         matched = sum(r["matched"] for r in rows)
         observations = sum(r["observations"] for r in rows)
         class_ok = sum(r["class_ok"] for r in rows)
@@ -237,13 +272,27 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--weights", type=Path, default=None, help="detector weights (default: shipped)")
     p.add_argument("--workers", type=int, default=os.cpu_count() or 1, help="Ray actors")
     p.add_argument("--address", default=None, help="an existing Ray cluster (default: start one)")
+    p.add_argument(
+        "--kinds",
+        default=None,
+        help=f"comma-separated scene kinds, in turn ({', '.join(SCENE_KINDS)}; default: "
+        "per_class and towers alternating)",
+    )
     args = p.parse_args(argv)
+    kinds = [k.strip() for k in args.kinds.split(",") if k.strip()] if args.kinds else []
+    bad = [k for k in kinds if k not in SCENE_KINDS]
+    if bad or (args.kinds is not None and not kinds):
+        p.error(f"--kinds: unknown {', '.join(bad) or '(none)'}: expected some of "
+                f"{', '.join(SCENE_KINDS)}")  # fmt: skip
     prov = provenance(
         list(range(args.seed, args.seed + args.scenes)),
         sys.argv[1:] if argv is None else list(argv),
     )
     t0 = time.perf_counter()
-    jobs = [(k, args.seed, args.width, args.height) for k in range(args.scenes)]
+    jobs = [
+        (k, args.seed, args.width, args.height, kinds[k % len(kinds)] if kinds else "")
+        for k in range(args.scenes)
+    ]
     done = [0]
 
     def on_row(job: tuple, row: dict) -> None:
@@ -268,7 +317,14 @@ def main(argv: list[str] | None = None) -> int:
     names = sorted({n for s in scenes for n in s["rows"]}, key=lambda n: n != "detector+icp")
     res = summarise(scenes, names or ["geometric"], 5)
     main_row = res.get("detector+icp", res.get("geometric"))
+    main_name = "detector+icp" if "detector+icp" in res else "geometric"
+    by_kind = {
+        kind: summarise([s for s in scenes if s.get("kind") == kind], [main_name], 5)[main_name]
+        for kind in dict.fromkeys(s.get("kind") for s in scenes)
+        if kind
+    }
     out = dict(main_row) | {
+        "by_kind": by_kind,
         "ablation": res.get("geometric"),
         "rows": res,
         "failures": [{"scene": s["scene"], "error": s["error"]} for s in scenes if s.get("error")],

@@ -24,6 +24,7 @@ from qpcastle.sim.scenes import (
     posture_category,
     save_scene_yaml,
     scene_world,
+    validate_scene,
 )
 from qpcastle.sim.settings import CameraSettings
 from qpcastle.sim.world import World
@@ -131,6 +132,43 @@ def test_castle_scenes_have_blocks_leaning_on_others(robot):
         assert 10.0 < tilt < 80.0 or 100.0 < tilt < 170.0
         partner = scene.blocks[b.leans_on]
         assert np.linalg.norm(b.centre[:2] - partner.centre[:2]) < 0.15  # next to it (m)
+
+
+def test_towers_scenes_have_heaps_of_blocks_lying_on_blocks(robot, tmp_path):
+    """With ``heap`` allowed, settled towers scenes hold blocks lying on a face on top of
+    another block (above the table by at least the lower block's height, its centre over the
+    lower block's footprint), heaps of at most three; the scene meets the spawn rules and its
+    YAML file keeps who lies on whom."""
+    settings = SceneSettings(
+        kind="towers", n_blocks=6, postures=("upright", "side", "upside_down", "heap")
+    )
+    top_z = robot.workcell.table.top_z
+    heaped = []
+    for seed in (101, 102, 103):
+        scene = generate_scene(settings, seed, robot)
+        assert validate_scene(scene, robot) == []
+        for b in scene.blocks:
+            if b.rests_on is None:
+                continue
+            under = scene.blocks[b.rests_on]
+            heaped.append(b)
+            low = float(b.hull_world()[:, 2].min())
+            assert low >= top_z + 0.015  # lying on a block at least a Z1 high
+            assert np.linalg.norm(b.centre[:2] - under.centre[:2]) <= under.footprint_radius
+            assert under.rests_on is None or scene.blocks[under.rests_on].rests_on is None
+        path = tmp_path / f"heap{seed}.yaml"
+        save_scene_yaml(scene, path)
+        assert [b.rests_on for b in load_scene_yaml(path).blocks] == [
+            b.rests_on for b in scene.blocks
+        ]
+    assert len(heaped) >= 2
+
+
+def test_heaps_are_for_castle_and_towers_scenes():
+    with pytest.raises(ValueError, match="heap"):
+        SceneSettings(kind="per_class", postures=("upright", "heap"))
+    with pytest.raises(ValueError, match="heap needs a resting posture"):
+        SceneSettings(kind="towers", n_blocks=3, postures=("heap",))
 
 
 # -- bad input ---------------------------------------------------------------------------------

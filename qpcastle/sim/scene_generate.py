@@ -115,18 +115,23 @@ def validate_scene(
     margin: float = 0.0,
 ) -> list[str]:
     """The spawn rules a scene breaks (empty: none), for each block against those before it
-    (a leaning block and the block it leans on are exempt from the clearance rule), and each
-    block on the table (its lowest point within 2 mm of the table top)."""
+    (a leaning block and the block it leans on, and the blocks of a heap, are exempt from the
+    clearance rule), and each block on the table (its lowest point within 2 mm of the table
+    top), but a block of a heap on the block below it (above the table)."""
     checker = spawn_checker(robot, scene.kind, rules)
     top = robot.workcell.table.top_z
     problems = []
     for i, b in enumerate(scene.blocks):
-        skip = {j for j in range(i) if b.leans_on == j or scene.blocks[j].leans_on == i}
+        skip = {j for j in range(i) if _paired(b, j) or _paired(scene.blocks[j], i)}
+        skip |= _heap_of(scene.blocks, i)
         why = checker.violations(b, scene.blocks[:i], skip, margin)
         if why:
             problems.append(f"block {i} ({b.class_name}): {why}")
         low = float(b.hull_world()[:, 2].min())
-        if abs(low - top) > _ON_TABLE_TOL:
+        if b.rests_on is not None:
+            if low < top + _ON_TABLE_TOL:
+                problems.append(f"block {i} ({b.class_name}): on the table, not on its heap")
+        elif abs(low - top) > _ON_TABLE_TOL:
             problems.append(
                 f"block {i} ({b.class_name}): lowest point {low:.4f} m, not on the table"
             )
@@ -135,6 +140,23 @@ def validate_scene(
 
 # ----------------------------------------------------------------------------------------------
 # Generation
+
+
+def _paired(b: SceneBlock, j: int) -> bool:
+    """Whether ``b`` leans on or lies on block ``j``."""
+    return j in (b.leans_on, b.rests_on)
+
+
+def _heap_of(blocks, i: int) -> set[int]:
+    """The other blocks of block ``i``'s heap (those it lies on and those lying on it, over
+    every level)."""
+    links = {(k, b.rests_on) for k, b in enumerate(blocks) if b.rests_on is not None}
+    heap, grew = {i}, True
+    while grew:
+        more = {a for a, b in links if b in heap} | {b for a, b in links if a in heap}
+        grew = not more <= heap
+        heap |= more
+    return heap - {i}
 
 
 def resting_pose(
@@ -185,7 +207,9 @@ class _Sampler:
 
     def category(self, class_name: str, leaning_ok: bool) -> str:
         faces = faces_by_category(BLOCK_CLASSES[class_name])
-        options = [p for p in self.s.postures if p in faces or (p == "leaning" and leaning_ok)]
+        options = [
+            p for p in self.s.postures if p in faces or (p in ("leaning", "heap") and leaning_ok)
+        ]
         if not options:
             options = ["upright"]
         return options[self.rng.integers(len(options))]
@@ -258,6 +282,47 @@ class _Sampler:
         p[2] = self.table_z + r.lean_drop_height - float(pts[:, 2].min())
         return SceneBlock(class_name, "leaning", p, quat_wxyz(R), self.colour(), leans_on=j)
 
+    def heaped(self, class_name: str, placed: list[SceneBlock]) -> SceneBlock | None:
+        """A block lying on a face on top of one of ``placed`` (a block resting on the table
+        or on one other block: heaps of two or three; ``heap_edge_margin`` from the table's
+        edges; None if there is none), its centre over the middle 30 % of that block's top,
+        ``heap_drop_height`` above it."""
+        r, rng = self.rules, self.rng
+        carried = {b.rests_on for b in placed}
+        table = self.checker.workcell.table
+        lo, hi = np.array(table.min_xy), np.array(table.max_xy)
+
+        def inland(o: SceneBlock) -> bool:  # what slides off a heap stays on the table
+            xy = o.hull_world()[:, :2]
+            return bool(
+                np.all(xy >= lo + r.heap_edge_margin) and np.all(xy <= hi - r.heap_edge_margin)
+            )
+
+        partners = [
+            j
+            for j, o in enumerate(placed)
+            if o.posture != "leaning"
+            and j not in carried
+            and not any(b.leans_on == j for b in placed)
+            and (o.rests_on is None or placed[o.rests_on].rests_on is None)
+            and inland(o)
+        ]
+        if not partners:
+            return None
+        j = partners[rng.integers(len(partners))]
+        under = placed[j]
+        options = [p for p in self.s.postures if p not in ("leaning", "heap")]
+        faces = faces_by_category(BLOCK_CLASSES[class_name])
+        options = [p for p in options if p in faces] or ["upright"]
+        face = self.face(class_name, options[rng.integers(len(options))])
+        hull = under.hull_world()
+        half = 0.5 * (hull[:, :2].max(axis=0) - hull[:, :2].min(axis=0))
+        xy = under.centre[:2] + rng.uniform(-0.3, 0.3, 2) * half
+        p, R = resting_pose(class_name, face, rng.uniform(0.0, 2 * math.pi), xy, 0.0)
+        low = float((_geometry(class_name).hull @ R.T)[:, 2].min() + p[2])
+        p[2] += float(hull[:, 2].max()) + r.heap_drop_height - low
+        return SceneBlock(class_name, "heap", p, quat_wxyz(R), self.colour(), rests_on=j)
+
     def sample(self) -> list[SceneBlock]:
         s, r = self.s, self.rules
         names = self.classes()
@@ -292,13 +357,17 @@ class _Sampler:
             block = None
             if category == "leaning":
                 block = self.leaning(class_name, placed)
+            elif category == "heap":
+                block = self.heaped(class_name, placed)
             if block is None:
-                if category == "leaning":
+                if category in ("leaning", "heap"):
                     category = self.category(class_name, leaning_ok=False)
-                    if category == "leaning":
+                    if category in ("leaning", "heap"):
                         continue
                 block = self.resting(class_name, category)
-            skip = {block.leans_on} if block.leans_on is not None else set()
+            skip = {j for j in (block.leans_on, block.rests_on) if j is not None}
+            if block.rests_on is not None:
+                skip |= _heap_of([*placed, block], len(placed))
             if self.checker.violations(block, placed, skip, margin) is None:
                 return block
         return None

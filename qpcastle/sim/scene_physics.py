@@ -17,6 +17,7 @@ import numpy as np
 from ..model.block_collision import add_block_to_spec
 from ..model.robot import RobotModel
 from .scene_types import (
+    _ON_TABLE_TOL,
     Scene,
     SceneBlock,
     SettleSettings,
@@ -171,6 +172,12 @@ def _settled_blocks(
         leans_on = b.leans_on
         if posture == "leaning" and leans_on is None:
             leans_on = _touching_block(world, i)
+        rests_on = b.rests_on
+        if rests_on is not None and _lowest_z(b.class_name, q) < _table_z(world) + _ON_TABLE_TOL:
+            # it slid off its heap onto the table: beside the block it lay on, if it touches it
+            rests_on = None
+            if leans_on is None and _touching_block(world, i) == b.rests_on:
+                leans_on = b.rests_on
         out.append(
             SceneBlock(
                 class_name=b.class_name,
@@ -179,9 +186,19 @@ def _settled_blocks(
                 quat=q[3:].copy(),
                 rgba=b.rgba,
                 leans_on=leans_on,
+                rests_on=rests_on,
             )
         )
     return tuple(out)
+
+
+def _lowest_z(class_name: str, qpos: np.ndarray) -> float:
+    """The lowest point (m, world) of a block at free-joint coordinates ``qpos``."""
+    return float(SceneBlock(class_name, "", qpos[:3], qpos[3:]).hull_world()[:, 2].min())
+
+
+def _table_z(world: World) -> float:
+    return float(world.robot.workcell.table.top_z)
 
 
 def _touching_block(world: World, index: int) -> int | None:

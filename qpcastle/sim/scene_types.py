@@ -12,10 +12,10 @@ quaternion (w, x, y, z).  A block's *box* is its bounding box with studs,
 the footprint diagonal for a block lying on a face).  A *posture* is the name of a resting face
 (``upright``, ``upside_down``, ``side_x+`` ..., ``tilted_<k>``, see
 :attr:`~qpcastle.model.blocks.BlockClass.resting_faces`) or ``leaning`` (on no face: tilted
-against another block).  A posture *category* (what settings allow) groups faces by the
-canonical face whose down direction is nearest: upright, upside_down, side (x faces), end
-(y faces); a Z1 block's tilted faces count as side or end, a shaped block lying on its slope
-counts as upside_down.
+against another block); a block of a *heap* lies on a face on top of another block.  A
+posture *category* (what settings allow) groups faces by the canonical face whose down
+direction is nearest: upright, upside_down, side (x faces), end (y faces); a Z1 block's tilted
+faces count as side or end, a shaped block lying on its slope counts as upside_down.
 """
 
 from __future__ import annotations
@@ -156,6 +156,7 @@ class SceneBlock:
     position: (3,) block-frame origin in the world (m); quat: (4,) orientation (w, x, y, z).
     rgba: colour.
     leans_on: index of the block it was spawned leaning against (castle scenes), else None.
+    rests_on: index of the block it lies on (a heap: castle and towers scenes), else None.
     """
 
     class_name: str
@@ -164,6 +165,7 @@ class SceneBlock:
     quat: np.ndarray
     rgba: tuple[float, float, float, float] = PALETTE[0]
     leans_on: int | None = None
+    rests_on: int | None = None
 
     def __post_init__(self) -> None:
         if self.class_name not in BLOCK_CLASSES:
@@ -271,7 +273,10 @@ class SpawnRules(StrictModel):
     tilted beyond its tipping angle by ``lean_extra_deg`` (uniform in the range) about a
     horizontal axis, next to a block at least ``lean_partner_min_height`` tall, its lowest
     point ``lean_drop_height`` above the table, its nearest point ``lean_gap`` from the
-    neighbour.
+    neighbour.  A block of a heap (castle, towers) is spawned on a face over the middle of the
+    top of a block resting on the table or on one other block (heaps of two or three), at least
+    ``heap_edge_margin`` from the table's edges, its lowest point ``heap_drop_height`` above
+    that block's highest.
     """
 
     x_range: tuple[float, float] = (0.04, 0.96)
@@ -289,6 +294,8 @@ class SpawnRules(StrictModel):
     lean_partner_min_height: float = Field(0.03, gt=0)
     lean_drop_height: float = Field(0.003, ge=0)
     lean_gap: float = Field(0.002, ge=0)
+    heap_drop_height: float = Field(0.003, ge=0, le=0.05)
+    heap_edge_margin: float = Field(0.08, ge=0)
     max_tries_per_block: int = Field(400, ge=1)
     max_restarts: int = Field(25, ge=1)
 
@@ -322,7 +329,8 @@ class SceneSettings(StrictModel):
         (``n_blocks`` upright blocks of distinct classes, default one per class); ``towers``
         (``n_blocks`` blocks, classes drawn with repetition, any allowed posture); ``castle``
         (one block per entry of ``classes``, a design's list, any allowed posture, ``leaning``
-        included).
+        included); castle and towers also ``heap`` (a block lying on another, heaps of two or
+        three).
     n_blocks: number of blocks (single: 1; castle: len(classes)).
     classes: class names, or ``all`` (the 11 classes).
     postures: allowed categories; single and per_class allow only upright, leaning needs
@@ -364,6 +372,10 @@ class SceneSettings(StrictModel):
             raise ValueError("postures: leaning is for castle scenes only")
         if "leaning" in self.postures and set(self.postures) == {"leaning"}:
             raise ValueError("postures: leaning needs another posture for the blocks leaned on")
+        if "heap" in self.postures and self.kind not in ("castle", "towers"):
+            raise ValueError("postures: heap is for castle and towers scenes only")
+        if "heap" in self.postures and not set(self.postures) - {"leaning", "heap"}:
+            raise ValueError("postures: heap needs a resting posture for the blocks of a heap")
         if self.kind == "single" and self.n_blocks not in (None, 1):
             raise ValueError("n_blocks: a single scene has one block")
         if self.kind == "per_class" and self.n_blocks is not None:

@@ -48,6 +48,7 @@ class _YamlBlock(StrictModel):
     quat: tuple[float, float, float, float] | None = None
     rgba: tuple[float, float, float, float] | None = None
     leans_on: int | None = Field(None, ge=0)
+    rests_on: int | None = Field(None, ge=0)
 
     @field_validator("class_name")
     @classmethod
@@ -144,10 +145,10 @@ def load_scene_yaml(path: str | Path, workcell: Workcell | None = None) -> Scene
             else:
                 R = pin.rpy.rpyToMatrix(*(yb.rpy if yb.rpy is not None else (0.0, 0.0, 0.0)))
             posture = yb.posture if yb.posture is not None else classify_posture(block, R)
-            names = [f.name for f in block.resting_faces] + ["leaning"]
+            names = [f.name for f in block.resting_faces] + ["leaning", "heap"]
             if posture not in names:
                 raise ConfigError(
-                    path, f"{where}.posture", f"a resting face of {block.name} or leaning"
+                    path, f"{where}.posture", f"a resting face of {block.name}, leaning or heap"
                 )
         if yb.quat is not None:
             q = np.array(yb.quat, dtype=float)
@@ -155,7 +156,7 @@ def load_scene_yaml(path: str | Path, workcell: Workcell | None = None) -> Scene
             quat = q if abs(n - 1.0) <= 1e-12 else q / n  # keep a unit quaternion bit for bit
         else:
             quat = quat_wxyz(R)
-        sb = SceneBlock(block.name, posture, p, quat, rgba, yb.leans_on)
+        sb = SceneBlock(block.name, posture, p, quat, rgba, yb.leans_on, yb.rests_on)
         low = float(sb.hull_world()[:, 2].min())
         if low < table.top_z - _UNDER_TABLE_TOL:
             raise ConfigError(
@@ -174,8 +175,12 @@ def load_scene_yaml(path: str | Path, workcell: Workcell | None = None) -> Scene
                 raise ConfigError(path, where, f"a block apart from block {j} (they overlap)")
         blocks.append(sb)
     for i, b in enumerate(blocks):
-        if b.leans_on is not None and b.leans_on >= len(blocks):
-            raise ConfigError(path, f"blocks.{i}.leans_on", f"a block index below {len(blocks)}")
+        for name in ("leans_on", "rests_on"):
+            j = getattr(b, name)
+            if j is not None and (j >= len(blocks) or j == i):
+                raise ConfigError(
+                    path, f"blocks.{i}.{name}", f"another block's index, below {len(blocks)}"
+                )
     return Scene(raw.kind, raw.seed, tuple(blocks), raw.settled)
 
 
@@ -193,6 +198,8 @@ def save_scene_yaml(scene: Scene, path: str | Path) -> None:
         }
         if b.leans_on is not None:
             entry["leans_on"] = int(b.leans_on)
+        if b.rests_on is not None:
+            entry["rests_on"] = int(b.rests_on)
         blocks.append(entry)
     doc = {"kind": scene.kind, "seed": scene.seed, "settled": scene.settled, "blocks": blocks}
     Path(path).write_text(yaml.safe_dump(doc, sort_keys=False, default_flow_style=None))

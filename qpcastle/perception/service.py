@@ -18,6 +18,7 @@ from ..model.config_io import StrictModel
 from ..model.robot import RobotModel
 from ..model.workcell import Workcell
 from .frame_check import FrameCheckSettings
+from .heaps import split_heap
 from .pointcloud import SelfFilter, cluster, depth_to_points, remove_workcell
 from .registration import RegistrationSettings, identify
 from .templates import distinct_templates
@@ -55,6 +56,13 @@ class VisionSettings(StrictModel):
     )
     registration: RegistrationSettings = RegistrationSettings()
     frame_check: FrameCheckSettings = FrameCheckSettings()
+    heap_below_fitness: float = Field(
+        0.85,
+        ge=0,
+        le=1,
+        description="a segment fitted worse than this as one block is tried as a heap "
+        "(perception/heaps.py; 0: never)",
+    )
 
 
 class DetectionLike(Protocol):
@@ -198,23 +206,31 @@ class VisionService:
         out, rejected = [], []
         for k, (idx, cands, bbox, det_score) in enumerate(segments):
             r = identify(pts[idx], table_z, cands, cam, s.registration, view=view, label=k)
+            found = [r] if r is not None else []
+            if r is None or r.fitness < s.heap_below_fitness:
+                # one block on the table does not explain it: a block lying on another?
+                heap = split_heap(
+                    pts[idx], px[idx], table_z, r, s.registration, cam, view, k,
+                    s.min_confidence, s.min_points,
+                )  # fmt: skip
+                found = heap if heap is not None else found
             # the geometric evidence decides whether the block is there; the detector's score
             # only scales the reported confidence (its box has already passed its threshold)
-            if r is None or r.score < s.min_confidence:
+            if not found or any(x.score < s.min_confidence for x in found):
                 rejected.append(pts[idx].mean(axis=0))
                 continue
-            confidence = float(np.clip(r.score * det_score, 0.0, 1.0))
-            out.append(
-                BlockObservation(
-                    class_name=r.class_name,
-                    face=r.face,
-                    T_world_block=r.T_world_block,
-                    confidence=confidence,
-                    fitness=r.fitness,
-                    coverage=r.coverage,
-                    rmse_mm=r.rmse_mm,
-                    n_points=r.n_points,
-                    bbox_px=bbox,
+            for x in found:
+                out.append(
+                    BlockObservation(
+                        class_name=x.class_name,
+                        face=x.face,
+                        T_world_block=x.T_world_block,
+                        confidence=float(np.clip(x.score * det_score, 0.0, 1.0)),
+                        fitness=x.fitness,
+                        coverage=x.coverage,
+                        rmse_mm=x.rmse_mm,
+                        n_points=x.n_points,
+                        bbox_px=bbox,
+                    )
                 )
-            )
         return out, rejected, pts

@@ -13,7 +13,8 @@ Each table names the file it comes from, with its commit and date.  The files:
 - ``perception_eval.json``: recall, class accuracy (over all true blocks) with their
   intervals, face accuracy, position error (median, p95, max, all matched blocks), misses,
   false positives, time per frame;
-- ``grasp_suite.json``: cases held, the largest slip, the tower's drift;
+- ``grasp_suite.json``: cases held, cases held or turned by the supervisor's skills, the
+  largest slip, the tower's drift;
 - ``ik_compare.json``: global solve rate and time per call (median, p99) of each solver.
 
 A missing file leaves its table out, with a line saying so.
@@ -133,13 +134,19 @@ def perception_table(d: dict) -> list[str]:
 def grasp_table(d: dict) -> list[str]:
     s, tw = d["summary"], d["tower"]
     drift = tw.get("drift_mm")
+    handled = s.get("handled")
+    handled_cell = "-" if handled is None else _pct_ci(handled["count"], handled["runs"])
+    given = s.get("given_to_the_supervisor")
+    turned_cell = "-" if given is None else f"{s['supervisor_placed']}/{given}"
+    left = ", ".join(s.get("not_handled") or []) or "none"
     return [
         f"- {_source('grasp_suite.json', d)}",
         "",
-        "| cases held | largest slip | tower of 4 after 5 s |",
-        "|---|---|---|",
-        f"| {_pct_ci(s['succeeded'], s['cases'])} | {_num(s['max_slip_mm'], '.2f')} mm, "
-        f"{_num(s['max_slip_deg'], '.2f')} deg | "
+        "| cases held | held or turned by a skill | lying postures the supervisor turned and "
+        "placed | neither | largest slip | tower of 4 after 5 s |",
+        "|---|---|---|---|---|---|",
+        f"| {_pct_ci(s['succeeded'], s['cases'])} | {handled_cell} | {turned_cell} | {left} "
+        f"| {_num(s['max_slip_mm'], '.2f')} mm, {_num(s['max_slip_deg'], '.2f')} deg | "
         + ("not run" if drift is None else f"drift {drift:.3f} mm, standing {tw['standing']}")
         + " |",
     ]

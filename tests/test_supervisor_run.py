@@ -495,3 +495,23 @@ def test_a_class_read_on_two_blocks_in_per_class_is_looked_at_again_turned(tmp_p
     assert sc["placed_ok"] == sc["required"] == 3
     assert sc["max_pos_err_mm"] <= 5.0 and sc["max_yaw_err_deg"] <= 5.0
     assert sc["off_table"] == 0
+
+
+def test_a_block_lying_on_another_is_taken_to_the_table_first(tmp_path):
+    """A heap of two (tests/scenes/heap_upright_block_on_a_lying_square_block.yaml): before any
+    target, the upright block lying on the other is carried to the table (its grasp mid-block,
+    above the block below); then every block is placed, within 5 mm / 5 deg by ground truth,
+    the arm touching nothing it was not handling."""
+    scene = Path(__file__).parent / "scenes" / "heap_upright_block_on_a_lying_square_block.yaml"
+    raw = {"seed": 0, "task": {"kind": "towers"}, "scene": {"file": str(scene)}}
+    cfg = tmp_path / "towers.yaml"
+    cfg.write_text(yaml.safe_dump(raw))
+    rep, code = _run(tmp_path, cfg)
+    events = _events(tmp_path)
+    acts = [e for e in events if e["state"] in ("UNHEAP", "PICK", "RELOCATE", "REORIENT")]
+    assert acts[0]["state"] == "UNHEAP" and acts[0]["block"].startswith("X1-Y2-Z2 ")
+    assert not any("failed" in e["detail"] for e in events if e["state"] == "UNHEAP")
+    assert code == 0 and rep.status == "success", rep.message
+    assert rep.score["placed_ok"] == rep.score["required"] == 3
+    assert rep.score["max_pos_err_mm"] <= 5.0 and rep.score["max_yaw_err_deg"] <= 5.0
+    assert rep.score["collisions"] == 0

@@ -3,7 +3,8 @@ width, and nothing else.
 
 A run is a plain loop over targets::
 
-    HOME -> PERCEIVE -> PLAN -> CLEAR (blocks lying where a target will stand) ->
+    HOME -> PERCEIVE -> PLAN -> UNHEAP (blocks lying on others, to the table, top first) ->
+    CLEAR (blocks lying where a target will stand) ->
     for each target, in order (bottom-up for a castle):
         the per-target state machine (states.TRANSITIONS; python -m qpcastle graph)
         a target dropped as misidentified is re-planned as what it is;
@@ -168,6 +169,7 @@ class Supervisor:
             names = [o.class_name for o in c.world.observations]
             c.book = TargetBook(c.task, task_targets(c.task, names, c.workcell), False, c.workcell)
         try:
+            self.mover.clear_heaps()
             self.mover.clear_build_area()
             chosen = assign(c.book.targets, c.world.observations)
             self._run_targets(chosen, look_again=not c.book.design and c.task.kind != "single")

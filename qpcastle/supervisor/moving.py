@@ -10,6 +10,7 @@ the last perception, seen as a block or not.
 from __future__ import annotations
 
 import numpy as np
+import pinocchio as pin
 
 from ..model.blocks import BLOCK_CLASSES
 from ..perception.types import BlockObservation
@@ -20,12 +21,14 @@ from .planner import footprint_radius, free_spot
 from .progress import TargetProgress
 from .recovery import let_go
 from .skills import DescentStopped, SkillError, Skills, Unreachable
-from .world import xy_dist
+from .world import xy_dist, xy_text
 
 __all__ = ["Mover"]
 
 # a block's own points lie within its footprint circle and this much (m): the depth noise
 _OWN_POINTS = 0.015
+# a block resting this far (m) above the table lies on another (the thinnest block is 18.5 mm)
+_ON_BLOCK = 0.012
 
 
 class Mover:
@@ -141,6 +144,39 @@ class Mover:
             f"to ({xy[0]:.3f}, {xy[1]:.3f})",
         )
         return self.eyes.locate_moved(p, c.skills.slide(o, plan), o.class_name)
+
+    def above_table(self, o: BlockObservation) -> float:
+        """How far (m) ``o``'s resting plane lies above the table: 0 for a block on the
+        table, the height of the block below for a block lying on another (a heap)."""
+        face = BLOCK_CLASSES[o.class_name].resting_face(o.face)
+        return float(o.T_world_block.translation[2] - self.c.table_z - face.height)
+
+    def clear_heaps(self, rounds: int = 3) -> None:
+        """Blocks lying on others (resting ``_ON_BLOCK`` or more above the table), the highest
+        first: each carried, keeping its face, to a free spot on the table, and the table
+        perceived again from home, ``rounds`` times at most (heaps of three take two).  The
+        blocks below are then seen whole, and no skill acts on a block something lies on."""
+        c = self.c
+        for _ in range(rounds):
+            heaped = [o for o in c.world.observations if self.above_table(o) >= _ON_BLOCK]
+            if not heaped:
+                return
+            o = max(heaped, key=lambda x: x.T_world_block.translation[2])
+            label = f"{o.class_name} (on another block)"
+            spot = self.spot(o)
+            try:
+                if spot is None:
+                    raise SkillError("no free spot")
+                c.log("UNHEAP", label, f"from {xy_text(o)} to ({spot[0]:.3f}, {spot[1]:.3f})")
+                held = c.skills.pick(o, strict=False)
+                T = c.skills.relocated_pose(o, spot)
+                T = pin.SE3(T.rotation, T.translation - [0.0, 0.0, self.above_table(o)])
+                c.skills.place(held, T, symmetric=False)
+            except (SkillError, MotionError) as exc:
+                c.log("UNHEAP", label, f"failed: {str(exc)[:160]}")
+                if isinstance(exc, ProtectiveStop):
+                    let_go(c, label, exc)
+            self.eyes.perceive_from_home("after a block off a heap", must_reach=False)
 
     def clear_build_area(self) -> None:
         """Move every block lying where a target will stand to a free spot first."""

@@ -78,8 +78,10 @@ def plan_vertical_grasp(
         ValueError: no block axis lies within 20 degrees of horizontal (or ``axis`` is not).
     """
     P = _grasp_points(block) @ T_world_block.rotation.T + T_world_block.translation
-    top = float(P[:, 2].max())
-    zg = max(table_z + 0.5 * (top - table_z), top - reach, table_z + min_height)
+    top, bottom = float(P[:, 2].max()), float(P[:, 2].min())
+    # mid-block: between the block's own top and bottom (a block lying on another rests on it,
+    # not on the table)
+    zg = max(bottom + 0.5 * (top - bottom), top - reach, table_z + min_height)
     sl = P[np.abs(P[:, 2] - zg) <= pad_half_height]
     R = T_world_block.rotation
     horizontal = [k for k in range(3) if abs(R[2, k]) <= np.sin(np.deg2rad(20.0))]

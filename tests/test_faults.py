@@ -223,36 +223,33 @@ def test_a_block_knocked_off_the_finished_build_is_found_by_the_final_check_and_
     assert last_done > knocked_at  # verified again after the knock
 
 
+def _single_with(tmp_path: Path, block: dict, fault: dict):
+    """The single task on a scene of ``block`` alone with ``fault``: (report, exit code)."""
+    scene = tmp_path / "scene.yaml"
+    scene.write_text(yaml.safe_dump({"kind": "single", "blocks": [block]}))
+    raw = {"seed": 0, "task": {"kind": "single"}, "scene": {"file": str(scene)}, "faults": [fault]}
+    cfg = tmp_path / "run.yaml"
+    cfg.write_text(yaml.safe_dump(raw))
+    return _run(tmp_path, cfg)
+
+
 def test_a_block_that_slips_out_of_the_grip_is_found_and_placed(tmp_path):
     """Single task: the block slips out of the grip during its first carry; the supervisor
     notices (no block at its target, or the gripper closing on nothing), finds it where it
     fell and places it: ground truth within 5 mm / 5 deg."""
-    from tests.test_supervisor_run import _config
-
-    cfg = _config(tmp_path, {"kind": "single", "blocks": [
-        {"class": "X1-Y2-Z2", "posture": "upright", "xy": [0.35, 0.45], "yaw": 0.5}]})  # fmt: skip
-    raw = yaml.safe_load(cfg.read_text())
-    raw["faults"] = [{"name": "slip", "after": 1}]
-    cfg.write_text(yaml.safe_dump(raw))
-    rep, code = _run(tmp_path, cfg)
+    block = {"class": "X1-Y2-Z2", "posture": "upright", "xy": [0.35, 0.45], "yaw": 0.5}
+    rep, code = _single_with(tmp_path, block, {"name": "slip", "after": 1})
     assert rep.faults[0]["fired"] == 1, rep.faults
     assert code == 0 and rep.status == "success", rep.to_dict()
     assert rep.score["placed_ok"] == 1
-    assert rep.blocks[0].attempts >= 1
+    assert rep.score["max_pos_err_mm"] <= 5.0 and rep.score["max_yaw_err_deg"] <= 5.0
 
 
 def test_dead_frames_at_a_third_of_the_captures_are_retaken_and_the_block_placed(tmp_path):
-    """Single task with a third of the frames dead (from the command line, --fault dropout
-    at its rate 0.25 raised to 0.34 in the file): every dead frame is captured again, none
-    read as an empty table; the block is placed."""
-    from tests.test_supervisor_run import _config
-
-    cfg = _config(tmp_path, {"kind": "single", "blocks": [
-        {"class": "X2-Y2-Z2", "posture": "upright", "xy": [0.30, 0.40], "yaw": 0.2}]})  # fmt: skip
-    raw = yaml.safe_load(cfg.read_text())
-    raw["faults"] = [{"name": "dropout", "rate": 0.34}]
-    cfg.write_text(yaml.safe_dump(raw))
-    rep, code = _run(tmp_path, cfg)
+    """Single task with a third of the frames dead (dropout at rate 0.34): every dead frame is
+    captured again, none read as an empty table; the block is placed."""
+    block = {"class": "X2-Y2-Z2", "posture": "upright", "xy": [0.30, 0.40], "yaw": 0.2}
+    rep, code = _single_with(tmp_path, block, {"name": "dropout", "rate": 0.34})
     fired = rep.faults[0]["fired"]
     assert fired >= 1, rep.faults
     retakes = [e for e in _events(tmp_path) if e["state"] == "RETAKE"]

@@ -39,6 +39,16 @@ def _run(tmp_path: Path, cfg: Path):
     return rep, code
 
 
+def _run_saved(tmp_path: Path, scene: str, kind: str):
+    """A run of task ``kind`` on the saved scene ``tests/scenes/<scene>``."""
+    path = Path(__file__).parent / "scenes" / scene
+    cfg = tmp_path / "run.yaml"
+    cfg.write_text(
+        yaml.safe_dump({"seed": 0, "task": {"kind": kind}, "scene": {"file": str(path)}})
+    )
+    return _run(tmp_path, cfg)
+
+
 def _run_blocks(tmp_path: Path, *blocks: dict, kind: str = "single"):
     """A run of task ``kind`` on a scene of ``blocks`` (scene-file entries)."""
     return _run(tmp_path, _config(tmp_path, {"kind": kind, "blocks": list(blocks)}, kind=kind))
@@ -469,11 +479,7 @@ def test_a_class_read_on_two_blocks_in_per_class_is_looked_at_again_turned(tmp_p
     turned 90 degrees where it stands before any is placed; seen again, the CHAMFER is read
     as itself and every block goes to its own class's place, within 5 mm and 5 deg.  The
     look after the last target is from home."""
-    scene = Path(__file__).parent / "scenes" / "chamfer_hidden_slope_beside_a_square_block.yaml"
-    raw = {"seed": 0, "task": {"kind": "per_class"}, "scene": {"file": str(scene)}}
-    cfg = tmp_path / "run.yaml"
-    cfg.write_text(yaml.safe_dump(raw))
-    rep, code = _run(tmp_path, cfg)
+    rep, code = _run_saved(tmp_path, "chamfer_hidden_slope_beside_a_square_block.yaml", "per_class")
     events = _events(tmp_path)
     first_seen = next(e for e in events if e["state"] == "SEEN")["detail"]
     assert first_seen.count("X1-Y1-Z2/") == 2 and "CHAMFER" not in first_seen
@@ -502,11 +508,7 @@ def test_a_block_lying_on_another_is_taken_to_the_table_first(tmp_path):
     target, the upright block lying on the other is carried to the table (its grasp mid-block,
     above the block below); then every block is placed, within 5 mm / 5 deg by ground truth,
     the arm touching nothing it was not handling."""
-    scene = Path(__file__).parent / "scenes" / "heap_upright_block_on_a_lying_square_block.yaml"
-    raw = {"seed": 0, "task": {"kind": "towers"}, "scene": {"file": str(scene)}}
-    cfg = tmp_path / "towers.yaml"
-    cfg.write_text(yaml.safe_dump(raw))
-    rep, code = _run(tmp_path, cfg)
+    rep, code = _run_saved(tmp_path, "heap_upright_block_on_a_lying_square_block.yaml", "towers")
     events = _events(tmp_path)
     acts = [e for e in events if e["state"] in ("UNHEAP", "PICK", "RELOCATE", "REORIENT")]
     assert acts[0]["state"] == "UNHEAP" and acts[0]["block"].startswith("X1-Y2-Z2 ")

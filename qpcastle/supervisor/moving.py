@@ -162,20 +162,7 @@ class Mover:
             if not heaped:
                 return
             o = max(heaped, key=lambda x: x.T_world_block.translation[2])
-            label = f"{o.class_name} (on another block)"
-            spot = self.spot(o)
-            try:
-                if spot is None:
-                    raise SkillError("no free spot")
-                c.log("UNHEAP", label, f"from {xy_text(o)} to ({spot[0]:.3f}, {spot[1]:.3f})")
-                held = c.skills.pick(o, strict=False)
-                T = c.skills.relocated_pose(o, spot)
-                T = pin.SE3(T.rotation, T.translation - [0.0, 0.0, self.above_table(o)])
-                c.skills.place(held, T, symmetric=False)
-            except (SkillError, MotionError) as exc:
-                c.log("UNHEAP", label, f"failed: {str(exc)[:160]}")
-                if isinstance(exc, ProtectiveStop):
-                    let_go(c, label, exc)
+            self._carry_aside(o, f"{o.class_name} (on another block)", "UNHEAP")
             self.eyes.perceive_from_home("after a block off a heap", must_reach=False)
 
     def clear_build_area(self) -> None:
@@ -192,18 +179,32 @@ class Mover:
             ):
                 continue
             label = f"{o.class_name} (in the build area)"
-            spot = self.spot(o)
-            try:
-                if spot is None:
-                    raise SkillError("no free spot")
-                c.log("CLEAR", label, f"to ({spot[0]:.3f}, {spot[1]:.3f})")
-                T = c.skills.relocate(o, spot)
-            except (SkillError, MotionError) as exc:
-                c.log("CLEAR", label, f"failed: {str(exc)[:160]}")
-                if isinstance(exc, ProtectiveStop):
-                    let_go(c, label, exc)
-                continue
-            c.world.track(o, self.eyes.locate(o.class_name, T, label, track=True))
+            T = self._carry_aside(o, label, "CLEAR")
+            if T is not None:
+                c.world.track(o, self.eyes.locate(o.class_name, T, label, track=True))
+
+    def _carry_aside(self, o: BlockObservation, label: str, state: str) -> pin.SE3 | None:
+        """Carry ``o``, keeping its face, to a free spot on the table (onto the table: a block
+        lying on another is lowered by its plane's height); the commanded pose, or None when
+        there is no spot or the move fails (logged as ``state``; after a protective stop the
+        gripper lets go)."""
+        c = self.c
+        spot = self.spot(o)
+        try:
+            if spot is None:
+                raise SkillError("no free spot")
+            c.log(state, label, f"from {xy_text(o)} to ({spot[0]:.3f}, {spot[1]:.3f})")
+            held = c.skills.pick(o, strict=False)
+            T = c.skills.relocated_pose(o, spot)
+            rise = self.above_table(o)
+            if rise >= _ON_BLOCK:
+                T = pin.SE3(T.rotation, T.translation - [0.0, 0.0, rise])
+            return c.skills.place(held, T, symmetric=False)
+        except (SkillError, MotionError) as exc:
+            c.log(state, label, f"failed: {str(exc)[:160]}")
+            if isinstance(exc, ProtectiveStop):
+                let_go(c, label, exc)
+            return None
 
 
 def reach(name: str) -> float:

@@ -14,6 +14,7 @@ import numpy as np
 import pinocchio as pin
 import pytest
 import yaml
+from joint_moves import quintic
 
 from qpcastle.cell import CameraIntrinsics, Frame
 from qpcastle.model.faults import FaultSpec
@@ -27,7 +28,6 @@ from qpcastle.sim.scenes import load_scene_yaml, scene_world
 from qpcastle.sim.truth import block_poses
 from qpcastle.supervisor.config import RecoverySettings
 from qpcastle.supervisor.looking import Observer
-from tests.test_sim_world import quintic
 
 SCENES = Path(__file__).parent / "scenes"
 COLUMN = [  # the two-block column of test_a_castle_is_built_among_blocks_the_design_does_not_use

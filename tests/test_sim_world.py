@@ -7,6 +7,7 @@ import mujoco
 import numpy as np
 import pinocchio as pin
 import pytest
+from joint_moves import quintic
 
 from qpcastle.ik import make_solver
 from qpcastle.model import ConfigError, load_yaml_model
@@ -25,28 +26,10 @@ from qpcastle.sim import (
 from qpcastle.sim.scenes import scene_world, settle
 from qpcastle.sim.truth import block_pose, block_poses
 from qpcastle.traj.paths import grasp_pose
-from qpcastle.traj.trajectory import JointTrajectory
 
 TABLE_TOP = 0.866
 BLOCK = (0.031, 0.063, 0.057)  # X1-Y2-Z2 body with studs, as a box (m)
 BLOCK_XY = (0.30, 0.55)
-ACC_LIMIT = 8.0  # rad/s^2, config/robot.yaml
-SPEED_LIMIT = 3.1  # rad/s, just under the UR5's 3.15
-
-
-def quintic(q0: np.ndarray, q1: np.ndarray, duration: float | None = None) -> JointTrajectory:
-    """Rest-to-rest quintic joint move at 500 Hz; by default as fast as the UR5's speed and
-    config's acceleration limits allow."""
-    dq = np.asarray(q1) - np.asarray(q0)
-    if duration is None:
-        a = float(np.abs(dq).max())
-        duration = max(np.sqrt(5.7735 * a / ACC_LIMIT), 1.875 * a / SPEED_LIMIT, 0.2)
-    t = np.arange(int(np.ceil(duration * 500)) + 1) / 500.0
-    s = t / t[-1]
-    p = 10 * s**3 - 15 * s**4 + 6 * s**5
-    pd = (30 * s**2 - 60 * s**3 + 30 * s**4) / t[-1]
-    pdd = (60 * s - 180 * s**2 + 120 * s**3) / t[-1] ** 2
-    return JointTrajectory(t, q0 + p[:, None] * dq, pd[:, None] * dq, pdd[:, None] * dq)
 
 
 @pytest.fixture(scope="module")

@@ -29,7 +29,7 @@ from ..model.blocks import BLOCK_CLASSES
 from .registration import RegistrationResult, RegistrationSettings, identify
 from .templates import Template, distinct_templates
 
-__all__ = ["HEIGHT_TOLERANCE", "split_heap", "support_heights"]
+__all__ = ["HEIGHT_TOLERANCE", "on_support", "split_heap", "support_heights"]
 
 HEIGHT_TOLERANCE = 0.008  # m: the block below's top and the plane the upper one rests on
 _ABOVE = 0.004  # m: points this far above the support plane are the upper block's
@@ -164,4 +164,37 @@ def split_heap(
         value = up.score * int(own.sum()) + n_rest * sum(b.score for b in blocks) / len(blocks)
         if value > best_value:
             best, best_value = [*blocks, up], value
+    return best
+
+
+def on_support(
+    seg: np.ndarray,
+    table_z: float,
+    single: RegistrationResult | None,
+    settings: RegistrationSettings,
+    camera_position: np.ndarray | None = None,
+    view=None,
+    label: int = -1,
+    margin: float = 0.05,
+    min_fitness: float = 0.85,
+) -> RegistrationResult | None:
+    """The block of segment ``seg`` (world, m) registered as resting on a block's top, when
+    its lowest points lie ``_MIN_RISE`` or more above the table (a block of a heap split off
+    the block below by its colour): on each support height within ``HEIGHT_TOLERANCE`` below
+    them or ``_ABOVE`` above, the best fit, if it scores ``margin`` better than ``single``
+    (the fit on the table, or None) and explains ``min_fitness`` of its points; else None."""
+    seg = np.asarray(seg, dtype=float)
+    bottom = float(np.percentile(seg[:, 2], 2)) - table_z
+    if bottom < _MIN_RISE:
+        return None
+    best = None
+    floor = (single.score if single is not None else 0.0) + margin
+    for h in support_heights():
+        if not bottom - HEIGHT_TOLERANCE <= h <= bottom + _ABOVE:
+            continue
+        r = identify(seg, table_z + h, None, camera_position, settings, view, label)
+        if r is None or r.fitness < min_fitness:
+            continue  # it does not explain the segment
+        if r.score > floor and (best is None or r.score > best.score):
+            best = r
     return best

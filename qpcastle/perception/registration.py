@@ -33,6 +33,7 @@ __all__ = [
     "identify",
     "refine_free",
     "register",
+    "score_pose",
     "segment_features",
     "wrap_yaw",
 ]
@@ -418,8 +419,29 @@ def _score(
     label: int = -1,
 ) -> tuple[float, float, float]:
     x, y, yaw = pose
-    R = _rz(yaw)
-    origin = np.array([x, y, table_z])
+    return score_pose(
+        seg, seg_tree, template, pin.SE3(_rz(yaw), np.array([x, y, table_z])),
+        camera_position, inlier, view, label,
+    )  # fmt: skip
+
+
+def score_pose(
+    seg: np.ndarray,
+    seg_tree: cKDTree,
+    template: Template,
+    T_world_template: pin.SE3,
+    camera_position: np.ndarray | None,
+    inlier: float,
+    view: SceneView | None = None,
+    label: int = -1,
+) -> tuple[float, float, float]:
+    """(fitness, coverage, rmse in m) of ``template`` at ``T_world_template`` against the
+    world segment ``seg`` (N, 3; ``seg_tree`` its KD-tree), see :class:`RegistrationResult`:
+    coverage counts only the template points the camera at ``camera_position`` can see
+    (facing it, not behind the template's own surface nor, given ``view``, behind another
+    object than segment ``label``)."""
+    R = T_world_template.rotation
+    origin = T_world_template.translation
     local = (seg - origin) @ R
     d, _ = _tree(template).query(local, distance_upper_bound=4 * inlier)
     ok = d < inlier

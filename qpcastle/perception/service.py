@@ -2,7 +2,8 @@
 
 Pipeline: depth -> world points (:func:`depth_to_points`) -> table, box and out-of-table points
 removed (:func:`remove_workcell`) -> arm and gripper removed (:class:`SelfFilter`, when the
-joint state is given) -> segments -> :func:`identify` per segment.  Segments come from
+joint state is given) -> segments -> split by colour (:func:`colour_parts`) -> :func:`identify`
+per segment (and :func:`split_heap` where one block explains it poorly).  Segments come from
 Euclidean clustering (geometric-only mode, no detector) or from the detector's boxes.
 """
 
@@ -17,8 +18,10 @@ from ..model.blocks import BLOCK_CLASSES
 from ..model.config_io import StrictModel
 from ..model.robot import RobotModel
 from ..model.workcell import Workcell
+from .colour_split import ColourSplitSettings, colour_parts
 from .frame_check import FrameCheckSettings
-from .heaps import split_heap
+from .heaps import on_support, split_heap
+from .leaning import identify_free
 from .pointcloud import SelfFilter, cluster, depth_to_points, remove_workcell
 from .registration import RegistrationSettings, identify
 from .templates import distinct_templates
@@ -56,12 +59,24 @@ class VisionSettings(StrictModel):
     )
     registration: RegistrationSettings = RegistrationSettings()
     frame_check: FrameCheckSettings = FrameCheckSettings()
+    colour_split: ColourSplitSettings = ColourSplitSettings()
     heap_below_fitness: float = Field(
         0.85,
         ge=0,
         le=1,
         description="a segment fitted worse than this as one block is tried as a heap "
-        "(perception/heaps.py; 0: never)",
+        "(perception/heaps.py) and as one block in any orientation (perception/leaning.py; "
+        "0: never)",
+    )
+    free_below_coverage: float = Field(
+        0.75,
+        ge=0,
+        le=1,
+        description="a fit covering less than this of the visible template is also tried in "
+        "any orientation",
+    )
+    free_margin: float = Field(
+        0.05, ge=0, description="by how much a fit in any orientation must score better"
     )
 
 
@@ -197,6 +212,18 @@ class VisionService:
                     if in_box[inside[part]].sum() >= 2 * s.min_points:
                         claimed[inside[part]] = True
                         segments.append((inside[part], None, None, float(score)))
+        # touching blocks of different colours are different blocks (perception/colour_split.py)
+        rgb = getattr(frame, "rgb", None)
+        split: set[int] = set()  # the segments that are parts of a segment split by colour
+        if rgb is not None and s.colour_split.enabled:
+            by_colour = []
+            for idx, cands, bbox, score in segments:
+                parts = colour_parts(rgb, px[idx], pts[idx], s.min_points, s.colour_split)
+                for part in parts:
+                    if len(parts) > 1:
+                        split.add(len(by_colour))
+                    by_colour.append((idx[part], cands if len(parts) == 1 else None, bbox, score))
+            segments = by_colour
         # which segment each pixel's point belongs to: template points behind another
         # segment (or behind the arm, the box: label -1) are occluded, not missing
         labels = np.full(np.shape(frame.depth), -1, dtype=np.int32)
@@ -206,14 +233,37 @@ class VisionService:
         out, rejected = [], []
         for k, (idx, cands, bbox, det_score) in enumerate(segments):
             r = identify(pts[idx], table_z, cands, cam, s.registration, view=view, label=k)
-            found = [r] if r is not None else []
+            # a block of a heap told from the one below by its colour rests on that one's top
             if r is None or r.fitness < s.heap_below_fitness:
+                raised = on_support(
+                    pts[idx], table_z, r, s.registration, cam, view, k,
+                    min_fitness=s.heap_below_fitness,
+                )  # fmt: skip
+                r = raised if raised is not None else r
+            found = [r] if r is not None else []
+            if k not in split and (r is None or r.fitness < s.heap_below_fitness):
                 # one block on the table does not explain it: a block lying on another?
+                # (not for a part of a segment split by colour: that split has told the blocks
+                # of a heap of two colours apart already, and a part's hidden remnant is no
+                # heap)
                 heap = split_heap(
                     pts[idx], px[idx], table_z, r, s.registration, cam, view, k,
                     s.min_confidence, s.min_points,
                 )  # fmt: skip
                 found = heap if heap is not None else found
+            weak = not found or (
+                found[0].fitness < s.heap_below_fitness or found[0].coverage < s.free_below_coverage
+            )
+            if len(found) <= 1 and weak:
+                # nor a heap: one block in any orientation, such as one leaning on another?
+                free = identify_free(pts[idx], table_z, cam, s.registration, view, k)
+                # free in 6 DoF it fits fragments too: it must explain the segment and the
+                # view as well as a fit that needs no fallback does
+                good = free is not None and (
+                    free.fitness >= s.heap_below_fitness and free.coverage >= s.free_below_coverage
+                )
+                if good and free.score > sum(x.score for x in found) + s.free_margin:
+                    found = [free]
             # the geometric evidence decides whether the block is there; the detector's score
             # only scales the reported confidence (its box has already passed its threshold)
             if not found or any(x.score < s.min_confidence for x in found):

@@ -18,7 +18,7 @@ import pinocchio as pin
 from ..model.block_mesh import render_mesh, sample_surface, surface_points
 from ..model.blocks import BLOCK_CLASSES, BlockClass, get_block_class
 
-__all__ = ["Template", "all_templates", "distinct_templates", "get_template"]
+__all__ = ["Template", "all_templates", "distinct_templates", "get_template", "solid_template"]
 
 #: The resting faces with the block's z axis vertical (its walls are vertical).
 VERTICAL_FACES = ("upright", "upside_down")
@@ -111,6 +111,31 @@ def get_template(class_name: str, face: str, spacing: float = 0.002) -> Template
         footprint_size=hi - lo,
         height=float(p[:, 2].max()),
         symmetry_yaw=_template_symmetries(face, block.symmetry_yaw),
+        spacing=spacing,
+    )
+
+
+@cache
+def solid_template(class_name: str, spacing: float = 0.002) -> Template:
+    """Every surface of ``class_name``'s solid in the block frame (face ``free``,
+    ``T_template_block`` the identity): the template of a block in any orientation, such as
+    one leaning on another (:mod:`qpcastle.perception.leaning`).  Footprint and height are
+    those of the block's bounding box in its own frame."""
+    block = get_block_class(class_name)
+    p, n = _all_surface_points(block, spacing)
+    lo, hi = p.min(axis=0), p.max(axis=0)
+    for a in (p, n):
+        a.flags.writeable = False
+    return Template(
+        class_name=class_name,
+        face="free",
+        points=p,
+        normals=n,
+        T_template_block=pin.SE3.Identity(),
+        footprint_centre=0.5 * (lo[:2] + hi[:2]),
+        footprint_size=hi[:2] - lo[:2],
+        height=float(hi[2]),
+        symmetry_yaw=(0.0,),
         spacing=spacing,
     )
 

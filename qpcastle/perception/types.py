@@ -6,7 +6,10 @@ from dataclasses import dataclass
 
 import pinocchio as pin
 
-__all__ = ["BlockObservation"]
+__all__ = ["LEANING", "BlockObservation"]
+
+#: The face of a block resting on no face (leaning on another; its pose is the full 6-DoF one).
+LEANING = "leaning"
 
 
 @dataclass(frozen=True, eq=False)
@@ -14,7 +17,7 @@ class BlockObservation:
     """One block seen on the table.
 
     class_name: a class of :data:`qpcastle.model.blocks.BLOCK_CLASSES`; face: its resting face
-    (:attr:`BlockClass.resting_faces` name).
+    (:attr:`BlockClass.resting_faces` name), or :data:`LEANING` for a block resting on none.
     T_world_block: pose of the block frame in the world (m); the yaw is wrapped modulo the
         class's yaw symmetry for the upright and upside-down faces.
     confidence: 0-1 (fitness times coverage of the registration, times the detector score

@@ -158,6 +158,8 @@ class RecoverySettings(StrictModel):
     turn_refusals: a turn (axis, direction) the arm refused midway this often with the block
         where it lies now is not tried again there.
     room_moves: relocations of a block too near other blocks or an edge to turn it.
+    lay_downs: put-downs of a block leaning on another (resting on no face), after which it
+        has failed.
     reach_moves: relocations of a block to where its turn is in reach (a spot where the turn
         is just in reach may not be once the block is put there a few mm and degrees off).
     reach_yaw_deg: such a spot is first choice when the turn stays in reach with the block
@@ -182,6 +184,7 @@ class RecoverySettings(StrictModel):
     turn_refusals: int = Field(2, ge=1, le=5)
     room_moves: int = Field(1, ge=0, le=3)
     reach_moves: int = Field(2, ge=0, le=5)
+    lay_downs: int = Field(2, ge=0, le=5)
     reach_yaw_deg: float = Field(6.0, ge=0, le=45)
     stop_backoff: float = Field(0.03, ge=0, le=0.1)
     repick_mm: float = Field(25.0, gt=0, le=60)

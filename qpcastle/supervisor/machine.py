@@ -3,7 +3,8 @@ width, and nothing else.
 
 A run is a plain loop over targets::
 
-    HOME -> PERCEIVE -> PLAN -> UNHEAP (blocks lying on others, to the table, top first) ->
+    HOME -> PERCEIVE -> PLAN -> UNHEAP / LAY_DOWN (blocks lying or leaning on others, to the
+    table, top first) ->
     CLEAR (blocks lying where a target will stand) ->
     for each target, in order (bottom-up for a castle):
         the per-target state machine (states.TRANSITIONS; python -m qpcastle graph)

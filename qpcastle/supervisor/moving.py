@@ -13,7 +13,7 @@ import numpy as np
 import pinocchio as pin
 
 from ..model.blocks import BLOCK_CLASSES
-from ..perception.types import BlockObservation
+from ..perception.types import LEANING, BlockObservation
 from .context import Context
 from .looking import Observer
 from .motion import MotionError, ProtectiveStop
@@ -29,6 +29,8 @@ __all__ = ["Mover"]
 _OWN_POINTS = 0.015
 # a block resting this far (m) above the table lies on another (the thinnest block is 18.5 mm)
 _ON_BLOCK = 0.012
+# a block seen this near (m, xy) where a carry of a block failed is that block
+_SAME_SPOT = 0.03
 
 
 class Mover:
@@ -118,7 +120,8 @@ class Mover:
             raise
         p.relocations += 1
         p.relocated = True
-        return self.eyes.locate_moved(p, T, o.class_name, track=True)
+        # a leaning block falls onto a face when let go: found again, not tracked
+        return self.eyes.locate_moved(p, T, o.class_name, track=o.face != LEANING)
 
     def slide(self, p: TargetProgress, o: BlockObservation, why: Exception):
         """Push ``p``'s block, lying by the box where its relocation's grasp is out of reach
@@ -147,23 +150,46 @@ class Mover:
 
     def above_table(self, o: BlockObservation) -> float:
         """How far (m) ``o``'s resting plane lies above the table: 0 for a block on the
-        table, the height of the block below for a block lying on another (a heap)."""
+        table, the height of the block below for a block lying on another (a heap); 0 for a
+        block resting on no face (leaning on another: its lowest edge is on the table)."""
+        if o.face == LEANING:
+            return 0.0
         face = BLOCK_CLASSES[o.class_name].resting_face(o.face)
         return float(o.T_world_block.translation[2] - self.c.table_z - face.height)
 
-    def clear_heaps(self, rounds: int = 3) -> None:
-        """Blocks lying on others (resting ``_ON_BLOCK`` or more above the table), the highest
-        first: each carried, keeping its face, to a free spot on the table, and the table
-        perceived again from home, ``rounds`` times at most (heaps of three take two).  The
-        blocks below are then seen whole, and no skill acts on a block something lies on."""
+    def clear_heaps(self, rounds: int = 8) -> None:
+        """Blocks lying on others (resting ``_ON_BLOCK`` or more above the table) and blocks
+        leaning on others (resting on no face), the highest first: each carried to a free spot
+        on the table, keeping its pose in the grasp (a block off a heap is lowered onto the
+        table; a leaning one is put down with its low edge on the table and, let go, falls
+        onto a face), and the table perceived again from home, ``rounds`` times at most.  A
+        block whose carry failed is not tried again where it was (within ``_SAME_SPOT``).
+        The blocks below and beside are then seen whole, every block rests on a face, and no
+        skill acts on a block something lies or leans on (one left leaning is put down in its
+        target's run)."""
         c = self.c
+        failed: list[np.ndarray] = []
         for _ in range(rounds):
-            heaped = [o for o in c.world.observations if self.above_table(o) >= _ON_BLOCK]
-            if not heaped:
+            unsettled = [
+                o
+                for o in c.world.observations
+                if (o.face == LEANING or self.above_table(o) >= _ON_BLOCK)
+                and all(xy_dist(o, f) > _SAME_SPOT for f in failed)
+            ]
+            if not unsettled:
                 return
-            o = max(heaped, key=lambda x: x.T_world_block.translation[2])
-            self._carry_aside(o, f"{o.class_name} (on another block)", "UNHEAP")
-            self.eyes.perceive_from_home("after a block off a heap", must_reach=False)
+            o = max(unsettled, key=lambda x: x.T_world_block.translation[2])
+            leaning = o.face == LEANING
+            how = "leaning" if leaning else "on another block"
+            done = self._carry_aside(
+                o, f"{o.class_name} ({how})", "LAY_DOWN" if leaning else "UNHEAP"
+            )
+            if done is None:
+                failed.append(o.T_world_block.translation.copy())
+            self.eyes.perceive_from_home(
+                "after a leaning block laid down" if leaning else "after a block off a heap",
+                must_reach=False,
+            )
 
     def clear_build_area(self) -> None:
         """Move every block lying where a target will stand to a free spot first."""

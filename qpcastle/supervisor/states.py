@@ -58,6 +58,7 @@ class Outcome(StrEnum):
     LOCATED = "located"  # the block is known where it is now
     NOT_LOCATED = "not located"  # no current observation of the block
     NEEDS_RELOCATION = "needs relocation"
+    LEANING = "leaning"  # resting on no face: laid down on the table first
     LYING = "lying"
     LYING_UNSURE = "lying, read weakly"
     UPRIGHT = "upright"
@@ -90,6 +91,7 @@ TRANSITIONS: dict[tuple[State, Outcome], State] = {
     (S.FIND, O.HOME_FAILED): S.FAILED,
     (S.ASSESS, O.OUT_OF_ATTEMPTS): S.FAILED,
     (S.ASSESS, O.NEEDS_RELOCATION): S.RELOCATE,
+    (S.ASSESS, O.LEANING): S.RELOCATE,
     (S.ASSESS, O.OUT_OF_TURNS): S.FAILED,
     (S.ASSESS, O.LYING_UNSURE): S.CONFIRM_LYING,
     (S.ASSESS, O.LYING): S.TURN,

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from ..perception.types import BlockObservation
+from ..perception.types import LEANING, BlockObservation
 from .acceptance import Acceptance
 from .context import Context
 from .identity import Identity
@@ -149,6 +149,11 @@ class TargetMachine:
         if p.attempts >= c.s.max_attempts or p.failures >= c.s.max_attempts:
             p.end("failed", p.reason or "out of attempts")
             return O.OUT_OF_ATTEMPTS
+        if o.face == LEANING:  # resting on no face: put down on the table, it falls on one
+            if p.relocations >= c.r.lay_downs:
+                p.end("failed", "still leaning after being put down")
+                return O.OUT_OF_TURNS
+            return O.LEANING
         if self.mover.needs_relocation(o) and not p.relocated and not p.stays:
             return O.NEEDS_RELOCATION
         if o.face != "upright":

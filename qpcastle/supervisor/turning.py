@@ -22,7 +22,7 @@ from collections import Counter
 import numpy as np
 
 from ..model.blocks import BLOCK_CLASSES
-from ..perception.types import BlockObservation
+from ..perception.types import LEANING, BlockObservation
 from .context import Context
 from .looking import Observer
 from .motion import MotionError, ProtectiveStop
@@ -333,8 +333,9 @@ class TurnPolicy:
     def relocate(self, p: TargetProgress, o: BlockObservation):
         """Move a lying block out of the inner zone or away from the box, to a free spot far
         enough from the table's edges to turn it there if there is one; an upright block
-        (by the box, out of every vertical grasp: carried by a tilted one) to a free spot."""
-        spot = self.turn_spots(o) if o.face != "upright" else None
+        (by the box, out of every vertical grasp: carried by a tilted one) or a leaning one
+        (it falls onto a face when put down) to a free spot."""
+        spot = self.turn_spots(o) if o.face not in ("upright", LEANING) else None
         if spot is None:
             spot = self.mover.spot(o)
         if spot is None:

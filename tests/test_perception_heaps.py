@@ -6,12 +6,10 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import numpy as np
-import pinocchio as pin
 import pytest
+from pose_errors import nearest as _nearest
+from pose_errors import pose_errors as _errors
 
-from qpcastle.model.block_mesh import render_mesh
-from qpcastle.model.blocks import BLOCK_CLASSES
 from qpcastle.model.workcell import load_workcell
 from qpcastle.perception import VisionService
 from qpcastle.perception.heaps import support_heights
@@ -38,25 +36,6 @@ def seen(robot):
     obs = VisionService(robot).observe(frame, world.arm_qpos(), world.gripper.width(world.data))
     truth = block_poses(world)
     return scene, obs, [truth[f"block_{i}_{b.class_name}"] for i, b in enumerate(scene.blocks)]
-
-
-def _nearest(obs, T):
-    near = [o for o in obs if np.linalg.norm(o.T_world_block.translation - T.translation) < 0.015]
-    assert len(near) == 1, [(o.class_name, o.T_world_block.translation) for o in obs]
-    return near[0]
-
-
-def _errors(cls, o, T):
-    """(mm, deg): the distance of the block's box centres, and the smallest rotation between
-    the two poses over the class's symmetries (any face, lying ones too)."""
-    V, _ = render_mesh(BLOCK_CLASSES[cls])
-    c = 0.5 * (V.min(axis=0) + V.max(axis=0))
-    pos = 1e3 * np.linalg.norm(o.T_world_block.act(c) - T.act(c))
-    rot = min(
-        float(np.rad2deg(np.linalg.norm(pin.log3(T.rotation.T @ o.T_world_block.rotation @ S))))
-        for S in (pin.rpy.rpyToMatrix(0.0, 0.0, a) for a in BLOCK_CLASSES[cls].symmetry_yaw)
-    )
-    return pos, rot
 
 
 def test_the_upper_block_of_a_heap_is_seen_in_its_class_on_its_plane_within_3mm_3deg(seen):

@@ -507,6 +507,28 @@ def test_a_class_read_on_two_blocks_in_per_class_is_looked_at_again_turned(tmp_p
     assert sc["off_table"] == 0
 
 
+def test_leaning_blocks_are_laid_down_on_the_table_first_then_every_block_is_placed(tmp_path):
+    """A block leaning on another (tests/scenes/leaning_block_on_a_lying_square_block.yaml),
+    read in 6 DoF as leaning: before any target, it is carried keeping its pose and put
+    down with its low edge on the table, where it falls onto a face (LAY_DOWN, no failure),
+    and the table is perceived again; then both blocks are placed within 5 mm / 5 deg by
+    ground truth."""
+    rep, code = _run_saved(tmp_path, "leaning_block_on_a_lying_square_block.yaml", "towers")
+    events = _events(tmp_path)
+    acts = [
+        e for e in events if e["state"] in ("LAY_DOWN", "UNHEAP", "PICK", "RELOCATE", "REORIENT")
+    ]
+    lay = [e for e in acts if e["state"] == "LAY_DOWN"]
+    assert [e["state"] for e in acts[: len(lay)]] == ["LAY_DOWN"] * len(lay)
+    assert [e["block"].split()[0] for e in lay] == ["X1-Y1-Z2"]
+    assert not any("failed" in e["detail"] for e in lay)
+    seen = [e["detail"] for e in events if e["state"] == "SEEN"]
+    assert seen[0].count("/leaning") == 1 and "/leaning" not in seen[len(lay)]
+    assert code == 0 and rep.status == "success", rep.message
+    assert rep.score["placed_ok"] == rep.score["required"] == 2
+    assert rep.score["max_pos_err_mm"] <= 5.0 and rep.score["max_yaw_err_deg"] <= 5.0
+
+
 def test_a_block_lying_on_another_is_taken_to_the_table_first(tmp_path):
     """A heap of two (tests/scenes/heap_upright_block_on_a_lying_square_block.yaml): before any
     target, the upright block lying on the other is carried to the table (its grasp mid-block,

@@ -10,11 +10,14 @@ colour parts:
 1. pixels too dark for a stable chromaticity (R + G + B below ``min_intensity``) are left aside;
 2. the others are joined to their 4-neighbours in the image that belong to the segment and whose
    chromaticity differs by less than ``max_step`` (L2): connected components;
-3. components of fewer than ``min_points`` pixels (a block's edge, a highlight) are left aside;
-   the rest are grouped by colour (a block seen in two pieces, split in the image by a block in
+3. components of at least ``min_points`` pixels (and ``min_fraction`` of the segment) are
+   grouped by colour (a block seen in two pieces, split in the image by a block in
    front of it or by its own shaded inside, is still one block): components whose mean
-   chromaticities lie within ``same_colour`` of each other are one part;
-4. every pixel left aside goes to the part of its nearest point in space.
+   chromaticities lie within ``same_colour`` of each other are one part; a smaller component
+   of a part's colour joins it, one of another colour (``min_remnant`` pixels or more: what
+   shows of a block mostly hidden behind another) is a part of its own;
+4. every pixel left aside (dark, or a few pixels of a blend) goes to the part of its nearest
+   point in space.
 
 Two touching blocks of one colour stay one segment here (the heap split and the registration
 deal with that).  The rule fails for blocks of several colours, which the block set does not
@@ -49,6 +52,9 @@ class ColourSplitSettings(StrictModel):
         gt=0,
         description="parts whose mean chromaticities lie this close are one block's colour "
         "(half the palette's closest pair, yellow and orange, 0.18 apart)",
+    )
+    min_remnant: int = Field(
+        15, ge=1, description="pixels of another colour that make a part of their own"
     )
     min_fraction: float = Field(
         0.08, ge=0, le=1, description="a colour part holds at least this share of the segment"
@@ -97,15 +103,13 @@ def colour_parts(
     graph = coo_matrix((np.ones(len(r)), (r, k)), shape=(n, n))
     _, comp = connected_components(graph, directed=False)
     comp = np.where(bright, comp, -1)
-    big = [
-        lab
-        for lab, count in zip(*np.unique(comp[comp >= 0], return_counts=True), strict=True)
-        if count >= max(min_points, s.min_fraction * n)
-    ]
-    if len(big) < 2:
+    labs, counts = np.unique(comp[comp >= 0], return_counts=True)
+    big_enough = max(min_points, s.min_fraction * n)
+    big = [lab for lab, count in zip(labs, counts, strict=True) if count >= big_enough]
+    if not big:
         return everything
     # components of one colour are one block's (seen in pieces): group them
-    means = np.array([c[comp == lab].mean(axis=0) for lab in big])
+    means = [c[comp == lab].mean(axis=0) for lab in big]
     group = list(range(len(big)))
     for i in range(len(big)):
         for j in range(i):
@@ -115,12 +119,28 @@ def colour_parts(
     part = np.full(n, -1, dtype=np.int64)
     for lab, g in zip(big, group, strict=True):
         part[comp == lab] = g
-    if len(set(group)) < 2:
+    colour = {g: c[part == g].mean(axis=0) for g in set(group)}
+    # a small component of a part's colour is that block's; of another colour, the remnant of
+    # a block mostly hidden (by the block in front of it): a part of its own
+    fresh = max(group) + 1
+    for lab, count in zip(labs, counts, strict=True):
+        if count >= big_enough:
+            continue
+        mean = c[comp == lab].mean(axis=0)
+        dist = {g: float(np.linalg.norm(mean - m)) for g, m in colour.items()}
+        g = min(dist, key=dist.get)
+        if dist[g] < s.same_colour:
+            part[comp == lab] = g
+        elif count >= s.min_remnant:
+            part[comp == lab] = fresh
+            colour[fresh] = mean
+            fresh += 1
+    if len(colour) < 2:
         return everything
     # what was left aside joins the part of its nearest point in space
     assigned = part >= 0
     _, nearest = cKDTree(points[assigned]).query(points[~assigned])
     part[~assigned] = part[assigned][nearest]
-    parts = [np.flatnonzero(part == g) for g in sorted(set(group))]
+    parts = [np.flatnonzero(part == g) for g in sorted(colour)]
     parts.sort(key=len, reverse=True)
     return parts

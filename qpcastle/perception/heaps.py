@@ -27,9 +27,9 @@ from scipy.spatial import cKDTree
 
 from ..model.blocks import BLOCK_CLASSES
 from .registration import RegistrationResult, RegistrationSettings, identify
-from .templates import Template, distinct_templates
+from .templates import Template, distinct_templates, get_template
 
-__all__ = ["HEIGHT_TOLERANCE", "on_support", "split_heap", "support_heights"]
+__all__ = ["HEIGHT_TOLERANCE", "on_support", "split_heap", "support_heights", "supports"]
 
 HEIGHT_TOLERANCE = 0.008  # m: the block below's top and the plane the upper one rests on
 _ABOVE = 0.004  # m: points this far above the support plane are the upper block's
@@ -58,7 +58,9 @@ def support_heights() -> tuple[float, ...]:
 
 @cache
 def _template(class_name: str, face: str) -> Template:
-    return next(t for t in distinct_templates() if t.class_name == class_name and t.face == face)
+    """The template of ``class_name`` on ``face`` (ValueError: the class rests on no such
+    face, e.g. :data:`~qpcastle.perception.types.LEANING`)."""
+    return get_template(class_name, face)
 
 
 def _tops(r: RegistrationResult, table_z: float) -> list[float]:
@@ -176,13 +178,13 @@ def on_support(
     view=None,
     label: int = -1,
     margin: float = 0.05,
-    min_fitness: float = 0.85,
 ) -> RegistrationResult | None:
     """The block of segment ``seg`` (world, m) registered as resting on a block's top, when
     its lowest points lie ``_MIN_RISE`` or more above the table (a block of a heap split off
     the block below by its colour): on each support height within ``HEIGHT_TOLERANCE`` below
     them or ``_ABOVE`` above, the best fit, if it scores ``margin`` better than ``single``
-    (the fit on the table, or None) and explains ``min_fitness`` of its points; else None."""
+    (the fit on the table, or None); else None.  Such a block must then be found resting
+    on another (:func:`supports`)."""
     seg = np.asarray(seg, dtype=float)
     bottom = float(np.percentile(seg[:, 2], 2)) - table_z
     if bottom < _MIN_RISE:
@@ -193,8 +195,23 @@ def on_support(
         if not bottom - HEIGHT_TOLERANCE <= h <= bottom + _ABOVE:
             continue
         r = identify(seg, table_z + h, None, camera_position, settings, view, label)
-        if r is None or r.fitness < min_fitness:
-            continue  # it does not explain the segment
-        if r.score > floor and (best is None or r.score > best.score):
+        if r is not None and r.score > floor and (best is None or r.score > best.score):
             best = r
     return best
+
+
+def supports(lower, upper, table_z: float) -> bool:
+    """Whether block ``lower`` (a registration result or an observation: class, face, pose)
+    offers a top at the plane block ``upper`` rests on (within ``HEIGHT_TOLERANCE``) and
+    holds ``upper``'s centre over its footprint: the physical condition of a block lying on
+    another.  A block resting on no face offers no top."""
+    try:
+        _template(lower.class_name, lower.face)
+        t_up = _template(upper.class_name, upper.face)
+    except ValueError:
+        return False
+    plane = float(upper.T_world_block.translation[2] - t_up.T_template_block.translation[2])
+    h = plane - table_z
+    return min(abs(x - h) for x in _tops(lower, table_z)) <= HEIGHT_TOLERANCE and _holds(
+        lower, upper
+    )

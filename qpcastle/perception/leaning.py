@@ -5,7 +5,8 @@ free).  A block leaning on another rests on an edge, tilted some tens of degrees
 face, and no planar pose explains it.  Its box faces are still planes, and the planes the
 camera sees give its axes:
 
-1. the segment's largest plane (RANSAC, inliers within ``plane_inlier``) gives one block axis
+1. the segment's largest plane (RANSAC, inliers within twice the depth noise at its range, at
+   least 2.5 mm) gives one block axis
    n1; the largest plane among the rest whose normal is within ``_ORTHO_DEG`` of
    perpendicular to n1 gives a second, n2 (made exactly perpendicular), else n2 is tried
    every ``_SPIN_DEG`` about n1;
@@ -187,20 +188,32 @@ def identify_free(
     tree = cKDTree(seg)
     cam = np.asarray(camera_position, dtype=float) if camera_position is not None else None
     centre = seg.mean(axis=0)
-    plane_inlier = max(0.0025, s.inlier_distance * 0.75)
+    # the planes' inlier band: twice the depth noise at the segment's range, at least 2.5 mm
+    r2 = float(np.sum((centre - cam) ** 2)) if cam is not None else 1.0
+    plane_inlier = max(0.0025, 2.0 * s.depth_sigma_2 * r2)
     frames = box_planes(seg, plane_inlier)
     # stage 1: every kept (class, axes) placed by its extreme points, scored unrefined on a
     # coarse sample (fitness only, a wide inlier gate); stage 2: the best few of each class
     # refined and scored
     coarse = seg[:: max(1, len(seg) // _SCREEN_POINTS)]
     screened = []
+    extents = []  # per frame: its basis (columns n1, n2, n1 x n2) and the 2-98 % extents
+    for n1, n2 in frames:
+        basis = np.stack([n1, n2, np.cross(n1, n2)], axis=1)
+        proj = seg @ basis
+        lo_hi = np.percentile(proj, [2, 98], axis=0)
+        extents.append(((n1, n2), basis, lo_hi[0], lo_hi[1]))
     for name in classes if classes is not None else tuple(BLOCK_CLASSES):
         t = solid_template(name)
         lo, hi = t.points.min(axis=0), t.points.max(axis=0)
-        for n1, n2 in frames:
+        for (n1, n2), basis, b_lo, b_hi in extents:
             for R in _rotations(n1, n2):
-                proj = seg @ R  # coordinates along the block axes (world origin)
-                p_lo, p_hi = np.percentile(proj, 2, axis=0), np.percentile(proj, 98, axis=0)
+                # the segment's extent along each block axis: a basis direction's, signed
+                dots = R.T @ basis
+                j = np.argmax(np.abs(dots), axis=1)
+                sign = np.sign(dots[np.arange(3), j])
+                p_lo = np.where(sign > 0, b_lo[j], -b_hi[j])
+                p_hi = np.where(sign > 0, b_hi[j], -b_lo[j])
                 if np.any(p_hi - p_lo > (hi - lo) + s.extent_tolerance):
                     continue
                 toward = (cam - centre) @ R if cam is not None else np.ones(3)

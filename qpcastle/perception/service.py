@@ -9,22 +9,25 @@ Euclidean clustering (geometric-only mode, no detector) or from the detector's b
 
 from __future__ import annotations
 
+import dataclasses
+from functools import cache
 from typing import Literal, Protocol
 
 import numpy as np
 from pydantic import Field
+from scipy.spatial import cKDTree
 
 from ..model.blocks import BLOCK_CLASSES
 from ..model.config_io import StrictModel
 from ..model.robot import RobotModel
 from ..model.workcell import Workcell
-from .colour_split import ColourSplitSettings, colour_parts
+from .colour_split import ColourSplitSettings, chromaticity, colour_parts
 from .frame_check import FrameCheckSettings
-from .heaps import on_support, split_heap
+from .heaps import on_support, split_heap, supports
 from .leaning import identify_free
 from .pointcloud import SelfFilter, cluster, depth_to_points, remove_workcell
 from .registration import RegistrationSettings, identify
-from .templates import distinct_templates
+from .templates import distinct_templates, solid_template
 from .types import BlockObservation
 from .visibility import SceneView
 
@@ -75,6 +78,11 @@ class VisionSettings(StrictModel):
         description="a fit covering less than this of the visible template is also tried in "
         "any orientation",
     )
+    touching_cuts: tuple[float, ...] = Field(
+        (0.35, 0.65),
+        description="a weakly read segment is tried as two touching blocks cut at these "
+        "quantiles of its longest axis (empty: never)",
+    )
     free_margin: float = Field(
         0.05, ge=0, description="by how much a fit in any orientation must score better"
     )
@@ -92,6 +100,19 @@ class Detector(Protocol):
     """What the service needs of a detector (:class:`qpcastle.perception.detector.Detector`)."""
 
     def detect(self, rgb: np.ndarray) -> list[DetectionLike]: ...
+
+
+def _surface_distance(points: np.ndarray, r) -> np.ndarray:
+    """(N,) distance (m) of each point to block reading ``r``'s surface (every surface of its
+    class's solid at its pose)."""
+    local = (points - r.T_world_block.translation) @ r.T_world_block.rotation
+    d, _ = _solid_tree(r.class_name).query(local)
+    return d
+
+
+@cache
+def _solid_tree(class_name: str) -> cKDTree:
+    return cKDTree(solid_template(class_name).points)
 
 
 def similar_classes(name: str) -> tuple[str, ...]:
@@ -175,6 +196,7 @@ class VisionService:
         cam = np.asarray(frame.T_world_camera.translation, dtype=float)
         # (point indices, candidate templates, detector box, detector score) per segment
         segments: list[tuple[np.ndarray, list | None, tuple | None, float]] = []
+        unboxed: set[int] = set()  # the segments of points outside every detector box
         eps = self._cluster_eps(frame, pts, cam)
         if self.detector is None:
             for idx in cluster(pts, eps, s.min_points, planar=True):
@@ -212,63 +234,57 @@ class VisionService:
                     if in_box[inside[part]].sum() >= 2 * s.min_points:
                         claimed[inside[part]] = True
                         segments.append((inside[part], None, None, float(score)))
+            # a block the detector missed: what no box claimed, clustered, is a segment too,
+            # kept only if one block explains it as well as a fit that needs no fallback
+            rest = np.flatnonzero(~claimed)
+            for part in cluster(pts[rest], eps, s.min_points, planar=True):
+                if len(part) >= 2 * s.min_points:
+                    unboxed.add(len(segments))
+                    segments.append((rest[part], None, None, 1.0))
         # touching blocks of different colours are different blocks (perception/colour_split.py)
         rgb = getattr(frame, "rgb", None)
         split: set[int] = set()  # the segments that are parts of a segment split by colour
         if rgb is not None and s.colour_split.enabled:
-            by_colour = []
-            for idx, cands, bbox, score in segments:
+            by_colour, unboxed_parts = [], set()
+            for j, (idx, cands, bbox, score) in enumerate(segments):
                 parts = colour_parts(rgb, px[idx], pts[idx], s.min_points, s.colour_split)
                 for part in parts:
                     if len(parts) > 1:
                         split.add(len(by_colour))
+                    if j in unboxed:
+                        unboxed_parts.add(len(by_colour))
                     by_colour.append((idx[part], cands if len(parts) == 1 else None, bbox, score))
-            segments = by_colour
+            segments, unboxed = by_colour, unboxed_parts
         # which segment each pixel's point belongs to: template points behind another
         # segment (or behind the arm, the box: label -1) are occluded, not missing
         labels = np.full(np.shape(frame.depth), -1, dtype=np.int32)
         for k, (idx, *_) in enumerate(segments):
             labels[px[idx, 0], px[idx, 1]] = k
         view = SceneView.from_frame(frame, labels, table_z + s.min_height)
+        read = [
+            self._read(pts[idx], px[idx], cands, k, view, cam, k in split, k in unboxed)
+            for k, (idx, cands, *_) in enumerate(segments)
+        ]
+        if rgb is not None and s.colour_split.enabled:
+            segments, read = self._join_fragments(segments, read, pts, px, rgb, view, cam, eps)
+        for k in range(len(segments)):
+            if s.touching_cuts and self._weak(read[k][0]):
+                parts = self._split_touching(segments[k][0], read[k][0], pts, px, view, cam)
+                if parts is not None:
+                    (a, found_a, b, found_b), (_, _, bbox, score) = parts, segments[k]
+                    segments[k], read[k] = (a, None, bbox, score), (found_a, None)
+                    segments.append((b, None, bbox, score))
+                    read.append((found_b, None))
         out, rejected = [], []
-        for k, (idx, cands, bbox, det_score) in enumerate(segments):
-            r = identify(pts[idx], table_z, cands, cam, s.registration, view=view, label=k)
-            # a block of a heap told from the one below by its colour rests on that one's top
-            if r is None or r.fitness < s.heap_below_fitness:
-                raised = on_support(
-                    pts[idx], table_z, r, s.registration, cam, view, k,
-                    min_fitness=s.heap_below_fitness,
-                )  # fmt: skip
-                r = raised if raised is not None else r
-            found = [r] if r is not None else []
-            if k not in split and (r is None or r.fitness < s.heap_below_fitness):
-                # one block on the table does not explain it: a block lying on another?
-                # (not for a part of a segment split by colour: that split has told the blocks
-                # of a heap of two colours apart already, and a part's hidden remnant is no
-                # heap)
-                heap = split_heap(
-                    pts[idx], px[idx], table_z, r, s.registration, cam, view, k,
-                    s.min_confidence, s.min_points,
-                )  # fmt: skip
-                found = heap if heap is not None else found
-            weak = not found or (
-                found[0].fitness < s.heap_below_fitness or found[0].coverage < s.free_below_coverage
-            )
-            if len(found) <= 1 and weak:
-                # nor a heap: one block in any orientation, such as one leaning on another?
-                free = identify_free(pts[idx], table_z, cam, s.registration, view, k)
-                # free in 6 DoF it fits fragments too: it must explain the segment and the
-                # view as well as a fit that needs no fallback does
-                good = free is not None and (
-                    free.fitness >= s.heap_below_fitness and free.coverage >= s.free_below_coverage
-                )
-                if good and free.score > sum(x.score for x in found) + s.free_margin:
-                    found = [free]
+        on_block: list[tuple[int, np.ndarray]] = []  # (index in out, centroid) read on a block
+        for (idx, _, bbox, det_score), (found, raised) in zip(segments, read, strict=True):
             # the geometric evidence decides whether the block is there; the detector's score
             # only scales the reported confidence (its box has already passed its threshold)
             if not found or any(x.score < s.min_confidence for x in found):
                 rejected.append(pts[idx].mean(axis=0))
                 continue
+            if raised is not None and found == [raised]:
+                on_block.append((len(out), pts[idx].mean(axis=0)))
             for x in found:
                 out.append(
                     BlockObservation(
@@ -283,4 +299,140 @@ class VisionService:
                         bbox_px=bbox,
                     )
                 )
+        # a block read resting above the table must rest on a block read below it
+        unsupported = {
+            i
+            for i, _ in on_block
+            if not any(supports(o, out[i], table_z) for j, o in enumerate(out) if j != i)
+        }
+        rejected += [c for i, c in on_block if i in unsupported]
+        out = [o for i, o in enumerate(out) if i not in unsupported]
         return out, rejected, pts
+
+    def _weak(self, found: list) -> bool:
+        """Whether a reading does not explain its segment as a plain fit must (or is none)."""
+        s = self.settings
+        return len(found) != 1 or (
+            found[0].fitness < s.heap_below_fitness or found[0].coverage < s.free_below_coverage
+        )
+
+    def _read(self, seg, seg_px, cands, k, view, cam, split: bool, unboxed: bool):
+        """The blocks (a list, bottom-up) segment ``k`` (world points ``seg``, their pixels
+        ``seg_px``) shows, and the reading resting on another block if that is the one
+        (else None): one block on the table (:func:`identify`), on a block's top for a
+        colour part above the table (:func:`on_support`), a heap (:func:`split_heap`, not
+        for a colour part: the colour split has told a heap of two colours apart already and
+        a part's hidden remnant is no heap), one block in any orientation
+        (:func:`identify_free`, accepted only when it explains the segment as a plain fit
+        must: free in 6 DoF it fits fragments too).  ``unboxed``: outside every detector
+        box, kept only if explained that well."""
+        s = self.settings
+        table_z = self.workcell.table.top_z
+        r = identify(seg, table_z, cands, cam, s.registration, view=view, label=k)
+        raised = None
+        if r is None or r.fitness < s.heap_below_fitness:
+            raised = on_support(seg, table_z, r, s.registration, cam, view, k)
+            r = raised if raised is not None else r
+        found = [r] if r is not None else []
+        if not split and (r is None or r.fitness < s.heap_below_fitness):
+            heap = split_heap(
+                seg, seg_px, table_z, r, s.registration, cam, view, k,
+                s.min_confidence, s.min_points,
+            )  # fmt: skip
+            found = heap if heap is not None else found
+        if len(found) <= 1 and self._weak(found):
+            free = identify_free(seg, table_z, cam, s.registration, view, k)
+            if free is not None and not self._weak([free]):
+                if free.score > sum(x.score for x in found) + s.free_margin:
+                    found = [free]
+        if unboxed and self._weak(found):
+            found = []
+        return found, raised if found == [raised] else None
+
+    def _split_touching(self, idx, found, pts, px, view, cam):
+        """Two touching blocks of one colour in one segment (``idx`` into ``pts`` and
+        ``px``, read weakly as ``found``): the segment cut across its longest horizontal axis
+        (principal axis of its xy) at ``touching_cuts`` quantiles, each side read (the other
+        occluding it), then every point given to the side whose block's surface lies nearer
+        and both read again.  Returns (indices, reading) of both sides when both read well
+        and together explain more of the points (score times points) than ``found`` by
+        ``free_margin``; else None."""
+        s = self.settings
+        n = len(idx)
+        if n < 4 * s.min_points:
+            return None
+        xy = pts[idx, :2] - pts[idx, :2].mean(axis=0)
+        u = np.linalg.svd(xy, full_matrices=False)[2][0]
+        t = xy @ u
+        other = int(view.labels.max()) + 1
+        best, best_value = None, sum(x.score for x in found) * n + s.free_margin * n
+
+        def read_side(side, rest, label):
+            labels = view.labels.copy()
+            labels[px[idx[side], 0], px[idx[side], 1]] = label
+            labels[px[idx[rest], 0], px[idx[rest], 1]] = other + (label == other)
+            v = dataclasses.replace(view, labels=labels)
+            got, _ = self._read(pts[idx[side]], px[idx[side]], None, label, v, cam, True, False)
+            return got
+
+        for q in s.touching_cuts:
+            side = t < np.quantile(t, q)
+            if min(side.sum(), (~side).sum()) < s.min_points:
+                continue
+            fa, fb = read_side(side, ~side, other), read_side(~side, side, other + 1)
+            if self._weak(fa) or self._weak(fb):
+                continue
+            # every point to the nearer block surface, both sides read again
+            da = _surface_distance(pts[idx], fa[0])
+            db = _surface_distance(pts[idx], fb[0])
+            side = da <= db
+            if min(side.sum(), (~side).sum()) < s.min_points:
+                continue
+            fa, fb = read_side(side, ~side, other), read_side(~side, side, other + 1)
+            if self._weak(fa) or self._weak(fb):
+                continue
+            value = fa[0].score * side.sum() + fb[0].score * (~side).sum()
+            if value > best_value:
+                best, best_value = (idx[side], fa, idx[~side], fb), value
+        return best
+
+    def _join_fragments(self, segments, read, pts, px, rgb, view, cam, eps):
+        """Segments of one colour that touch (within 2 ``eps``), one of them read weakly, are
+        read as one: the union replaces them when its reading is not weak and explains more
+        of their points (score times points) by ``free_margin`` (one block split between two
+        detector boxes; two blocks of one colour each read well stay two)."""
+        s = self.settings
+        segments, read = list(segments), list(read)
+        colour = [chromaticity(rgb[px[idx, 0], px[idx, 1]])[0].mean(axis=0) for idx, *_ in segments]
+
+        def value(found, n):
+            return sum(x.score for x in found) / max(len(found), 1) * n
+
+        alive = [True] * len(segments)
+        for k in range(len(segments)):
+            for m in range(len(segments)):
+                if m == k or not (alive[k] and alive[m]):
+                    continue
+                if not (self._weak(read[k][0]) or self._weak(read[m][0])):
+                    continue
+                if np.linalg.norm(colour[k] - colour[m]) >= s.colour_split.same_colour:
+                    continue
+                a, b = segments[k][0], segments[m][0]
+                gap, _ = cKDTree(pts[a]).query(pts[b], distance_upper_bound=2.0 * eps)
+                if not np.isfinite(gap).any():
+                    continue
+                union = np.concatenate([a, b])
+                labels = view.labels.copy()
+                labels[px[b, 0], px[b, 1]] = k
+                v = dataclasses.replace(view, labels=labels)
+                found = self._read(pts[union], px[union], None, k, v, cam, True, False)
+                apart = value(read[k][0], len(a)) + value(read[m][0], len(b))
+                if self._weak(found[0]):
+                    continue  # one block does not explain the two well either
+                if value(found[0], len(union)) > apart + s.free_margin * len(union):
+                    _, _, bbox, score = segments[k]
+                    segments[k], read[k], view = (union, None, bbox, score), found, v
+                    colour[k] = chromaticity(rgb[px[union, 0], px[union, 1]])[0].mean(axis=0)
+                    alive[m] = False
+        keep = [i for i in range(len(segments)) if alive[i]]
+        return [segments[i] for i in keep], [read[i] for i in keep]

@@ -1,0 +1,29 @@
+"""Test helper: how far an observed block lies from the true one."""
+
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+
+from qpcastle.model.block_mesh import render_mesh
+from qpcastle.model.blocks import BLOCK_CLASSES
+
+
+def nearest(obs, T, within: float = 0.015):
+    """The one observation whose origin lies within ``within`` (m) of pose ``T``'s."""
+    near = [o for o in obs if np.linalg.norm(o.T_world_block.translation - T.translation) < within]
+    assert len(near) == 1, [(o.class_name, o.T_world_block.translation) for o in obs]
+    return near[0]
+
+
+def pose_errors(cls, o, T) -> tuple[float, float]:
+    """(mm, deg): the distance of the block's box centres, and the smallest rotation between
+    the two poses over the class's symmetries (any face, lying ones too)."""
+    V, _ = render_mesh(BLOCK_CLASSES[cls])
+    c = 0.5 * (V.min(axis=0) + V.max(axis=0))
+    pos = 1e3 * np.linalg.norm(o.T_world_block.act(c) - T.act(c))
+    rot = min(
+        float(np.rad2deg(np.linalg.norm(pin.log3(T.rotation.T @ o.T_world_block.rotation @ S))))
+        for S in (pin.rpy.rpyToMatrix(0.0, 0.0, a) for a in BLOCK_CLASSES[cls].symmetry_yaw)
+    )
+    return pos, rot

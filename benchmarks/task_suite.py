@@ -409,7 +409,25 @@ def main(argv: list[str] | None = None) -> int:
         help="charge this many simulated s per arm command, not the measured planning "
         "compute (0: none; default: measured)",
     )
+    p.add_argument(
+        "--config",
+        action="append",
+        default=[],
+        metavar="TASK=PATH",
+        help="run configuration of a task (default config/<task>.yaml; repeatable), e.g. "
+        "castle=config/castle_leaning.yaml",
+    )
     args = p.parse_args(argv)
+    configs: dict[str, str] = {}
+    for item in args.config:
+        task, _, path = item.partition("=")
+        if task not in TASKS or not path:
+            p.error(
+                f"--config: expected TASK=PATH with TASK one of {','.join(TASKS)}, got {item!r}"
+            )
+        if not Path(path).is_file():
+            p.error(f"--config: no such file {path!r}")
+        configs[task] = path
     if args.seeds < 1 or args.seed_offset < 0 or args.workers < 1:
         p.error("--seeds and --workers must be >= 1 and --seed-offset >= 0")
     md_path = args.md if args.md is not None else args.json.with_suffix(".md")
@@ -423,6 +441,7 @@ def main(argv: list[str] | None = None) -> int:
         "workers": args.workers,
         "perception_s": args.perception_s,
         "planning_s": args.planning_s,
+        "configs": configs,
         "argv": sys.argv[1:] if argv is None else list(argv),
     }
     prov = provenance(seeds, args_dict["argv"])
@@ -461,7 +480,10 @@ def main(argv: list[str] | None = None) -> int:
     # longest runs first (castle .. single, by TASKS' order of work): a sweep's last jobs are
     # then short ones, and no worker idles while the other finishes a castle
     jobs.sort(key=lambda j: -TASKS.index(j[0]))
-    work = [(t, ik, s, out_root, args.perception_s, args.planning_s) for t, ik, s in jobs]
+    work = [
+        (t, ik, s, out_root, args.perception_s, args.planning_s, (), configs.get(t))
+        for t, ik, s in jobs
+    ]
     try:
         sweep(
             "task_suite:run_one",

@@ -1,4 +1,5 @@
-"""Test helper: how far an observed block lies from the true one."""
+"""Test helpers: a saved scene seen by the camera, and how far an observed block lies from the
+true one."""
 
 from __future__ import annotations
 
@@ -7,6 +8,23 @@ import pinocchio as pin
 
 from qpcastle.model.block_mesh import render_mesh
 from qpcastle.model.blocks import BLOCK_CLASSES
+from qpcastle.model.workcell import load_workcell
+from qpcastle.perception import VisionService
+from qpcastle.sim import RGBDCamera
+from qpcastle.sim.scenes import load_scene_yaml, scene_world
+from qpcastle.sim.truth import block_poses
+
+
+def seen_saved(robot, path, seed: int):
+    """(scene, observations, true block poses) of the saved scene ``path`` seen in one
+    1280 x 720 frame with depth noise (camera seed ``seed``), geometric mode."""
+    scene = load_scene_yaml(path, load_workcell())
+    world = scene_world(scene, robot)
+    with RGBDCamera(world.model, width=1280, height=720, seed=seed) as cam:
+        frame = cam.capture(world.data)
+    obs = VisionService(robot).observe(frame, world.arm_qpos(), world.gripper.width(world.data))
+    truth = block_poses(world)
+    return scene, obs, [truth[f"block_{i}_{b.class_name}"] for i, b in enumerate(scene.blocks)]
 
 
 def nearest(obs, T, within: float = 0.015):

@@ -9,13 +9,9 @@ from pathlib import Path
 import pytest
 from pose_errors import nearest as _nearest
 from pose_errors import pose_errors as _errors
+from pose_errors import seen_saved
 
-from qpcastle.model.workcell import load_workcell
-from qpcastle.perception import VisionService
 from qpcastle.perception.heaps import support_heights
-from qpcastle.sim import RGBDCamera
-from qpcastle.sim.scenes import load_scene_yaml, scene_world
-from qpcastle.sim.truth import block_poses
 
 SCENE = Path(__file__).parent / "scenes" / "heaps_two_twinfillets_and_a_block_on_a_fillet.yaml"
 
@@ -29,13 +25,7 @@ def test_support_heights_hold_the_tops_of_lying_blocks_and_upright_bodies():
 
 @pytest.fixture(scope="module")
 def seen(robot):
-    scene = load_scene_yaml(SCENE, load_workcell())
-    world = scene_world(scene, robot)
-    with RGBDCamera(world.model, width=1280, height=720, seed=101) as cam:
-        frame = cam.capture(world.data)
-    obs = VisionService(robot).observe(frame, world.arm_qpos(), world.gripper.width(world.data))
-    truth = block_poses(world)
-    return scene, obs, [truth[f"block_{i}_{b.class_name}"] for i, b in enumerate(scene.blocks)]
+    return seen_saved(robot, SCENE, 101)
 
 
 def test_the_upper_block_of_a_heap_is_seen_in_its_class_on_its_plane_within_3mm_3deg(seen):

@@ -8,15 +8,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from pose_errors import nearest, pose_errors
+from pose_errors import nearest, pose_errors, seen_saved
 
-from qpcastle.model.workcell import load_workcell
-from qpcastle.perception import VisionService
 from qpcastle.perception.colour_split import colour_parts
 from qpcastle.perception.types import LEANING
-from qpcastle.sim import RGBDCamera
-from qpcastle.sim.scenes import load_scene_yaml, scene_world
-from qpcastle.sim.truth import block_poses
 
 SCENE = Path(__file__).parent / "scenes" / "leaning_two_pairs_of_touching_blocks.yaml"
 
@@ -53,13 +48,7 @@ def test_shading_does_not_split_a_block_and_two_pieces_of_one_colour_stay_one():
 
 @pytest.fixture(scope="module")
 def seen(robot):
-    scene = load_scene_yaml(SCENE, load_workcell())
-    world = scene_world(scene, robot)
-    with RGBDCamera(world.model, width=1280, height=720, seed=101) as cam:
-        frame = cam.capture(world.data)
-    obs = VisionService(robot).observe(frame, world.arm_qpos(), world.gripper.width(world.data))
-    truth = block_poses(world)
-    return scene, obs, [truth[f"block_{i}_{b.class_name}"] for i, b in enumerate(scene.blocks)]
+    return seen_saved(robot, SCENE, 101)
 
 
 def test_leaning_blocks_and_the_blocks_they_lean_on_are_seen_within_3mm_3deg(seen):

@@ -276,3 +276,32 @@ def test_a_block_that_falls_back_onto_its_face_has_its_class_checked_once(turned
         assert next_state(State.TURN, Outcome.MISIDENTIFIED) is State.DROPPED
     else:
         assert got is Outcome.LOCATED and len(turns) == 1
+
+
+@pytest.mark.parametrize("off_mm, done", [(1.0, True), (12.0, False)])
+def test_a_reopened_target_whose_block_measures_in_place_is_done_again(off_mm, done):
+    """The final check reopened a target whose block it could not see (a thin block under
+    two others); measured at its target once more, what stood on it cleared: 1 mm off, it is
+    accepted there and done (no search of the table); 12 mm off, it is looked for as usual.
+    It is measured so once per reopening."""
+    from qpcastle.supervisor.acceptance import Acceptance
+    from qpcastle.supervisor.verify import Measurement
+
+    m, r = _machine()
+    t = Target(0, "X1-Y4-Z1", pin.SE3(np.eye(3), np.array([0.78, 0.54, 0.866])), (), "X1-Y4-Z1#0")
+    r.p.target = t
+    m.c.book.entries[0] = r.p
+    r.p.rebuilds = 1
+    at = pin.SE3(np.eye(3), t.T_world_block.translation + [off_mm * 1e-3, 0.0, 0.0])
+    calls = []
+
+    class Camera(Acceptance):
+        def measure_target(self, t, frames=5):
+            calls.append(t)
+            return Measurement(at, "upright", off_mm, 0.5, 0.95, 400, 0.5, t.class_name, 1.0)
+
+    m.acceptance = Camera(m.c, m.eyes)
+    assert m.in_place(r.p) is done
+    assert r.p.looked_in_place and len(calls) == 1
+    assert (r.p.status == "done") is done
+    assert next_state(State.FIND, Outcome.IN_PLACE) is State.DONE

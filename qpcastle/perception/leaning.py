@@ -136,17 +136,23 @@ def box_planes(points: np.ndarray, inlier: float, seed: int = 0) -> list[np.ndar
     return out
 
 
-def _rotations(n1: np.ndarray, n2: np.ndarray) -> list[np.ndarray]:
-    """The 24 rotations whose columns are a signed permutation of (n1, n2, n1 x n2)."""
-    basis = np.stack([n1, n2, np.cross(n1, n2)], axis=1)
+def _signed_permutations() -> np.ndarray:
+    """(24, 3, 3) the proper rotations that permute and flip the axes (the cube's group)."""
     out = []
     for perm in ((0, 1, 2), (1, 2, 0), (2, 0, 1), (1, 0, 2), (0, 2, 1), (2, 1, 0)):
-        for sx in (1.0, -1.0):
-            for sy in (1.0, -1.0):
-                R = np.stack([sx * basis[:, perm[0]], sy * basis[:, perm[1]]], axis=1)
-                R = np.column_stack([R, np.cross(R[:, 0], R[:, 1])])
-                out.append(R)
-    return out
+        for signs in np.ndindex(2, 2, 2):
+            P = np.zeros((3, 3))
+            for col, (row, sg) in enumerate(zip(perm, signs, strict=True)):
+                P[row, col] = -1.0 if sg else 1.0
+            if np.linalg.det(P) > 0:
+                out.append(P)
+    return np.array(out)
+
+
+#: R = basis @ P: block axis k is basis direction j(k) with sign sign(k)
+_PERMS = _signed_permutations()
+_PERM_J = np.argmax(np.abs(_PERMS), axis=1)  # (24, 3): the basis direction of each block axis
+_PERM_SIGN = np.take_along_axis(_PERMS, _PERM_J[:, None, :], axis=1)[:, 0, :]  # (24, 3)
 
 
 def _nearest_face(class_name: str, R: np.ndarray, tolerance_deg: float) -> str:
@@ -202,22 +208,20 @@ def identify_free(
         basis = np.stack([n1, n2, np.cross(n1, n2)], axis=1)
         proj = seg @ basis
         lo_hi = np.percentile(proj, [2, 98], axis=0)
-        extents.append(((n1, n2), basis, lo_hi[0], lo_hi[1]))
+        extents.append((basis, lo_hi[0], lo_hi[1]))
     for name in classes if classes is not None else tuple(BLOCK_CLASSES):
         t = solid_template(name)
         lo, hi = t.points.min(axis=0), t.points.max(axis=0)
-        for (n1, n2), basis, b_lo, b_hi in extents:
-            for R in _rotations(n1, n2):
-                # the segment's extent along each block axis: a basis direction's, signed
-                dots = R.T @ basis
-                j = np.argmax(np.abs(dots), axis=1)
-                sign = np.sign(dots[np.arange(3), j])
-                p_lo = np.where(sign > 0, b_lo[j], -b_hi[j])
-                p_hi = np.where(sign > 0, b_hi[j], -b_lo[j])
-                if np.any(p_hi - p_lo > (hi - lo) + s.extent_tolerance):
-                    continue
+        for basis, b_lo, b_hi in extents:
+            # the segment's extent along each block axis of every rotation: a basis
+            # direction's, signed (24, 3)
+            p_lo = np.where(_PERM_SIGN > 0, b_lo[_PERM_J], -b_hi[_PERM_J])
+            p_hi = np.where(_PERM_SIGN > 0, b_hi[_PERM_J], -b_lo[_PERM_J])
+            fits = np.all(p_hi - p_lo <= (hi - lo) + s.extent_tolerance, axis=1)
+            for i in np.flatnonzero(fits):
+                R = basis @ _PERMS[i]
                 toward = (cam - centre) @ R if cam is not None else np.ones(3)
-                T0 = pin.SE3(R, R @ np.where(toward > 0, p_hi - hi, p_lo - lo))
+                T0 = pin.SE3(R, R @ np.where(toward > 0, p_hi[i] - hi, p_lo[i] - lo))
                 d, _ = _template_tree(t).query((coarse - T0.translation) @ R)
                 screened.append((float(np.mean(d < 2.0 * s.inlier_distance)), name, T0))
     screened.sort(key=lambda e: -e[0])

@@ -46,7 +46,9 @@ class TargetProgress:
     tip pushes, its class checked upright and lying, searched for, turns started from each
     face and the faces after whose turns its class was checked, turns the arm refused midway
     (axis, direction, block xy), and the last readings of a placement off in yaw only
-    (rotation) or tilt only (deg).  rebuilds: times the final check of the build reopened
+    (rotation) or tilt only (deg).  looked_in_place: a reopened target's block was measured
+    at its target once before it is looked for elsewhere.  rebuilds: times the final check
+    of the build reopened
     it (:meth:`reopen`).
     """
 
@@ -77,6 +79,7 @@ class TargetProgress:
     yaw_read: np.ndarray | None = None
     tilt_read: float | None = None
     rebuilds: int = 0
+    looked_in_place: bool = False
 
     @property
     def slot(self) -> int:

@@ -56,6 +56,7 @@ class Outcome(StrEnum):
     """What a state's handler reports."""
 
     LOCATED = "located"  # the block is known where it is now
+    IN_PLACE = "in place"  # a reopened target's block measured at its target after all
     NOT_LOCATED = "not located"  # no current observation of the block
     NEEDS_RELOCATION = "needs relocation"
     LEANING = "leaning"  # resting on no face: laid down on the table first
@@ -85,6 +86,7 @@ S, O = State, Outcome  # noqa: E741 - short names keep the table readable
 #: (state, outcome) -> next state: the whole control flow of one target.
 TRANSITIONS: dict[tuple[State, Outcome], State] = {
     (S.FIND, O.LOCATED): S.ASSESS,
+    (S.FIND, O.IN_PLACE): S.DONE,
     (S.FIND, O.MISIDENTIFIED): S.DROPPED,
     (S.FIND, O.FALSE_DETECTION): S.DROPPED,
     (S.FIND, O.LOST): S.FAILED,

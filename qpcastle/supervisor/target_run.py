@@ -117,6 +117,8 @@ class TargetMachine:
             # stuck where it stopped: this target fails, and the run goes on to its end
             p.end("failed", f"the arm cannot go home: {exc}"[:300])
             return O.HOME_FAILED
+        if p.rebuilds and not p.looked_in_place and self.in_place(p):
+            return O.IN_PLACE
         self.eyes.perceive(p.label)
         r.o = self.eyes.pick_candidate(p.target, near=r.last) or self.identity.reidentify_unclaimed(
             p, r.last
@@ -138,6 +140,26 @@ class TargetMachine:
             c.skills.check_empty()  # lost after the arm had it: it may hang on a finger
         p.end("failed", NOT_SEEN)
         return O.LOST
+
+    def in_place(self, p: TargetProgress) -> bool:
+        """A reopened target (the final check did not find its block where it was accepted):
+        its block measured at its target once more, now that what stood on it has been
+        cleared (a block under others shows too little of itself to be checked): accepted
+        there, the target is done again."""
+        c, t = self.c, p.target
+        p.looked_in_place = True
+        m = self.acceptance.measure_target(t)
+        if m is None or not self.acceptance.accepted(m, t):
+            return False
+        p.end("done")
+        c.world.place(t, m.T_world_block)
+        c.log(
+            "DONE",
+            t.label,
+            f"{m.pos_err_mm:.1f} mm, {m.yaw_err_deg:.1f} deg, top {m.top_err_mm:+.1f} mm: "
+            "in place after all, seen with what stood on it cleared",
+        )
+        return True
 
     def assess(self, r: TargetRun) -> Outcome:
         """The budgets, then what the block needs next: moved out of the vertical-only zone or

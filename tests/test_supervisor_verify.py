@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pinocchio as pin
 import pytest
@@ -423,3 +425,25 @@ def test_a_lying_block_of_a_class_with_no_longer_ones_is_not_checked_against_loo
     )
     assert ident.confirm_class(book[0], upright) is None
     assert [a[0] for a in calls] == ["X2-Y2-Z2"] and calls[0][4] == ("X2-Y2-Z2-FILLET",)
+
+
+def test_a_block_hidden_behind_another_is_not_seen_through_and_free_table_is():
+    """tests/scenes/two_blocks_standing_on_a_thin_plate.yaml: a CHAMFER standing on a thin
+    plate behind an X1-Y2-Z2, along the camera's view, shows 45 points of itself; the camera
+    sees past under 30 % of its visible surface at its pose (it is there, hidden), and past
+    over 70 % of the same block's surface 10 cm aside on the free table (it is not there)."""
+    from qpcastle.model.workcell import load_workcell
+    from qpcastle.sim import RGBDCamera
+    from qpcastle.sim.scenes import load_scene_yaml, scene_world
+    from qpcastle.sim.truth import block_poses
+    from qpcastle.supervisor.build_check import BuildCheck
+
+    path = Path(__file__).parent / "scenes" / "two_blocks_standing_on_a_thin_plate.yaml"
+    scene = load_scene_yaml(path, load_workcell())
+    world = scene_world(scene, ROBOT)
+    with RGBDCamera(world.model, width=1280, height=720, seed=7) as cam:
+        frame = cam.capture(world.data)
+    T = block_poses(world)["block_2_X1-Y2-Z2-CHAMFER"]
+    assert BuildCheck._seen_through("X1-Y2-Z2-CHAMFER", T, frame) < 0.3
+    aside = pin.SE3(T.rotation, T.translation + np.array([0.0, -0.10, -0.0185]))
+    assert BuildCheck._seen_through("X1-Y2-Z2-CHAMFER", aside, frame) > 0.7

@@ -29,7 +29,14 @@ from ..model.blocks import BLOCK_CLASSES
 from .registration import RegistrationResult, RegistrationSettings, identify
 from .templates import Template, distinct_templates, get_template
 
-__all__ = ["HEIGHT_TOLERANCE", "on_support", "split_heap", "support_heights", "supports"]
+__all__ = [
+    "HEIGHT_TOLERANCE",
+    "on_support",
+    "split_heap",
+    "stands_on_something",
+    "support_heights",
+    "supports",
+]
 
 HEIGHT_TOLERANCE = 0.008  # m: the block below's top and the plane the upper one rests on
 _ABOVE = 0.004  # m: points this far above the support plane are the upper block's
@@ -215,3 +222,26 @@ def supports(lower, upper, table_z: float) -> bool:
     return min(abs(x - h) for x in _tops(lower, table_z)) <= HEIGHT_TOLERANCE and _holds(
         lower, upper
     )
+
+
+def stands_on_something(
+    upper, points: np.ndarray, table_z: float, min_height: float, min_points: int
+) -> bool:
+    """Whether the frame's ``points`` (N, 3, world m) show something under block ``upper``
+    (read resting on a plane above the table): ``min_points`` or more of them within its
+    footprint (5 mm wider) between ``min_height`` above the table and 3 mm below its plane.
+    What holds a block may be seen too little to be read (a thin plate under two blocks),
+    yet its sides show under it."""
+    try:
+        t = _template(upper.class_name, upper.face)
+    except ValueError:
+        return False
+    T = upper.T_world_block * t.T_template_block.inverse()
+    plane = float(T.translation[2])
+    local = (np.asarray(points, dtype=float) - T.translation) @ T.rotation
+    inside = np.all(
+        np.abs(local[:, :2] - t.footprint_centre) <= 0.5 * t.footprint_size + 0.005, axis=1
+    )
+    z = np.asarray(points)[:, 2]
+    below = inside & (z > table_z + min_height) & (z < plane - 0.003)
+    return int(below.sum()) >= min_points

@@ -23,7 +23,7 @@ from ..model.robot import RobotModel
 from ..model.workcell import Workcell
 from .colour_split import ColourSplitSettings, chromaticity, colour_parts
 from .frame_check import FrameCheckSettings
-from .heaps import on_support, split_heap, supports
+from .heaps import on_support, split_heap, stands_on_something, supports
 from .leaning import identify_free
 from .pointcloud import SelfFilter, cluster, depth_to_points, remove_workcell
 from .registration import RegistrationSettings, identify
@@ -299,11 +299,13 @@ class VisionService:
                         bbox_px=bbox,
                     )
                 )
-        # a block read resting above the table must rest on a block read below it
+        # a block read resting above the table must rest on something
+        # (held by a block read below it, or by something seen under it)
         unsupported = {
             i
             for i, _ in on_block
             if not any(supports(o, out[i], table_z) for j, o in enumerate(out) if j != i)
+            and not stands_on_something(out[i], pts, table_z, s.min_height, s.min_points // 2)
         }
         rejected += [c for i, c in on_block if i in unsupported]
         out = [o for i, o in enumerate(out) if i not in unsupported]

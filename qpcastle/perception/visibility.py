@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 import pinocchio as pin
 
-__all__ = ["SceneView", "self_visible"]
+__all__ = ["SceneView", "seen_through", "self_visible"]
 
 #: z-buffer cell edge, in template point spacings (a coarser grid has no gaps between points).
 _CELL_SPACINGS = 1.6
@@ -92,6 +92,26 @@ class SceneView:
         """(3,) world position of the camera (m)."""
         return np.asarray(self.T_world_camera.translation, dtype=float)
 
+    def beyond(self, points: np.ndarray) -> np.ndarray:
+        """Boolean mask (P,) of the world points (P, 3) (m) the camera sees past: the
+        observed depth at their pixel lies more than ``_OCCLUSION_TOL`` behind them (free
+        space where they are).  Points outside the image, behind the camera or without a
+        depth return are not."""
+        p = np.asarray(points, dtype=float).reshape(-1, 3)
+        T = self.T_world_camera
+        pc = (p - T.translation) @ T.rotation
+        z = pc[:, 2]
+        h, w = self.depth.shape
+        with np.errstate(divide="ignore", invalid="ignore"):
+            u = np.round(self.fx * pc[:, 0] / z + self.cx)
+            v = np.round(self.fy * pc[:, 1] / z + self.cy)
+        inside = (z > 0) & (u >= 0) & (u < w) & (v >= 0) & (v < h)
+        out = np.zeros(len(p), dtype=bool)
+        d_obs = self.depth[v[inside].astype(np.int64), u[inside].astype(np.int64)]
+        with np.errstate(invalid="ignore"):
+            out[inside] = np.isfinite(d_obs) & (d_obs > z[inside] + _OCCLUSION_TOL)
+        return out
+
     def occluded(self, points: np.ndarray, label: int) -> np.ndarray:
         """Boolean mask (P,) of the world points (P, 3) (m) behind something that is not
         segment ``label``: the observed depth at their pixel lies more than ``_OCCLUSION_TOL``
@@ -114,3 +134,19 @@ class SceneView:
         with np.errstate(invalid="ignore"):
             out[inside] = np.isfinite(d_obs) & (d_obs < z[inside] - _OCCLUSION_TOL) & other
         return out | (p[:, 2] <= self.floor_z)
+
+
+def seen_through(frame, points: np.ndarray, normals: np.ndarray, spacing: float) -> float:
+    """The fraction of a surface's camera-facing, not self-hidden points (world ``points``
+    (P, 3), m, outward ``normals``, sampled every ``spacing``) that the camera of ``frame``
+    sees past (free space where the surface would be): near 0 for a surface that is there or
+    hidden behind something in front of it, near 1 for one that is not there.  0 when the
+    camera could see none of it."""
+    view = SceneView.from_frame(frame, np.full(np.shape(frame.depth), -1), -np.inf)
+    cam = view.camera_position
+    facing = np.einsum("ij,ij->i", normals, cam - points) > 0
+    p = points[facing]
+    p = p[self_visible(p, cam, spacing)]
+    if len(p) == 0:
+        return 0.0
+    return float(view.beyond(p).mean())

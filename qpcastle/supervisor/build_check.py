@@ -11,7 +11,10 @@ repeating keeps reading so).  One that fails on that frame is measured on new fr
 is judged (:meth:`Acceptance.measure_target`: depth noise differs per frame).  The build is
 judged top-down, and a block that others stand on passes when they all pass: it holds them
 where they were accepted, and its own top is hidden under them (a crop around it holds their
-lower walls too, which its template does not explain).  A failed target
+lower walls too, which its template does not explain).  A block the measurement does not
+find is missing only when the camera sees past where it stands (``verify_absent_fraction``
+of its visible surface or more: free space there); hidden behind or under other blocks, it
+shows too little of itself to be read, and nothing says it is gone.  A failed target
 and every done target standing on it, directly or through others, are reopened, bottom-up:
 their blocks come off the build (what still stands there is cleared first) and are placed
 again.
@@ -22,6 +25,8 @@ from __future__ import annotations
 import numpy as np
 
 from ..model.blocks import BLOCK_CLASSES
+from ..perception.templates import get_template
+from ..perception.visibility import seen_through
 from .acceptance import Acceptance
 from .context import Context
 from .looking import Observer
@@ -84,11 +89,24 @@ class BuildCheck:
         if self._passes(p, m):
             return ""
         if m is None or m.fitness < self.c.s.verify_min_fitness:
+            # not read: missing only if the camera sees past where it stands (hidden behind
+            # or under other blocks, it shows too little of itself to be read)
+            if self._seen_through(t.class_name, T, frame) < self.c.s.verify_absent_fraction:
+                return ""
             return "not found where it was accepted"
         return (
             f"{m.pos_err_mm:.1f} mm / {m.yaw_err_deg:.1f} deg off its target, "
             f"tilted {m.tilt_deg:.1f} deg ({m.face})"
         )
+
+    @staticmethod
+    def _seen_through(class_name: str, T, frame) -> float:
+        """The fraction of the visible surface of an upright ``class_name`` at ``T`` that the
+        camera sees past in ``frame`` (:func:`seen_through`)."""
+        t = get_template(class_name, "upright")
+        T_world_template = T * t.T_template_block.inverse()
+        R, o = T_world_template.rotation, T_world_template.translation
+        return seen_through(frame, t.points @ R.T + o, t.normals @ R.T, t.spacing)
 
     def _passes(self, p: TargetProgress, m) -> bool:
         s, t = self.c.s, p.target

@@ -202,7 +202,10 @@ class SupervisorSettings(StrictModel):
         close to its target (the scoring tolerance is 5 mm and 5 degrees), upright, with at
         least ``verify_min_fitness`` of its cropped points explained by the template (a
         tilted block fitted with the upright template explains about 0.6 of them, an upright
-        one 0.85); a located block needs that fitness too.
+        one 0.85); a located block needs that fitness too.  verify_absent_fraction: the
+        final check judges a placed block it does not find missing only when the camera sees
+        past that much of its visible surface (free space where it stands); less, it is
+        hidden behind or under other blocks.
     confirm_lying_below_fitness: A1-A3, a lying block read this weakly (fitness) has its
         class checked on a new frame before its first turn, against the longer classes of
         its width and height and its look-alikes, if there are longer ones (a long block on
@@ -260,6 +263,13 @@ class SupervisorSettings(StrictModel):
     verify_yaw_repeat_deg: float = Field(1.5, ge=0)
     verify_yaw_bias_deg: float = Field(3.0, ge=0)
     verify_min_fitness: float = Field(0.75, gt=0, le=1)
+    verify_absent_fraction: float = Field(
+        0.3,
+        gt=0,
+        le=1,
+        description="final check: a placed block not found is missing when the camera sees "
+        "past this much of its visible surface",
+    )
     confirm_lying_below_fitness: float = Field(0.9, ge=0, le=1)
     verify_top_mm: float = Field(3.0, gt=0)
     verify_rise_mm: float = Field(6.0, gt=0)

@@ -92,11 +92,9 @@ class SceneView:
         """(3,) world position of the camera (m)."""
         return np.asarray(self.T_world_camera.translation, dtype=float)
 
-    def beyond(self, points: np.ndarray) -> np.ndarray:
-        """Boolean mask (P,) of the world points (P, 3) (m) the camera sees past: the
-        observed depth at their pixel lies more than ``_OCCLUSION_TOL`` behind them (free
-        space where they are).  Points outside the image, behind the camera or without a
-        depth return are not."""
+    def _project(self, points: np.ndarray):
+        """(depth along the optical axis (P,), mask of the points inside the image in front
+        of the camera (P,), their pixel rows and columns) of world points (P, 3)."""
         p = np.asarray(points, dtype=float).reshape(-1, 3)
         T = self.T_world_camera
         pc = (p - T.translation) @ T.rotation
@@ -106,8 +104,16 @@ class SceneView:
             u = np.round(self.fx * pc[:, 0] / z + self.cx)
             v = np.round(self.fy * pc[:, 1] / z + self.cy)
         inside = (z > 0) & (u >= 0) & (u < w) & (v >= 0) & (v < h)
-        out = np.zeros(len(p), dtype=bool)
-        d_obs = self.depth[v[inside].astype(np.int64), u[inside].astype(np.int64)]
+        return z, inside, v[inside].astype(np.int64), u[inside].astype(np.int64)
+
+    def beyond(self, points: np.ndarray) -> np.ndarray:
+        """Boolean mask (P,) of the world points (P, 3) (m) the camera sees past: the
+        observed depth at their pixel lies more than ``_OCCLUSION_TOL`` behind them (free
+        space where they are).  Points outside the image, behind the camera or without a
+        depth return are not."""
+        z, inside, vi, ui = self._project(points)
+        out = np.zeros(len(z), dtype=bool)
+        d_obs = self.depth[vi, ui]
         with np.errstate(invalid="ignore"):
             out[inside] = np.isfinite(d_obs) & (d_obs > z[inside] + _OCCLUSION_TOL)
         return out
@@ -119,16 +125,8 @@ class SceneView:
         box), and points below ``floor_z`` (filtered out of every segment) count as occluded,
         as do points outside the image or behind the camera."""
         p = np.asarray(points, dtype=float).reshape(-1, 3)
-        T = self.T_world_camera
-        pc = (p - T.translation) @ T.rotation
-        z = pc[:, 2]
-        h, w = self.depth.shape
-        with np.errstate(divide="ignore", invalid="ignore"):
-            u = np.round(self.fx * pc[:, 0] / z + self.cx)
-            v = np.round(self.fy * pc[:, 1] / z + self.cy)
-        inside = (z > 0) & (u >= 0) & (u < w) & (v >= 0) & (v < h)
+        z, inside, vi, ui = self._project(p)
         out = ~inside
-        ui, vi = u[inside].astype(np.int64), v[inside].astype(np.int64)
         d_obs = self.depth[vi, ui]
         other = self.labels[vi, ui] != label
         with np.errstate(invalid="ignore"):

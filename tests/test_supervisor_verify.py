@@ -447,3 +447,29 @@ def test_a_block_hidden_behind_another_is_not_seen_through_and_free_table_is():
     assert BuildCheck._seen_through("X1-Y2-Z2-CHAMFER", T, frame) < 0.3
     aside = pin.SE3(T.rotation, T.translation + np.array([0.0, -0.10, -0.0185]))
     assert BuildCheck._seen_through("X1-Y2-Z2-CHAMFER", aside, frame) > 0.7
+
+
+@pytest.mark.parametrize(
+    "depth_m, through",
+    [(np.nan, (0.99, 1.0)), (2.0, (0.99, 1.0)), (1.0, (0.0, 0.01)), (0.5, (0.0, 0.01))],
+)
+def test_free_space_behind_a_block_pose_counts_with_no_return_as_seen_past(depth_m, through):
+    """A camera 1 m in front of an upright X1-Y2-Z2's pose, looking at it: with nothing there
+    and no return (NaN: the view over a build into the room, where a block knocked off the
+    top of the build stood) or a wall 2 m away, the camera sees past its whole visible
+    surface; a surface at the block's own range or a wall in front of it (hidden): none."""
+    from qpcastle.cell import CameraIntrinsics, Frame
+    from qpcastle.supervisor.build_check import BuildCheck
+
+    h, w = 120, 160
+    K = CameraIntrinsics(width=w, height=h, fx=300.0, fy=300.0, cx=80.0, cy=60.0)
+    # optical axis along world +x (z forward, x right = world -y, y down = world -z)
+    R = np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])
+    cam = pin.SE3(R, np.array([-1.0, 0.0, 0.03]))
+    depth = np.full((h, w), depth_m, dtype=np.float32)
+    if depth_m == 1.0:  # the block's own front face
+        depth[:] = 1.0 - 0.0155
+    frame = Frame(np.zeros((h, w, 3), np.uint8), depth, K, cam, 0.0)
+    T = pin.SE3(np.eye(3), np.zeros(3))
+    got = BuildCheck._seen_through("X1-Y2-Z2", T, frame)
+    assert through[0] <= got <= through[1], got

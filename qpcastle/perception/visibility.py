@@ -8,10 +8,12 @@ frame (x right, y down, z forward); depth images hold metres along the optical a
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
 import pinocchio as pin
+from scipy import ndimage
 
 __all__ = ["SceneView", "seen_through", "self_visible"]
 
@@ -108,14 +110,15 @@ class SceneView:
 
     def beyond(self, points: np.ndarray) -> np.ndarray:
         """Boolean mask (P,) of the world points (P, 3) (m) the camera sees past: the
-        observed depth at their pixel lies more than ``_OCCLUSION_TOL`` behind them (free
-        space where they are).  Points outside the image, behind the camera or without a
-        depth return are not."""
+        observed depth at their pixel lies more than ``_OCCLUSION_TOL`` behind them, or the
+        pixel has no return (nothing within range along its ray: the view over a build into
+        the room) -- free space where they are.  Points outside the image or behind the
+        camera are not."""
         z, inside, vi, ui = self._project(points)
         out = np.zeros(len(z), dtype=bool)
         d_obs = self.depth[vi, ui]
         with np.errstate(invalid="ignore"):
-            out[inside] = np.isfinite(d_obs) & (d_obs > z[inside] + _OCCLUSION_TOL)
+            out[inside] = ~np.isfinite(d_obs) | (d_obs > z[inside] + _OCCLUSION_TOL)
         return out
 
     def occluded(self, points: np.ndarray, label: int) -> np.ndarray:
@@ -137,10 +140,18 @@ class SceneView:
 def seen_through(frame, points: np.ndarray, normals: np.ndarray, spacing: float) -> float:
     """The fraction of a surface's camera-facing, not self-hidden points (world ``points``
     (P, 3), m, outward ``normals``, sampled every ``spacing``) that the camera of ``frame``
-    sees past (free space where the surface would be): near 0 for a surface that is there or
-    hidden behind something in front of it, near 1 for one that is not there.  0 when the
-    camera could see none of it."""
-    view = SceneView.from_frame(frame, np.full(np.shape(frame.depth), -1), -np.inf)
+    sees past (free space where the surface would be, no return counting as free): near 0
+    for a surface that is there or hidden behind something in front of it, near 1 for one
+    that is not there.  A point is seen past only when the nearest surface within one pixel
+    of its own lies beyond it (a point on the silhouette's edge projects a pixel off onto
+    what lies behind).  0 when the camera could see none of it."""
+    # the nearest surface within a pixel of each pixel (no return: infinitely far): a point
+    # on a silhouette's edge, 1 px off, is not seen past
+    depth = np.asarray(frame.depth, dtype=float)
+    near = ndimage.minimum_filter(np.where(np.isfinite(depth), depth, np.inf), size=3)
+    view = dataclasses.replace(
+        SceneView.from_frame(frame, np.full(np.shape(depth), -1), -np.inf), depth=near
+    )
     cam = view.camera_position
     facing = np.einsum("ij,ij->i", normals, cam - points) > 0
     p = points[facing]

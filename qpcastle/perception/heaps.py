@@ -19,7 +19,6 @@ first.
 
 from __future__ import annotations
 
-import dataclasses
 from functools import cache
 
 import numpy as np
@@ -27,7 +26,7 @@ from scipy.spatial import cKDTree
 
 from ..model.blocks import BLOCK_CLASSES
 from .registration import RegistrationResult, RegistrationSettings, identify
-from .templates import Template, distinct_templates, get_template
+from .templates import distinct_templates, get_template
 
 __all__ = [
     "HEIGHT_TOLERANCE",
@@ -63,17 +62,10 @@ def support_heights() -> tuple[float, ...]:
     return tuple(merged)
 
 
-@cache
-def _template(class_name: str, face: str) -> Template:
-    """The template of ``class_name`` on ``face`` (ValueError: the class rests on no such
-    face, e.g. :data:`~qpcastle.perception.types.LEANING`)."""
-    return get_template(class_name, face)
-
-
 def _tops(r: RegistrationResult, table_z: float) -> list[float]:
     """The heights (m) above the table of the tops block ``r`` offers: its face's template
     height (upright: also its body's, between the studs)."""
-    t = _template(r.class_name, r.face)
+    t = get_template(r.class_name, r.face)
     z0 = float(r.T_world_block.translation[2] - table_z) if r.face == "upright" else 0.0
     tops = [t.height]
     if r.face == "upright":
@@ -83,30 +75,34 @@ def _tops(r: RegistrationResult, table_z: float) -> list[float]:
 
 def _explained(seg: np.ndarray, r: RegistrationResult) -> np.ndarray:
     """Which points of ``seg`` lie within ``_OWN`` of block ``r``'s template surface."""
-    t = _template(r.class_name, r.face)
+    t = get_template(r.class_name, r.face)
     T_world_template = r.T_world_block * t.T_template_block.inverse()
     surface = t.points @ T_world_template.rotation.T + T_world_template.translation
     d, _ = cKDTree(surface).query(seg, distance_upper_bound=_OWN)
     return np.isfinite(d)
 
 
+def _in_footprint(block, points: np.ndarray) -> tuple[np.ndarray, float]:
+    """(N,) which world points (N, 3) lie over ``block``'s footprint (its face's template
+    footprint at its pose, 5 mm wider each side), and the world height (m) of the plane it
+    rests on (its template frame's origin)."""
+    t = get_template(block.class_name, block.face)
+    T = block.T_world_block * t.T_template_block.inverse()
+    local = (np.asarray(points, dtype=float).reshape(-1, 3) - T.translation) @ T.rotation
+    over = np.all(np.abs(local[:, :2] - t.footprint_centre) <= 0.5 * t.footprint_size + 0.005, 1)
+    return over, float(T.translation[2])
+
+
 def _holds(lower: RegistrationResult, upper: RegistrationResult) -> bool:
     """Whether ``lower``'s footprint holds ``upper``'s centre (xy)."""
-    t = _template(lower.class_name, lower.face)
-    T_world_template = lower.T_world_block * t.T_template_block.inverse()
     block = BLOCK_CLASSES[upper.class_name]
     c_up = upper.T_world_block.act(np.array([0.0, 0.0, 0.5 * block.size[2]]))
-    local = T_world_template.inverse().act(c_up)[:2] - t.footprint_centre
-    return bool(np.all(np.abs(local) <= 0.5 * t.footprint_size + 0.005))
+    return bool(_in_footprint(lower, c_up)[0][0])
 
 
-def _relabel(view, px: np.ndarray, mask: np.ndarray, label: int):
+def _relabel(view, px: np.ndarray | None, mask: np.ndarray, label: int):
     """``view`` with the pixels ``px[mask]`` (row, col) given ``label`` (None: no view)."""
-    if view is None or px is None:
-        return view
-    labels = view.labels.copy()
-    labels[px[mask, 0], px[mask, 1]] = label
-    return dataclasses.replace(view, labels=labels)
+    return view if view is None or px is None else view.relabelled(px[mask], label)
 
 
 def split_heap(
@@ -213,8 +209,8 @@ def supports(lower, upper, table_z: float) -> bool:
     holds ``upper``'s centre over its footprint: the physical condition of a block lying on
     another.  A block resting on no face offers no top."""
     try:
-        _template(lower.class_name, lower.face)
-        t_up = _template(upper.class_name, upper.face)
+        get_template(lower.class_name, lower.face)
+        t_up = get_template(upper.class_name, upper.face)
     except ValueError:
         return False
     plane = float(upper.T_world_block.translation[2] - t_up.T_template_block.translation[2])
@@ -233,15 +229,9 @@ def stands_on_something(
     What holds a block may be seen too little to be read (a thin plate under two blocks),
     yet its sides show under it."""
     try:
-        t = _template(upper.class_name, upper.face)
+        over, plane = _in_footprint(upper, points)
     except ValueError:
         return False
-    T = upper.T_world_block * t.T_template_block.inverse()
-    plane = float(T.translation[2])
-    local = (np.asarray(points, dtype=float) - T.translation) @ T.rotation
-    inside = np.all(
-        np.abs(local[:, :2] - t.footprint_centre) <= 0.5 * t.footprint_size + 0.005, axis=1
-    )
     z = np.asarray(points)[:, 2]
-    below = inside & (z > table_z + min_height) & (z < plane - 0.003)
+    below = over & (z > table_z + min_height) & (z < plane - 0.003)
     return int(below.sum()) >= min_points

@@ -28,14 +28,19 @@ it, else the face ``leaning``.
 from __future__ import annotations
 
 import math
-from functools import cache
 
 import numpy as np
 import pinocchio as pin
 from scipy.spatial import cKDTree
 
 from ..model.blocks import BLOCK_CLASSES
-from .registration import RegistrationResult, RegistrationSettings, refine_free, score_pose
+from .registration import (
+    RegistrationResult,
+    RegistrationSettings,
+    refine_free,
+    score_pose,
+    template_tree,
+)
 from .templates import solid_template
 from .types import LEANING
 from .visibility import SceneView
@@ -49,11 +54,6 @@ _RANSAC_ITERATIONS = 150
 _MIN_PLANE_POINTS = 25
 _SCREEN_POINTS = 120  # segment points scoring the unrefined poses
 _REFINE_KEEP = 4  # poses of each class refined and scored in full
-
-
-@cache
-def _template_tree(t) -> cKDTree:
-    return cKDTree(t.points)
 
 
 def _symmetric(class_name: str, A: pin.SE3, B: pin.SE3, tol: float = 0.01) -> bool:
@@ -155,18 +155,6 @@ _PERM_J = np.argmax(np.abs(_PERMS), axis=1)  # (24, 3): the basis direction of e
 _PERM_SIGN = np.take_along_axis(_PERMS, _PERM_J[:, None, :], axis=1)[:, 0, :]  # (24, 3)
 
 
-def _nearest_face(class_name: str, R: np.ndarray, tolerance_deg: float) -> str:
-    """The resting face whose down direction is within ``tolerance_deg`` of the world's down
-    seen in the block frame, else :data:`LEANING`."""
-    down = R.T @ np.array([0.0, 0.0, -1.0])
-    best, best_dot = LEANING, math.cos(math.radians(tolerance_deg))
-    for face in BLOCK_CLASSES[class_name].resting_faces:
-        d = float(np.dot(down, face.down))
-        if d >= best_dot:
-            best, best_dot = face.name, d
-    return best
-
-
 def identify_free(
     segment: np.ndarray,
     table_z: float,
@@ -222,7 +210,7 @@ def identify_free(
                 R = basis @ _PERMS[i]
                 toward = (cam - centre) @ R if cam is not None else np.ones(3)
                 T0 = pin.SE3(R, R @ np.where(toward > 0, p_hi[i] - hi, p_lo[i] - lo))
-                d, _ = _template_tree(t).query((coarse - T0.translation) @ R)
+                d, _ = template_tree(t).query((coarse - T0.translation) @ R)
                 screened.append((float(np.mean(d < 2.0 * s.inlier_distance)), name, T0))
     screened.sort(key=lambda e: -e[0])
     chosen: list = []
@@ -246,9 +234,10 @@ def identify_free(
         return None
     score, name, T, fit, cov, rmse = best
     R = T.rotation
+    face = BLOCK_CLASSES[name].face_of(R, face_tolerance_deg)
     return RegistrationResult(
         class_name=name,
-        face=_nearest_face(name, R, face_tolerance_deg),
+        face=face.name if face is not None else LEANING,
         T_world_block=T,
         x=float(T.translation[0]),
         y=float(T.translation[1]),

@@ -35,6 +35,7 @@ __all__ = [
     "register",
     "score_pose",
     "segment_features",
+    "template_tree",
     "wrap_yaw",
 ]
 
@@ -259,7 +260,8 @@ def _voxel_map(template: Template, voxel_size: float) -> VoxelHashMap:
 
 
 @cache
-def _tree(template: Template) -> cKDTree:
+def template_tree(template: Template) -> cKDTree:
+    """A KD-tree of ``template``'s points (built once per template)."""
     return cKDTree(template.points)
 
 
@@ -291,7 +293,7 @@ def _refine_planar(
     gate: float,
 ) -> tuple[float, float, float]:
     x, y, yaw = pose
-    tree = _tree(template)
+    tree = template_tree(template)
     for _ in range(iterations):
         R = _rz(yaw)
         local = (seg - np.array([x, y, table_z])) @ R  # world -> template frame
@@ -330,7 +332,7 @@ def refine_free(
     the damping.  Returns ``T_world_template`` refined (unchanged when fewer than 20 pairs are
     found).
     """
-    tree = _tree(template)
+    tree = template_tree(template)
     seg = np.asarray(segment, dtype=float).reshape(-1, 3)
     T = pin.SE3(T_world_template)
     for _ in range(iterations):
@@ -443,7 +445,7 @@ def score_pose(
     R = T_world_template.rotation
     origin = T_world_template.translation
     local = (seg - origin) @ R
-    d, _ = _tree(template).query(local, distance_upper_bound=4 * inlier)
+    d, _ = template_tree(template).query(local, distance_upper_bound=4 * inlier)
     ok = d < inlier
     fitness = float(ok.mean()) if len(d) else 0.0
     rmse = float(np.sqrt(np.mean(d[ok] ** 2))) if ok.any() else np.inf

@@ -9,8 +9,6 @@ Euclidean clustering (geometric-only mode, no detector) or from the detector's b
 
 from __future__ import annotations
 
-import dataclasses
-from functools import cache
 from typing import Literal, Protocol
 
 import numpy as np
@@ -26,7 +24,7 @@ from .frame_check import FrameCheckSettings
 from .heaps import on_support, split_heap, stands_on_something, supports
 from .leaning import identify_free
 from .pointcloud import SelfFilter, cluster, depth_to_points, remove_workcell
-from .registration import RegistrationSettings, identify
+from .registration import RegistrationSettings, identify, template_tree
 from .templates import distinct_templates, solid_template
 from .types import BlockObservation
 from .visibility import SceneView
@@ -106,13 +104,8 @@ def _surface_distance(points: np.ndarray, r) -> np.ndarray:
     """(N,) distance (m) of each point to block reading ``r``'s surface (every surface of its
     class's solid at its pose)."""
     local = (points - r.T_world_block.translation) @ r.T_world_block.rotation
-    d, _ = _solid_tree(r.class_name).query(local)
+    d, _ = template_tree(solid_template(r.class_name)).query(local)
     return d
-
-
-@cache
-def _solid_tree(class_name: str) -> cKDTree:
-    return cKDTree(solid_template(class_name).points)
 
 
 def similar_classes(name: str) -> tuple[str, ...]:
@@ -283,7 +276,7 @@ class VisionService:
             if not found or any(x.score < s.min_confidence for x in found):
                 rejected.append(pts[idx].mean(axis=0))
                 continue
-            if raised is not None and found == [raised]:
+            if raised is not None:
                 on_block.append((len(out), pts[idx].mean(axis=0)))
             for x in found:
                 out.append(
@@ -349,7 +342,7 @@ class VisionService:
                     found = [free]
         if unboxed and self._weak(found):
             found = []
-        return found, raised if found == [raised] else None
+        return found, raised if len(found) == 1 and found[0] is raised else None
 
     def _split_touching(self, idx, found, pts, px, view, cam):
         """Two touching blocks of one colour in one segment (``idx`` into ``pts`` and
@@ -370,10 +363,9 @@ class VisionService:
         best, best_value = None, sum(x.score for x in found) * n + s.free_margin * n
 
         def read_side(side, rest, label):
-            labels = view.labels.copy()
-            labels[px[idx[side], 0], px[idx[side], 1]] = label
-            labels[px[idx[rest], 0], px[idx[rest], 1]] = other + (label == other)
-            v = dataclasses.replace(view, labels=labels)
+            v = view.relabelled(px[idx[side]], label).relabelled(
+                px[idx[rest]], other + (label == other)
+            )
             got, _ = self._read(pts[idx[side]], px[idx[side]], None, label, v, cam, True, False)
             return got
 
@@ -424,9 +416,7 @@ class VisionService:
                 if not np.isfinite(gap).any():
                     continue
                 union = np.concatenate([a, b])
-                labels = view.labels.copy()
-                labels[px[b, 0], px[b, 1]] = k
-                v = dataclasses.replace(view, labels=labels)
+                v = view.relabelled(px[b], k)
                 found = self._read(pts[union], px[union], None, k, v, cam, True, False)
                 apart = value(read[k][0], len(a)) + value(read[m][0], len(b))
                 if self._weak(found[0]):

@@ -89,6 +89,12 @@ class SceneView:
             floor_z=float(floor_z),
         )
 
+    def relabelled(self, px: np.ndarray, label: int) -> SceneView:
+        """This view with the pixels ``px`` (N, 2: row, col) given segment ``label``."""
+        labels = self.labels.copy()
+        labels[px[:, 0], px[:, 1]] = label
+        return dataclasses.replace(self, labels=labels)
+
     @property
     def camera_position(self) -> np.ndarray:
         """(3,) world position of the camera (m)."""

@@ -33,6 +33,7 @@ from .executor import Executor
 from .robot_io import SimCamera
 from .scene_generate import resting_pose, spawn_checker
 from .scene_types import SceneBlock, SpawnRules, faces_by_category
+from .truth import free_joint_pose
 from .world import World
 
 __all__ = ["FaultEvent", "FaultInjector"]
@@ -163,10 +164,7 @@ class FaultInjector:
 
     # -- ground truth ----------------------------------------------------------------------
     def _pose(self, b: _Body) -> pin.SE3:
-        q = self.world.data.qpos[b.qpos : b.qpos + 7]
-        R = np.empty(9)
-        mujoco.mju_quat2Mat(R, q[3:])
-        return pin.SE3(R.reshape(3, 3), q[:3].copy())
+        return free_joint_pose(self.world.data.qpos, b.qpos)
 
     def _scene_block(self, b: _Body, posture: str = "as is") -> SceneBlock:
         q = self.world.data.qpos[b.qpos : b.qpos + 7]
@@ -237,19 +235,20 @@ class FaultInjector:
             self._knock(i)
 
     def _bump(self, i: int) -> None:
-        if len(self._standing()) < self.after[i]:
+        standing = self._standing()
+        if len(standing) < self.after[i]:
             return
         spec, rng = self.specs[i], self.rng[i]
         tcp = self._tcp()
-        standing = self._standing()
+        where = {b.body: self._pose(b).translation for b in self.bodies}
         cands = [
             b
             for b in self.bodies
             if b not in standing
             and b is not self._held
-            and self._pose(b).translation[2] < self.table_z + 0.05
-            and np.linalg.norm(self._pose(b).translation[:2] - tcp[:2]) >= _ARM_CLEAR
-            and not self._near_target(self._pose(b).translation[:2], 0.12)
+            and where[b.body][2] < self.table_z + 0.05
+            and np.linalg.norm(where[b.body][:2] - tcp[:2]) >= _ARM_CLEAR
+            and not self._near_target(where[b.body][:2], 0.12)
         ]
         for k in rng.permutation(len(cands)):
             b = cands[int(k)]

@@ -12,10 +12,12 @@ import pinocchio as pin
 
 from .world import World
 
-__all__ = ["block_poses", "block_pose"]
+__all__ = ["block_poses", "block_pose", "free_joint_pose"]
 
 
-def _free_joint_pose(qpos: np.ndarray, adr: int) -> pin.SE3:
+def free_joint_pose(qpos: np.ndarray, adr: int) -> pin.SE3:
+    """The pose of a free joint whose 7 coordinates (position, quaternion w x y z) start at
+    ``qpos[adr]``."""
     R = np.empty(9)
     mujoco.mju_quat2Mat(R, qpos[adr + 3 : adr + 7])
     return pin.SE3(R.reshape(3, 3), qpos[adr : adr + 3].copy())
@@ -42,4 +44,4 @@ def block_pose(world: World, name: str) -> pin.SE3:
     j = int(m.body_jntadr[bid])
     if m.jnt_type[j] != mujoco.mjtJoint.mjJNT_FREE:
         raise KeyError(f"body '{name}' has no free joint")
-    return _free_joint_pose(world.data.qpos, int(m.jnt_qposadr[j]))
+    return free_joint_pose(world.data.qpos, int(m.jnt_qposadr[j]))

@@ -48,8 +48,7 @@ class TargetProgress:
     (axis, direction, block xy), and the last readings of a placement off in yaw only
     (rotation) or tilt only (deg).  looked_in_place: a reopened target's block was measured
     at its target once before it is looked for elsewhere.  rebuilds: times the final check
-    of the build reopened
-    it (:meth:`reopen`).
+    of the build reopened it (:meth:`reopen`).
     """
 
     target: Target

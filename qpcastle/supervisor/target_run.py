@@ -146,20 +146,25 @@ class TargetMachine:
         its block measured at its target once more, now that what stood on it has been
         cleared (a block under others shows too little of itself to be checked): accepted
         there, the target is done again."""
-        c, t = self.c, p.target
+        t = p.target
         p.looked_in_place = True
         m = self.acceptance.measure_target(t)
         if m is None or not self.acceptance.accepted(m, t):
             return False
-        p.end("done")
-        c.world.place(t, m.T_world_block)
-        c.log(
-            "DONE",
-            t.label,
-            f"{m.pos_err_mm:.1f} mm, {m.yaw_err_deg:.1f} deg, top {m.top_err_mm:+.1f} mm: "
-            "in place after all, seen with what stood on it cleared",
-        )
+        self._done(p, m, " (in place after all, seen with what stood on it cleared)")
         return True
+
+    def _done(self, p: TargetProgress, m, note: str = "") -> None:
+        """``p``'s block accepted as measured (``m``) at its target: done, placed in the world
+        model, logged."""
+        p.end("done")
+        self.c.world.place(p.target, m.T_world_block)
+        self.c.log(
+            "DONE",
+            p.target.label,
+            f"{m.pos_err_mm:.1f} mm, {m.yaw_err_deg:.1f} deg, top {m.top_err_mm:+.1f} mm, "
+            f"tilt {m.tilt_deg:.1f} deg{note}",
+        )
 
     def assess(self, r: TargetRun) -> Outcome:
         """The budgets, then what the block needs next: moved out of the vertical-only zone or
@@ -295,15 +300,7 @@ class TargetMachine:
         accepted = m is not None and acc.accepted(m, t)
         repeated = m is not None and not accepted and acc.repeats(p, m)
         if accepted or repeated:
-            p.end("done")
-            c.world.place(t, m.T_world_block)
-            c.log(
-                "DONE",
-                t.label,
-                f"{m.pos_err_mm:.1f} mm, {m.yaw_err_deg:.1f} deg, top {m.top_err_mm:+.1f} mm, "
-                f"tilt {m.tilt_deg:.1f} deg"
-                + (" (read as before re-placing: how it seats there)" * repeated),
-            )
+            self._done(p, m, " (read as before re-placing: how it seats there)" * repeated)
             return O.ACCEPTED
         p.failures += 1
         on_table = t.T_world_block.translation[2] <= c.table_z + 1e-3

@@ -421,7 +421,9 @@ def test_a_relocation_stopped_on_its_way_down_proves_no_block(stop, counted):
 
     t = Target(0, "X1-Y2-Z1", pin.SE3.Identity(), (), "X1-Y2-Z1#0")
     ctx = _context((0.5, 0.5), [], target=t)
-    ctx = dataclasses.replace(ctx, skills=SimpleNamespace(relocate=relocate))
+    nothing_near = lambda o, strict=False: None  # noqa: E731 - no block beside it
+    skills = SimpleNamespace(relocate=relocate, crowding=nothing_near)
+    ctx = dataclasses.replace(ctx, skills=skills)
     out = ctx.book[0]
     o = _seen("X1-Y2-Z1", "tilted_0", 0.5, 0.5)
     with pytest.raises(SkillError if not stop else DescentStopped):

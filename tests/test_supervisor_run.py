@@ -543,3 +543,23 @@ def test_a_block_lying_on_another_is_taken_to_the_table_first(tmp_path):
     assert rep.score["placed_ok"] == rep.score["required"] == 3
     assert rep.score["max_pos_err_mm"] <= 5.0 and rep.score["max_yaw_err_deg"] <= 5.0
     assert rep.score["collisions"] == 0
+
+
+def test_a_block_lying_too_near_another_for_the_pads_is_pushed_clear_then_built(tmp_path):
+    """Two X1-Y1-Z2 lying on their sides 6 mm apart
+    (tests/scenes/two_small_blocks_lying_side_by_side_6mm_apart.yaml): the open pads of every
+    grasp of either would come down on the other (without this rule the relocation's grasp
+    came down on it, a protective stop, five times over).  The first is pushed along the
+    other's side by the slide distance before any grasp, with no protective stop in the
+    run; then both are turned and stacked, within 5 mm / 5 deg by ground truth."""
+    rep, code = _run_saved(tmp_path, "two_small_blocks_lying_side_by_side_6mm_apart.yaml", "towers")
+    events = _events(tmp_path)
+    acts = [e for e in events if e["state"] in ("PICK", "RELOCATE", "REORIENT", "STOP")]
+    pushes = [e for e in acts if "pads would come down" in e["detail"]]
+    assert len(pushes) >= 1 and "pushed 60 mm" in pushes[0]["detail"]
+    assert acts.index(pushes[0]) <= 1  # before any grasp of a block
+    assert not any(e["state"] == "STOP" for e in events)
+    assert rep.kpis["protective_stops"] == 0
+    assert code == 0 and rep.status == "success", rep.message
+    assert rep.score["placed_ok"] == rep.score["required"] == 2
+    assert rep.score["max_pos_err_mm"] <= 5.0 and rep.score["max_yaw_err_deg"] <= 5.0

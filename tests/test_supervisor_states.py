@@ -197,6 +197,9 @@ def test_an_upright_block_out_of_reach_by_the_box_is_carried_within_its_budget(
         def pick(self, o, strict=True, across=None):
             raise Unreachable("no reachable grasp pose")
 
+        def crowding(self, o, strict=False):
+            return None  # no grasp reachable: none whose pads meet another block
+
     m.c.skills = Skills()
     if carried:
         assert m.pick(r) is Outcome.UNREACHABLE

@@ -91,6 +91,12 @@ class Obstacle:
         block seen or put at the same pose)."""
         return bool(np.allclose(self.xy, other.xy) and np.isclose(self.top, other.top))
 
+    def near(self, other: Obstacle, tol: float = 0.012) -> bool:
+        """Whether ``other``'s footprint centre lies within ``tol`` (m) of this one's: the
+        same block, seen in another frame or tracked (two blocks side by side on the table
+        are 15 mm apart or more)."""
+        return bool(np.linalg.norm(self.xy - other.xy) <= tol)
+
     def overlaps(self, other: Obstacle, shrink: float = 0.0) -> bool:
         """Whether the two footprints, each shrunk by ``shrink`` (m), overlap."""
         return polygons_overlap(self.corners_xy(shrink), other.corners_xy(shrink))

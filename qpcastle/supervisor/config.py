@@ -150,6 +150,8 @@ class RecoverySettings(StrictModel):
     searches: moves a castle block not seen is searched for with (its first grasp may miss
         and push the block).
     slides: pushes of a block by the box, out of every grasp, straight away from the box.
+    pushes_apart: pushes of a block lying so near another that the pads of every grasp of
+        it would come down on that one, straight away from it.
     box_carries: relocations of an upright block by the box that no vertical grasp reaches,
         by a tilted grasp, to a free spot away from the box.
     tip_pushes: tip-over pushes of a block whose stud axis lies horizontal (then turns).
@@ -178,6 +180,7 @@ class RecoverySettings(StrictModel):
 
     searches: int = Field(2, ge=0, le=5)
     slides: int = Field(1, ge=0, le=3)
+    pushes_apart: int = Field(2, ge=0, le=5)
     box_carries: int = Field(1, ge=0, le=3)
     tip_pushes: int = Field(2, ge=0, le=5)
     tip_after_turns: int = Field(2, ge=1, le=5)

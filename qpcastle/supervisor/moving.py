@@ -14,6 +14,8 @@ import pinocchio as pin
 
 from ..model.blocks import BLOCK_CLASSES
 from ..perception.types import LEANING, BlockObservation
+from ..traj.paths import LinePath
+from .clearance import Carried, Obstacle
 from .context import Context
 from .looking import Observer
 from .motion import MotionError, ProtectiveStop
@@ -21,6 +23,7 @@ from .planner import footprint_radius, free_spot
 from .progress import TargetProgress
 from .recovery import let_go
 from .skills import DescentStopped, SkillError, Skills, Unreachable
+from .skills.geometry import lifted
 from .world import xy_dist, xy_text
 
 __all__ = ["Mover"]
@@ -110,7 +113,13 @@ class Mover:
         ``p.relocations`` unless its grasp was out of reach (nothing moved) or stopped on its
         way down (it may have met another block: it proves nothing); the block located where
         it was put.  A relocation that lost its block touched it: it is no false detection.
-        The block keeps its face in the grasp, so it is tracked from where it was put."""
+        The block keeps its face in the grasp, so it is tracked from where it was put.  A
+        block whose every grasp would put a pad down on a block beside it is pushed clear of
+        that one instead (:meth:`push_apart`): the block located where it was pushed (the
+        caller's next decision is made from there)."""
+        pushed = self.push_apart(p, o)
+        if pushed is not None:
+            return pushed
         try:
             T = self.c.skills.relocate(o, xy, dyaw)
         except (Unreachable, DescentStopped):
@@ -144,6 +153,50 @@ class Mover:
             "RELOCATE",
             p.label,
             f"not possible: {why}; pushed {plan.distance * 1e3:.0f} mm away from the box, "
+            f"to ({xy[0]:.3f}, {xy[1]:.3f})",
+        )
+        return self.eyes.locate_moved(p, c.skills.slide(o, plan), o.class_name)
+
+    def push_apart(self, p: TargetProgress, o: BlockObservation, strict: bool = False):
+        """Push ``p``'s block, on the table so near another block that the open pads of every
+        vertical grasp of it (``strict``: of those that place it on a target, see
+        :meth:`Skills.pick`) come down onto that one (:meth:`Skills.crowding`), clear of it:
+        along the other block's side, across the line between their footprint centres (the
+        side toward the other block has no room for the pads that push), ``slide_distance``
+        (:meth:`Skills.slide`), whichever way is in reach, starts clear of every other block
+        known and puts the block where it keeps clear of them; within
+        ``recovery.pushes_apart``.  The block is then located where it was pushed (not
+        tracked: a block pushed on a corner turns).  None if it is not pushed."""
+        c = self.c
+        if p.pushes_apart >= c.r.pushes_apart or self.above_table(o) >= _ON_BLOCK:
+            return None
+        other = c.skills.crowding(o, strict)
+        if other is None:
+            return None
+        mine = Obstacle.of_block(o.class_name, o.T_world_block)
+        u = mine.xy - other.xy
+        if np.linalg.norm(u) < 1e-6:
+            return None
+        u = u / np.linalg.norm(u)
+        for d in (np.array([-u[1], u[0]]), np.array([u[1], -u[0]])):
+            try:
+                plan = c.skills.slide_plan(o, away=d)
+            except SkillError:
+                continue
+            xy = Skills.centre_xy(o) + plan.distance * plan.d[:2]
+            start = LinePath(lifted(plan.T_start, c.skills.s.approach_height), plan.T_start)
+            if self.landing_clear(o, xy, reach(o.class_name)) and c.motion.path_clear(
+                start, Carried.gripper(0.0), 0.0, mine.near, ends=True
+            ):
+                break
+        else:
+            return None
+        p.pushes_apart += 1
+        c.log(
+            "RELOCATE",
+            p.label,
+            f"every grasp's pads would come down on the block at ({other.xy[0]:.3f}, "
+            f"{other.xy[1]:.3f}): pushed {plan.distance * 1e3:.0f} mm along it, "
             f"to ({xy[0]:.3f}, {xy[1]:.3f})",
         )
         return self.eyes.locate_moved(p, c.skills.slide(o, plan), o.class_name)

@@ -42,13 +42,13 @@ class TargetProgress:
     passed; turns: re-orientation turns and tip pushes; relocations: relocation grasps tried,
     relocated: one of them carried the block.  The recovery policies' bookkeeping: moves for
     room or off an edge, moves for reach, whether it must be turned where it lies, slides off
-    the box, carries away from the box by a tilted grasp, placements measured off target,
-    tip pushes, its class checked upright and lying, searched for, turns started from each
-    face and the faces after whose turns its class was checked, turns the arm refused midway
-    (axis, direction, block xy), and the last readings of a placement off in yaw only
-    (rotation) or tilt only (deg).  looked_in_place: a reopened target's block was measured
-    at its target once before it is looked for elsewhere.  rebuilds: times the final check
-    of the build reopened it (:meth:`reopen`).
+    the box, pushes away from a block too near it, carries away from the box by a tilted
+    grasp, placements measured off target, tip pushes, its class checked upright and lying,
+    searched for, turns started from each face and the faces after whose turns its class was
+    checked, turns the arm refused midway (axis, direction, block xy), and the last readings
+    of a placement off in yaw only (rotation) or tilt only (deg).  looked_in_place: a
+    reopened target's block was measured at its target once before it is looked for
+    elsewhere.  rebuilds: times the final check of the build reopened it (:meth:`reopen`).
     """
 
     target: Target
@@ -66,6 +66,7 @@ class TargetProgress:
     reach_moves: int = 0
     stays: bool = False
     slides: int = 0
+    pushes_apart: int = 0
     box_carries: int = 0
     off_target: int = 0
     doubted: set = field(default_factory=set)

@@ -244,8 +244,14 @@ class TargetMachine:
     def pick(self, r: TargetRun) -> Outcome:
         """The vertical grasp.  An upright block by the box that no vertical grasp reaches
         (the housing would come too near the box) is carried away from the box first, by a
-        tilted grasp (``recovery.box_carries`` times at most)."""
+        tilted grasp (``recovery.box_carries`` times at most).  One standing so near another
+        block that every grasp would put a pad down on that one is pushed away from it first
+        (:meth:`Mover.push_apart`) and assessed again from where it was pushed."""
         c, p = self.c, r.p
+        pushed = self.mover.push_apart(p, r.o, strict=True)
+        if pushed is not None:
+            r.o = c.world.track(r.o, pushed)
+            return r.located()
         c.log("PICK", p.label, f"from {xy_text(r.o)}")
         p.attempts += 1
         try:

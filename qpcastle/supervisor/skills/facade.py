@@ -8,11 +8,12 @@ import numpy as np
 import pinocchio as pin
 
 from ...perception.types import BlockObservation
+from ..clearance import Obstacle
 from .base import Held, Refusal, SkillContext, SkillError, Unreachable
 from .geometry import centre_xy as _centre_xy
 from .geometry import on_free_table as _on_free_table
 from .grip import check_empty as _check_empty
-from .pick import execute_pick, plan_pick
+from .pick import execute_pick, pads_blocker, plan_pick
 from .place import execute_place, plan_place
 from .relocate import relocated_pose as _relocated_pose
 from .slide import Slide, execute_slide, plan_slide
@@ -135,11 +136,21 @@ class Skills(SkillContext):
         push = push or self.push_plan(obs)
         return execute_push(self, push).pose_after
 
-    def slide_plan(self, obs: BlockObservation) -> Slide:
-        """The slide push of a block by the box away from it (see :mod:`.slide`).  Raises
-        :class:`SkillError` if the block lies on the box, no start is in reach, or the block
-        would leave the free table."""
-        return _or_raise(plan_slide(self, obs), SkillError)
+    def slide_plan(self, obs: BlockObservation, away: np.ndarray | None = None) -> Slide:
+        """The slide push of a block by the box away from it, or along ``away`` (world xy;
+        see :mod:`.slide`).  Raises :class:`SkillError` if the block lies on the box, no
+        start is in reach, or the block would leave the free table."""
+        return _or_raise(plan_slide(self, obs, away), SkillError)
+
+    def crowding(self, obs: BlockObservation, strict: bool = False) -> Obstacle | None:
+        """The block known that the open pads of ``obs``'s grasp come down onto where every
+        reachable vertical grasp of :meth:`pick` (``strict`` as there) has its pads meet
+        another block (:func:`~.pick.pads_blocker`); None if one keeps clear or none is
+        reachable."""
+        plan = plan_pick(self, obs, strict)
+        if isinstance(plan, Refusal) or not plan.crowded:
+            return None
+        return pads_blocker(self, obs, plan.poses[0], plan.grasp.width)
 
     def slide(self, obs: BlockObservation, plan: Slide | None = None) -> pin.SE3:
         """Push a block by the box away from it (:meth:`slide_plan`): close the gripper on

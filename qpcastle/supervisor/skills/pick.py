@@ -17,7 +17,7 @@ import pinocchio as pin
 from ...model.blocks import BLOCK_CLASSES
 from ...perception.types import BlockObservation
 from ...traj.grasps import GraspPlan, plan_vertical_grasp
-from ..clearance import Obstacle
+from ..clearance import Carried, Obstacle, clears
 from ..motion import ProtectiveStop
 from .base import DescentStopped, Held, Refusal, SkillContext, SkillError, SkillResult
 from .geometry import above_table, box_offset, centre_xy, extent, lifted
@@ -32,6 +32,7 @@ __all__ = [
     "both_ways",
     "closing_axis",
     "descent",
+    "pads_blocker",
     "execute_pick",
     "grasp_plans",
     "plan_pick",
@@ -55,13 +56,16 @@ class PickPlan:
     """A vertical grasp of ``obs``: ``grasp`` the grasp plan (the gripper opens for its
     width), ``poses`` its reachable tcp poses (the transfer chooses among them), ``descent``
     the slow vertical line (m) that ends the way down (0: none); ``strict``: the width the
-    gripper reports is checked against the block's (else only that it holds something)."""
+    gripper reports is checked against the block's (else only that it holds something);
+    ``crowded``: every reachable grasp's open pads come down onto another block known
+    (:func:`pads_blocker`), these poses included."""
 
     obs: BlockObservation
     strict: bool
     grasp: GraspPlan
     poses: tuple[pin.SE3, ...]
     descent: float
+    crowded: bool = False
 
 
 @dataclass(frozen=True)
@@ -185,17 +189,47 @@ def vertical(T: pin.SE3) -> bool:
     return bool(T.rotation[2, 2] < -0.999998)
 
 
-def _first_reachable(ctx: SkillContext, tries: list) -> tuple[list[pin.SE3], GraspPlan] | None:
-    """The reachable poses of the first plan that has any, and that plan: ``tries`` is a
-    list of ((pose, plan) options, clearance), each try's plans in their order (None if no
-    plan has any).  The gripper opens for that plan's width, and the transfer chooses among
-    its poses."""
-    for opts, clearance in tries:
-        for plan in dict.fromkeys(p for _, p in opts):
-            cands = within_reach(ctx, [T for T, p in opts if p is plan], clearance)
-            if cands:
-                return cands, plan
+def _first_reachable(
+    ctx: SkillContext, tries: list, clear=None
+) -> tuple[list[pin.SE3], GraspPlan, bool] | None:
+    """The reachable poses of the first plan that has any, that plan, and whether its poses
+    are crowded: ``tries`` is a list of ((pose, plan) options, clearance), each try's plans
+    in their order (None if no plan has any).  With ``clear`` (a test of a pose and its
+    plan), every try is first asked for the poses that pass it, then for the others
+    (crowded).  The gripper opens for that plan's width, and the transfer chooses among its
+    poses."""
+    passes = (True,) if clear is None else (True, False)
+    for want in passes:
+        for opts, clearance in tries:
+            for plan in dict.fromkeys(p for _, p in opts):
+                poses = [T for T, p in opts if p is plan and (clear is None or clear(T, p) == want)]
+                cands = within_reach(ctx, poses, clearance)
+                if cands:
+                    return cands, plan, not want
     return None
+
+
+def pads_blocker(
+    ctx: SkillContext, obs: BlockObservation, T: pin.SE3, width: float
+) -> Obstacle | None:
+    """The block known (seen or placed, :attr:`Motion.obstacles`) that the open pads come down
+    onto on the way to the vertical grasp ``T`` of ``obs`` (pads opened for ``width``), or
+    None.  The way down is the vertical line from ``approach_height`` above ``T``, sampled
+    10 mm apart; a pad point over another block's footprint grown by 5 mm lower than its top
+    meets it.  ``obs`` itself (:meth:`Obstacle.near`) is not counted.  Two blocks
+    lying 6 mm apart meet it: pads opened ``open_margin`` wider than a block reach 16 mm
+    past its faces."""
+    known = ctx.motion.obstacles() if ctx.motion.obstacles is not None else []
+    mine = Obstacle.of_block(obs.class_name, obs.T_world_block)
+    others = [ob for ob in known if not mine.near(ob)]
+    if not others:
+        return None
+    h = ctx.s.approach_height
+    n = max(int(np.ceil(h / 0.01)), 1) + 1
+    line = np.repeat(T.homogeneous[None], n, axis=0)
+    line[:, 2, 3] += np.linspace(h, 0.0, n)
+    pads = Carried.gripper(opening(ctx, width))
+    return next((ob for ob in others if not clears(line, pads, [ob], 0.0, 0.005)), None)
 
 
 def descent(ctx: SkillContext, obs: BlockObservation, T: pin.SE3) -> float:
@@ -251,11 +285,11 @@ def plan_pick(
     if not strict and obs.face == "upright":
         tilts = [(T, p) for T0, p in options for T in tilted(ctx, obs, T0, p.width)]
         tries.append((tilts, 0.012))
-    found = _first_reachable(ctx, tries)
+    found = _first_reachable(ctx, tries, lambda T, p: pads_blocker(ctx, obs, T, p.width) is None)
     if found is None:
         return Refusal("pick", NO_REACH)
-    poses, grasp = found
-    return PickPlan(obs, strict, grasp, tuple(poses), descent(ctx, obs, poses[0]))
+    poses, grasp, crowded = found
+    return PickPlan(obs, strict, grasp, tuple(poses), descent(ctx, obs, poses[0]), crowded)
 
 
 # -- execute ---------------------------------------------------------------------------------

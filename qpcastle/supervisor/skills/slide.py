@@ -1,4 +1,5 @@
-"""Slide: push a block by the box straight away from it, so that a grasp reaches it.
+"""Slide: push a block straight away from the box, or from another block, so that a grasp
+reaches it.
 
 Close to the box, the housing of every vertical grasp of a lying block, and of every tilted
 one, may come nearer the box than the arm keeps (a small block on its side 67 mm from the
@@ -48,8 +49,11 @@ def _away(ctx: SkillContext, obs: BlockObservation) -> np.ndarray:
     return box_offset(ctx, centre_xy(obs))
 
 
-def plan_slide(ctx: SkillContext, obs: BlockObservation) -> Slide | Refusal:
-    """The slide push of ``obs`` away from the box (see the module docstring).  The pads
+def plan_slide(
+    ctx: SkillContext, obs: BlockObservation, away: np.ndarray | None = None
+) -> Slide | Refusal:
+    """The slide push of ``obs`` away from the box, or along ``away`` (a horizontal
+    direction, world xy; see the module docstring).  The pads
     start ``push_gap`` behind the block where they meet it: at its middle across ``d`` or,
     if the arm would not keep 12 mm from the box there, up to 12 mm aside (a block turned
     about the vertical is farther from the box there); the block then moves
@@ -57,7 +61,9 @@ def plan_slide(ctx: SkillContext, obs: BlockObservation) -> Slide | Refusal:
     free table, or no start is in reach."""
     T_b = obs.T_world_block
     pts = surface_at(BLOCK_CLASSES[obs.class_name], T_b, 0.003)
-    away = _away(ctx, obs)
+    if away is None:
+        away = _away(ctx, obs)
+    away = np.asarray(away, dtype=float)[:2]
     if np.linalg.norm(away) < 1e-6:
         return Refusal("slide", "the block lies on the box")
     d = np.r_[away / np.linalg.norm(away), 0.0]

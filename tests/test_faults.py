@@ -256,3 +256,42 @@ def test_dead_frames_at_a_third_of_the_captures_are_retaken_and_the_block_placed
     assert len(retakes) == fired
     assert code == 0 and rep.status == "success", rep.message
     assert rep.score["placed_ok"] == 1
+
+
+def test_a_design_target_whose_block_was_not_seen_is_run_again_when_it_is_seen(
+    tmp_path, monkeypatch
+):
+    """The camera misses the column's X2-Y2-Z2 keep (no reading, no unread segment) until its
+    target has failed as "no block of this class seen", and the X1-Y1-Z2 on it as "a block
+    below it failed"; then it sees it again.  The final check's round runs both targets
+    again (REBUILD, tried again) and ground truth has both within 5 mm / 5 deg at the end."""
+    from qpcastle.perception.service import VisionService
+    from qpcastle.supervisor.progress import NOT_SEEN, TargetProgress
+
+    state = {"hidden": True}
+    end = TargetProgress.end
+
+    def ended(self, status, reason=""):
+        if reason == NOT_SEEN:
+            state["hidden"] = False
+        return end(self, status, reason)
+
+    observe = VisionService.observe_scene
+
+    def missing_keep(self, *a, **k):
+        out, rejected, pts = observe(self, *a, **k)
+        if state["hidden"]:
+            return [o for o in out if o.class_name != "X2-Y2-Z2"], [], pts
+        return out, rejected, pts
+
+    monkeypatch.setattr(TargetProgress, "end", ended)
+    monkeypatch.setattr(VisionService, "observe_scene", missing_keep)
+    rep, code = _run(tmp_path, _castle_column(tmp_path, []))
+    ev = _events(tmp_path)
+    failed = [e["block"] for e in ev if e["state"] == "FAILED"]
+    assert failed[:2] == [rep.blocks[0].label, rep.blocks[1].label]
+    again = [e["block"] for e in ev if e["state"] == "REBUILD" and "tried again" in e["detail"]]
+    assert again == [rep.blocks[0].label, rep.blocks[1].label]
+    assert code == 0 and rep.status == "success", rep.message
+    assert rep.score["placed_ok"] == rep.score["required"] == 2
+    assert rep.score["max_pos_err_mm"] <= 5.0 and rep.score["max_yaw_err_deg"] <= 5.0

@@ -246,12 +246,21 @@ class Supervisor:
         """The final check of the whole build (:class:`BuildCheck`), ``recovery.rebuilds``
         rounds: what is missing or off is reopened with what stands on it, the table seen
         again, whatever stands where a reopened target goes cleared, and the reopened targets
-        run again; what the last check still finds off fails."""
+        run again; what the last check still finds off fails.  A design's targets that failed
+        for want of their block (``NOT_SEEN``: it was not seen where it was looked for,
+        after a turn that sent it where the camera missed it, say) are run again in the same
+        rounds, with the targets that failed because they did, when the last frame shows a
+        block of that class (:meth:`_lost_seen`)."""
         c = self.c
         for k in range(c.r.rebuilds + 1):
             off = self.check()
-            if not off:
+            retry = self._lost_seen() if k < c.r.rebuilds else []
+            if not off and not retry:
                 return
+            for p in retry:
+                p.reopen()
+                chosen.pop(p.slot, None)
+                c.log("REBUILD", p.label, f"tried again: {p.target.class_name} seen on the table")
             for p, why in off:
                 if k == c.r.rebuilds:
                     p.end("failed", f"off at the final check of the build: {why}")
@@ -266,6 +275,20 @@ class Supervisor:
             self.eyes.perceive_from_home("the blocks to rebuild", must_reach=False)
             self.mover.clear_build_area()
             self._run_targets(chosen, look_again=False)
+
+    def _lost_seen(self) -> list:
+        """A design's lost targets (``NOT_SEEN``) of a class seen on the table (perceived
+        again from home if there is a lost target), and those that failed because a block below them
+        failed, if there is such a lost target (none otherwise)."""
+        c = self.c
+        if not c.book.design or not any(p.lost for p in c.book):
+            return []
+        self.eyes.perceive_from_home("for the blocks not seen", must_reach=False)
+        seen = {o.class_name for o in c.world.observations}
+        lost = [p for p in c.book if p.lost and p.target.class_name in seen]
+        if not lost:
+            return []
+        return lost + [p for p in c.book if p.status == "failed" and p.reason == BELOW_FAILED]
 
     def _judge_lost(self) -> None:
         """A1-A3, after every target (those planned after the last look too): the lost

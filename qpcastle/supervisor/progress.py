@@ -109,7 +109,8 @@ class TargetProgress:
         self.status, self.reason = status, reason
 
     def reopen(self) -> None:
-        """A done target to place again (the final check found its block missing or off):
+        """A done target to place again (the final check found its block missing or off), or
+        a failed one to run again (its block was lost and is seen again):
         pending, with fresh budgets for its skills and policies; its class stays confirmed,
         and the counts of the report start again."""
         fresh = TargetProgress(self.target)

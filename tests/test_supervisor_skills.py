@@ -639,3 +639,37 @@ def test_a_turn_keeps_the_wrist_off_a_long_block_stood_on_its_end(yaw_deg, refus
     else:
         assert all(g > 0.002 for g in gaps), gaps
         assert len(sk.turn_poses(obs, turn)) == len(free)
+
+
+@pytest.mark.parametrize("gap_mm, blocked", [(6.0, True), (40.0, False)])
+def test_a_grasp_whose_open_pads_would_come_down_on_a_block_beside_is_crowded(gap_mm, blocked):
+    """Two X1-Y1-Z2 on their sides, their 31 mm y faces ``gap_mm`` apart: 6 mm apart, the
+    pads (opened 24 mm wider than the block, 4 mm thick) of every vertical grasp of the first
+    would come down on the second: the plan is crowded, the blocker named; 40 mm apart, a
+    grasp clears it.  The block's own observation never blocks it."""
+    sk = _skills()
+    a = _lying("X1-Y1-Z2", "side_x+", (0.40, 0.55), 0.0)
+    ya = a.T_world_block.rotation[:, 1]  # the block's y axis, horizontal
+    b = _lying("X1-Y1-Z2", "side_x+", (0.40, 0.55), 0.0)
+    b = BlockObservation(
+        "X1-Y1-Z2",
+        "side_x+",
+        pin.SE3(
+            b.T_world_block.rotation, b.T_world_block.translation + (0.031 + gap_mm * 1e-3) * ya
+        ),
+        1.0,
+        1.0,
+        1.0,
+        0.0,
+        0,
+    )
+    mine, other = (Obstacle.of_block(o.class_name, o.T_world_block) for o in (a, b))
+    sk.motion.obstacles = lambda: [mine, other]
+    plan = pick_mod.plan_pick(sk, a, strict=False)
+    assert plan.crowded is blocked
+    got = pick_mod.pads_blocker(sk, a, plan.poses[0], plan.grasp.width)
+    assert (got is not None) is blocked
+    if blocked:
+        assert np.allclose(got.xy, other.xy) and sk.crowding(a) is not None
+    else:
+        assert sk.crowding(a) is None

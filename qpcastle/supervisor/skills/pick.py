@@ -271,8 +271,10 @@ def plan_pick(
     (:func:`stud_plans`) and, for an upright block, tilted about the closing axis
     (:func:`tilted`: it is put down at the same tilt, upright).  ``across``: the closing
     axis (world) of a grasp of this block whose descent was stopped: grasps closing across
-    it come first (the estimate erred along it, and along a face the pads still hold).  A
-    :class:`Refusal` if none is reachable."""
+    it come first (the estimate erred along it, and along a face the pads still hold).
+    Through all of these the grasps whose open pads keep off every other block known
+    (:func:`pads_blocker`) come first; only when none of them is reachable are the others
+    tried, and the plan is ``crowded``.  A :class:`Refusal` if none is reachable."""
     plans = grasp_plans(ctx, obs)
     if across is not None:
         plans.sort(key=lambda p: abs(p.T_world_tcp.rotation[:, 0] @ across) > 0.5)

@@ -15,7 +15,13 @@ Each table names the file it comes from, with its commit and date.  The files:
   false positives, time per frame;
 - ``grasp_suite.json``: cases held, cases held or turned by the supervisor's skills, the
   largest slip, the tower's drift;
-- ``ik_compare.json``: global solve rate and time per call (median, p99) of each solver.
+- ``ik_compare.json``: global solve rate and time per call (median, p99) of each solver;
+- ``castle_leaning_{dev,heldout}.json`` and ``castle11_{dev,heldout}.json`` (:mod:`task_suite`
+  with ``--config castle=...``): the castle among leaning blocks and heaps, and the castle of
+  all eleven classes, as the four tasks' table;
+- ``fault_suite_{dev,heldout}.json`` (:mod:`fault_suite`): per fault, success with its
+  interval, false successes, the extra simulated time against the same seed without it,
+  blocks off the table and crashes.
 
 A missing file leaves its table out, with a line saying so.
 """
@@ -80,14 +86,22 @@ def _times(s: dict, key: str) -> str:
     return f"{np.mean(runs):.1f} / {np.median(runs):.1f} / {np.percentile(runs, 95):.1f}"
 
 
-def task_table(dev: dict | None, held: dict | None, ik: str = "qp") -> list[str]:
-    """Development and held-out seeds side by side, one row per task."""
+def _sources(stem: str, dev: dict | None, held: dict | None) -> list[str]:
+    """The source lines of ``<stem>_dev.json`` and ``<stem>_heldout.json``."""
     out = []
     for label, name, data in (
-        ("development", "task_suite_dev.json", dev),
-        ("held-out", "task_suite_heldout.json", held),
+        ("development", f"{stem}_dev.json", dev),
+        ("held-out", f"{stem}_heldout.json", held),
     ):
         out.append(f"- {label}: {_source(name, data)}" if data else f"- {label}: no {name}")
+    return out
+
+
+def task_table(
+    dev: dict | None, held: dict | None, ik: str = "qp", stem: str = "task_suite"
+) -> list[str]:
+    """Development and held-out seeds side by side, one row per task."""
+    out = _sources(stem, dev, held)
     out += [
         "",
         "| task | seeds | success (95 % interval) | clean success | false success "
@@ -104,6 +118,32 @@ def task_table(dev: dict | None, held: dict | None, ik: str = "qp") -> list[str]
                 f"| {task} | {label} | {_pct_ci(s['successes'], n, s.get('success_ci95'))} "
                 f"| {s.get('clean_successes', '-')}/{n} | {s.get('false_success', '-')} "
                 f"| {_times(s, 'total_sim_s')} | {_num(s.get('mean_planning_s'))} |"
+            )
+    return out
+
+
+FAULTS = ("none", "bump", "knock", "slip", "dropout", "burst", "stop")
+
+
+def fault_table(dev: dict | None, held: dict | None) -> list[str]:
+    """The fault suite, development and held-out seeds side by side, one row per fault."""
+    out = _sources("fault_suite", dev, held)
+    out += [
+        "",
+        "| fault | seeds | success (95 % interval) | false success | extra sim s (mean) "
+        "| blocks off the table | crashes |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for fault in FAULTS:
+        for label, data in (("dev", dev), ("held-out", held)):
+            s = (data or {}).get(fault)
+            if not s:
+                continue
+            rate = _pct_ci(s["successes"], s["runs"], s.get("success_ci95"))
+            out.append(
+                f"| {fault} | {label} | {rate} "
+                f"| {s.get('false_success', '-')} | {_num(s.get('extra_sim_s'))} "
+                f"| {s.get('blocks_off_table', '-')} | {s.get('crashes', '-')} |"
             )
     return out
 
@@ -178,6 +218,20 @@ def tables(results: Path) -> str:
     dev = _load(results / "task_suite_dev.json")
     held = _load(results / "task_suite_heldout.json")
     parts = ["### The four tasks (qp IK)", "", *task_table(dev, held)]
+    for title, stem in (
+        (
+            "The castle among leaning blocks and heaps (`config/castle_leaning.yaml`)",
+            "castle_leaning",
+        ),
+        ("The castle of all eleven classes (`config/castle11.yaml`)", "castle11"),
+    ):
+        d, h = _load(results / f"{stem}_dev.json"), _load(results / f"{stem}_heldout.json")
+        if d or h:
+            parts += ["", f"### {title}", "", *task_table(d, h, stem=stem)]
+    d, h = _load(results / "fault_suite_dev.json"), _load(results / "fault_suite_heldout.json")
+    if d or h:
+        parts += ["", "### Faults (the castle, each fault against the same seed without)", ""]
+        parts += fault_table(d, h)
     for title, name, fn in (
         ("Perception", "perception_eval.json", perception_table),
         ("Grasps", "grasp_suite.json", grasp_table),

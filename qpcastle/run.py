@@ -187,7 +187,7 @@ def _run(cfg, opts, out: Path, report_path: Path, rep: RunReport, wall0: float):
     scene = _scene(cfg, robot, sim_settings, src)
 
     # -- the simulated cell ------------------------------------------------------------------
-    from .eval import ContactMonitor, score_run
+    from .eval import ContactMonitor, score_run, with_responses
     from .sim.camera import DepthNoise
     from .sim.robot_io import SimArm, SimCamera, VideoRecorder
 
@@ -273,7 +273,7 @@ def _run(cfg, opts, out: Path, report_path: Path, rep: RunReport, wall0: float):
     # -- scoring (ground truth; the supervisor is done) --------------------------------------
     if faults is not None:
         faults.detach()
-        rep.faults = faults.report()
+        rep.faults = with_responses(faults.report(), log.events)
     rep.score = score_run(world, arm.executor, score_targets, monitor)
     if status == "success" and rep.score["placed_ok"] < rep.score["required"]:
         message = "the supervisor's camera accepted every placement; ground truth did not"

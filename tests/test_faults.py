@@ -216,6 +216,7 @@ def test_a_block_knocked_off_the_finished_build_is_found_by_the_final_check_and_
     assert code == 0 and rep.status == "success", rep.message
     assert rep.score["placed_ok"] == rep.score["required"] == 2
     assert rep.blocks[1].rebuilds == 1
+    assert rep.faults[0]["events"][0]["response"]["state"] == "REBUILD"
     knocked_at = rep.faults[0]["events"][0]["t"]
     last_done = max(
         e["t"] for e in ev if e["state"] == "DONE" and e["block"] == rep.blocks[1].label
@@ -254,6 +255,9 @@ def test_dead_frames_at_a_third_of_the_captures_are_retaken_and_the_block_placed
     assert fired >= 1, rep.faults
     retakes = [e for e in _events(tmp_path) if e["state"] == "RETAKE"]
     assert len(retakes) == fired
+    # the report says how each was answered: a retake, within a frame period of it
+    for e in rep.faults[0]["events"]:
+        assert e["response"]["state"] == "RETAKE" and 0.0 <= e["response"]["after_s"] <= 0.5
     assert code == 0 and rep.status == "success", rep.message
     assert rep.score["placed_ok"] == 1
 
@@ -295,3 +299,27 @@ def test_a_design_target_whose_block_was_not_seen_is_run_again_when_it_is_seen(
     assert code == 0 and rep.status == "success", rep.message
     assert rep.score["placed_ok"] == rep.score["required"] == 2
     assert rep.score["max_pos_err_mm"] <= 5.0 and rep.score["max_yaw_err_deg"] <= 5.0
+
+
+def test_each_fault_event_is_given_the_first_recovery_after_it():
+    """The report's fault events carry the supervisor's first recovery event at or after
+    them (moves and verifications are not recoveries), with the seconds it took; none after
+    it: None."""
+    from qpcastle.eval import with_responses
+
+    faults = [
+        {"fault": "stop", "fired": 1, "events": [{"fault": "stop", "t": 10.0, "what": "x"}]},
+        {"fault": "bump", "fired": 1, "events": [{"fault": "bump", "t": 30.0, "what": "y"}]},
+    ]
+    events = [
+        {"t": 9.0, "state": "RETRY", "block": "a", "detail": "before"},
+        {"t": 10.2, "state": "MOVE", "block": "line", "detail": "stopped"},
+        {"t": 10.2, "state": "STOP", "block": "a", "detail": "protective stop"},
+        {"t": 12.0, "state": "RETRY", "block": "a", "detail": "later"},
+        {"t": 31.0, "state": "DONE", "block": "b", "detail": ""},
+    ]
+    out = with_responses(faults, events)
+    r = out[0]["events"][0]["response"]
+    assert r["state"] == "STOP" and r["after_s"] == pytest.approx(0.2)
+    assert out[1]["events"][0]["response"] is None
+    assert faults[0]["events"][0].get("response") is None  # the input is not changed

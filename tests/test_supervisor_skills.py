@@ -41,6 +41,7 @@ from qpcastle.supervisor.skills import (
     tipping_turns,
 )
 from qpcastle.supervisor.skills import pick as pick_mod
+from qpcastle.supervisor.skills.base import Refusal
 from qpcastle.supervisor.skills.geometry import above_table, lifted
 from qpcastle.supervisor.skills.grip import within_reach
 from qpcastle.supervisor.skills.pick import both_ways, grasp_plans
@@ -673,3 +674,22 @@ def test_a_grasp_whose_open_pads_would_come_down_on_a_block_beside_is_crowded(ga
         assert np.allclose(got.xy, other.xy) and sk.crowding(a) is not None
     else:
         assert sk.crowding(a) is None
+
+
+def test_a_block_tilted_with_no_axis_near_horizontal_has_no_vertical_grasp_and_no_crash():
+    """A block leaning with every axis 30 deg or more off the horizontal (tilted 40 deg about
+    x, then 40 deg about y): no vertical grasp closes across it.  The pick is refused before
+    the arm moves (a Refusal; :meth:`Skills.pick` raises Unreachable), as a block to be moved
+    too, and crowding has no grasp to judge; none of them raises anything else."""
+    sk = _skills()
+    R = pin.utils.rotate("y", np.deg2rad(40.0)) @ pin.utils.rotate("x", np.deg2rad(40.0))
+    assert np.all(np.abs(R[2, :]) > np.sin(np.deg2rad(20.0)))  # no axis near horizontal
+    o = BlockObservation(
+        "X1-Y1-Z2", "leaning", pin.SE3(R, np.array([0.40, 0.55, Z0 + 0.01])), 1, 1, 1, 0.0, 0
+    )
+    assert grasp_plans(sk, o) == []
+    for strict in (True, False):
+        assert isinstance(pick_mod.plan_pick(sk, o, strict=strict), Refusal)
+        assert sk.crowding(o, strict) is None
+    with pytest.raises(Unreachable):
+        sk.pick(o, strict=False)

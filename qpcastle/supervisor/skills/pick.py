@@ -98,11 +98,15 @@ def askew_angle(reported: float, width: float, pad: float = 0.022) -> float:
 def grasp_plans(ctx: SkillContext, obs: BlockObservation) -> list[GraspPlan]:
     """Vertical grasps of the block, best first: the planner's choice, then the other
     horizontal axes that fit the gripper (near the box the housing may only fit one way);
+    none for a block with no axis near horizontal (leaning with its axes tilted both ways);
     on a block whose top is shaped along y (chamfer, fillets), closing along x first (its
     x faces are full height where the pads touch)."""
     block = BLOCK_CLASSES[obs.class_name]
     T_b = obs.T_world_block
-    best = plan_vertical_grasp(block, T_b, ctx.table_z, ctx.s.max_width)
+    try:
+        best = plan_vertical_grasp(block, T_b, ctx.table_z, ctx.s.max_width)
+    except ValueError:  # no axis within 20 deg of horizontal (leaning, tilted both ways)
+        return []
     plans = [best]
     for k in (0, 1):
         try:

@@ -97,29 +97,40 @@ def _sources(stem: str, dev: dict | None, held: dict | None) -> list[str]:
     return out
 
 
+def _side_by_side(stem: str, dev, held, header: list[str], keys, row) -> list[str]:
+    """The sources, ``header`` and, for each key of ``keys``, a row from ``row(key, label,
+    entry)`` for the development and then the held-out file's entry (None: no row)."""
+    out = [*_sources(stem, dev, held), "", *header]
+    for key in keys:
+        for label, data in (("dev", dev), ("held-out", held)):
+            line = row(key, label, data or {})
+            if line is not None:
+                out.append(line)
+    return out
+
+
 def task_table(
     dev: dict | None, held: dict | None, ik: str = "qp", stem: str = "task_suite"
 ) -> list[str]:
     """Development and held-out seeds side by side, one row per task."""
-    out = _sources(stem, dev, held)
-    out += [
-        "",
+    header = [
         "| task | seeds | success (95 % interval) | clean success | false success "
         "| sim s mean / median / p95 | planning s |",
         "|---|---|---|---|---|---|---|",
     ]
-    for task in TASKS:
-        for label, data in (("dev", dev), ("held-out", held)):
-            s = ((data or {}).get(task) or {}).get(ik)
-            if not s:
-                continue
-            n = s["runs"]
-            out.append(
-                f"| {task} | {label} | {_pct_ci(s['successes'], n, s.get('success_ci95'))} "
-                f"| {s.get('clean_successes', '-')}/{n} | {s.get('false_success', '-')} "
-                f"| {_times(s, 'total_sim_s')} | {_num(s.get('mean_planning_s'))} |"
-            )
-    return out
+
+    def row(task: str, label: str, data: dict) -> str | None:
+        s = (data.get(task) or {}).get(ik)
+        if not s:
+            return None
+        n = s["runs"]
+        return (
+            f"| {task} | {label} | {_pct_ci(s['successes'], n, s.get('success_ci95'))} "
+            f"| {s.get('clean_successes', '-')}/{n} | {s.get('false_success', '-')} "
+            f"| {_times(s, 'total_sim_s')} | {_num(s.get('mean_planning_s'))} |"
+        )
+
+    return _side_by_side(stem, dev, held, header, TASKS, row)
 
 
 FAULTS = ("none", "bump", "knock", "slip", "dropout", "burst", "stop")
@@ -127,25 +138,24 @@ FAULTS = ("none", "bump", "knock", "slip", "dropout", "burst", "stop")
 
 def fault_table(dev: dict | None, held: dict | None) -> list[str]:
     """The fault suite, development and held-out seeds side by side, one row per fault."""
-    out = _sources("fault_suite", dev, held)
-    out += [
-        "",
+    header = [
         "| fault | seeds | success (95 % interval) | false success | extra sim s (mean) "
         "| blocks off the table | crashes |",
         "|---|---|---|---|---|---|---|",
     ]
-    for fault in FAULTS:
-        for label, data in (("dev", dev), ("held-out", held)):
-            s = (data or {}).get(fault)
-            if not s:
-                continue
-            rate = _pct_ci(s["successes"], s["runs"], s.get("success_ci95"))
-            out.append(
-                f"| {fault} | {label} | {rate} "
-                f"| {s.get('false_success', '-')} | {_num(s.get('extra_sim_s'))} "
-                f"| {s.get('blocks_off_table', '-')} | {s.get('crashes', '-')} |"
-            )
-    return out
+
+    def row(fault: str, label: str, data: dict) -> str | None:
+        s = data.get(fault)
+        if not s:
+            return None
+        rate = _pct_ci(s["successes"], s["runs"], s.get("success_ci95"))
+        return (
+            f"| {fault} | {label} | {rate} | {s.get('false_success', '-')} "
+            f"| {_num(s.get('extra_sim_s'))} | {s.get('blocks_off_table', '-')} "
+            f"| {s.get('crashes', '-')} |"
+        )
+
+    return _side_by_side("fault_suite", dev, held, header, FAULTS, row)
 
 
 def perception_table(d: dict) -> list[str]:

@@ -281,6 +281,7 @@ def bench_tracking(robot: RobotModel, n_per_family: int, dt: float) -> tuple[dic
     for name in ("dls", "qp"):
         solver = make_solver(name, robot, settings)
         viol = {"shoulder": 0, "wrist": 0, "elbow": 0}
+        depth = {"shoulder": 0.0, "wrist": 0.0, "elbow": 0.0}  # deepest inside (0: never)
         limit_v = 0
         coll_v = 0
         samples = 0
@@ -296,9 +297,14 @@ def bench_tracking(robot: RobotModel, n_per_family: int, dt: float) -> tuple[dic
                 q = res.q
                 samples += 1
                 m = robot.singularity_measures(q)
-                viol["shoulder"] += robot.shoulder_distance(q) < ko.r_shoulder
-                viol["wrist"] += abs(m.wrist) < ko.eps_wrist
-                viol["elbow"] += abs(m.elbow) < ko.eps_elbow
+                h = {
+                    "shoulder": robot.shoulder_distance(q) - ko.r_shoulder,
+                    "wrist": abs(m.wrist) - ko.eps_wrist,
+                    "elbow": abs(m.elbow) - ko.eps_elbow,
+                }
+                for zone, v in h.items():
+                    viol[zone] += v < 0.0
+                    depth[zone] = max(depth[zone], -v)
                 limit_v += not robot.within_limits(q)
                 coll_v += contact.min_distance(q) < 0.0
                 pe, re = pose_error(robot.fk(q), T)
@@ -318,6 +324,12 @@ def bench_tracking(robot: RobotModel, n_per_family: int, dt: float) -> tuple[dic
             "samples": samples,
             "keepout_violations": int(sum(viol.values())),
             "keepout_violations_by_zone": {k: int(v) for k, v in viol.items()},
+            # how deep the deepest sample lies inside each zone: mm (shoulder), |sin q| (others)
+            "keepout_worst_depth": {
+                "shoulder_mm": float(depth["shoulder"] * 1e3),
+                "wrist": float(depth["wrist"]),
+                "elbow": float(depth["elbow"]),
+            },
             "limit_violations": int(limit_v),
             "collision_violations": int(coll_v),
             "max_pos_err_mm": float(max(pos_f) * 1e3),
@@ -365,6 +377,7 @@ def print_tables(result: dict) -> None:
         "solver",
         "paths (feasible)",
         "keep-out viol.",
+        "worst depth s mm / w / e",
         "limit viol.",
         "collisions",
         "max err mm / deg (feasible)",
@@ -380,6 +393,7 @@ def print_tables(result: dict) -> None:
             "{} (s {shoulder}, w {wrist}, e {elbow})".format(
                 r["keepout_violations"], **r["keepout_violations_by_zone"]
             ),
+            "{shoulder_mm:.3g} / {wrist:.3g} / {elbow:.3g}".format(**r["keepout_worst_depth"]),
             str(r["limit_violations"]),
             str(r["collision_violations"]),
             f"{r['max_pos_err_mm']:.3f} / {r['max_rot_err_deg']:.3f}",

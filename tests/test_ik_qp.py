@@ -9,7 +9,7 @@ import pinocchio as pin
 import pytest
 from mink import LimitDefinitionError
 
-from qpcastle.ik.keepout import ElbowKeepout, ShoulderKeepout, WristKeepout
+from qpcastle.ik.keepout import MODEL_AGREEMENT, ElbowKeepout, ShoulderKeepout, WristKeepout
 from qpcastle.ik.qp import QPIK
 from qpcastle.ik.settings import KeepoutSettings, QPSettings
 from qpcastle.model import RobotModel
@@ -124,8 +124,8 @@ def test_tracking_stops_on_the_keepout_boundary(robot, ik, zone):
 
     qs = track(ik, robot.fk(q_in), q_start, 600)
     h = np.array([barriers(robot, q) for q in qs])
-    assert h.min() >= -1e-6  # never inside any zone, at any step
-    assert 0.0 <= h[-1, j] + 1e-6 and h[-1, j] <= BAND[j]  # stopped on the boundary
+    assert h.min() >= 0.0  # never inside any zone, at any step, in the robot's own kinematics
+    assert 0.0 <= h[-1, j] <= BAND[j]  # stopped on the boundary
     assert np.all(qs >= robot.limits.lower) and np.all(qs <= robot.limits.upper)
     np.testing.assert_allclose(qs[-1], qs[-50], atol=1e-4)  # at rest
 
@@ -135,7 +135,7 @@ def test_solve_toward_a_keepout_target_fails_outside_the_zone(robot, ik, zone):
     q_in, q_start = np.array(ZONES[zone][1]), np.array(ZONES[zone][2])
     res = ik.solve(robot.fk(q_in), q_start)
     assert not res.success
-    assert barriers(robot, res.q).min() >= -1e-6
+    assert barriers(robot, res.q).min() >= 0.0
 
 
 def test_a_start_inside_a_zone_is_led_out(robot, ik):
@@ -208,7 +208,8 @@ def test_barrier_values_and_gradients(robot, ik):
         ik.configuration.update(q)
         for k, h_ref in zip(ik.keepouts, barriers(robot, q), strict=True):
             h, grad = k.barrier_and_gradient(ik.configuration)
-            assert h == pytest.approx(h_ref, abs=1e-9)
+            # the QP's zone is the stated one grown by MODEL_AGREEMENT
+            assert h == pytest.approx(h_ref - MODEL_AGREEMENT, abs=1e-12)
             fd = np.empty(6)
             for i in range(6):
                 e = np.zeros(6)

@@ -34,7 +34,14 @@ from mink import Configuration, Constraint, Limit, LimitDefinitionError
 
 from .settings import KeepoutSettings
 
-__all__ = ["BarrierLimit", "ShoulderKeepout", "WristKeepout", "ElbowKeepout", "keepout_limits"]
+__all__ = [
+    "MODEL_AGREEMENT",
+    "BarrierLimit",
+    "ShoulderKeepout",
+    "WristKeepout",
+    "ElbowKeepout",
+    "keepout_limits",
+]
 
 _DEFAULT_KEEPOUT = KeepoutSettings()  # settings are frozen: one shared default is safe
 
@@ -198,12 +205,23 @@ class ElbowKeepout(_SineKeepout):
     joint = "elbow_joint"
 
 
+#: How far (m for the shoulder, in |sin q| for the wrist and elbow) the QP's zones reach beyond
+#: the stated ones.  A barrier row makes the arm approach a boundary geometrically and rest on
+#: it, where h is zero up to rounding: evaluated in another kinematics (Pinocchio's, the
+#: robot's own, which the MuJoCo model agrees with to 1e-9 m, tests/test_mjcf.py) a sample held
+#: on the QP's boundary could read h = -1e-16.  Grown by this much, the QP's zone contains the
+#: stated one in any kinematics that agrees with the MuJoCo model to it, and the stated zone's
+#: h >= 0 holds at every sample, not just to first order.
+MODEL_AGREEMENT = 1e-9
+
+
 def keepout_limits(
     model: mujoco.MjModel, settings: KeepoutSettings = _DEFAULT_KEEPOUT
 ) -> tuple[ShoulderKeepout, WristKeepout, ElbowKeepout]:
-    """The three keep-outs with the radii, bands and gain of ``settings``."""
+    """The three keep-outs with the radii, bands and gain of ``settings``, each grown by
+    :data:`MODEL_AGREEMENT`."""
     return (
-        ShoulderKeepout(model, settings.r_shoulder, settings.gain),
-        WristKeepout(model, settings.eps_wrist, settings.gain),
-        ElbowKeepout(model, settings.eps_elbow, settings.gain),
+        ShoulderKeepout(model, settings.r_shoulder + MODEL_AGREEMENT, settings.gain),
+        WristKeepout(model, settings.eps_wrist + MODEL_AGREEMENT, settings.gain),
+        ElbowKeepout(model, settings.eps_elbow + MODEL_AGREEMENT, settings.gain),
     )

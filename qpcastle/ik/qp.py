@@ -76,7 +76,31 @@ class DisplacementCollisionLimit(mink.CollisionAvoidanceLimit):
 
 
 class QPIK(IKSolver):
-    """mink QP IK of the tcp under joint, speed, collision and keep-out limits.
+    r"""mink QP IK of the tcp under joint, speed, collision and keep-out limits.
+
+    **The keep-out guarantee.** With :math:`h_i` the stated zones' barriers (shoulder
+    :math:`\rho(q) - r`, wrist :math:`|\sin q_5| - \varepsilon_w`, elbow
+    :math:`|\sin q_3| - \varepsilon_e`, :mod:`qpcastle.ik.keepout`) and
+    :math:`\tilde h_i = h_i - \delta` the QP's own, its zones grown by
+    :math:`\delta` = :data:`~qpcastle.ik.keepout.MODEL_AGREEMENT`, every step from a
+    configuration outside the QP's zone ends outside it, hence outside the stated one in any
+    kinematics that agrees with the MuJoCo model to :math:`\delta` (Pinocchio's, the
+    robot's own, agrees to 1e-15 m):
+
+    .. math::
+
+        \tilde h_i(q) \ge 0 \;\Rightarrow\; \tilde h_i(q') \ge 0
+        \;\Rightarrow\; h_i(q') \ge \delta > 0, \qquad q' = \text{step}(q).
+
+    What makes it hold: the barrier rows keep :math:`\tilde h_i \ge 0` to first order;
+    :meth:`_safe_step` then evaluates the end of the step exactly (MuJoCo kinematics) and
+    halves the step while it ends inside a zone it started outside, down to no step at all
+    (Δq = 0 is always admissible).  :math:`\delta` covers the rounding where the barrier
+    rests on its boundary (:math:`\tilde h` = 0 to 1e-16) and the two models'
+    disagreement.  A zone the step starts inside (a start configuration there) is left to
+    its row, which asks for recovery (or, when that is infeasible, no deeper to first
+    order), so that the arm can leave it.  The same holds for the joint limits (clipped)
+    and for every obstacle pair the step starts clear of.
 
     Args:
         robot: the Pinocchio model; measures the errors and gives the speed limits.
@@ -218,7 +242,8 @@ class QPIK(IKSolver):
         return best
 
     def barriers(self, q: np.ndarray) -> np.ndarray:
-        """Keep-out barrier values h (shoulder m, wrist -, elbow -) at q; >= 0 outside the zones."""
+        """The QP's keep-out barrier values h (shoulder m, wrist -, elbow -) at q: >= 0 outside
+        its zones, the stated ones grown by ``MODEL_AGREEMENT``."""
         self.configuration.update(np.asarray(q, dtype=float))
         return np.array([k.barrier(self.configuration) for k in self.keepouts])
 

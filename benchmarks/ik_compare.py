@@ -287,8 +287,14 @@ def bench_tracking(robot: RobotModel, n_per_family: int, dt: float) -> tuple[dic
         samples = 0
         pos_f, rot_f, pos_all, rot_all = [0.0], [0.0], [0.0], [0.0]
         step_times = []
+        from_contact = 0  # samples in contact on paths that start in contact
+        contact_starts = 0
         for i, (path, feas) in enumerate(zip(paths, feasible, strict=True)):
             q = path.q_start.copy()
+            # a path that starts with the arm in contact is no tracking problem the solver could
+            # keep clear of: its contact samples are counted apart
+            starts_in_contact = contact.min_distance(q) < 0.0
+            contact_starts += starts_in_contact
             trace = []
             for T in path.poses[1:]:
                 t0 = time.perf_counter()
@@ -306,7 +312,11 @@ def bench_tracking(robot: RobotModel, n_per_family: int, dt: float) -> tuple[dic
                     viol[zone] += v < 0.0
                     depth[zone] = max(depth[zone], -v)
                 limit_v += not robot.within_limits(q)
-                coll_v += contact.min_distance(q) < 0.0
+                touching = contact.min_distance(q) < 0.0
+                if starts_in_contact:
+                    from_contact += touching
+                else:
+                    coll_v += touching
                 pe, re = pose_error(robot.fk(q), T)
                 if i in traced:
                     trace.append((robot.shoulder_distance(q), abs(m.wrist), abs(m.elbow), pe))
@@ -332,6 +342,8 @@ def bench_tracking(robot: RobotModel, n_per_family: int, dt: float) -> tuple[dic
             },
             "limit_violations": int(limit_v),
             "collision_violations": int(coll_v),
+            "paths_starting_in_contact": int(contact_starts),
+            "contact_samples_on_those_paths": int(from_contact),
             "max_pos_err_mm": float(max(pos_f) * 1e3),
             "max_rot_err_deg": float(np.rad2deg(max(rot_f))),
             "max_pos_err_mm_all_paths": float(max(pos_all) * 1e3),
@@ -395,7 +407,8 @@ def print_tables(result: dict) -> None:
             ),
             "{shoulder_mm:.3g} / {wrist:.3g} / {elbow:.3g}".format(**r["keepout_worst_depth"]),
             str(r["limit_violations"]),
-            str(r["collision_violations"]),
+            f"{r['collision_violations']} (+{r['contact_samples_on_those_paths']} on "
+            f"{r['paths_starting_in_contact']} paths starting in contact)",
             f"{r['max_pos_err_mm']:.3f} / {r['max_rot_err_deg']:.3f}",
             f"{r['max_pos_err_mm_all_paths']:.1f}",
             f"{r['mean_step_us']:.0f}",

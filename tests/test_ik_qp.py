@@ -257,3 +257,53 @@ def test_bad_input_is_refused(robot, ik):
         ik.step(T, q, 0.0)
     with pytest.raises(ValueError):
         ik.solve(T, q, time_budget_s=-1.0)
+
+
+# -- property: every sample of any path stays out of every zone -------------------------------
+from hypothesis import HealthCheck, given, settings  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+
+
+def _clear_start(robot, ik, rng) -> np.ndarray:
+    """A random configuration 2 cm or more outside every zone (m or |sin q|) and 2 cm clear
+    of the table and the box."""
+    while True:
+        q = robot.random_configurations(1, rng)[0]
+        if barriers(robot, q).min() > 0.02 and min_obstacle_distance(ik, q) > 0.02:
+            return q
+
+
+@settings(
+    max_examples=200,
+    deadline=None,
+    derandomize=True,
+    suppress_health_check=[HealthCheck.too_slow],
+)
+@given(seed=st.integers(0, 2**31 - 1), through_axis=st.booleans())
+def test_no_sample_of_a_tracked_line_enters_a_zone_leaves_the_limits_or_touches(
+    robot, ik, seed, through_axis
+):
+    """From a random start outside the zones and clear of the table and box, the tcp is asked
+    to follow a straight line at the 500 Hz control rate (0.4 m in 0.6 s, orientation kept):
+    either to a random point, or straight through the joint-1 axis (the shoulder zone's
+    core, where the exact solution passes inside the zone).  At every sample, measured in the
+    robot's own kinematics: every barrier h >= 0 (m, |sin q|), the joints within their
+    limits, the arm not touching the table or the box."""
+    rng = np.random.default_rng(seed)
+    q = _clear_start(robot, ik, rng)
+    T0 = robot.fk(q)
+    p0 = T0.translation
+    if through_axis:
+        o, u = robot.shoulder_axis
+        r = (p0 - o) - ((p0 - o) @ u) * u  # radial offset of the tcp from the axis
+        d = -r / max(np.linalg.norm(r), 1e-9)  # toward the axis, and 0.4 m past it if need be
+    else:
+        d = rng.normal(size=3)
+        d /= np.linalg.norm(d)
+    n = 300
+    for k in range(1, n + 1):
+        T = pin.SE3(T0.rotation, p0 + (0.4 * k / n) * d)
+        q = ik.step(T, q, DT).q
+        assert barriers(robot, q).min() >= 0.0
+        assert robot.within_limits(q)
+        assert min_obstacle_distance(ik, q) >= 0.0

@@ -416,13 +416,14 @@ def test_a_relocation_stopped_on_its_way_down_proves_no_block(stop, counted):
     its way down is not counted (it proves nothing); one that closed on nothing is."""
     from qpcastle.supervisor.skills import DescentStopped, SkillError
 
-    def relocate(o, xy, dyaw):
+    def relocate(o, xy, dyaw, plan=None):
         raise DescentStopped("a pad met something") if stop else SkillError("closed on nothing")
 
     t = Target(0, "X1-Y2-Z1", pin.SE3.Identity(), (), "X1-Y2-Z1#0")
     ctx = _context((0.5, 0.5), [], target=t)
-    nothing_near = lambda o, strict=False: None  # noqa: E731 - no block beside it
-    skills = SimpleNamespace(relocate=relocate, crowding=nothing_near)
+    nothing_near = lambda o, strict=False, plan=None: None  # noqa: E731 - no block beside it
+    a_plan = lambda o, strict=True, across=None: "plan"  # noqa: E731 - a grasp in reach
+    skills = SimpleNamespace(relocate=relocate, crowding=nothing_near, pick_plan=a_plan)
     ctx = dataclasses.replace(ctx, skills=skills)
     out = ctx.book[0]
     o = _seen("X1-Y2-Z1", "tilted_0", 0.5, 0.5)

@@ -384,7 +384,7 @@ def test_an_arm_that_cannot_go_home_fails_its_target_and_the_run_reports(tmp_pat
     from qpcastle.supervisor.motion import Motion, MotionError
     from qpcastle.supervisor.skills import SkillError, Skills
 
-    def no_pick(self, obs, strict=True):
+    def no_pick(self, obs, strict=True, across=None, plan=None):
         raise SkillError("grasp check: made to fail")
 
     def no_home(self, q_home, gripper_width=None):

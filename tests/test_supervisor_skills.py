@@ -157,14 +157,15 @@ def test_an_askew_grasp_is_squared_before_the_place(tmp_path, monkeypatch, deg):
     calls = {"square": 0}
     square = pick_mod.square_up
 
-    def pick(self, obs, strict=True):
+    def pick(self, obs, strict=True, across=None, plan=None):
         if strict and obs.face == "upright" and calls["square"] == 0:
             T = obs.T_world_block
             R = pin.utils.rotate("z", np.deg2rad(deg)) @ T.rotation
             obs = BlockObservation(
                 obs.class_name, obs.face, pin.SE3(R, T.translation), 1, 1, 1, 0, 0
             )
-        return original(self, obs, strict)
+            plan = None  # planned again from the wrong yaw
+        return original(self, obs, strict, across, plan)
 
     def spy(*a, **k):
         calls["square"] += 1

@@ -194,11 +194,11 @@ def test_an_upright_block_out_of_reach_by_the_box_is_carried_within_its_budget(
     r.p.box_carries = used
 
     class Skills:  # every vertical grasp refused before the arm moves
-        def pick(self, o, strict=True, across=None):
+        def pick_plan(self, o, strict=True, across=None):
             raise Unreachable("no reachable grasp pose")
 
-        def crowding(self, o, strict=False):
-            return None  # no grasp reachable: none whose pads meet another block
+        def pick(self, o, strict=True, across=None, plan=None):
+            raise Unreachable("no reachable grasp pose")
 
     m.c.skills = Skills()
     if carried:

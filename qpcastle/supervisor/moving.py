@@ -117,11 +117,12 @@ class Mover:
         block whose every grasp would put a pad down on a block beside it is pushed clear of
         that one instead (:meth:`push_apart`): the block located where it was pushed (the
         caller's next decision is made from there)."""
-        pushed = self.push_apart(p, o)
+        plan = self.c.skills.pick_plan(o, strict=False)  # Unreachable: nothing moved
+        pushed = self.push_apart(p, o, plan)
         if pushed is not None:
             return pushed
         try:
-            T = self.c.skills.relocate(o, xy, dyaw)
+            T = self.c.skills.relocate(o, xy, dyaw, plan=plan)
         except (Unreachable, DescentStopped):
             raise
         except (SkillError, MotionError):
@@ -157,10 +158,10 @@ class Mover:
         )
         return self.eyes.locate_moved(p, c.skills.slide(o, plan), o.class_name)
 
-    def push_apart(self, p: TargetProgress, o: BlockObservation, strict: bool = False):
+    def push_apart(self, p: TargetProgress, o: BlockObservation, plan):
         """Push ``p``'s block, on the table so near another block that the open pads of every
-        vertical grasp of it (``strict``: of those that place it on a target, see
-        :meth:`Skills.pick`) come down onto that one (:meth:`Skills.crowding`), clear of it:
+        vertical grasp of its pick ``plan`` (:meth:`Skills.pick_plan`) come down onto that one
+        (:meth:`Skills.crowding`), clear of it:
         along the other block's side, across the line between their footprint centres (the
         side toward the other block has no room for the pads that push), ``slide_distance``
         (:meth:`Skills.slide`), whichever way is in reach, starts clear of every other block
@@ -170,7 +171,7 @@ class Mover:
         c = self.c
         if p.pushes_apart >= c.r.pushes_apart or self.above_table(o) >= _ON_BLOCK:
             return None
-        other = c.skills.crowding(o, strict)
+        other = c.skills.crowding(o, plan=plan)
         if other is None:
             return None
         mine = Obstacle.of_block(o.class_name, o.T_world_block)

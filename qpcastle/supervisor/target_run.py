@@ -248,21 +248,24 @@ class TargetMachine:
         block that every grasp would put a pad down on that one is pushed away from it first
         (:meth:`Mover.push_apart`) and assessed again from where it was pushed."""
         c, p = self.c, r.p
-        pushed = self.mover.push_apart(p, r.o, strict=True)
+        try:
+            plan, refused = c.skills.pick_plan(r.o), None
+        except Unreachable as exc:
+            plan, refused = None, exc
+        pushed = None if plan is None else self.mover.push_apart(p, r.o, plan)
         if pushed is not None:
             r.o = c.world.track(r.o, pushed)
             return r.located()
         c.log("PICK", p.label, f"from {xy_text(r.o)}")
         p.attempts += 1
-        try:
-            r.held = c.skills.pick(r.o)
-        except Unreachable as exc:
+        if refused is not None:
             if p.box_carries >= c.r.box_carries or not self.mover.near_box(r.o):
-                raise
+                raise refused
             p.box_carries += 1
-            r.error = exc
-            c.log("RELOCATE", p.label, f"{exc}: carried away from the box by a tilted grasp")
+            r.error = refused
+            c.log("RELOCATE", p.label, f"{refused}: carried away from the box by a tilted grasp")
             return O.UNREACHABLE
+        r.held = c.skills.pick(r.o, plan=plan)
         p.held += 1
         return O.HELD
 

@@ -13,7 +13,7 @@ from .base import Held, Refusal, SkillContext, SkillError, Unreachable
 from .geometry import centre_xy as _centre_xy
 from .geometry import on_free_table as _on_free_table
 from .grip import check_empty as _check_empty
-from .pick import execute_pick, pads_blocker, plan_pick
+from .pick import PickPlan, execute_pick, pads_blocker, plan_pick
 from .place import execute_place, plan_place
 from .relocate import relocated_pose as _relocated_pose
 from .slide import Slide, execute_slide, plan_slide
@@ -45,7 +45,14 @@ class Skills(SkillContext):
         pads stop more than ``empty_width`` apart (:func:`~.grip.check_empty`)."""
         _check_empty(self)
 
-    def pick(self, obs: BlockObservation, strict: bool = True, across=None) -> Held:
+    def pick_plan(self, obs: BlockObservation, strict: bool = True, across=None) -> PickPlan:
+        """The plan :meth:`pick` runs (:func:`~.pick.plan_pick`); raises :class:`Unreachable`
+        if no grasp pose is reachable.  Planned once, it also tells :meth:`crowding`."""
+        return _or_raise(plan_pick(self, obs, strict, across), Unreachable)
+
+    def pick(
+        self, obs: BlockObservation, strict: bool = True, across=None, plan: PickPlan | None = None
+    ) -> Held:
         """Vertical grasp of an observed block: a transfer that lands vertically on the grasp
         pose with the gripper opening on the way, close, check the width the gripper reports
         (``strict=False``: only that it holds something, for a lying block being moved; then,
@@ -54,9 +61,8 @@ class Skills(SkillContext):
         Raises :class:`Unreachable` if no grasp pose is reachable, :class:`SkillError` on a
         failed grasp (the gripper is opened and lifted first), :class:`DescentStopped` if the
         way down was stopped.  The block is lifted by the next move (:meth:`place` leaves
-        vertically)."""
-        plan = _or_raise(plan_pick(self, obs, strict, across), Unreachable)
-        return execute_pick(self, plan).held
+        vertically).  ``plan``: :meth:`pick_plan`'s, if planned already."""
+        return execute_pick(self, plan or self.pick_plan(obs, strict, across)).held
 
     def place(self, held: Held, T_world_block: pin.SE3, symmetric: bool = True) -> pin.SE3:
         """Put the held block at ``T_world_block`` (its bottom ``place_clearance`` above the
@@ -73,14 +79,20 @@ class Skills(SkillContext):
         return _relocated_pose(obs, xy, dyaw)
 
     def relocate(
-        self, obs: BlockObservation, xy: np.ndarray, dyaw: float = 0.0, across=None
+        self,
+        obs: BlockObservation,
+        xy: np.ndarray,
+        dyaw: float = 0.0,
+        across=None,
+        plan: PickPlan | None = None,
     ) -> pin.SE3:
         """Vertical grasp, carry to ``xy`` (world, m) keeping the posture (turned by ``dyaw``
         about the vertical), put down.  Returns the commanded block pose.  ``across``: see
-        :func:`~.pick.plan_pick`.  (Through :meth:`pick` and :meth:`place`, as
+        :func:`~.pick.plan_pick`; ``plan``: the pick's (``strict=False``), if planned
+        already.  (Through :meth:`pick` and :meth:`place`, as
         :func:`~.relocate.execute_relocate` does, so that what stands in for either serves
         here too.)"""
-        held = self.pick(obs, strict=False, across=across)
+        held = self.pick(obs, strict=False, across=across, plan=plan)
         return self.place(held, self.relocated_pose(obs, xy, dyaw), symmetric=False)
 
     @staticmethod
@@ -142,12 +154,15 @@ class Skills(SkillContext):
         start is in reach, or the block would leave the free table."""
         return _or_raise(plan_slide(self, obs, away), SkillError)
 
-    def crowding(self, obs: BlockObservation, strict: bool = False) -> Obstacle | None:
+    def crowding(
+        self, obs: BlockObservation, strict: bool = False, plan: PickPlan | None = None
+    ) -> Obstacle | None:
         """The block known that the open pads of ``obs``'s grasp come down onto where every
-        reachable vertical grasp of :meth:`pick` (``strict`` as there) has its pads meet
-        another block (:func:`~.pick.pads_blocker`); None if one keeps clear or none is
-        reachable."""
-        plan = plan_pick(self, obs, strict)
+        reachable vertical grasp of :meth:`pick` (``strict`` as there; ``plan``: its plan,
+        if planned already) has its pads meet another block (:func:`~.pick.pads_blocker`);
+        None if one keeps clear or none is reachable."""
+        if plan is None:
+            plan = plan_pick(self, obs, strict)
         if isinstance(plan, Refusal) or not plan.crowded:
             return None
         return pads_blocker(self, obs, plan.poses[0], plan.grasp.width)

@@ -32,6 +32,7 @@ __all__ = [
     "both_ways",
     "closing_axis",
     "descent",
+    "other_blocks",
     "pads_blocker",
     "execute_pick",
     "grasp_plans",
@@ -203,29 +204,47 @@ def _first_reachable(
     (crowded).  The gripper opens for that plan's width, and the transfer chooses among its
     poses."""
     passes = (True,) if clear is None else (True, False)
+    judged: dict[int, bool] = {}  # clear(T, p) by id(T): asked once per pose
+
+    def is_clear(T: pin.SE3, p: GraspPlan) -> bool:
+        if id(T) not in judged:
+            judged[id(T)] = clear is None or clear(T, p)
+        return judged[id(T)]
+
     for want in passes:
         for opts, clearance in tries:
             for plan in dict.fromkeys(p for _, p in opts):
-                poses = [T for T, p in opts if p is plan and (clear is None or clear(T, p) == want)]
+                poses = [T for T, p in opts if p is plan and is_clear(T, p) == want]
                 cands = within_reach(ctx, poses, clearance)
                 if cands:
                     return cands, plan, not want
     return None
 
 
+def other_blocks(ctx: SkillContext, obs: BlockObservation) -> list[Obstacle]:
+    """The blocks known (seen or placed, :attr:`Motion.obstacles`) but ``obs`` itself
+    (:meth:`Obstacle.near`)."""
+    known = ctx.motion.obstacles() if ctx.motion.obstacles is not None else []
+    mine = Obstacle.of_block(obs.class_name, obs.T_world_block)
+    return [ob for ob in known if not mine.near(ob)]
+
+
 def pads_blocker(
-    ctx: SkillContext, obs: BlockObservation, T: pin.SE3, width: float
+    ctx: SkillContext,
+    obs: BlockObservation,
+    T: pin.SE3,
+    width: float,
+    others: list[Obstacle] | None = None,
 ) -> Obstacle | None:
     """The block known (seen or placed, :attr:`Motion.obstacles`) that the open pads come down
     onto on the way to the vertical grasp ``T`` of ``obs`` (pads opened for ``width``), or
     None.  The way down is the vertical line from ``approach_height`` above ``T``, sampled
     10 mm apart; a pad point over another block's footprint grown by 5 mm lower than its top
-    meets it.  ``obs`` itself (:meth:`Obstacle.near`) is not counted.  Two blocks
-    lying 6 mm apart meet it: pads opened ``open_margin`` wider than a block reach 16 mm
-    past its faces."""
-    known = ctx.motion.obstacles() if ctx.motion.obstacles is not None else []
-    mine = Obstacle.of_block(obs.class_name, obs.T_world_block)
-    others = [ob for ob in known if not mine.near(ob)]
+    meets it.  ``obs`` itself is not counted (``others``: :func:`other_blocks`, if known
+    already).  Two blocks lying 6 mm apart meet it: pads opened ``open_margin`` wider than a
+    block reach 16 mm past its faces."""
+    if others is None:
+        others = other_blocks(ctx, obs)
     if not others:
         return None
     h = ctx.s.approach_height
@@ -291,7 +310,10 @@ def plan_pick(
     if not strict and obs.face == "upright":
         tilts = [(T, p) for T0, p in options for T in tilted(ctx, obs, T0, p.width)]
         tries.append((tilts, 0.012))
-    found = _first_reachable(ctx, tries, lambda T, p: pads_blocker(ctx, obs, T, p.width) is None)
+    others = other_blocks(ctx, obs)
+    found = _first_reachable(
+        ctx, tries, lambda T, p: pads_blocker(ctx, obs, T, p.width, others) is None
+    )
     if found is None:
         return Refusal("pick", NO_REACH)
     poses, grasp, crowded = found

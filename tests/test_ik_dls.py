@@ -91,3 +91,36 @@ def test_bad_input_is_a_clear_error(robot, target, q, match):
             ik.solve(target, q)
     with pytest.raises(ValueError, match=match):
         DLSIK(robot).step(target, q, 0.002)
+
+
+def test_an_attempt_that_stops_improving_is_abandoned_for_a_restart(robot):
+    """A target 2 m from the base is out of reach: the residual settles at the reach deficit
+    and the attempt ends once it has not halved over ``stall_iterations``, long before its
+    iteration bound, so the time budget goes to restarts."""
+    ik = DLSRestartsIK(robot, attempt_iterations=200, stall_iterations=5)
+    T = pin.SE3(np.eye(3), robot.fk(np.zeros(6)).translation + np.array([2.0, 0.0, 0.0]))
+    q, iterations, converged, p2 = ik._attempt(
+        np.array([0.3, -1.3, 1.4, -1.6, -1.2, 0.5]), T, deadline=np.inf
+    )
+    assert not converged
+    assert iterations < 60
+    assert np.sqrt(p2) > 1.0  # metres short of the target: a reach deficit, not a tolerance miss
+
+
+def test_dls_restarts_solves_from_a_start_whose_own_descent_stalls(robot):
+    """From a start whose single attempt stalls short of the target, the restarts land within
+    1e-5 m and rad of it."""
+    ik = DLSRestartsIK(robot, time_budget_s=0.5)
+    T = robot.fk(np.array([0.4, -1.0, 1.2, -1.7, -1.5, 0.2]))
+    rng = np.random.default_rng(3)
+    for _ in range(200):
+        q_start = rng.uniform(robot.limits.lower, robot.limits.upper)
+        *_, converged, p2 = ik._attempt(q_start, T, deadline=np.inf)
+        if not converged and np.sqrt(p2) > 0.01:
+            break
+    else:
+        pytest.fail("no start among 200 stalls: the scene of this test no longer holds")
+    res = ik.solve(T, q_start)
+    assert res.success
+    assert res.pos_err <= 1e-5 and res.rot_err <= 1e-5
+    assert res.iterations > 0

@@ -2,7 +2,7 @@
 
 - ``analytic``: closed form, all 8 branches, batched in numpy.
 - ``dls``: the seed report's scaled-step / damped-least-squares differential IK
-  (``dls_restarts``: the same iteration with random restarts for global solving).
+  (``dls_restarts``: damped least squares with restarts on stall, for global solving).
 - ``qp``: a mink QP IK with keep-out barriers (shoulder, wrist, elbow) and collision limits.
 
 :func:`make_solver` builds one by name, so configs and benchmarks can swap them.

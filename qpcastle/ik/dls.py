@@ -1,5 +1,5 @@
-"""The seed report's differential IK (scaled step / damped least squares), and a variant with
-random restarts for global solving.
+"""The seed report's differential IK (scaled step / damped least squares), and a damped
+least-squares solver with random restarts for global solving (:class:`DLSRestartsIK`).
 
 One iteration at configuration q, toward the tcp target (p_d, R_d), all in world axes:
 
@@ -126,13 +126,22 @@ class DLSIK(IKSolver):
 
 
 class DLSRestartsIK(DLSIK):
-    """The report's iteration with random restarts, for global solving under a time budget.
+    """Damped least squares with random restarts, for global solving under a time budget.
 
-    Each attempt runs the report's iteration with a larger step bound (``max_step``, default
-    0.5 rad: the 0.032 rad of the report needs hundreds of iterations to cross the joint space)
-    for at most ``attempt_iterations``; it ends early when the residual is within
-    ``success_tol``.  The first attempt starts at ``q_init``, the next ones at configurations
-    drawn uniformly within the joint limits from a seeded generator.
+    Each attempt iterates, from its start configuration, the damped least-squares step with a
+    small constant damping ``k`` (the report's switch to ``k = 0.04`` near singular Jacobians
+    makes it crawl there; here ``k`` only regularises)
+
+        dq = J^T (J J^T + k^2 I)^-1 e,      dq <- dq * min(1, max_step / max|dq|),
+
+    ``e`` the report's error (position m; rotation vector rad, world axes), with a larger step
+    bound (``max_step``, default 0.5 rad: the 0.032 rad of the report needs hundreds of
+    iterations to cross the joint space).  An attempt succeeds when the position and rotation
+    errors are each within ``success_tol``; it is abandoned as stuck in a local minimum when
+    ``|e|^2`` has not halved over ``stall_iterations`` iterations, or after
+    ``attempt_iterations``.  The first attempt starts at ``q_init``, the next ones at
+    configurations drawn uniformly within the joint limits from a seeded generator, until the
+    time budget is spent; the answer is then the attempt that came closest in position.
     """
 
     name = "dls_restarts"
@@ -143,54 +152,81 @@ class DLSRestartsIK(DLSIK):
         settings: DLSSettings | None = None,
         success_tol: tuple[float, float] = (1e-5, 1e-5),
         max_step: float = 0.5,
+        damping: float = 1e-3,
         attempt_iterations: int = 30,
+        stall_iterations: int = 5,
         time_budget_s: float = 0.005,
         seed: int = 0,
     ):
         super().__init__(robot, settings, success_tol)
-        if max_step <= 0 or attempt_iterations <= 0 or time_budget_s <= 0:
-            raise ValueError("max_step, attempt_iterations and time_budget_s must be positive")
+        if min(max_step, damping, attempt_iterations, stall_iterations, time_budget_s) <= 0:
+            raise ValueError(
+                "max_step, damping, attempt_iterations, stall_iterations and time_budget_s "
+                "must be positive"
+            )
         self.max_step = max_step
+        self.damping = damping
         self.attempt_iterations = attempt_iterations
+        self.stall_iterations = stall_iterations
         self.time_budget_s = time_budget_s
         self.rng = np.random.default_rng(seed)
 
     def _attempt(
         self, q0: np.ndarray, T_d: pin.SE3, deadline: float
-    ) -> tuple[np.ndarray, int, bool]:
+    ) -> tuple[np.ndarray, int, bool, float]:
+        """(q, iterations, converged, squared position error at q) of one attempt from q0."""
+        model, data, frame = self.robot.model, self.robot.data, self.robot.tcp_id
+        p_d, R_d = T_d.translation, T_d.rotation
+        ptol2, rtol2 = self.success_tol[0] ** 2, self.success_tol[1] ** 2
+        k2_eye = self.damping**2 * self._eye6
         q = q0.copy()
-        ptol, rtol = self.success_tol
-        for it in range(self.attempt_iterations):
-            dq, T_e = self._iteration(q, T_d, self.max_step)
-            # T_e is the pose at q (before the step): check convergence on it.
-            dp = np.linalg.norm(T_d.translation - T_e[:3, 3])
-            if dp <= ptol:
-                _, re = pose_error(pin.SE3(T_e), T_d)
-                if re <= rtol:
-                    return q, it, True
-            if time.perf_counter() > deadline:
-                return q, it, False
+        e = np.empty(6)
+        best = np.inf
+        since_best = 0
+        it = 0
+        while True:
+            J = pin.computeFrameJacobian(model, data, q, frame, pin.LOCAL_WORLD_ALIGNED)
+            T_e = pin.updateFramePlacement(model, data, frame)
+            R_e = T_e.rotation
+            e[:3] = p_d - T_e.translation
+            e[3:] = R_e @ pin.log3(R_e.T @ R_d)
+            p2 = float(e[:3] @ e[:3])
+            r2 = float(e[3:] @ e[3:])
+            if p2 <= ptol2 and r2 <= rtol2:
+                return q, it, True, p2
+            if p2 + r2 < 0.5 * best:
+                best, since_best = p2 + r2, 0
+            else:
+                since_best += 1
+            if (
+                since_best >= self.stall_iterations
+                or it >= self.attempt_iterations
+                or time.perf_counter() > deadline
+            ):
+                return q, it, False, p2
+            dq = J.T @ np.linalg.solve(J @ J.T + k2_eye, e)
+            peak = np.abs(dq).max()
+            if peak > self.max_step:
+                dq *= self.max_step / peak
             q += dq
-        return q, self.attempt_iterations, False
+            it += 1
 
     def solve(self, T_target, q_init, time_budget_s: float | None = None) -> IKResult:
         T_d = as_target(T_target)
         q = as_configuration(q_init, self.robot, "q_init")
         budget = self.time_budget_s if time_budget_s is None else time_budget_s
         deadline = time.perf_counter() + budget
+        lower, upper = self.robot.limits.lower, self.robot.limits.upper
         total = 0
-        best = q
-        best_err = np.inf
+        best, best_err = q, np.inf
         start = q
         while True:
-            qa, it, ok = self._attempt(start, T_d, deadline)
+            qa, it, ok, err = self._attempt(start, T_d, deadline)
             total += it
             if ok:
                 return self._result(self._wrap(qa), T_d, total, self.success_tol)
-            err = pose_error(self.robot.fk(qa), T_d)[0]
             if err < best_err:
                 best, best_err = qa, err
             if time.perf_counter() > deadline:
-                break
-            start = self.rng.uniform(self.robot.limits.lower, self.robot.limits.upper)
-        return self._result(self._wrap(best), T_d, total, self.success_tol)
+                return self._result(self._wrap(best), T_d, total, self.success_tol)
+            start = self.rng.uniform(lower, upper)

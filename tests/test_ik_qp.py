@@ -307,3 +307,132 @@ def test_no_sample_of_a_tracked_line_enters_a_zone_leaves_the_limits_or_touches(
         assert barriers(robot, q).min() >= 0.0
         assert robot.within_limits(q)
         assert min_obstacle_distance(ik, q) >= 0.0
+
+
+def _reported_as_measured(robot, ik, res, T) -> None:
+    """A step reports success exactly when the robot's own kinematics puts the tcp within the
+    solver's tolerances of the target."""
+    pe = np.linalg.norm(robot.fk(res.q).translation - T.translation)
+    R = robot.fk(res.q).rotation
+    re = np.linalg.norm(pin.log3(R.T @ T.rotation))
+    tol_p, tol_r = ik.settings.tol_position, ik.settings.tol_orientation
+    assert res.success == bool(pe <= tol_p and re <= tol_r)
+
+
+@settings(
+    max_examples=100,
+    deadline=None,
+    derandomize=True,
+    suppress_health_check=[HealthCheck.too_slow],
+)
+@given(seed=st.integers(0, 2**31 - 1), joint=st.sampled_from([4, 2]))
+def test_a_path_through_the_wrist_or_elbow_singularity_is_reported_unfollowed_not_entered(
+    robot, ik, seed, joint
+):
+    """The tcp path that a joint-space line traces through the wrist (q5 = k pi) or elbow
+    (q3 = k pi) singularity, other joints of a random clear start held: on this branch the
+    exact solution passes through the zone's core.  At every sample (500 Hz): every barrier
+    >= 0, the joints within their limits, no contact; success is reported exactly when the
+    tcp is within tolerance; and the sample whose exact solution lies at the core is reported
+    unfollowed."""
+    rng = np.random.default_rng(seed)
+    q_a = _clear_start(robot, ik, rng)
+    core = np.pi * np.round(q_a[joint] / np.pi)  # the nearest singular value of the joint
+    side = rng.choice([-1.0, 1.0])
+    q_a[joint] = core + side * rng.uniform(0.25, 0.5)
+    if not robot.within_limits(q_a) or barriers(robot, q_a).min() <= 0.02:
+        return  # the held joints put this start in another zone: nothing to test here
+    if min_obstacle_distance(ik, q_a) <= 0.02:
+        return
+    span = 2.0 * (core - q_a[joint])  # to the mirror of the start across the core
+    n = 250
+    q = q_a.copy()
+    for k in range(1, n + 1):
+        q_exact = q_a.copy()
+        q_exact[joint] += span * k / n
+        T = robot.fk(q_exact)
+        res = ik.step(T, q, DT)
+        q = res.q
+        assert barriers(robot, q).min() >= 0.0
+        assert robot.within_limits(q)
+        assert min_obstacle_distance(ik, q) >= 0.0
+        _reported_as_measured(robot, ik, res, T)
+        if k == n // 2:  # the exact solution on the core: |sin| = 0 < eps
+            assert not res.success
+
+
+@settings(
+    max_examples=60,
+    deadline=None,
+    derandomize=True,
+    suppress_health_check=[HealthCheck.too_slow],
+)
+@given(seed=st.integers(0, 2**31 - 1))
+def test_sliding_along_the_shoulder_boundary_while_pressing_into_it_never_enters(robot, ik, seed):
+    """A start with the wrist centre 0-5 mm outside the shoulder zone; the target pose turns
+    about the joint-1 axis (0.6 rad) while the tcp is drawn 50 mm toward the axis: the path
+    slides along the boundary and presses into it.  At every sample: every barrier >= 0, the
+    joints within their limits, no contact, success reported exactly as measured."""
+    rng = np.random.default_rng(seed)
+    r = KEEP.r_shoulder
+    for _ in range(20_000):
+        q = robot.random_configurations(1, rng)[0]
+        b = barriers(robot, q)
+        if 0.0 < b[0] < 0.005 and b[1:].min() > 0.02 and min_obstacle_distance(ik, q) > 0.02:
+            break
+    else:
+        pytest.fail(f"no start found within 5 mm of the {r} m shoulder boundary")
+    o, u = robot.shoulder_axis
+    T0 = robot.fk(q)
+    radial = (T0.translation - o) - ((T0.translation - o) @ u) * u
+    inward = -radial / max(np.linalg.norm(radial), 1e-9)
+    turn = rng.choice([-1.0, 1.0]) * 0.6
+    n = 300
+    for k in range(1, n + 1):
+        s = k / n
+        Rz = pin.AngleAxis(turn * s, u).matrix()
+        p = o + Rz @ (T0.translation - o + 0.05 * s * inward)
+        T = pin.SE3(Rz @ T0.rotation, p)
+        res = ik.step(T, q, DT)
+        q = res.q
+        assert barriers(robot, q).min() >= 0.0
+        assert robot.within_limits(q)
+        assert min_obstacle_distance(ik, q) >= 0.0
+        _reported_as_measured(robot, ik, res, T)
+
+
+def test_the_joint_box_joins_range_and_speed_and_holds_a_zero_step():
+    from qpcastle.ik.joint_box import JointBox
+
+    box = JointBox(np.full(2, -1.0), np.full(2, 1.0), np.array([2.0, 0.5]), gain=0.95)
+    lb, ub = box.bounds(np.array([0.0, 0.999]), 0.01)
+    np.testing.assert_allclose(lb, [-0.02, -0.005])  # speed: v dt (rad)
+    np.testing.assert_allclose(ub, [0.02, 0.95 * 0.001])  # range: 0.95 of the 1 mrad left
+    lb, ub = box.bounds(np.array([-1.0, 1.0]), 0.01)  # on the range ends: no step outward
+    assert lb[0] == 0.0 and ub[1] == 0.0 and ub[0] > 0.0 and lb[1] < 0.0
+    with pytest.raises(ValueError, match="velocity"):
+        JointBox(np.zeros(1), np.ones(1), np.zeros(1))
+    with pytest.raises(ValueError, match="below"):
+        JointBox(np.ones(1), np.zeros(1), np.ones(1))
+
+
+def test_no_arm_geom_gets_nearer_an_obstacle_than_the_reach_bound_allows(robot, ik):
+    """The bound behind skipping far pairs at the end of a step: for random configurations
+    and steps up to 0.3 rad per joint, no pair's distance changes by more than R |dq|_1."""
+    rng = np.random.default_rng(5)
+    m = ik.model
+    d0, d1 = mujoco.MjData(m), mujoco.MjData(m)
+    worst = 0.0
+    for _ in range(300):
+        q = robot.random_configurations(1, rng)[0]
+        dq = rng.uniform(-0.3, 0.3, size=6)
+        d0.qpos[:], d1.qpos[:] = q, q + dq
+        mujoco.mj_kinematics(m, d0)
+        mujoco.mj_kinematics(m, d1)
+        for a, b in ik.collision_limit.geom_id_pairs:
+            change = abs(
+                mujoco.mj_geomDistance(m, d1, a, b, 10.0, None)
+                - mujoco.mj_geomDistance(m, d0, a, b, 10.0, None)
+            )
+            worst = max(worst, change / np.abs(dq).sum())
+    assert 0.1 < worst <= ik._reach  # m per rad: the bound holds and is not vacuous

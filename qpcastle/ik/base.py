@@ -26,6 +26,7 @@ __all__ = [
     "pose_error",
 ]
 
+_EYE3 = np.eye(3)
 _ORTHO_TOL = 1e-6
 
 
@@ -54,8 +55,8 @@ def as_target(T: pin.SE3 | np.ndarray) -> pin.SE3:
             or a homogeneous matrix whose last row is not [0, 0, 0, 1].
     """
     if isinstance(T, pin.SE3):  # its last row is [0, 0, 0, 1] by construction
-        M = T.homogeneous
-        if not np.isfinite(M).all():
+        R, p = T.rotation, T.translation
+        if not (np.isfinite(R).all() and np.isfinite(p).all()):
             raise ValueError("target pose: contains NaN or infinite entries")
     else:
         M = np.asarray(T, dtype=float)
@@ -67,13 +68,13 @@ def as_target(T: pin.SE3 | np.ndarray) -> pin.SE3:
             raise ValueError("target pose: contains NaN or infinite entries")
         if not np.allclose(M[3], [0.0, 0.0, 0.0, 1.0], atol=_ORTHO_TOL):
             raise ValueError(f"target pose: last row must be [0, 0, 0, 1], got {M[3]}")
-    R = M[:3, :3]
-    ortho = np.abs(R.T @ R - np.eye(3)).max()
+        R, p = M[:3, :3], M[:3, 3]
+    ortho = np.abs(R.T @ R - _EYE3).max()
     if ortho > _ORTHO_TOL:
         raise ValueError(f"target pose: rotation is not orthonormal (|R^T R - I| = {ortho:.2e})")
     if np.linalg.det(R) < 0:
         raise ValueError("target pose: rotation is a reflection (det R < 0)")
-    return pin.SE3(R.copy(), M[:3, 3].copy())
+    return pin.SE3(R.copy(), p.copy())
 
 
 def as_configuration(q: np.ndarray, robot: RobotModel, name: str = "q") -> np.ndarray:

@@ -9,10 +9,12 @@ One step solves, for the displacement :math:`\Delta q` of one period dt,
     \quad \text{s.t.} \quad G \Delta q \le h,
 
 with e the tcp pose error (a body twist, :class:`mink.FrameTask` on the site ``tcp``), the
-posture task targeting the current configuration (so it only damps the step), and the rows G, h
-of: :class:`mink.ConfigurationLimit` (joint ranges of the URDF), :class:`mink.VelocityLimit`
-(:math:`|\Delta q| \le v_{max}\, dt`), the collision limit between the arm's distal links and the
-``table`` and ``box`` geoms, and the three keep-outs of :mod:`qpcastle.ik.keepout`.
+posture task targeting the current configuration (so it only damps the step), the rows G, h
+of the collision limit between the arm's distal links and the ``table`` and ``box`` geoms and
+of the three keep-outs of :mod:`qpcastle.ik.keepout`, and box bounds
+:math:`lb \le \Delta q \le ub` joining the joint ranges of the URDF and the speed limits
+:math:`|\Delta q| \le v_{max}\, dt` (:mod:`qpcastle.ik.joint_box`, the rows of
+:class:`mink.ConfigurationLimit` and :class:`mink.VelocityLimit` given as bounds).
 
 ``step`` is one such QP with the control period (500 Hz: dt = 0.002 s); ``solve`` repeats it with
 a virtual period ``solve_dt`` (0.1 s) so that the speed limit does not throttle the search.
@@ -34,10 +36,11 @@ import qpsolvers
 from ..model.mjcf import arm_geom_names, build_arm_model
 from ..model.robot import JOINT_NAMES, RobotModel
 from .base import IKResult, IKSolver, as_configuration, as_target, pose_error
+from .joint_box import JointBox
 from .keepout import BarrierLimit, keepout_limits
 from .settings import KeepoutSettings, QPSettings
 
-__all__ = ["QPIK", "DisplacementCollisionLimit", "COLLISION_LINKS"]
+__all__ = ["QPIK", "DisplacementCollisionLimit", "COLLISION_LINKS", "reach_bound"]
 
 #: Arm links kept off the table and the box.  The base, shoulder and upper arm stay above
 #: z = 1.23 m whatever q (the box top is at 1.015 m), so they are left out of the pair list.
@@ -68,11 +71,20 @@ class DisplacementCollisionLimit(mink.CollisionAvoidanceLimit):
     bound, the convention of :class:`mink.ConfigurationLimit` and the keep-outs.
     """
 
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        #: Per pair: had a row at the last evaluation (closer than the detection distance).
+        #: A pair without one was at least ``collision_detection_distance`` apart (mink's
+        #: broadphase only drops pairs that far apart).
+        self.near = np.ones(len(self.geom_id_pairs), dtype=bool)
+
     def compute_qp_inequalities(
         self, configuration: mink.Configuration, dt: float
     ) -> mink.Constraint:
         del dt
-        return super().compute_qp_inequalities(configuration, 1.0)
+        constraint = super().compute_qp_inequalities(configuration, 1.0)
+        np.isfinite(constraint.h, out=self.near)
+        return constraint
 
 
 class QPIK(IKSolver):
@@ -113,7 +125,8 @@ class QPIK(IKSolver):
 
     Attributes:
         configuration: the mink configuration (scratch; the solver's state is only the model).
-        tasks, limits: the mink tasks and limits, built once and reused at every step.
+        frame_task: the mink tcp task; limits: the mink limits giving QP rows (collision,
+            keep-outs); box: the joint ranges and speeds as bounds; all built once and reused.
         keepouts: the shoulder, wrist and elbow keep-outs (also in ``limits``).
 
     Not thread-safe: one QPIK per thread (it shares the robot's Pinocchio data).
@@ -147,8 +160,11 @@ class QPIK(IKSolver):
             orientation_cost=settings.orientation_cost,
             gain=settings.gain,
         )
-        self.posture_task = mink.PostureTask(model, cost=settings.posture_cost)
-        self.tasks = [self.frame_task, self.posture_task]
+        # The posture task targets the current configuration: its error is zero and its
+        # Jacobian I, so it adds w_p^2 I to the QP's Hessian and nothing else; it is folded
+        # into the damping term rather than assembled as a task at every step.
+        self._damping = settings.damping + settings.posture_cost**2
+        self._eye = np.eye(model.nv)
 
         velocity = robot.limits.velocity * settings.velocity_scale
         arm_geoms = list(arm_geom_names(model, COLLISION_LINKS))
@@ -161,13 +177,12 @@ class QPIK(IKSolver):
             minimum_distance_from_collisions=settings.collision_min_distance,
             collision_detection_distance=settings.collision_detection_distance,
         )
+        self._reach = reach_bound(
+            model, [g for pair in self.collision_limit.geom_id_pairs for g in pair]
+        )
         self.keepouts: tuple[BarrierLimit, ...] = keepout_limits(model, keepout)
-        self.limits: list[mink.Limit] = [
-            mink.ConfigurationLimit(model),
-            mink.VelocityLimit(model, dict(zip(JOINT_NAMES, velocity, strict=True))),
-            self.collision_limit,
-            *self.keepouts,
-        ]
+        self.box = JointBox(robot.limits.lower, robot.limits.upper, velocity)
+        self.limits: list[mink.Limit] = [self.collision_limit, *self.keepouts]
         self._tol = (settings.tol_position, settings.tol_orientation)
         self._target = np.zeros(7)  # wxyz_xyz of the frame task target
         self._lower, self._upper = robot.limits.lower, robot.limits.upper
@@ -256,7 +271,6 @@ class QPIK(IKSolver):
     def _solve_qp(self, q: np.ndarray, dt: float) -> np.ndarray | None:
         """Δq (rad) of one QP step from q, or None if the QP solver finds no solution."""
         self.configuration.update(q)
-        self.posture_task.set_target(q)
         dq = self._qp(dt)
         if dq is None and any(k.value < 0.0 for k in self.keepouts):
             # Inside a zone, recovering by γ|h| may be too fast for the speed limit: hold instead.
@@ -270,52 +284,73 @@ class QPIK(IKSolver):
         return dq
 
     def _qp(self, dt: float) -> np.ndarray | None:
-        # build_ik rather than solve_ik: the QP's unknown is Δq itself (hinges: q + Δq is
-        # mink's integration of v = Δq / dt over dt), and q was validated by as_configuration.
-        problem = mink.build_ik(
-            self.configuration, self.tasks, dt, self.settings.damping, self.limits
-        )
+        """Δq of the QP at the configuration's current q (None if the solver finds none).
+
+        Assembled here rather than by ``mink.build_ik``: the QP's unknown is Δq itself (hinges:
+        q + Δq is mink's integration of v = Δq / dt over dt), the objective is the frame task's
+        plus ``_damping`` I, the rows are the limits', and the joint ranges and speeds enter as
+        the box bounds of :class:`JointBox`.
+        """
+        conf = self.configuration
+        H, c = self.frame_task.compute_qp_objective(conf)
+        H = H + self._damping * self._eye
+        rows = [limit.compute_qp_inequalities(conf, dt) for limit in self.limits]
+        G = np.vstack([r.G for r in rows])
+        h = np.concatenate([r.h for r in rows])
+        lb, ub = self.box.bounds(conf.q, dt)
+        problem = qpsolvers.Problem(H, c, G, h, lb=lb, ub=ub)
         result = qpsolvers.solve_problem(problem, solver=self.settings.solver)
         if not result.found or result.x is None or not np.all(np.isfinite(result.x)):
             return None
         return result.x
 
     def _safe_step(self, q: np.ndarray, dq: np.ndarray) -> np.ndarray:
-        """q + dq within the joint limits, halved while it ends inside a keep-out zone or in
+        r"""q + dq within the joint limits, halved while it ends inside a keep-out zone or in
         contact with an obstacle that it starts clear of.
 
         The QP rows are linearised: on a long step (solve) second-order terms could carry the
         wrist centre across the shoulder boundary, and a geom farther than the detection distance
         has no row at all.  Zones and contacts the step starts in are left to their QP rows (no
         deeper, to first order), so that the arm can leave them.
+
+        Which pairs need the exact test at the end: those with a row (closer than the detection
+        distance D at q) that are clear at q, and the others only when the step could close D.
+        No point of the arm moves by more than :math:`R\,|\Delta q|_1` (``_reach``: a bound
+        on any collision geom's distance from any joint axis), so a pair at least D apart stays
+        apart while :math:`R\,|\Delta q|_1 < D`, which a control-rate step always meets.
+
+        Precondition: the limits were last evaluated at q (``_solve_qp(q, ...)``).
         """
-        pairs = self.collision_limit.geom_id_pairs
+        limit = self.collision_limit
         data = self.configuration.data  # kinematics at q (updated by _solve_qp)
-        clear = np.array(
-            [mujoco.mj_geomDistance(self.model, data, a, b, 0.0, None) >= 0.0 for a, b in pairs]
-        )
-        outside = np.array([k.value for k in self.keepouts]) >= 0.0
+        near, far = [], []
+        for (a, b), has_row in zip(limit.geom_id_pairs, limit.near, strict=True):
+            if not has_row:
+                far.append((a, b))
+            elif mujoco.mj_geomDistance(self.model, data, a, b, 0.0, None) >= 0.0:
+                near.append((a, b))
+        outside = [k for k in self.keepouts if k.value >= 0.0]
         alpha = 1.0
         for _ in range(_MAX_HALVINGS):
             q_new = np.clip(q + alpha * dq, self._lower, self._upper)
-            if self._admissible(q_new, outside, clear):
+            reach = self._reach * float(np.abs(q_new - q).sum())
+            pairs = near + far if reach >= limit.collision_detection_distance else near
+            if self._admissible(q_new, outside, pairs):
                 return q_new
             alpha *= 0.5
         return q.copy()
 
-    def _admissible(self, q: np.ndarray, outside: np.ndarray, clear: np.ndarray) -> bool:
-        """q is outside the zones flagged ``outside`` and clear of the obstacle pairs flagged
-        ``clear`` (kinematics on a scratch configuration)."""
+    def _admissible(self, q: np.ndarray, zones: list[BarrierLimit], pairs: list) -> bool:
+        """q is outside ``zones`` and its geom ``pairs`` are apart (kinematics on a scratch
+        configuration)."""
         check = self._check
         check.update(q)
-        for k, flag in zip(self.keepouts, outside, strict=True):
-            if flag and k.barrier(check) < 0.0:
-                return False
+        if any(k.barrier(check) < 0.0 for k in zones):
+            return False
         data = check.data
-        for (a, b), flag in zip(self.collision_limit.geom_id_pairs, clear, strict=True):
-            if flag and mujoco.mj_geomDistance(self.model, data, a, b, 0.0, None) < 0.0:
-                return False
-        return True
+        return all(
+            mujoco.mj_geomDistance(self.model, data, a, b, 0.0, None) >= 0.0 for a, b in pairs
+        )
 
     def _measure(self, q: np.ndarray, T: pin.SE3, iterations: int) -> IKResult:
         pe, re = pose_error(self.robot.fk(q), T)
@@ -326,6 +361,32 @@ class QPIK(IKSolver):
             pos_err=pe,
             rot_err=re,
         )
+
+
+def reach_bound(model: mujoco.MjModel, geom_ids: list[int]) -> float:
+    """R (m): no point of the given geoms is farther than R from the axis of any joint above it
+    (geoms of the world body, which no joint moves, are left out).
+
+    A point's distance from a joint's axis is at most its distance from the joint's anchor,
+    which is at most the length of the kinematic chain between them: the offsets of the bodies
+    below the first joint's body down to the geom's, the geom's offset in its body and its
+    bounding radius, plus the largest joint anchor offset.  So a hinge step Δq moves any of
+    these points by at most R |Δq|_1 (a rotation by θ moves a point r from its axis by
+    2 r sin(θ/2) <= r θ), whatever q.
+    """
+    top = int(model.jnt_bodyid[0])
+    anchor = float(np.linalg.norm(model.jnt_pos, axis=1).max()) if model.njnt else 0.0
+    bound = 0.0
+    for g in set(geom_ids):
+        if model.geom_bodyid[g] == 0:
+            continue
+        r = float(np.linalg.norm(model.geom_pos[g]) + model.geom_rbound[g])
+        b = int(model.geom_bodyid[g])
+        while b not in (top, 0):
+            r += float(np.linalg.norm(model.body_pos[b]))
+            b = int(model.body_parentid[b])
+        bound = max(bound, r)
+    return bound + anchor
 
 
 def _score(res: IKResult) -> float:

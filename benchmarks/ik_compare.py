@@ -10,13 +10,21 @@ within 1e-5 (TRAC-IK's per-component criterion), checked with our Pinocchio FK f
 Tracking: the paths of ``tracking_paths.py`` at the control rate; per sample violations of the
 keep-outs, the joint limits and arm-table/box contact, tracking errors, time per step.
 Writes JSON (atomically) and prints a table.
+
+``--n 1000 10000`` runs the global benchmark at each sample size (``global_by_n``; ``global``
+is the largest); ``--busy-other-core`` pins this process to one core and keeps the other busy
+with a single-threaded matrix-product loop for the whole run, so that the step times are those
+of a loaded machine.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
+import subprocess
 import sys
 import time
+from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
@@ -265,8 +273,15 @@ def bench_tracking(robot: RobotModel, n_per_family: int, dt: float) -> tuple[dic
     settings = load_ik_settings()
     ko = settings.keepout
     analytic = make_solver("analytic", robot)
-    paths = make_paths(robot, analytic, n_per_family=n_per_family, dt=dt)
     contact = ContactChecker(robot)
+    paths = make_paths(
+        robot,
+        analytic,
+        n_per_family=n_per_family,
+        dt=dt,
+        clearance=contact.min_distance,
+        min_clearance=settings.qp.collision_min_distance,
+    )
     feasible = [
         _feasible(robot, analytic, p, ko, contact, settings.qp.collision_min_distance)
         for p in paths
@@ -364,6 +379,39 @@ def bench_tracking(robot: RobotModel, n_per_family: int, dt: float) -> tuple[dic
 
 
 # ----------------------------------------------------------------------------------------
+_BUSY_LOOP = "import numpy as np\na = np.random.rand(400, 400)\nwhile True:\n    a @ a\n"
+
+
+@contextmanager
+def other_core_busy(enabled: bool):
+    """Pin this process to its first allowed core and keep the next one busy (a single-threaded
+    numpy matrix-product loop in a child process) until the block ends.  Yields the description
+    recorded in the JSON (None when not enabled)."""
+    if not enabled:
+        yield None
+        return
+    cores = sorted(os.sched_getaffinity(0))
+    if len(cores) < 2:
+        raise SystemExit("--busy-other-core: this machine has a single core to run on")
+    mine, other = cores[0], cores[1]
+    env = os.environ | {
+        k: "1" for k in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
+    }
+    child = subprocess.Popen([sys.executable, "-c", _BUSY_LOOP], env=env)
+    try:
+        os.sched_setaffinity(child.pid, {other})
+        os.sched_setaffinity(0, {mine})
+        yield {
+            "bench_core": mine,
+            "busy_core": other,
+            "load": "single-threaded 400x400 matmul loop",
+        }
+    finally:
+        child.kill()
+        child.wait()
+        os.sched_setaffinity(0, set(cores))
+
+
 def print_tables(result: dict) -> None:
     from rich.console import Console
     from rich.table import Table
@@ -394,7 +442,7 @@ def print_tables(result: dict) -> None:
         "collisions",
         "max err mm / deg (feasible)",
         "max err mm (all)",
-        "mean step us",
+        "mean / p99 step us",
     ):
         t.add_column(c, justify="right")
     for name in ("dls", "qp"):
@@ -411,7 +459,7 @@ def print_tables(result: dict) -> None:
             f"{r['paths_starting_in_contact']} paths starting in contact)",
             f"{r['max_pos_err_mm']:.3f} / {r['max_rot_err_deg']:.3f}",
             f"{r['max_pos_err_mm_all_paths']:.1f}",
-            f"{r['mean_step_us']:.0f}",
+            f"{r['mean_step_us']:.0f} / {r['p99_step_us']:.0f}",
         )
     con.print(t)
 
@@ -466,24 +514,44 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--quick", action="store_true", help="small sizes (under 60 s)")
     p.add_argument("--json", type=Path, required=True, help="where to write the JSON result")
-    p.add_argument("--n", type=int, help="global queries (default 10000, quick 1000)")
+    p.add_argument(
+        "--n", type=int, nargs="+", help="global queries, one or more sizes (10000, quick 1000)"
+    )
     p.add_argument("--paths-per-family", type=int, help="tracking paths per family (10, quick 3)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--plot", type=Path, help="write a PNG: solve rates and zone traces")
+    p.add_argument(
+        "--busy-other-core",
+        action="store_true",
+        help="pin to one core and load the other for the whole run",
+    )
     args = p.parse_args(argv)
-    n = args.n or (1000 if args.quick else 10_000)
+    sizes = sorted(args.n or [1000 if args.quick else 10_000])
+    if sizes[0] <= 0:
+        p.error("--n: expected positive sample sizes")
     per_family = args.paths_per_family or (3 if args.quick else 10)
     robot = RobotModel()
     t0 = time.perf_counter()
-    print(f"global: {n} queries", file=sys.stderr)
-    glob = bench_global(robot, n, args.seed)
-    print(f"tracking: {per_family * 5} paths", file=sys.stderr)
-    track, paths_info, traces = bench_tracking(robot, per_family, 1.0 / 500.0)
+    with other_core_busy(args.busy_other_core) as load:
+        by_n = {}
+        for n in sizes:
+            print(f"global: {n} queries", file=sys.stderr)
+            by_n[str(n)] = bench_global(robot, n, args.seed)
+        print(f"tracking: {per_family * 5} paths", file=sys.stderr)
+        track, paths_info, traces = bench_tracking(robot, per_family, 1.0 / 500.0)
     result = {
-        "global": glob,
+        "global": by_n[str(sizes[-1])],
+        "global_by_n": by_n,
+        # the numeric global solver against TRAC-IK at each sample size, in the same run
+        "dls_restarts_minus_trac_ik": {
+            n: g["dls_restarts"]["solve_rate"] - g["trac_ik"]["solve_rate"]
+            for n, g in by_n.items()
+            if "trac_ik" in g
+        },
         "tracking": track,
         "tracking_paths": paths_info,
-        "machine": machine_info() | {"wall_s": time.perf_counter() - t0, "quick": args.quick},
+        "machine": machine_info()
+        | {"wall_s": time.perf_counter() - t0, "quick": args.quick, "other_core_busy": load},
         "provenance": provenance(None, sys.argv[1:] if argv is None else list(argv)),
     }
     write_json_atomic(args.json, result)

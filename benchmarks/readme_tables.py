@@ -220,6 +220,36 @@ def ik_table(d: dict) -> list[str]:
             f"| {name} | {100 * r['solve_rate']:.2f} % "
             f"| {_num(r['median_us'], '.1f')} / {_num(r['p99_us'], '.1f')} | {note} |"
         )
+    by_n = d.get("global_by_n") or {}
+    if len(by_n) > 1:
+        rates = ", ".join(
+            f"{n}: {100 * g['dls_restarts']['solve_rate']:.2f} % against "
+            f"{100 * g['trac_ik']['solve_rate']:.2f} %"
+            for n, g in by_n.items()
+            if "trac_ik" in g
+        )
+        out += ["", f"dls_restarts against TRAC-IK by sample size (same run): {rates}."]
+    track = d.get("tracking") or {}
+    if track:
+        busy = (d.get("machine") or {}).get("other_core_busy")
+        out += [
+            "",
+            "Tracking at 500 Hz"
+            + (" (the other core busy)" if busy else "")
+            + ": violations counted at every sample, in the robot's own kinematics",
+            "",
+            "| solver | paths | samples | keep-out violations (s / w / e) | limit | contact "
+            "| step us mean / p99 |",
+            "|---|---|---|---|---|---|---|",
+        ]
+        for name, r in track.items():
+            z = r["keepout_violations_by_zone"]
+            out.append(
+                f"| {name} | {r['paths']} | {r['samples']} | {r['keepout_violations']} "
+                f"({z['shoulder']} / {z['wrist']} / {z['elbow']}) | {r['limit_violations']} "
+                f"| {r['collision_violations']} "
+                f"| {_num(r['mean_step_us'], '.0f')} / {_num(r['p99_step_us'], '.0f')} |"
+            )
     return out
 
 

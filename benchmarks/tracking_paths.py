@@ -12,10 +12,14 @@ orientation (``R(s) = R0 exp(s log(R0^T R1))``).  Five families, fixed seed:
 
 The first two families and the 'near but outside' members of the last two are feasible under
 the keep-outs; the rest cross a zone, so an IK that respects the zones must leave the path.
+Every path starts at a configuration 0.2 m or more from the shoulder axis, 0.3 or more in
+|sin q5| and |sin q3|, and, given ``clearance`` (the arm's distance from the table and the box,
+m), at least ``min_clearance`` clear: a start in contact is no tracking problem at all.
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -59,8 +63,11 @@ def make_paths(
     dt: float = 0.002,
     speed: float = 0.25,
     omega: float = 1.0,
+    clearance: Callable[[np.ndarray], float] | None = None,
+    min_clearance: float = 0.0,
 ) -> list[TrackingPath]:
-    """The benchmark's paths: ``n_per_family`` of each family (5 families)."""
+    """The benchmark's paths: ``n_per_family`` of each family (5 families), each starting
+    ``min_clearance`` (m) or more clear of the table and the box by ``clearance`` (if given)."""
     rng = np.random.default_rng(seed)
     top = robot.workcell.table.top_z
     axis = np.array(robot.shoulder_axis[0][:2])
@@ -75,10 +82,15 @@ def make_paths(
             m = robot.singularity_measures(q)
             if robot.shoulder_distance(q) < 0.2 or abs(m.wrist) < 0.3 or abs(m.elbow) < 0.3:
                 continue
+            if not clear(q):
+                continue
             d = np.linalg.norm(np.angle(np.exp(1j * (q - q_ref))))
             if d < best_d:
                 best, best_d = q, d
         return best
+
+    def clear(q: np.ndarray) -> bool:
+        return clearance is None or clearance(q) >= min_clearance
 
     def table_point(r_min: float) -> np.ndarray:
         while True:
@@ -164,7 +176,7 @@ def make_paths(
                     or abs(np.sin(q[2 if joint == 4 else 4])) < 0.3
                 ):
                     ok = False
-            if not ok:
+            if not ok or not clear(q_a):
                 continue
             wp = [robot.fk(q_a), robot.fk(q_mid), robot.fk(q_b)]
             paths.append(

@@ -247,13 +247,15 @@ class ContactChecker:
         return best
 
 
-def _feasible(robot, analytic, path, ko, contact, min_distance) -> bool:
-    """The analytic branch through the path stays outside every keep-out and at least
-    ``min_distance`` from the table and the box (checked every 5th sample, no branch jump)."""
+def _feasible(robot, analytic, path, ko, contact, min_distance, dt, velocity) -> bool:
+    """The analytic branch through the path stays outside every keep-out, at least
+    ``min_distance`` from the table and the box and within the joint speeds ``velocity``
+    (rad/s) at the control period ``dt`` (checked every 5th sample, no branch jump)."""
     q = path.q_start
+    max_move = 5 * dt * np.asarray(velocity)
     for T in path.poses[::5]:
         res = analytic.step(T, q, 1e-3)
-        if not res.success or np.abs(res.q - q).max() > 0.2:
+        if not res.success or np.any(np.abs(res.q - q) > max_move):
             return False
         q = res.q
         m = robot.singularity_measures(q)
@@ -282,8 +284,9 @@ def bench_tracking(robot: RobotModel, n_per_family: int, dt: float) -> tuple[dic
         clearance=contact.min_distance,
         min_clearance=settings.qp.collision_min_distance,
     )
+    velocity = robot.limits.velocity * settings.qp.velocity_scale
     feasible = [
-        _feasible(robot, analytic, p, ko, contact, settings.qp.collision_min_distance)
+        _feasible(robot, analytic, p, ko, contact, settings.qp.collision_min_distance, dt, velocity)
         for p in paths
     ]
     out: dict = {}

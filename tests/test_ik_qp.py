@@ -264,6 +264,14 @@ from hypothesis import HealthCheck, given, settings  # noqa: E402
 from hypothesis import strategies as st  # noqa: E402
 
 
+def assert_safe(robot, ik, q) -> None:
+    """q outside every zone (every barrier >= 0 in the robot's own kinematics), within the
+    joint limits and not touching the table or the box."""
+    assert barriers(robot, q).min() >= 0.0
+    assert robot.within_limits(q)
+    assert min_obstacle_distance(ik, q) >= 0.0
+
+
 def _clear_start(robot, ik, rng) -> np.ndarray:
     """A random configuration 2 cm or more outside every zone (m or |sin q|) and 2 cm clear
     of the table and the box."""
@@ -304,9 +312,7 @@ def test_no_sample_of_a_tracked_line_enters_a_zone_leaves_the_limits_or_touches(
     for k in range(1, n + 1):
         T = pin.SE3(T0.rotation, p0 + (0.4 * k / n) * d)
         q = ik.step(T, q, DT).q
-        assert barriers(robot, q).min() >= 0.0
-        assert robot.within_limits(q)
-        assert min_obstacle_distance(ik, q) >= 0.0
+        assert_safe(robot, ik, q)
 
 
 def _reported_as_measured(robot, ik, res, T) -> None:
@@ -353,9 +359,7 @@ def test_a_path_through_the_wrist_or_elbow_singularity_is_reported_unfollowed_no
         T = robot.fk(q_exact)
         res = ik.step(T, q, DT)
         q = res.q
-        assert barriers(robot, q).min() >= 0.0
-        assert robot.within_limits(q)
-        assert min_obstacle_distance(ik, q) >= 0.0
+        assert_safe(robot, ik, q)
         _reported_as_measured(robot, ik, res, T)
         if k == n // 2:  # the exact solution on the core: |sin| = 0 < eps
             assert not res.success
@@ -395,9 +399,7 @@ def test_sliding_along_the_shoulder_boundary_while_pressing_into_it_never_enters
         T = pin.SE3(Rz @ T0.rotation, p)
         res = ik.step(T, q, DT)
         q = res.q
-        assert barriers(robot, q).min() >= 0.0
-        assert robot.within_limits(q)
-        assert min_obstacle_distance(ik, q) >= 0.0
+        assert_safe(robot, ik, q)
         _reported_as_measured(robot, ik, res, T)
 
 

@@ -6,6 +6,7 @@ Commands:
   scene  generate a seeded scene (settled in MuJoCo) and save the camera's RGB and depth
   demo   the motion-core demo: grasp poses across the table, solved by every IK solver
   run    one task (A1-A4) from a YAML configuration: perceive, plan, build, verify, score
+  design generate a random design of a tier, check a design file, draw one
 
 Exit codes: 0 success, 1 a failed task (no IK solution), 2 invalid input.
 """
@@ -284,12 +285,60 @@ def _parser() -> argparse.ArgumentParser:
         "the configuration's faults: section sets them in full)",
     )
     run.set_defaults(func=_cmd_run)
+    design = sub.add_parser("design", help="generate, check or draw a castle design file")
+    dsub = design.add_subparsers(dest="design_cmd", required=True)
+    gen = dsub.add_parser("generate", help="a random valid design of a tier (checked)")
+    gen.add_argument("--tier", required=True, choices=["T1", "T2", "T3", "T4"])
+    gen.add_argument("--seed", type=int, required=True)
+    gen.add_argument("--out", required=True, help="the design file to write (YAML)")
+    gen.add_argument("--no-check", action="store_true", help="skip the checks")
+    chk = dsub.add_parser("check", help="validate a design file; says which block fails why")
+    chk.add_argument("file")
+    chk.add_argument("--no-physics", action="store_true", help="rules and reach only")
+    drw = dsub.add_parser("draw", help="render a design alone in 3-D to a PNG")
+    drw.add_argument("file")
+    drw.add_argument("--png", required=True)
+    design.set_defaults(func=_cmd_design)
     graph = sub.add_parser(
         "graph", help="write the supervisor's state machine (Mermaid) from the table it runs"
     )
     graph.add_argument("--out", help="file to write (.md: a fenced block; default: stdout)")
     graph.set_defaults(func=_cmd_graph)
     return p
+
+
+def _cmd_design(args) -> int:
+    from .design import generate_design, load_design, save_design
+
+    if args.design_cmd == "generate":
+        if args.no_check:
+            design = generate_design(args.tier, args.seed)
+        else:
+            from .design.check import generate_valid_design
+
+            design, _, refused = generate_valid_design(args.tier, args.seed)
+            if refused:
+                print(f"{refused} candidate design(s) of this seed refused by the checks")
+        save_design(args.out, design)
+        print(f"wrote {args.out}: {args.tier}, {len(design.design)} blocks")
+        return 0
+    design = load_design(args.file)
+    if args.design_cmd == "check":
+        from .design.check import check_design
+
+        result = check_design(design, args.file, physics=not args.no_physics)
+        moved = (
+            f", largest motion when pushed {max(m.mm for m in result.stability.motions):.2f} mm"
+            if result.stability is not None
+            else ""
+        )
+        print(f"{args.file}: valid, {len(result.targets)} blocks{moved}")
+        return 0
+    from .design.draw import draw_design
+
+    draw_design(design, args.png)
+    print(f"wrote {args.png}")
+    return 0
 
 
 def main(argv: list[str] | None = None) -> int:

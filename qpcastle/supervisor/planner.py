@@ -7,7 +7,8 @@ the centre of its body's bounding box (for every class the block-frame origin pr
 
 Design rules (:func:`validate_design`), each a :class:`~qpcastle.model.config_io.ConfigError`
 naming ``task.design[i]``:
-- the block lies on the table (inside the top, outside the unreachable zone);
+- the block lies on the table (inside the top, off the electronics box, outside the unreachable
+  zone);
 - no two blocks' bodies overlap (oriented boxes, 1 mm tolerance);
 - every block stands on the table (z = 0) or on the body tops of blocks below (z equal to their
   top within 1 mm), body on body: each stud of a supporting block under its footprint sits in
@@ -125,51 +126,63 @@ def validate_design(
     workcell: Workcell,
     reachable,
     source: str = "<config>",
+    field: str = "task.design",
 ) -> list[Target]:
     """Check a castle design (rules in the module docstring) and return its targets (with
     world z) in build order.
 
     Args:
-        reachable: callable(T_world_tcp) -> bool, e.g. :meth:`Motion.reachable`.
-        source: the file named in errors.
+        reachable: callable(T_world_tcp) -> bool, e.g. :meth:`Motion.reachable`; None: the
+            reach rule is not checked.
+        source: the file named in errors; field: the design's field there.
 
     Raises:
-        ConfigError: the first broken rule, naming ``task.design[i]``.
+        ConfigError: the first broken rule, naming ``<field>[i]``.
     """
     z0 = float(workcell.table.top_z)
     targets = design_targets(design, z0)
-    _check_on_table(targets, workcell, source)
-    _check_no_overlap(targets, source)
-    _check_supports(targets, z0, source)
-    _check_reach(targets, z0, reachable, source)
+    err = _DesignErrors(source, field)
+    _check_on_table(targets, workcell, err)
+    _check_no_overlap(targets, err)
+    _check_supports(targets, z0, err)
+    if reachable is not None:
+        _check_reach(targets, z0, reachable, err)
     return targets
 
 
-def _design_error(source: str, i: int, what: str) -> ConfigError:
-    """The ConfigError of a broken design rule, naming ``task.design[i]`` in ``source``."""
-    return ConfigError(source, f"task.design[{i}]", what)
+@dataclass(frozen=True)
+class _DesignErrors:
+    """Makes the ConfigError of a broken design rule, naming ``<field>[i]`` in ``source``."""
+
+    source: str
+    field: str
+
+    def __call__(self, i: int, what: str) -> ConfigError:
+        return ConfigError(self.source, f"{self.field}[{i}]", what)
 
 
-def _check_on_table(targets: list[Target], workcell: Workcell, source: str) -> None:
+def _check_on_table(targets: list[Target], workcell: Workcell, err: _DesignErrors) -> None:
     """Each footprint (world xy, m) inside the table top, and its circle (half the diagonal)
     outside the unreachable zone around the shoulder axis."""
     table = workcell.table
     o = np.array(workcell.mount.position[:2], dtype=float)
+    c, half = np.asarray(workcell.box.center[:2]), 0.5 * np.asarray(workcell.box.size[:2])
+    box_xy = c + half * np.array([[-1, -1], [1, -1], [1, 1], [-1, 1]])
     for t in targets:
         block = BLOCK_CLASSES[t.class_name]
         T = t.T_world_block
         xy = _corners_xy(block, T)
         if np.any(xy < np.array(table.min_xy)) or np.any(xy > np.array(table.max_xy)):
-            raise _design_error(source, t.slot, "a footprint inside the table top")
+            raise err(t.slot, "a footprint inside the table top")
+        if polygons_overlap(xy, box_xy):
+            raise err(t.slot, "a footprint off the electronics box")
         if np.linalg.norm(T.translation[:2] - o) < workcell.zones.r_unreachable + footprint_radius(
             t.class_name
         ):
-            raise _design_error(
-                source, t.slot, "a position outside the unreachable zone around the shoulder axis"
-            )
+            raise err(t.slot, "a position outside the unreachable zone around the shoulder axis")
 
 
-def _check_no_overlap(targets: list[Target], source: str) -> None:
+def _check_no_overlap(targets: list[Target], err: _DesignErrors) -> None:
     """No two bodies overlap: of two blocks whose z spans (world, m) overlap by more than
     1 mm, the footprints (oriented boxes in world xy, each shrunk by 0.5 mm) do not."""
     for a in targets:
@@ -185,14 +198,13 @@ def _check_no_overlap(targets: list[Target], source: str) -> None:
             if polygons_overlap(
                 _corners_xy(ba, a.T_world_block, 0.0005), _corners_xy(bb, b.T_world_block, 0.0005)
             ):
-                raise _design_error(
-                    source,
+                raise err(
                     max(a.slot, b.slot),
-                    f"no overlap with task.design[{min(a.slot, b.slot)}]",
+                    f"no overlap with {err.field}[{min(a.slot, b.slot)}]",
                 )
 
 
-def _check_supports(targets: list[Target], z0: float, source: str) -> None:
+def _check_supports(targets: list[Target], z0: float, err: _DesignErrors) -> None:
     """Each block above the table top (``z0``, world m) stands body on body on the blocks
     below, its centre of mass (world xy) over their studs by ``_COM_MARGIN``."""
     by_slot = {t.slot: t for t in targets}
@@ -202,15 +214,11 @@ def _check_supports(targets: list[Target], z0: float, source: str) -> None:
         if z <= _Z_TOL:
             continue
         if not t.supports:
-            raise _design_error(
-                source, t.slot, f"support at z = {z:.4f} m (the table, or a block body top below)"
-            )
-        region = _support_region(t, by_slot, source)
+            raise err(t.slot, f"support at z = {z:.4f} m (the table, or a block body top below)")
+        region = _support_region(t, by_slot, err)
         com = t.T_world_block.act(block.com)[:2]
         if len(region) < 3 or not _inside(np.array(region), com, _COM_MARGIN):
-            raise _design_error(
-                source, t.slot, "its centre of mass over the studs of the blocks below"
-            )
+            raise err(t.slot, "its centre of mass over the studs of the blocks below")
 
 
 def _studs_xy(target: Target) -> np.ndarray:
@@ -220,7 +228,7 @@ def _studs_xy(target: Target) -> np.ndarray:
     return (studs @ target.T_world_block.rotation.T + target.T_world_block.translation)[:, :2]
 
 
-def _support_region(t: Target, by_slot: dict[int, Target], source: str) -> list[np.ndarray]:
+def _support_region(t: Target, by_slot: dict[int, Target], err: _DesignErrors) -> list[np.ndarray]:
     """The corners (world xy, m) of the 32 mm cells of the supports' studs under ``t``'s
     footprint; raises if such a stud sits in none of ``t``'s cells (within 2 mm)."""
     block = BLOCK_CLASSES[t.class_name]
@@ -232,17 +240,16 @@ def _support_region(t: Target, by_slot: dict[int, Target], source: str) -> list[
             if not _inside(foot, s, -1e-9):
                 continue
             if np.min(np.linalg.norm(cells - s, axis=1)) > _NEST_TOL:
-                raise _design_error(
-                    source,
+                raise err(
                     t.slot,
-                    f"body on body: a stud of task.design[{j}] under it, in one of its cells",
+                    f"body on body: a stud of {err.field}[{j}] under it, in one of its cells",
                 )
             h = _CELL / 2
             region += [s + np.array([dx, dy]) for dx in (-h, h) for dy in (-h, h)]
     return region
 
 
-def _check_reach(targets: list[Target], z0: float, reachable, source: str) -> None:
+def _check_reach(targets: list[Target], z0: float, reachable, err: _DesignErrors) -> None:
     """Each block's vertical grasp (world ``T_world_tcp``) and its approach 0.15 m above are
     ``reachable``, with the grasp as planned or turned half a turn about the tcp z."""
     for t in targets:
@@ -253,9 +260,7 @@ def _check_reach(targets: list[Target], z0: float, reachable, source: str) -> No
             reachable(T) and reachable(P)
             for T, P in ((plan.T_world_tcp, pre), (plan.T_world_tcp * flip, pre * flip))
         ):
-            raise _design_error(
-                source, t.slot, "a pose the arm reaches with a vertical grasp outside the keep-outs"
-            )
+            raise err(t.slot, "a pose the arm reaches with a vertical grasp outside the keep-outs")
 
 
 def task_targets(task: TaskConfig, class_names: list[str], workcell: Workcell) -> list[Target]:

@@ -141,34 +141,77 @@ def run_task(opts: RunOptions) -> tuple[RunReport, int]:
         return rep, 2
 
 
+@dataclass
+class CellModels:
+    """The models of the cell, loaded from its stage settings files: the workcell, the robot
+    (Pinocchio) and its kinematic limits, the physics, trajectory and IK settings, and the
+    IK ``solver`` the motion planner runs; :meth:`motion` puts them behind an arm."""
+
+    workcell: object
+    sim_settings: object
+    traj_settings: object
+    ik_settings: object
+    robot: object
+    limits: object
+    solver: object
+
+    @classmethod
+    def load(
+        cls,
+        workcell: str,
+        robot: str,
+        sim: str,
+        traj: str,
+        ik: str,
+        solver: str,
+    ) -> CellModels:
+        """From the files (errors name the file and the field: ConfigError)."""
+        from .ik import load_ik_settings, make_solver
+        from .model import RobotModel, load_workcell
+        from .model.robot import load_robot_settings
+        from .sim.settings import load_sim_settings
+        from .traj import KinematicLimits
+        from .traj.settings import load_traj_settings
+
+        cell = load_workcell(workcell)
+        robot_settings = load_robot_settings(robot)
+        ik_settings = load_ik_settings(ik)
+        model = RobotModel(urdf=robot_settings.urdf, workcell=cell)
+        return cls(
+            cell,
+            load_sim_settings(sim),
+            load_traj_settings(traj),
+            ik_settings,
+            model,
+            KinematicLimits.from_robot(model, robot_settings),
+            make_solver(solver, model, ik_settings),
+        )
+
+    def motion(self, arm):
+        """The motion planner and executor behind ``arm`` (None: planning only)."""
+        from .supervisor.motion import Motion
+
+        return Motion(
+            self.robot, arm, self.solver, self.limits, self.traj_settings, self.ik_settings.keepout
+        )
+
+
 def _run(cfg, opts, out: Path, report_path: Path, rep: RunReport, wall0: float):
-    from .ik import load_ik_settings, make_solver
-    from .model import RobotModel, load_workcell
-    from .model.robot import load_robot_settings
     from .perception.service import VisionService
     from .sim import World
     from .sim.scenes import scene_world
-    from .sim.settings import load_sim_settings
     from .supervisor.machine import Supervisor
-    from .supervisor.motion import Motion, MotionError
+    from .supervisor.motion import MotionError
     from .supervisor.planner import task_targets, validate_design
     from .supervisor.report import EventLog
     from .supervisor.skills import SkillError
-    from .traj import KinematicLimits
-    from .traj.settings import load_traj_settings
 
     src = opts.config
-    workcell = load_workcell(cfg.workcell)
-    robot_settings = load_robot_settings(cfg.robot)
-    sim_settings = load_sim_settings(cfg.sim)
-    traj_settings = load_traj_settings(cfg.traj)
-    ik_settings = load_ik_settings(cfg.ik.config)
-    robot = RobotModel(urdf=robot_settings.urdf, workcell=workcell)
-    limits = KinematicLimits.from_robot(robot, robot_settings)
-    solver = make_solver(cfg.ik.solver, robot, ik_settings)
-
-    def motion_for(arm):
-        return Motion(robot, arm, solver, limits, traj_settings, ik_settings.keepout)
+    models = CellModels.load(
+        cfg.workcell, cfg.robot, cfg.sim, cfg.traj, cfg.ik.config, cfg.ik.solver
+    )
+    workcell, robot, sim_settings = models.workcell, models.robot, models.sim_settings
+    motion_for = models.motion
 
     targets = None
     if cfg.task.kind == "castle":

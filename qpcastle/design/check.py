@@ -14,19 +14,25 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from ..model.config_io import ConfigError
 from ..supervisor.planner import Target, validate_design
 from .file import DesignFile
 from .generate import generate_design
 
+if TYPE_CHECKING:
+    from ..sim.design_physics import PushSettings, StabilityReport
+
 __all__ = ["DesignCell", "CheckResult", "check_design", "generate_valid_design"]
 
 
 @dataclass
 class DesignCell:
-    """The models a check needs, built once from the stage settings files: robot, workcell,
-    physics, and the reach test of the motion planner (the run's qp IK and keep-outs)."""
+    """The models a check needs, loaded once from the stage settings files
+    (:class:`qpcastle.run.CellModels`, with the run's qp IK and keep-outs): ``cell`` the
+    workcell, ``model`` the robot, ``sim_settings`` the physics, ``reachable`` the motion
+    planner's reach test."""
 
     workcell: str = "config/workcell.yaml"
     robot: str = "config/robot.yaml"
@@ -35,25 +41,13 @@ class DesignCell:
     ik: str = "config/ik.yaml"
 
     def __post_init__(self) -> None:
-        from ..ik import load_ik_settings, make_solver
-        from ..model import RobotModel, load_workcell
-        from ..model.robot import load_robot_settings
-        from ..sim.settings import load_sim_settings
-        from ..supervisor.motion import Motion
-        from ..traj import KinematicLimits
-        from ..traj.settings import load_traj_settings
+        from ..run import CellModels
 
-        self.cell = load_workcell(self.workcell)
-        robot_settings = load_robot_settings(self.robot)
-        self.sim_settings = load_sim_settings(self.sim)
-        ik_settings = load_ik_settings(self.ik)
-        self.model = RobotModel(urdf=robot_settings.urdf, workcell=self.cell)
-        limits = KinematicLimits.from_robot(self.model, robot_settings)
-        solver = make_solver("qp", self.model, ik_settings)
-        motion = Motion(
-            self.model, None, solver, limits, load_traj_settings(self.traj), ik_settings.keepout
-        )
-        self.reachable = motion.reachable
+        models = CellModels.load(self.workcell, self.robot, self.sim, self.traj, self.ik, "qp")
+        self.cell = models.workcell
+        self.model = models.robot
+        self.sim_settings = models.sim_settings
+        self.reachable = models.motion(None).reachable
 
 
 @dataclass(frozen=True)
@@ -62,7 +56,7 @@ class CheckResult:
     (None: physics not checked)."""
 
     targets: list[Target]
-    stability: object | None
+    stability: StabilityReport | None
 
 
 def check_design(
@@ -71,7 +65,7 @@ def check_design(
     cell: DesignCell | None = None,
     physics: bool = True,
     reach: bool = True,
-    push=None,
+    push: PushSettings | None = None,
 ) -> CheckResult:
     """Check ``design`` (rules in the module docstring); ``source`` is the file named in errors.
 

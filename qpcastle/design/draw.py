@@ -3,8 +3,7 @@ pose), coloured by class and numbered as in the file, the table top as the floor
 
 from __future__ import annotations
 
-import os
-import tempfile
+import io
 from pathlib import Path
 
 import numpy as np
@@ -50,7 +49,7 @@ def draw_design(design: DesignFile, png: str | Path, title: str | None = None, a
         )
         top = P[4:].mean(axis=0)
         ax.text(*top, str(i), fontsize=7, ha="center")
-    span = float(max(hi[:2] - lo[:2]).max() if np.all(np.isfinite(hi)) else 0.1) + 0.04
+    span = float((hi[:2] - lo[:2]).max()) + 0.04  # a design has one block or more
     mid = (lo + hi) / 2
     ax.set_xlim(mid[0] - span / 2, mid[0] + span / 2)
     ax.set_ylim(mid[1] - span / 2, mid[1] + span / 2)
@@ -67,11 +66,10 @@ def draw_design(design: DesignFile, png: str | Path, title: str | None = None, a
     )
     ax.set_title(f"{label} ({len(design.design)} blocks)".strip())
     if own:
-        png = Path(png)
-        png.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(suffix=".png", dir=png.parent)
-        os.close(fd)
-        fig.savefig(tmp, dpi=110, bbox_inches="tight")
+        from ..sim.robot_io import write_bytes_atomic
+
+        buf = io.BytesIO()
+        fig.savefig(buf, format="png", dpi=110, bbox_inches="tight")
         plt.close(fig)
-        os.replace(tmp, png)
+        write_bytes_atomic(Path(png), buf.getvalue())
     return ax

@@ -30,7 +30,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.spatial import ConvexHull
+from scipy.spatial import ConvexHull, QhullError
 
 from ..model.blocks import BLOCK_CLASSES, BlockClass
 from ..supervisor.config import DesignBlock
@@ -65,7 +65,7 @@ class _Placed:
     h: int  # cells along y
     yaw_deg: float
     z: float  # bottom above the table top (m)
-    pads: list = field(default_factory=list)  # cells the pads come down through
+    pads: set = field(default_factory=set)  # cells the pads come down through
 
     @property
     def cells(self) -> set[tuple[int, int]]:
@@ -109,27 +109,22 @@ class _Grid:
         z = float(cells.max())
         if not np.isfinite(z):
             return None
-        pads = self.pad_cells(i, j, w, h, yaw_deg)
-        for a, b in pads:
+        p = _Placed(name, i, j, w, h, yaw_deg, z, set(self.pad_cells(i, j, w, h, yaw_deg)))
+        for a, b in p.pads:
             if 0 <= a < nx and 0 <= b < ny and self.top[a, b] > z + self.pad_clearance:
                 return None
-        top = z + block.size[2]
-        mine = _Placed(name, i, j, w, h, yaw_deg, z).cells
+        mine = p.cells
         for other in self.placed:  # built after this one, and this one stands in its pads' way
-            if other.z > z + _Z_TOL and top > other.z + self.pad_clearance:
-                if mine & set(other.pads):
+            if other.z > z + _Z_TOL and p.top > other.z + self.pad_clearance:
+                if mine & other.pads:
                     return None
-        if z > _Z_TOL and not self._supported(block, i, j, w, h, yaw_deg, z):
+        if z > _Z_TOL and not self._supported(p):
             return None
-        return _Placed(name, i, j, w, h, yaw_deg, z, pads)
+        return p
 
-    def _supported(self, block, i, j, w, h, yaw_deg, z) -> bool:
-        resting = [
-            (a, b)
-            for a in range(i, i + w)
-            for b in range(j, j + h)
-            if abs(self.top[a, b] - z) <= _Z_TOL
-        ]
+    def _supported(self, p: _Placed) -> bool:
+        """p's centre of mass lies ``com_margin`` inside the cells it rests on."""
+        resting = [(a, b) for a, b in p.cells if abs(self.top[a, b] - p.z) <= _Z_TOL]
         corners = np.array(
             [
                 ((a + da) * CELL, (b + db) * CELL)
@@ -138,23 +133,21 @@ class _Grid:
                 for db in (0, 1)
             ]
         )
-        c = np.array([(i + w / 2) * CELL, (j + h / 2) * CELL])
-        com = np.asarray(block.com[:2])
-        if yaw_deg != 0:
+        c = np.array([(p.i + p.w / 2) * CELL, (p.j + p.h / 2) * CELL])
+        com = np.asarray(BLOCK_CLASSES[p.class_name].com[:2])
+        if p.yaw_deg != 0:
             com = np.array([-com[1], com[0]])
         try:
             hull = ConvexHull(corners)
-        except Exception:  # fewer than three distinct corners: no area
+        except (QhullError, ValueError):  # fewer than three distinct corners: no area
             return False
         return bool(
             np.all(hull.equations[:, :2] @ (c + com) + hull.equations[:, 2] <= -self.com_margin)
         )
 
     def commit(self, p: _Placed) -> None:
-        block = BLOCK_CLASSES[p.class_name]
-        top = p.z + block.size[2]
         self.top[p.i : p.i + p.w, p.j : p.j + p.h] = (
-            np.inf if p.class_name in ROUNDED_CLASSES else top
+            np.inf if p.class_name in ROUNDED_CLASSES else p.top
         )
         self.placed.append(p)
 

@@ -18,9 +18,10 @@ import mujoco
 import numpy as np
 import pinocchio as pin
 
+from ..model.mjcf import quat_wxyz
 from ..model.robot import RobotModel
-from .scene_physics import block_qpos, scene_world, settle
-from .scene_types import Scene, SceneBlock, SettleSettings
+from .scene_physics import _block_joints, _dof_addresses, block_qpos, scene_world, settle
+from .scene_types import Scene, SceneBlock, SettleSettings, _mat
 from .settings import SimSettings
 
 __all__ = ["PushSettings", "BlockMotion", "StabilityReport", "design_stability"]
@@ -65,7 +66,7 @@ class StabilityReport:
 def _motions(poses: Sequence[pin.SE3], qpos: np.ndarray) -> list[BlockMotion]:
     out = []
     for i, (T, q) in enumerate(zip(poses, qpos, strict=True)):
-        R = pin.Quaternion(q[3], q[4], q[5], q[6]).toRotationMatrix()
+        R = _mat(q[3:])
         mm = 1e3 * float(np.linalg.norm(q[:3] - T.translation))
         deg = float(np.rad2deg(np.linalg.norm(pin.log3(T.rotation.T @ R))))
         out.append(BlockMotion(i, mm, deg))
@@ -88,10 +89,7 @@ def design_stability(
         "castle",
         None,
         tuple(
-            SceneBlock(
-                name, "upright", T.translation, pin.Quaternion(T.rotation).coeffs()[[3, 0, 1, 2]]
-            )
-            for name, T in blocks
+            SceneBlock(name, "upright", T.translation, quat_wxyz(T.rotation)) for name, T in blocks
         ),
         True,
     )
@@ -107,18 +105,10 @@ def design_stability(
         m.opt.gravity[:] = g
         settled = settle(world, settle_settings).settled and settled
     motions = _motions(poses, block_qpos(m, d))
-    speeds = [
-        float(np.linalg.norm(d.qvel[m.jnt_dofadr[j] : m.jnt_dofadr[j] + 3]))
-        for j in _free_joints(m)
-    ]
+    speeds = [float(np.linalg.norm(d.qvel[v : v + 3])) for v in _dof_addresses(m, _block_joints(m))]
     fastest = (int(np.argmax(speeds)), float(max(speeds))) if speeds else (-1, 0.0)
     moved = sorted(
         (b for b in motions if b.mm > push.tol_mm or b.deg > push.tol_deg),
         key=lambda b: -max(b.mm / push.tol_mm, b.deg / push.tol_deg),
     )
     return StabilityReport(tuple(motions), tuple(moved), settled, float(d.time - t0), fastest)
-
-
-def _free_joints(m: mujoco.MjModel) -> list[int]:
-    """The blocks' free joints, in block order (the arm and gripper have none)."""
-    return [j for j in range(m.njnt) if m.jnt_type[j] == mujoco.mjtJoint.mjJNT_FREE]

@@ -23,7 +23,7 @@ from .camera import DepthNoise, RenderQuality, RGBDCamera
 from .executor import Executor
 from .world import World
 
-__all__ = ["SimArm", "SimCamera", "VideoRecorder"]
+__all__ = ["SimArm", "SimCamera", "VideoRecorder", "write_bytes_atomic"]
 
 
 class SimArm:
@@ -158,7 +158,7 @@ class VideoRecorder:
         ok, buf = cv2.imencode(".png", img)
         if not ok:
             raise RuntimeError("PNG encoding failed")
-        _atomic_bytes(path, buf.tobytes())
+        write_bytes_atomic(path, buf.tobytes())
         return path
 
     def write_mp4(self, path: str | Path) -> Path | None:
@@ -186,7 +186,8 @@ class VideoRecorder:
         self._renderer.close()
 
 
-def _atomic_bytes(path: Path, data: bytes) -> None:
+def write_bytes_atomic(path: Path, data: bytes) -> None:
+    """Write ``data`` to ``path`` via a temporary file and a rename (never half-written)."""
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(suffix=path.suffix, dir=path.parent)
     with os.fdopen(fd, "wb") as f:

@@ -13,7 +13,7 @@ from .base import Held, Refusal, SkillContext, SkillError, Unreachable
 from .geometry import centre_xy as _centre_xy
 from .geometry import on_free_table as _on_free_table
 from .grip import check_empty as _check_empty
-from .pick import PickPlan, execute_pick, pads_blocker, plan_pick
+from .pick import PickPlan, execute_pick, plan_pick
 from .place import execute_place, plan_place
 from .relocate import relocated_pose as _relocated_pose
 from .slide import Slide, execute_slide, plan_slide
@@ -163,9 +163,7 @@ class Skills(SkillContext):
         None if one keeps clear or none is reachable."""
         if plan is None:
             plan = plan_pick(self, obs, strict)
-        if isinstance(plan, Refusal) or not plan.crowded:
-            return None
-        return pads_blocker(self, obs, plan.poses[0], plan.grasp.width)
+        return None if isinstance(plan, Refusal) else plan.blocker
 
     def slide(self, obs: BlockObservation, plan: Slide | None = None) -> pin.SE3:
         """Push a block by the box away from it (:meth:`slide_plan`): close the gripper on

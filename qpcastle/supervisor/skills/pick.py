@@ -58,15 +58,20 @@ class PickPlan:
     width), ``poses`` its reachable tcp poses (the transfer chooses among them), ``descent``
     the slow vertical line (m) that ends the way down (0: none); ``strict``: the width the
     gripper reports is checked against the block's (else only that it holds something);
-    ``crowded``: every reachable grasp's open pads come down onto another block known
-    (:func:`pads_blocker`), these poses included."""
+    ``blocker``: the block known that the open pads of the first pose come down onto when
+    every reachable grasp's do (:func:`pads_blocker`), these poses included; None if clear."""
 
     obs: BlockObservation
     strict: bool
     grasp: GraspPlan
     poses: tuple[pin.SE3, ...]
     descent: float
-    crowded: bool = False
+    blocker: Obstacle | None = None
+
+    @property
+    def crowded(self) -> bool:
+        """Every reachable grasp's open pads come down onto another block known."""
+        return self.blocker is not None
 
 
 @dataclass(frozen=True)
@@ -195,29 +200,29 @@ def vertical(T: pin.SE3) -> bool:
 
 
 def _first_reachable(
-    ctx: SkillContext, tries: list, clear=None
-) -> tuple[list[pin.SE3], GraspPlan, bool] | None:
-    """The reachable poses of the first plan that has any, that plan, and whether its poses
-    are crowded: ``tries`` is a list of ((pose, plan) options, clearance), each try's plans
-    in their order (None if no plan has any).  With ``clear`` (a test of a pose and its
-    plan), every try is first asked for the poses that pass it, then for the others
-    (crowded).  The gripper opens for that plan's width, and the transfer chooses among its
-    poses."""
-    passes = (True,) if clear is None else (True, False)
-    judged: dict[int, bool] = {}  # clear(T, p) by id(T): asked once per pose
+    ctx: SkillContext, tries: list, blocker=None
+) -> tuple[list[pin.SE3], GraspPlan, Obstacle | None] | None:
+    """The reachable poses of the first plan that has any, that plan, and the block the
+    first of them is crowded by (None: clear): ``tries`` is a list of ((pose, plan)
+    options, clearance), each try's plans in their order (None if no plan has any).  With
+    ``blocker`` (the block a pose of a plan is crowded by, or None), every try is first asked
+    for the poses that are clear, then for the others (crowded).  The gripper opens for that
+    plan's width, and the transfer chooses among its poses."""
+    passes = (True,) if blocker is None else (True, False)
+    judged: dict[int, Obstacle | None] = {}  # blocker(T, p) by id(T): asked once per pose
 
-    def is_clear(T: pin.SE3, p: GraspPlan) -> bool:
+    def blocked_by(T: pin.SE3, p: GraspPlan) -> Obstacle | None:
         if id(T) not in judged:
-            judged[id(T)] = clear is None or clear(T, p)
+            judged[id(T)] = None if blocker is None else blocker(T, p)
         return judged[id(T)]
 
     for want in passes:
         for opts, clearance in tries:
             for plan in dict.fromkeys(p for _, p in opts):
-                poses = [T for T, p in opts if p is plan and is_clear(T, p) == want]
+                poses = [T for T, p in opts if p is plan and (blocked_by(T, p) is None) == want]
                 cands = within_reach(ctx, poses, clearance)
                 if cands:
-                    return cands, plan, not want
+                    return cands, plan, None if want else blocked_by(cands[0], plan)
     return None
 
 
@@ -311,13 +316,11 @@ def plan_pick(
         tilts = [(T, p) for T0, p in options for T in tilted(ctx, obs, T0, p.width)]
         tries.append((tilts, 0.012))
     others = other_blocks(ctx, obs)
-    found = _first_reachable(
-        ctx, tries, lambda T, p: pads_blocker(ctx, obs, T, p.width, others) is None
-    )
+    found = _first_reachable(ctx, tries, lambda T, p: pads_blocker(ctx, obs, T, p.width, others))
     if found is None:
         return Refusal("pick", NO_REACH)
-    poses, grasp, crowded = found
-    return PickPlan(obs, strict, grasp, tuple(poses), descent(ctx, obs, poses[0]), crowded)
+    poses, grasp, blocker = found
+    return PickPlan(obs, strict, grasp, tuple(poses), descent(ctx, obs, poses[0]), blocker)
 
 
 # -- execute ---------------------------------------------------------------------------------

@@ -102,10 +102,14 @@ def run_one(
     planning_s=None,
     faults=(),
     config: str | None = None,
+    design: str | None = None,
+    out: str | None = None,
 ) -> dict:
     """One run in a worker; never raises (an exception becomes a failed run).  ``faults``:
     names of faults injected into the simulation; ``config``: the run configuration
-    (default ``config/<task>.yaml``)."""
+    (default ``config/<task>.yaml``); ``design``: a design file the castle builds instead of
+    the configuration's; ``out``: the run's folder (default one under ``out_root`` named
+    after the task, solver, seed and faults)."""
     t0 = time.perf_counter()
     row: dict = {"task": task, "ik": ik, "seed": seed}
     try:
@@ -116,12 +120,13 @@ def run_one(
                 config=config or f"config/{task}.yaml",
                 seed=seed,
                 ik=ik,
-                out=f"{out_root}/{task}-{ik}-{seed}" + "".join(f"-{f}" for f in faults),
+                out=out or f"{out_root}/{task}-{ik}-{seed}" + "".join(f"-{f}" for f in faults),
                 video=False,
                 quiet=True,
                 perception_s=perception_s,
                 planning_s=planning_s,
                 faults=tuple(faults),
+                design=design,
             )
         )
     except Exception as exc:  # noqa: BLE001 - recorded, the sweep goes on

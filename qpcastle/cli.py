@@ -185,6 +185,7 @@ def _cmd_run(args) -> int:
         perception_s=args.perception_s,
         planning_s=args.planning_s,
         faults=tuple(args.fault or ()),
+        design=args.design,
     )
     return main_run(opts)
 
@@ -265,6 +266,11 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("--no-video", action="store_true", help="no MP4 video or PNG snapshot")
     run.add_argument("--viewer", action="store_true", help="open the MuJoCo viewer (a display)")
     run.add_argument("--quiet", action="store_true", help="no progress lines")
+    run.add_argument(
+        "--design",
+        help="build this design file (python -m qpcastle design generate) instead of the "
+        "configuration's (castle task)",
+    )
     run.add_argument(
         "--perception-s",
         type=float,

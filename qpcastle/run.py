@@ -41,6 +41,7 @@ class RunOptions:
     perception_s: float | None = None  # fixed perception charge (s): repeatable runs
     planning_s: float | None = None  # fixed planning charge per arm command (s)
     faults: tuple[str, ...] = ()  # faults injected (qpcastle.model.faults), with their defaults
+    design: str | None = None  # a design file for the castle task (task.design_file)
 
 
 def _out_dir(opts: RunOptions, cfg: RunConfig | None) -> Path:
@@ -81,7 +82,28 @@ def _load(opts: RunOptions) -> RunConfig:
         if bad:
             raise ConfigError(opts.config, "--fault", f"one of {', '.join(FAULT_NAMES)}")
         update["faults"] = list(cfg.faults) + [FaultSpec(name=f) for f in opts.faults]
-    return cfg.model_copy(update=update) if update else cfg
+    if opts.design is not None:
+        if cfg.task.kind != "castle":
+            raise ConfigError(opts.config, "--design", "a castle task (task.kind: castle)")
+        if not resolve_path(opts.design).is_file():
+            raise ConfigError(
+                opts.config, "--design", f"an existing design file (got '{opts.design}')"
+            )
+        update["task"] = cfg.task.model_copy(update={"design": None, "design_file": opts.design})
+    cfg = cfg.model_copy(update=update) if update else cfg
+    if cfg.task.design_file is not None:
+        from .design.file import load_design
+
+        d = load_design(resolve_path(cfg.task.design_file))
+        cfg = cfg.model_copy(update={"task": cfg.task.model_copy(update={"design": d.design})})
+    return cfg
+
+
+def _design_field(cfg: RunConfig, opts: RunOptions) -> tuple[str, str]:
+    """The file and field a castle design's errors name."""
+    if cfg.task.design_file is not None:
+        return cfg.task.design_file, "design"
+    return opts.config, "task.design"
 
 
 def _scene(cfg: RunConfig, robot, sim_settings, source: str):
@@ -215,7 +237,14 @@ def _run(cfg, opts, out: Path, report_path: Path, rep: RunReport, wall0: float):
 
     targets = None
     if cfg.task.kind == "castle":
-        targets = validate_design(cfg.task.design, workcell, motion_for(None).reachable, src)
+        source, field = _design_field(cfg, opts)
+        targets = validate_design(
+            cfg.task.design,
+            workcell,
+            motion_for(None).reachable,
+            source,
+            field,
+        )
     detector = None
     if cfg.perception.detector:
         from .perception.detector import DEFAULT_WEIGHTS

@@ -2,7 +2,9 @@
 
 1. The rules of :func:`qpcastle.supervisor.planner.validate_design`: on the table and outside
    the shoulder zone, no overlap, every block body on body over the studs below with its centre
-   of mass over them, a vertical grasp and its approach reachable outside the keep-outs.
+   of mass over them, a vertical grasp and its approach reachable outside the keep-outs, and a
+   build order (:mod:`qpcastle.supervisor.build_order`): every block put down with the pads and
+   housing clear of the blocks standing by then.
 2. Stability, physically (:func:`qpcastle.sim.design_physics.design_stability`): settled alone
    in the simulated workcell and pushed four ways, every block stays within 1 mm and 1 degree.
 
@@ -12,6 +14,7 @@ The first broken rule is a :class:`~qpcastle.model.config_io.ConfigError` naming
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -107,10 +110,15 @@ def check_design(
 
 
 def generate_valid_design(
-    tier: str, seed: int, cell: DesignCell | None = None, candidates: int = 20
+    tier: str,
+    seed: int,
+    cell: DesignCell | None = None,
+    candidates: int = 20,
+    on_refused: Callable[[str], None] | None = None,
 ) -> tuple[DesignFile, CheckResult, int]:
     """The first of ``seed``'s candidate designs of ``tier`` that passes every check:
-    (design, its check, how many candidates were refused before it).
+    (design, its check, how many candidates were refused before it).  ``on_refused`` is
+    given each refusal's reason.
 
     Raises:
         ValueError: all ``candidates`` refused (the last refusal's reason).
@@ -123,4 +131,6 @@ def generate_valid_design(
             return design, check_design(design, f"{tier} seed {seed}", cell), k
         except ConfigError as exc:
             last = exc
+            if on_refused is not None:
+                on_refused(str(exc))
     raise ValueError(f"no valid {tier} design of seed {seed} in {candidates} candidates: {last}")

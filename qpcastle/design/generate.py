@@ -17,9 +17,10 @@ top among them (a Z2 body is 37.5 mm, a Z1 18.5 mm).  A placement is kept when
 - its centre of mass lies over the cells it rests on (the support polygon: the convex hull of
   those 32 mm squares) by ``com_margin`` (4 mm, twice the validator's rule);
 - the gripper's pads, which close along the block's narrow axis and come down past its faces to
-  ``pad_clearance`` (6 mm) above its bottom, meet nothing: the cells beside its two faces on that
-  axis are no higher than that, and it stands in no such cells of a block built after it (the
-  build order is bottom-up: by z, then as listed).
+  ``pad_clearance`` (6 mm) above its bottom, meet nothing: what stands in the cells beside its
+  two faces on that axis, studs included (19.5 mm above a flat top), reaches no higher than
+  that, and it stands in no such cells of a block built after it (the build order is bottom-up:
+  by z, then as listed).
 
 Every design is then checked as any design is (:mod:`qpcastle.design.check`): the generator
 proposes, the checks decide.  Deterministic in ``seed``.
@@ -32,7 +33,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.spatial import ConvexHull, QhullError
 
-from ..model.blocks import BLOCK_CLASSES, BlockClass
+from ..model.blocks import BLOCK_CLASSES, STUD_HEIGHT, BlockClass
 from ..supervisor.config import DesignBlock
 from .file import DesignFile
 
@@ -99,6 +100,11 @@ class _Grid:
             return [(i - 1, jj) for jj in range(j, j + h)] + [(i + w, jj) for jj in range(j, j + h)]
         return [(ii, j - 1) for ii in range(i, i + w)] + [(ii, j + h) for ii in range(i, i + w)]
 
+    def reach(self, a: int, b: int) -> float:
+        """How high what stands in cell (a, b) reaches (m): its top, with the stud on it."""
+        top = float(self.top[a, b])
+        return top + STUD_HEIGHT if 0.0 < top < np.inf else top
+
     def try_place(self, name: str, i: int, j: int, yaw_deg: float) -> _Placed | None:
         block = BLOCK_CLASSES[name]
         w, h = self.footprint(block, yaw_deg)
@@ -111,11 +117,12 @@ class _Grid:
             return None
         p = _Placed(name, i, j, w, h, yaw_deg, z, set(self.pad_cells(i, j, w, h, yaw_deg)))
         for a, b in p.pads:
-            if 0 <= a < nx and 0 <= b < ny and self.top[a, b] > z + self.pad_clearance:
+            if 0 <= a < nx and 0 <= b < ny and self.reach(a, b) > z + self.pad_clearance:
                 return None
         mine = p.cells
+        stud_top = p.top + STUD_HEIGHT
         for other in self.placed:  # built after this one, and this one stands in its pads' way
-            if other.z > z + _Z_TOL and p.top > other.z + self.pad_clearance:
+            if other.z > z + _Z_TOL and stud_top > other.z + self.pad_clearance:
                 if mine & other.pads:
                     return None
         if z > _Z_TOL and not self._supported(p):

@@ -52,6 +52,8 @@ __all__ = [
     "ProfileShape",
     "RENDER_GROUP",
     "RestingFace",
+    "STUD_HEIGHT",
+    "STUD_RADIUS",
     "TopProfile",
     "get_block_class",
 ]
@@ -75,6 +77,8 @@ _STUD_WALL = 0.0012
 _STUD_H = 0.0195  # above the body top
 _STUD_BEVEL = 0.004  # 45-degree bevel at the top: flat top radius _STUD_R - _STUD_BEVEL
 _Z1, _Z2 = 0.0185, 0.0375  # body heights
+#: A stud's outer radius and how far it stands above the body top (m).
+STUD_RADIUS, STUD_HEIGHT = _STUD_R, _STUD_H
 
 # Tessellation.
 _N_CIRCLE = 32  # render mesh: segments per stud circle (multiple of 4: 4-fold symmetric)

@@ -184,6 +184,26 @@ def _free_area(rules: SpawnRules, kind: str, workcell: Workcell) -> float:
     return float(free.mean() * (x1 - x0) * (y1 - y0))
 
 
+def fitted_clearance(settings: SceneSettings, workcell: Workcell) -> SpawnRules:
+    """The spawn rules of a scene of the given classes with the largest clearance, at most
+    ``clearance`` and at least ``min_clearance``, whose footprint circles grown by half of it
+    take at most 90 % of the free area (see :class:`SpawnRules`)."""
+    r = settings.spawn
+    radii = np.array([_geometry(c).radius for c in settings.class_list])
+    area = 0.9 * _free_area(r, settings.kind, workcell)
+
+    def need(c: float) -> float:
+        return float(np.sum(np.pi * (radii + 0.5 * c) ** 2))
+
+    if need(r.clearance) <= area or need(r.min_clearance) > area:
+        return r
+    lo, hi = r.min_clearance, r.clearance
+    for _ in range(30):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if need(mid) <= area else (lo, mid)
+    return r.model_copy(update={"clearance": lo})
+
+
 class _Sampler:
     def __init__(self, settings: SceneSettings, rng: np.random.Generator, checker: SpawnChecker):
         self.s = settings
@@ -397,6 +417,10 @@ def generate_scene(
             attempt gave a valid settled scene.
     """
     rng = np.random.default_rng(seed)
+    if settings.kind == "castle":  # the classes are given: spread them as they fit
+        settings = settings.model_copy(
+            update={"spawn": fitted_clearance(settings, workcell or robot.workcell)}
+        )
     checker = spawn_checker(robot, settings.kind, settings.spawn, workcell)
     sampler = _Sampler(settings, rng, checker)
     problems: list[str] = []

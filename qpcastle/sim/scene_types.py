@@ -267,7 +267,10 @@ class SpawnRules(StrictModel):
     ranges let a long block overhang the edge), or when a vertical grasp (tcp ``grasp_depth``
     below the block's top) or its approach (``approach_height`` above the top) has no IK
     solution.  Sampled poses keep ``sample_margin`` more from each limit, so that the settled
-    poses still meet the rules after the drop.
+    poses still meet the rules after the drop.  A scene whose blocks would need more than 90 %
+    of the free area with ``clearance`` (a castle of many blocks) is spread with the largest
+    clearance that fits, down to ``min_clearance`` (the gripper opened for a block, 12 mm wider
+    than it on each side with 4 mm pads, still clears a neighbour that far away).
 
     Blocks are spawned ``drop_height`` above their resting pose.  A leaning block (castle) is
     tilted beyond its tipping angle by ``lean_extra_deg`` (uniform in the range) about a
@@ -285,6 +288,7 @@ class SpawnRules(StrictModel):
     final_stand_min_xy: tuple[float, float] = (0.6, 0.5)
     final_stand_kinds: tuple[Kind, ...] = ("single", "per_class", "towers")
     clearance: float = Field(0.06, ge=0)
+    min_clearance: float = Field(0.035, ge=0)
     table_margin: float = Field(0.0, ge=0)
     grasp_depth: float = Field(0.01, ge=0)
     approach_height: float = Field(0.15, ge=0)

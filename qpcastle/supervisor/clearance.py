@@ -40,19 +40,24 @@ def polygons_overlap(a: np.ndarray, b: np.ndarray) -> bool:
     return True
 
 
-#: Pads 4 mm thick (their centres 2 mm outside the opening), 22 mm wide, tips 12 mm past the
-#: tcp; the finger bars reach up into the housing, 0.06 m behind the tcp.  The housing (the
-#: flange's 0.13 x 0.06 x 0.09 m box, 0.06-0.15 m behind the tcp) is sampled at most 33 mm
+#: The gripper's dimensions in the tcp frame (m; z the approach axis, the tcp between the
+#: pads' centres): pads ``PAD_THICKNESS`` thick outside the opening and ``PAD_WIDTH`` wide, their
+#: tips ``PAD_TIP`` past the tcp; the finger bars reach ``FINGER_TOP`` behind the tcp into the
+#: housing, the flange's box of ``HOUSING_SIZE`` (along the closing axis, across it) from
+#: ``FINGER_TOP`` to ``HOUSING_TOP`` behind the tcp.
+PAD_THICKNESS, PAD_WIDTH, PAD_TIP = 0.004, 0.022, 0.012
+FINGER_TOP, HOUSING_TOP, HOUSING_SIZE = 0.06, 0.15, (0.13, 0.06)
+#: Their points (pad centres 2 mm outside the opening).  The housing is sampled at most 33 mm
 #: apart: narrower than any block's footprint grown by the 5 mm margin, so no block can fit
 #: between two samples unseen (the narrowest, a block stood on its end, is 31 mm wide: with
 #: 65 mm between samples it fitted between them).
-_PAD_Y = (-0.011, 0.0, 0.011)
-_FINGER_Z = (0.012, -0.02, -0.06)
+_PAD_Y = (-0.5 * PAD_WIDTH, 0.0, 0.5 * PAD_WIDTH)
+_FINGER_Z = (PAD_TIP, -0.02, -FINGER_TOP)
 _HOUSING = [
     (x, y, z)
-    for x in np.linspace(-0.065, 0.065, 5)
-    for y in (-0.03, 0.0, 0.03)
-    for z in (-0.06, -0.105, -0.15)
+    for x in np.linspace(-0.5 * HOUSING_SIZE[0], 0.5 * HOUSING_SIZE[0], 5)
+    for y in (-0.5 * HOUSING_SIZE[1], 0.0, 0.5 * HOUSING_SIZE[1])
+    for z in (-FINGER_TOP, -0.5 * (FINGER_TOP + HOUSING_TOP), -HOUSING_TOP)
 ]
 
 
@@ -111,7 +116,7 @@ class Carried:
     @classmethod
     def gripper(cls, opening: float) -> Carried:
         """The empty gripper open to ``opening`` (m between the pads)."""
-        x = 0.5 * opening + 0.002
+        x = 0.5 * (opening + PAD_THICKNESS)
         fingers = [(s * x, y, z) for s in (-1.0, 1.0) for y in _PAD_Y for z in _FINGER_Z]
         return cls(np.array(fingers + _HOUSING, dtype=float))
 

@@ -119,11 +119,13 @@ class DesignBlock(StrictModel):
 
 
 class TaskConfig(StrictModel):
-    """kind; design (castle only); places: each class's spot on the final stand (A1-A3) and
-    place_yaw_deg its yaw."""
+    """kind; design (castle only), or design_file: a design file to read it from
+    (:mod:`qpcastle.design.file`, e.g. written by ``python -m qpcastle design generate``);
+    places: each class's spot on the final stand (A1-A3) and place_yaw_deg its yaw."""
 
     kind: TaskKind
     design: tuple[DesignBlock, ...] | None = None
+    design_file: str | None = None
     places: dict[str, tuple[float, float]] = Field(default_factory=lambda: dict(DEFAULT_PLACES))
     place_yaw_deg: float = 90.0
 
@@ -136,9 +138,11 @@ class TaskConfig(StrictModel):
 
     @model_validator(mode="after")
     def _design(self) -> TaskConfig:
-        if self.kind == "castle" and not self.design:
-            raise ValueError("design: a castle task needs a non-empty design")
-        if self.kind != "castle" and self.design:
+        if self.design and self.design_file:
+            raise ValueError("design: either a design or a design_file, not both")
+        if self.kind == "castle" and not (self.design or self.design_file):
+            raise ValueError("design: a castle task needs a non-empty design or a design_file")
+        if self.kind != "castle" and (self.design or self.design_file):
             raise ValueError("design: only castle tasks take a design")
         return self
 
@@ -325,6 +329,9 @@ def load_run_config(path: str | Path) -> RunConfig:
     w = cfg.perception.weights
     if w is not None and not resolve_path(w).is_file():
         raise ConfigError(path, "perception.weights", f"an existing weights file (got '{w}')")
+    d = cfg.task.design_file
+    if d is not None and not resolve_path(d).is_file():
+        raise ConfigError(path, "task.design_file", f"an existing design file (got '{d}')")
     f = cfg.scene.file
     if f is not None and not resolve_path(f).is_file():
         raise ConfigError(path, "scene.file", f"an existing scene YAML file (got '{f}')")

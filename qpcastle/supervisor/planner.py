@@ -15,7 +15,10 @@ naming ``task.design[i]``:
   one of its 32 mm cells (within 2 mm), and its centre of mass lies over the support polygon,
   the convex hull of the stud cells (32 mm squares) under it, by at least 2 mm;
 - a vertical grasp of the block at its pose and its approach from above are reachable with
-  the IK outside the keep-outs.
+  the IK outside the keep-outs;
+- it can be built (:mod:`qpcastle.supervisor.build_order`): an order exists in which the
+  gripper puts every block down, its pads and housing clear of the blocks standing; the
+  targets come in that order, each with the grip to use.
 """
 
 from __future__ import annotations
@@ -31,6 +34,7 @@ from ..model.config_io import ConfigError
 from ..model.workcell import Workcell
 from ..perception.types import BlockObservation
 from ..traj.grasps import plan_vertical_grasp
+from .build_order import BuildOrderError, build_order, with_steps
 from .clearance import polygons_overlap
 from .config import DesignBlock, TaskConfig
 
@@ -53,13 +57,16 @@ _COM_MARGIN = 0.002
 @dataclass(frozen=True)
 class Target:
     """Where one block goes: slot index, class, pose (``T_world_block``), the slots it stands
-    on (indices; empty: the table) and a label for reports."""
+    on (indices; empty: the table), a label for reports, and the yaws (rad, world, modulo a
+    half turn) of the closing axes the gripper may hold it by when putting it down (empty:
+    any; see :mod:`qpcastle.supervisor.build_order`)."""
 
     slot: int
     class_name: str
     T_world_block: pin.SE3
     supports: tuple[int, ...]
     label: str
+    grip_yaws: tuple[float, ...] = ()
 
 
 def _pose(block: BlockClass, x: float, y: float, z_bottom: float, yaw: float) -> pin.SE3:
@@ -147,7 +154,7 @@ def validate_design(
     _check_supports(targets, z0, err)
     if reachable is not None:
         _check_reach(targets, z0, reachable, err)
-    return targets
+    return _in_build_order(targets, z0, reachable, err)
 
 
 @dataclass(frozen=True)
@@ -249,18 +256,52 @@ def _support_region(t: Target, by_slot: dict[int, Target], err: _DesignErrors) -
     return region
 
 
+def _grasp_reachable(T_world_tcp: pin.SE3, reachable) -> bool:
+    """The vertical grasp ``T_world_tcp`` and its approach 0.15 m above are ``reachable``, as
+    given or turned half a turn about the tcp z."""
+    pre = pin.SE3(T_world_tcp.rotation, T_world_tcp.translation + [0, 0, 0.15])
+    flip = pin.SE3(pin.utils.rotate("z", np.pi), np.zeros(3))
+    return any(
+        reachable(T) and reachable(P)
+        for T, P in ((T_world_tcp, pre), (T_world_tcp * flip, pre * flip))
+    )
+
+
 def _check_reach(targets: list[Target], z0: float, reachable, err: _DesignErrors) -> None:
     """Each block's vertical grasp (world ``T_world_tcp``) and its approach 0.15 m above are
     ``reachable``, with the grasp as planned or turned half a turn about the tcp z."""
     for t in targets:
         plan = plan_vertical_grasp(BLOCK_CLASSES[t.class_name], t.T_world_block, z0)
-        pre = pin.SE3(plan.T_world_tcp.rotation, plan.T_world_tcp.translation + [0, 0, 0.15])
-        flip = pin.SE3(pin.utils.rotate("z", np.pi), np.zeros(3))
-        if not any(
-            reachable(T) and reachable(P)
-            for T, P in ((plan.T_world_tcp, pre), (plan.T_world_tcp * flip, pre * flip))
-        ):
+        if not _grasp_reachable(plan.T_world_tcp, reachable):
             raise err(t.slot, "a pose the arm reaches with a vertical grasp outside the keep-outs")
+
+
+def _in_build_order(
+    targets: list[Target], z0: float, reachable, err: _DesignErrors
+) -> list[Target]:
+    """The targets in an order they can be built in, each with its grip (reachable ones only
+    when ``reachable`` is given)."""
+    usable = None if reachable is None else (lambda s: _grasp_reachable(s.T_world_tcp, reachable))
+    blocks = [
+        (
+            t.class_name,
+            t.T_world_block,
+            tuple(k for k, x in enumerate(targets) if x.slot in t.supports),
+            round(float(t.T_world_block.translation[2]), 4),
+        )
+        for t in targets
+    ]
+    try:
+        steps = build_order(blocks, z0, usable=usable)
+    except BuildOrderError as exc:
+        slot = targets[exc.slot].slot
+        way = (
+            ""
+            if exc.blocker is None
+            else f" ({err.field}[{targets[exc.blocker].slot}] is in its way)"
+        )
+        raise err(slot, exc.what + way) from None
+    return with_steps(targets, steps)
 
 
 def task_targets(task: TaskConfig, class_names: list[str], workcell: Workcell) -> list[Target]:

@@ -271,7 +271,8 @@ class TargetMachine:
 
     def place(self, r: TargetRun) -> Outcome:
         self.c.log("PLACE", r.p.label, f"gripper {r.held.width * 1e3:.1f} mm")
-        self.c.skills.place(r.held, self.acceptance.place_pose(r.p.target))
+        t = r.p.target
+        self.c.skills.place(r.held, self.acceptance.place_pose(t), grip_yaws=t.grip_yaws)
         return O.PLACED
 
     def skill_failed(self, r: TargetRun, exc: Exception) -> Outcome:

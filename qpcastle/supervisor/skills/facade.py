@@ -64,14 +64,21 @@ class Skills(SkillContext):
         vertically).  ``plan``: :meth:`pick_plan`'s, if planned already."""
         return execute_pick(self, plan or self.pick_plan(obs, strict, across)).held
 
-    def place(self, held: Held, T_world_block: pin.SE3, symmetric: bool = True) -> pin.SE3:
+    def place(
+        self,
+        held: Held,
+        T_world_block: pin.SE3,
+        symmetric: bool = True,
+        grip_yaws: tuple[float, ...] = (),
+    ) -> pin.SE3:
         """Put the held block at ``T_world_block`` (its bottom ``place_clearance`` above the
         support), release and retreat.  The transfer rises on a vertical line off the blocks
         it was picked from, and lands on one onto the blocks it is put on
         (``traj.path.landing``; see :func:`~qpcastle.traj.task_paths.transfer_path`).
         ``symmetric``: any yaw of the class's symmetry will do (the one nearest the wrist is
-        used).  Returns the block pose commanded."""
-        plan = _or_raise(plan_place(self, held, T_world_block, symmetric), Unreachable)
+        used); ``grip_yaws``: a design's grip for the block (:func:`~.place.plan_place`).
+        Returns the block pose commanded."""
+        plan = _or_raise(plan_place(self, held, T_world_block, symmetric, grip_yaws), Unreachable)
         return execute_place(self, plan).pose_after
 
     def relocated_pose(self, obs: BlockObservation, xy: np.ndarray, dyaw: float = 0.0):

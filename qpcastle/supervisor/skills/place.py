@@ -37,14 +37,21 @@ class PlacePlan:
 
 
 def plan_place(
-    ctx: SkillContext, held: Held, T_world_block: pin.SE3, symmetric: bool = True
+    ctx: SkillContext,
+    held: Held,
+    T_world_block: pin.SE3,
+    symmetric: bool = True,
+    grip_yaws: tuple[float, ...] = (),
 ) -> PlacePlan | Refusal:
     """The place of the held block at ``T_world_block`` (its bottom ``place_clearance``
     above the support).  The transfer rises on a vertical line off the blocks it was picked
     from, and lands on one onto the blocks it is put on (``traj.path.landing``; see
     :func:`~qpcastle.traj.task_paths.transfer_path`): their studs enter its cells.
     ``symmetric``: any yaw of the class's symmetry will do (the transfer takes the one
-    nearest the wrist).  A :class:`Refusal` if no tcp pose is within reach."""
+    nearest the wrist).  ``grip_yaws`` (rad, world, modulo a half turn): only the poses whose
+    closing axis (tcp x) lies within 5 degrees of one of them, where the held grasp has such
+    poses (a design's build order chose that grip: its pads clear the blocks standing by
+    then).  A :class:`Refusal` if no tcp pose is within reach."""
     block = BLOCK_CLASSES[held.class_name]
     yaws = block.symmetry_yaw if symmetric else (0.0,)
     cands = []
@@ -52,6 +59,7 @@ def plan_place(
         T_b = T_world_block * pin.SE3(pin.utils.rotate("z", yaw), np.zeros(3))
         T_b = lifted(T_b, ctx.s.place_clearance)
         cands.append(T_b * held.T_tcp_block.inverse())
+    cands = _gripped_along(cands, grip_yaws)
     poses = within_reach(ctx, cands, 0.012)
     if not poses:
         return Refusal("place", NO_REACH)
@@ -60,6 +68,20 @@ def plan_place(
     rise = straight if held.on_blocks else 0.0
     land = straight if above_table(ctx, T_world_block) else 0.0
     return PlacePlan(held, T_world_block, tuple(poses), carried, rise, land)
+
+
+def _gripped_along(cands: list[pin.SE3], yaws: tuple[float, ...]) -> list[pin.SE3]:
+    """The tcp poses whose closing axis lies within 5 degrees of one of ``yaws`` (modulo a
+    half turn); all of them where none does, or no yaw is given."""
+    if not yaws:
+        return cands
+
+    def off(T: pin.SE3, yaw: float) -> float:
+        a = np.arctan2(T.rotation[1, 0], T.rotation[0, 0]) - yaw
+        return abs(np.remainder(a + 0.5 * np.pi, np.pi) - 0.5 * np.pi)
+
+    kept = [T for T in cands if min(off(T, y) for y in yaws) <= np.deg2rad(5.0)]
+    return kept or cands
 
 
 def execute_place(ctx: SkillContext, plan: PlacePlan) -> SkillResult:

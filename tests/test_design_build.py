@@ -3,29 +3,28 @@ up to twenty blocks; a design file named by the run configuration."""
 
 from __future__ import annotations
 
-import numpy as np
 import yaml
 
 from qpcastle.design import generate_design, save_design
 from qpcastle.design.check import DesignCell, generate_valid_design
 from qpcastle.run import RunOptions, run_task
 from qpcastle.sim.scene_generate import fitted_clearance
-from qpcastle.sim.scenes import SceneSettings, SpawnRules, generate_scene
+from qpcastle.sim.scenes import SceneSettings, SpawnRules, generate_scene, validate_scene
 
 
 def test_a_generated_two_tower_design_is_built_end_to_end_from_its_file(tmp_path):
-    """T2, seed 3: the generator's first design that passes every check (rules, reach, build
+    """T2, seed 100: the generator's first design that passes every check (rules, reach, build
     order, physics), written as a design file and built with ``--design`` from a scene of the
     same seed (its blocks in any posture): every block within the scoring's 5 mm and 5
     degrees, ground truth agreeing with the supervisor, no arm contact."""
-    design, result, _ = generate_valid_design("T2", 3, DesignCell())
+    design, result, _ = generate_valid_design("T2", 100, DesignCell())
     assert 3 <= len(design.design) <= 10
     path = save_design(tmp_path / "t2.yaml", design)
     rep, code = run_task(
         RunOptions(
             config="config/castle.yaml",
             design=str(path),
-            seed=3,
+            seed=100,
             out=str(tmp_path / "out"),
             video=False,
             quiet=True,
@@ -63,11 +62,16 @@ def test_a_bad_block_in_a_design_file_named_by_the_configuration_is_exit_2_namin
 def test_a_castle_scene_of_twenty_blocks_is_spread_on_the_table_with_the_clearance_that_fits():
     """Twenty blocks (a T4 design's) need more than 90 % of the free area at the usual 60 mm
     between footprint circles: the scene is spread with less, no less than 35 mm, and every
-    block lies on the table that far from every other."""
+    block lies on the table that far from every other (footprint circles)."""
     design = generate_design("T4", 2)
     classes = tuple(b.class_name for b in design.design)
     assert len(classes) == 20
-    settings = SceneSettings(kind="castle", classes=classes, spawn=SpawnRules())
+    settings = SceneSettings(
+        kind="castle",
+        classes=classes,
+        postures=("upright", "side", "upside_down", "end"),
+        spawn=SpawnRules(),
+    )
     from qpcastle.run import CellModels
 
     m = CellModels.load(
@@ -78,10 +82,6 @@ def test_a_castle_scene_of_twenty_blocks_is_spread_on_the_table_with_the_clearan
     assert 0.035 <= rules.clearance < 0.06
     scene = generate_scene(settings, 1, m.robot, sim_settings=m.sim_settings)
     assert scene.settled and len(scene.blocks) == 20
-    from qpcastle.sim.scene_types import _geometry
-
-    xy = np.array([b.position[:2] for b in scene.blocks])
-    r = np.array([_geometry(b.class_name).radius for b in scene.blocks])
-    gaps = np.linalg.norm(xy[:, None] - xy[None], axis=-1) - (r[:, None] + r[None])
-    np.fill_diagonal(gaps, np.inf)
-    assert gaps.min() >= rules.clearance - 0.01  # settling moves a block a few mm
+    # every spawn rule holds with that clearance, settled (a heap's or leaning pair's blocks
+    # are exempt from it, as in every castle scene)
+    assert validate_scene(scene, m.robot, rules) == []

@@ -66,6 +66,17 @@ def write_json_atomic(path: Path, data: dict) -> None:
     write_text_atomic(path, json.dumps(data, indent=2))
 
 
+def runs_folder(keep: Path | None, prefix: str):
+    """Where a sweep's runs write their folders: ``keep`` (created) if given, else a
+    temporary folder.  Returns (path as a string, the TemporaryDirectory to clean up or
+    None)."""
+    if keep is not None:
+        keep.mkdir(parents=True, exist_ok=True)
+        return str(keep.resolve()), None
+    tmp = tempfile.TemporaryDirectory(prefix=prefix)
+    return tmp.name, tmp
+
+
 def _git(*args: str) -> str | None:
     try:
         out = subprocess.run(

@@ -29,7 +29,6 @@ import argparse
 import math
 import os
 import sys
-import tempfile
 import time
 from pathlib import Path
 
@@ -40,6 +39,7 @@ from common import (  # noqa: E402
     eta,
     machine_info,
     provenance,
+    runs_folder,
     save_figure,
     write_json_atomic,
     write_text_atomic,
@@ -266,13 +266,7 @@ def main(argv: list[str] | None = None) -> int:
     prov = provenance(seeds, args_dict["argv"])
     t0 = time.perf_counter()
     rows: list[dict] = []
-    tmp = None
-    if args.keep_runs is not None:
-        args.keep_runs.mkdir(parents=True, exist_ok=True)
-        out_root = str(args.keep_runs.resolve())
-    else:
-        tmp = tempfile.TemporaryDirectory(prefix="design_suite-")
-        out_root = tmp.name
+    out_root, tmp = runs_folder(args.keep_runs, "design_suite-")
     print(
         f"design suite: {len(jobs)} designs ({', '.join(args.tiers)} x seeds "
         f"{seeds[0]}..{seeds[-1]}) on {args.workers} workers",

@@ -53,14 +53,20 @@ from __future__ import annotations
 import argparse
 import os
 import sys
-import tempfile
 import time
 import traceback
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from common import eta, machine_info, provenance, write_json_atomic, write_text_atomic  # noqa: E402
+from common import (  # noqa: E402
+    eta,
+    machine_info,
+    provenance,
+    runs_folder,
+    write_json_atomic,
+    write_text_atomic,
+)
 from engine import sweep  # noqa: E402
 from stats import rate, time_stats  # noqa: E402
 
@@ -452,13 +458,7 @@ def main(argv: list[str] | None = None) -> int:
     prov = provenance(seeds, args_dict["argv"])
     t0 = time.perf_counter()
     rows: list[dict] = []
-    tmp = None
-    if args.keep_runs is not None:
-        args.keep_runs.mkdir(parents=True, exist_ok=True)
-        out_root = str(args.keep_runs.resolve())
-    else:
-        tmp = tempfile.TemporaryDirectory(prefix="task_suite-")
-        out_root = tmp.name
+    out_root, tmp = runs_folder(args.keep_runs, "task_suite-")
     print(
         f"task suite: {len(jobs)} runs ({', '.join(args.tasks)} x {', '.join(args.ik)} x "
         f"seeds {seeds[0]}..{seeds[-1]}) on {args.workers} workers",

@@ -5,12 +5,13 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from design_helpers import make_design
 
 from qpcastle.design import DesignFile
 from qpcastle.design.check import DesignCell, check_design
 from qpcastle.design.generate import CELL
 from qpcastle.model.config_io import ConfigError
-from qpcastle.supervisor.config import DesignBlock, load_run_config
+from qpcastle.supervisor.config import load_run_config
 from qpcastle.supervisor.planner import validate_design
 
 
@@ -19,11 +20,7 @@ def cell() -> DesignCell:
     return DesignCell()
 
 
-def _design(*blocks) -> DesignFile:
-    keys = ("class", "x", "y", "z", "yaw_deg")
-    return DesignFile(
-        design=tuple(DesignBlock.model_validate(dict(zip(keys, b, strict=True))) for b in blocks)
-    )
+_design = make_design
 
 
 def _targets(design: DesignFile, cell: DesignCell):

@@ -7,13 +7,13 @@ import subprocess
 import sys
 
 import pytest
+from design_helpers import make_design
 
-from qpcastle.design import DesignFile, generate_design, load_design, save_design
+from qpcastle.design import generate_design, load_design, save_design
 from qpcastle.design.check import DesignCell, check_design, generate_valid_design
 from qpcastle.design.draw import draw_design
 from qpcastle.design.generate import CELL
 from qpcastle.model.config_io import ConfigError
-from qpcastle.supervisor.config import DesignBlock
 
 
 @pytest.fixture(scope="module")
@@ -21,12 +21,7 @@ def cell() -> DesignCell:
     return DesignCell()
 
 
-def _design(*blocks) -> DesignFile:
-    """A design from (class, x, y, z, yaw_deg) tuples."""
-    keys = ("class", "x", "y", "z", "yaw_deg")
-    return DesignFile(
-        design=tuple(DesignBlock.model_validate(dict(zip(keys, b, strict=True))) for b in blocks)
-    )
+_design = make_design
 
 
 @pytest.mark.parametrize(

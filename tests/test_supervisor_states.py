@@ -308,3 +308,67 @@ def test_a_reopened_target_whose_block_measures_in_place_is_done_again(off_mm, d
     assert r.p.looked_in_place and len(calls) == 1
     assert (r.p.status == "done") is done
     assert next_state(State.FIND, Outcome.IN_PLACE) is State.DONE
+
+
+def test_a_leaning_block_no_grasp_reaches_nor_slide_moves_fails_instead_of_cycling():
+    """A leaning block whose put-down grasp is out of reach and which cannot be slid (the
+    slide refused: ``stays``) has no way left to be laid down: its target fails at once
+    (it went back to the put-down, which was refused again, forever)."""
+    from qpcastle.perception.types import LEANING
+
+    m, r = _machine()
+    R = pin.utils.rotate("x", 0.4)
+    r.o = r.last = BlockObservation(
+        "X1-Y2-Z2", LEANING, pin.SE3(R, np.array([0.6, 0.6, 0.88])), 0.9, 0.9, 0.9, 1, 400
+    )
+    assert m.assess(r) is Outcome.LEANING
+    r.p.stays = True
+    assert m.assess(r) is Outcome.OUT_OF_TURNS
+    assert r.p.status == "failed" and "no grasp reaches it" in r.p.reason
+
+
+def test_decisions_that_cycle_with_the_arms_clock_standing_still_fail_the_target():
+    """Whatever the handlers decide, a run of more than MAX_IDLE_TRANSITIONS transitions in
+    which the arm's clock does not move (the handlers here: relocate, out of reach, slide
+    refused, assess, relocate again, and nothing ever moves) ends the target, failed, naming
+    the cycle."""
+    from qpcastle.supervisor.target_run import MAX_IDLE_TRANSITIONS
+
+    m, r = _machine()
+    m.handlers = {
+        State.ASSESS: lambda r: Outcome.NEEDS_RELOCATION,
+        State.RELOCATE: lambda r: Outcome.UNREACHABLE,
+        State.SLIDE: lambda r: Outcome.REFUSED,
+    }
+    run = m.run(r.p, r.o, r.o)
+    assert r.p.status == "failed" and "no progress" in r.p.reason
+    assert "RELOCATE" in r.p.reason and "SLIDE" in r.p.reason
+    assert len(run.path) == MAX_IDLE_TRANSITIONS + 1
+
+
+def test_a_castles_blocks_are_relocated_anywhere_but_near_its_designs_footprints():
+    """The final stand's rectangle (A1-A3) is kept clear of relocated blocks; a castle keeps
+    clear its own design's footprints grown by ``design_clearance`` instead, so a block is put
+    down in the stand's corner the design does not use (here: a column at x = 0.62 m)."""
+    from qpcastle.supervisor.config import DesignBlock
+    from qpcastle.supervisor.looking import Observer
+    from qpcastle.supervisor.moving import Mover
+
+    column = (DesignBlock.model_validate({"class": "X2-Y2-Z2", "x": 0.62, "y": 0.62, "z": 0.0}),)
+    task = TaskConfig(kind="castle", design=column)
+    settings = SupervisorSettings()
+    ctx = Context.offline(task, settings)
+    z0 = ctx.workcell.table.top_z
+    t = Target(0, "X2-Y2-Z2", pin.SE3(np.eye(3), np.array([0.62, 0.62, z0])), (), "column")
+    ctx.book = TargetBook(task, [t], True, ctx.workcell)
+    mover = Mover(ctx, Observer(ctx))
+    ((x0, y0, x1, y1),) = mover.keep_clear()
+    m = settings.design_clearance
+    assert (x0, y0, x1, y1) == pytest.approx((0.5885 - m, 0.5885 - m, 0.6515 + m, 0.6515 + m))
+    o = BlockObservation(
+        "X1-Y2-Z2", "upright", pin.SE3(np.eye(3), np.array([0.3, 0.5, z0])), 0.9, 0.9, 0.9, 1, 400
+    )
+    spots = mover.spot(o, count=200, near=np.array([0.9, 0.7]))
+    stand_x0, stand_y0, _, _ = settings.keep_clear[0]
+    in_stand = [s for s in spots if s[0] > stand_x0 and s[1] > stand_y0]
+    assert in_stand and not any(x0 < s[0] < x1 and y0 < s[1] < y1 for s in in_stand)

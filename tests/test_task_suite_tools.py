@@ -145,3 +145,42 @@ def test_compare_main_writes_md(tmp_path, capsys):
     assert md.read_text() == printed
     assert "commit 0123456789 (dirty)" in printed
     assert [p.name for p in md.parent.iterdir()] == ["cmp.md"]  # no temp file left
+
+
+def test_the_design_suite_reports_each_tier_with_its_refusals_and_false_successes(tmp_path):
+    """design_suite's figures from hand-written rows: success over the designs built, the
+    refused candidates and whether each names a block, simulated seconds per block, false
+    successes by ground truth; the table and the grid of designs are written."""
+    import design_suite
+
+    design = {"tier": "T1", "seed": 1, "design": [
+        {"class": "X2-Y2-Z2", "x": 0.7, "y": 0.62, "z": 0.0, "yaw_deg": 0.0},
+        {"class": "X1-Y1-Z2", "x": 0.684, "y": 0.604, "z": 0.0375, "yaw_deg": 0.0},
+    ]}  # fmt: skip
+
+    def row(seed, status, placed_ok, sim_s, refusals=()):
+        return {
+            "tier": "T1", "seed": seed, "built": True, "status": status,
+            "success": status == "success" and placed_ok == 2, "placed_ok": placed_ok,
+            "required": 2, "blocks": 2, "kpis": {"total_sim_s": sim_s, "wall_s": 10.0},
+            "score": {"placed_ok": placed_ok, "required": 2}, "reasons": [],
+            "refusals": list(refusals), "design": design,
+        }  # fmt: skip
+
+    rows = [
+        row(1, "success", 2, 20.0, ["d: field 'design[1]': its centre of mass over the studs"]),
+        row(2, "success", 1, 30.0),  # reported a success, ground truth has one block off
+        row(3, "failed", 0, 40.0),
+    ]
+    s = design_suite.summarise(rows)
+    assert s["designs"] == 3 and s["refused"] == 1
+    assert s["refusals"][0]["names_block"]
+    assert s["success_rate"] == pytest.approx(1 / 3)
+    assert s["false_success"] == 1
+    assert s["placed_ok_rate"] == pytest.approx(0.5)
+    assert s["sim_s_per_block"] == pytest.approx(15.0)
+    result = {"T1": s}
+    assert "| T1 | 3 |" in design_suite.markdown_table(result, ["T1"])
+    png = tmp_path / "grid.png"
+    design_suite.draw_grid(result, ["T1"], png)
+    assert png.stat().st_size > 10_000

@@ -21,8 +21,9 @@ Studs (19.5 mm high, 13.2 mm in radius) do not forbid a grip.  A stud of the blo
 beside a face (the next cell's, 3.3 mm from the face) comes within the 4 mm pad by less than
 a millimetre: the pads slide down past it, as when the simulated arm builds a block on the
 corner stud of a wider one.  Of two grips, one without studs beside its pads is preferred.
-(The pads open at release by the skills' full ``release_margin``: opening them only 4 mm,
-clear of such a stud, let them drag the block off its studs as they rose.)
+(The pads still open at release by the skills' full ``release_margin``, into such a stud:
+with the opening cut to 4 mm, clear of it, the castle column of ``tests/test_faults.py`` was
+left off its target, so the opening is not cut.)
 
 The held pose is the pick's: the grasp of the block standing upright on the table
 (:func:`~qpcastle.traj.grasps.plan_vertical_grasp`), carried to the target pose.  For a class

@@ -252,7 +252,12 @@ class SupervisorSettings(StrictModel):
     box_clearance: blocks closer than this to the electronics box (m, in y) are relocated
         before they are turned (the arm must not tilt toward the box).
     spot_clearance: gap (m) kept between a relocated block's footprint and other blocks.
-    keep_clear: rectangles (x0, y0, x1, y1) where no block is relocated to (the final stand).
+    keep_clear: rectangles (x0, y0, x1, y1) where no block is relocated to (the final stand
+        of tasks A1-A3).
+    design_clearance: a castle's blocks are relocated this far (m) from every footprint of
+        its design (its axis-aligned bounding rectangle) instead of out of ``keep_clear``: the
+        build stands where its design says, wherever that is, and the rest of the table is
+        free (the pads open 14 mm beyond a face; the rest is a put-down's landing error).
     perception_charge_s: simulated seconds charged for each perception call (the arm holds
         still that long) instead of its measured compute time, which varies with the
         machine's load: with it set, a seed's run is repeatable.  None: the measured time.
@@ -288,6 +293,7 @@ class SupervisorSettings(StrictModel):
     box_clearance: float = Field(0.08, ge=0)
     spot_clearance: float = Field(0.04, ge=0)
     keep_clear: tuple[tuple[float, float, float, float], ...] = ((0.58, 0.48, 1.0, 0.8),)
+    design_clearance: float = Field(0.06, ge=0)
     perception_charge_s: float | None = Field(None, gt=0, le=10)
     charge_planning: bool = True
     planning_charge_s: float | None = Field(None, ge=0, le=10)

@@ -102,11 +102,26 @@ class Mover:
             c.workcell.zones.r_relocate_min,
             c.s.box_clearance + 0.04,
             c.s.spot_clearance,
-            c.s.keep_clear,
+            self.keep_clear(),
             count=count,
             points_xy=cells,
             **margin,
         )
+
+    def keep_clear(self) -> tuple[tuple[float, float, float, float], ...]:
+        """Where no block is relocated to (x0, y0, x1, y1; world m): a castle design's
+        footprints (bounding rectangles) grown by ``design_clearance``; else ``keep_clear``
+        (the final stand of A1-A3)."""
+        c = self.c
+        if c.book is None or not c.book.design:
+            return c.s.keep_clear
+        m = c.s.design_clearance
+        out = []
+        for t in c.book.targets:
+            xy = Obstacle.of_block(t.class_name, t.T_world_block).corners_xy()
+            (x0, y0), (x1, y1) = xy.min(axis=0), xy.max(axis=0)
+            out.append((x0 - m, y0 - m, x1 + m, y1 + m))
+        return tuple(out)
 
     def carry(self, p: TargetProgress, o: BlockObservation, xy, dyaw: float):
         """:meth:`Skills.relocate` of ``p``'s block to ``xy`` turned by ``dyaw``, counted in

@@ -25,7 +25,12 @@ from .states import END_STATES, SKILL_STATES, START, Outcome, State, next_state
 from .turning import TurnPolicy
 from .world import xy_text
 
-__all__ = ["TargetMachine", "TargetRun"]
+__all__ = ["TargetMachine", "TargetRun", "MAX_IDLE_TRANSITIONS"]
+
+#: More transitions than this in a row with the arm's clock standing still (no motion, no
+#: perception charged) are a cycle of decisions that changes nothing: the target fails.
+#: Twice the number of states: any state visited more than twice in a row without an action.
+MAX_IDLE_TRANSITIONS = 2 * len(State)
 
 O = Outcome  # noqa: E741
 
@@ -92,6 +97,7 @@ class TargetMachine:
         the block's observation when the target was dropped as misidentified, to re-plan)."""
         r = TargetRun(p, o, o or seen)
         state = START if o is not None else State.FIND
+        clock, idle = self.c.arm.time(), 0
         while state not in END_STATES:
             try:
                 outcome = self.handlers[state](r)
@@ -102,6 +108,13 @@ class TargetMachine:
             r.path.append((state, outcome))
             nxt = next_state(state, outcome)
             self.c.log("TRANSITION", p.label, f"{state} -> {nxt}: {outcome}", progress=False)
+            now = self.c.arm.time()
+            clock, idle = (now, 0) if now > clock else (clock, idle + 1)
+            if idle > MAX_IDLE_TRANSITIONS and nxt not in END_STATES:
+                cycle = " -> ".join(str(s) for s, _ in r.path[-4:])
+                p.end("failed", f"no progress: {idle} decisions with nothing done ({cycle} ...)")
+                self.c.log("TRANSITION", p.label, f"{nxt} -> {State.FAILED}: no progress")
+                break
             state = nxt
         return r
 
@@ -179,6 +192,9 @@ class TargetMachine:
         if o.face == LEANING:  # resting on no face: put down on the table, it falls on one
             if p.relocations >= c.r.lay_downs:
                 p.end("failed", "still leaning after being put down")
+                return O.OUT_OF_TURNS
+            if p.stays:  # no grasp reaches it to put it down, and it cannot be slid
+                p.end("failed", "leaning where no grasp reaches it to put it down")
                 return O.OUT_OF_TURNS
             return O.LEANING
         if self.mover.needs_relocation(o) and not p.relocated and not p.stays:

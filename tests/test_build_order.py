@@ -101,3 +101,29 @@ def test_an_unreachable_block_is_refused_naming_it(cell):
     with pytest.raises(ConfigError, match="a pose the arm reaches") as exc:
         validate_design(design.design, wide, cell.reachable, "d", "design")
     assert exc.value.field == "design[1]"
+
+
+def test_a_block_rebuilt_takes_off_what_stands_on_it_and_what_was_put_down_in_its_way(cell):
+    """The final check reopens a block: what stands on it comes off too, and so does a block
+    put down after it whose body stands where its gripper comes down (the tall X1-Y2-Z2
+    beside the low X1-Y2-Z1 along the low one's closing axis); a block put down before it
+    stays."""
+    from qpcastle.supervisor.build_check import coming_off
+    from qpcastle.supervisor.progress import TargetProgress
+
+    design = _design(
+        ("X1-Y2-Z2", 0.664, 0.624, 0.0, 90.0),  # tall, beside the low one's pad
+        ("X1-Y2-Z1", 0.616, 0.640, 0.0, 0.0),  # low, put down first
+        ("X1-Y1-Z2", 0.648, 0.624, 0.0375, 0.0),  # on the tall one
+    )
+    done = [TargetProgress(t) for t in _targets(design, cell)]
+    assert [p.slot for p in done] == [1, 0, 2]
+    z0 = cell.cell.table.top_z
+    off = {1: "off its target"}
+    coming_off(off, done, z0)
+    assert set(off) == {0, 1, 2}
+    assert "in the gripper's way" in off[0]  # (the one on it is in the way too: its finger)
+    off = {0: "off its target"}
+    coming_off(off, done, z0)
+    assert set(off) == {0, 2}  # the low block was put down before: it stays
+    assert "below it" in off[2]

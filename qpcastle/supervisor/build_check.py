@@ -14,10 +14,11 @@ where they were accepted, and its own top is hidden under them (a crop around it
 lower walls too, which its template does not explain).  A block the measurement does not
 find is missing only when the camera sees past where it stands (``verify_absent_fraction``
 of its visible surface or more: free space there); hidden behind or under other blocks, it
-shows too little of itself to be read, and nothing says it is gone.  A failed target
-and every done target standing on it, directly or through others, are reopened, bottom-up:
-their blocks come off the build (what still stands there is cleared first) and are placed
-again.
+shows too little of itself to be read, and nothing says it is gone.  A failed target,
+every done target standing on it, directly or through others, and every one standing in the
+gripper's way of taking one of them off (:func:`~.build_order.in_the_way`: a block put down
+after it beside it) are reopened, bottom-up: their blocks come off the build (what still
+stands there is cleared first) and are placed again.
 """
 
 from __future__ import annotations
@@ -28,11 +29,39 @@ from ..model.blocks import BLOCK_CLASSES
 from ..perception.templates import get_template
 from ..perception.visibility import seen_through
 from .acceptance import Acceptance
+from .build_order import in_the_way
 from .context import Context
 from .looking import Observer
 from .progress import TargetProgress
 
-__all__ = ["BuildCheck"]
+__all__ = ["BuildCheck", "coming_off"]
+
+
+def coming_off(off: dict[int, str], done: list[TargetProgress], table_z: float) -> None:
+    """Add to ``off`` (slot -> why it is rebuilt) what must come off the build with it: the
+    done targets standing on one of them, and those put down after one of them in its
+    gripper's way (at their targets; ``table_z``: world z of the table top, m)."""
+    order = {p.slot: k for k, p in enumerate(done)}
+    changed = True
+    while changed:
+        changed = False
+        for p in done:
+            if p.slot in off:
+                continue
+            if any(s in off for s in p.target.supports):
+                off[p.slot], changed = "a block below it is rebuilt", True
+        for p in done:
+            if p.slot not in off:
+                continue
+            t = p.target
+            later = [
+                (x.slot, x.target.class_name, x.target.T_world_block)
+                for x in done
+                if x.slot not in off and order[x.slot] > order[p.slot]
+            ]
+            for slot in in_the_way(t.class_name, t.T_world_block, later, table_z):
+                off[slot] = f"in the gripper's way of {t.label}, rebuilt"
+                changed = True
 
 
 class BuildCheck:
@@ -67,14 +96,7 @@ class BuildCheck:
         if not off:
             c.log("CHECK", "", "every placed block is where it was accepted")
             return []
-        above = {p.slot: p.target.supports for p in done}
-        changed = True
-        while changed:  # what stands on a block to rebuild comes off too
-            changed = False
-            for slot, supports in above.items():
-                if slot not in off and any(s in off for s in supports):
-                    off[slot] = "a block below it is rebuilt"
-                    changed = True
+        coming_off(off, done, float(c.workcell.table.top_z))
         return [(p, off[p.slot]) for p in done if p.slot in off]
 
     def _off(self, p: TargetProgress, frame) -> str:

@@ -58,7 +58,15 @@ from .clearance import (
     polygons_overlap,
 )
 
-__all__ = ["Sweep", "Step", "BuildOrderError", "grip_sweeps", "build_order", "with_steps"]
+__all__ = [
+    "Sweep",
+    "Step",
+    "BuildOrderError",
+    "grip_sweeps",
+    "build_order",
+    "with_steps",
+    "in_the_way",
+]
 
 _TOL = 0.0005
 
@@ -282,3 +290,23 @@ def with_steps(targets: list, steps: list[Step]) -> list:
     """``targets`` (indexed as the blocks given to :func:`build_order`) in the steps' order,
     each with its grip."""
     return [replace(targets[s.index], grip_yaws=(s.grip_yaw,)) for s in steps]
+
+
+def in_the_way(
+    class_name: str,
+    T_world_block: pin.SE3,
+    standing: list[tuple[int, str, pin.SE3]],
+    table_z: float,
+    min_release: float = 0.004,
+    margin: float = 0.001,
+) -> set[int]:
+    """The blocks of ``standing`` ((key, class, ``T_world_block``)) in the way of the gripper
+    taking a block of ``class_name`` off (or putting it down) at ``T_world_block``: none if one
+    of its grips is clear (module docstring), else those in the way of the grip with the
+    fewest."""
+    best: set[int] | None = None
+    for sweep in grip_sweeps(class_name, T_world_block, table_z, min_release, margin):
+        way = {k for k, c, T in standing if _in_way(sweep.regions, _pieces(c, T), False)}
+        if best is None or len(way) < len(best):
+            best = way
+    return best or set()

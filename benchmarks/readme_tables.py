@@ -21,7 +21,10 @@ Each table names the file it comes from, with its commit and date.  The files:
   all eleven classes, as the four tasks' table;
 - ``fault_suite_{dev,heldout}.json`` (:mod:`fault_suite`): per fault, success with its
   interval, false successes, the extra simulated time against the same seed without it,
-  blocks off the table and crashes.
+  blocks off the table and crashes;
+- ``design_suite_{dev,heldout}.json`` (:mod:`design_suite`): per tier, success with its
+  interval, the fraction of blocks placed, simulated seconds per block, candidate designs
+  refused, false successes.
 
 A missing file leaves its table out, with a line saying so.
 """
@@ -253,6 +256,34 @@ def ik_table(d: dict) -> list[str]:
     return out
 
 
+TIERS = ("T1", "T2", "T3", "T4")
+
+
+def design_table(dev: dict | None, held: dict | None) -> list[str]:
+    """The design suite, development and held-out design seeds side by side, one row per
+    tier."""
+    header = [
+        "| tier | seeds | success (95 % interval) | blocks placed | sim s / block "
+        "| blocks per design | refused candidates | false success |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+
+    def row(tier: str, label: str, data: dict) -> str | None:
+        s = data.get(tier)
+        if not s or not s.get("designs"):
+            return None
+        k = round(s["success_rate"] * s["designs"])
+        placed = s.get("placed_ok_rate")
+        return (
+            f"| {tier} | {label} | {_pct_ci(k, s['designs'], s.get('success_ci95'))} "
+            f"| {'-' if placed is None else f'{100 * placed:.0f} %'} "
+            f"| {_num(s.get('sim_s_per_block'))} | {_num(s.get('blocks'))} "
+            f"| {s.get('refused', '-')} | {s.get('false_success', '-')} |"
+        )
+
+    return _side_by_side("design_suite", dev, held, header, TIERS, row)
+
+
 def tables(results: Path) -> str:
     """The Markdown between the markers, from the files in ``results``."""
     dev = _load(results / "task_suite_dev.json")
@@ -272,6 +303,10 @@ def tables(results: Path) -> str:
     if d or h:
         parts += ["", "### Faults (the castle, each fault against the same seed without)", ""]
         parts += fault_table(d, h)
+    d, h = _load(results / "design_suite_dev.json"), _load(results / "design_suite_heldout.json")
+    if d or h:
+        parts += ["", "### Generated designs by tier (`benchmarks/design_suite.py`, qp)", ""]
+        parts += design_table(d, h)
     for title, name, fn in (
         ("Perception", "perception_eval.json", perception_table),
         ("Grasps", "grasp_suite.json", grasp_table),

@@ -66,6 +66,18 @@ def write_json_atomic(path: Path, data: dict) -> None:
     write_text_atomic(path, json.dumps(data, indent=2))
 
 
+def add_sweep_args(p, default_json: Path) -> None:
+    """The options every sweep takes: ``--workers``, ``--address``, ``--json``, ``--md``,
+    ``--keep-runs``."""
+    p.add_argument(
+        "--workers", type=int, default=os.cpu_count() or 1, help="Ray actors (default: cores)"
+    )
+    p.add_argument("--address", default=None, help="an existing Ray cluster (default: start one)")
+    p.add_argument("--json", type=Path, default=default_json)
+    p.add_argument("--md", type=Path, default=None, help="default: the JSON path with .md")
+    p.add_argument("--keep-runs", type=Path, default=None, help="keep each run's folder here")
+
+
 def runs_folder(keep: Path | None, prefix: str):
     """Where a sweep's runs write their folders: ``keep`` (created) if given, else a
     temporary folder.  Returns (path as a string, the TemporaryDirectory to clean up or

@@ -27,7 +27,6 @@ from __future__ import annotations
 
 import argparse
 import math
-import os
 import sys
 import time
 from pathlib import Path
@@ -36,6 +35,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import task_suite  # noqa: E402
 from common import (  # noqa: E402
+    add_sweep_args,
     eta,
     machine_info,
     provenance,
@@ -240,14 +240,8 @@ def main(argv: list[str] | None = None) -> int:
     )
     p.add_argument("--designs", type=int, default=5, help="design seeds per tier")
     p.add_argument("--seed-offset", type=int, default=0, help="first design seed")
-    p.add_argument(
-        "--workers", type=int, default=os.cpu_count() or 1, help="Ray actors (default: cores)"
-    )
-    p.add_argument("--address", default=None, help="an existing Ray cluster (default: start one)")
-    p.add_argument("--json", type=Path, default=DEFAULT_JSON)
-    p.add_argument("--md", type=Path, default=None, help="default: the JSON path with .md")
+    add_sweep_args(p, DEFAULT_JSON)
     p.add_argument("--png", type=Path, default=None, help="default: the JSON path with .png")
-    p.add_argument("--keep-runs", type=Path, default=None, help="keep each run's folder here")
     args = p.parse_args(argv)
     if args.designs < 1 or args.seed_offset < 0 or args.workers < 1:
         p.error("--designs and --workers must be >= 1 and --seed-offset >= 0")

@@ -51,7 +51,6 @@ or to ``--md``.  ``benchmarks/compare_suites.py`` puts two such JSON files side 
 from __future__ import annotations
 
 import argparse
-import os
 import sys
 import time
 import traceback
@@ -60,6 +59,7 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from common import (  # noqa: E402
+    add_sweep_args,
     eta,
     machine_info,
     provenance,
@@ -398,14 +398,8 @@ def main(argv: list[str] | None = None) -> int:
     )
     p.add_argument("--seeds", type=int, default=5, help="number of seeds per task and solver")
     p.add_argument("--seed-offset", type=int, default=0, help="first seed")
-    p.add_argument(
-        "--workers", type=int, default=os.cpu_count() or 1, help="Ray actors (default: cores)"
-    )
-    p.add_argument("--address", default=None, help="an existing Ray cluster (default: start one)")
+    add_sweep_args(p, DEFAULT_JSON)
     p.add_argument("--pids-file", type=Path, default=None, help=argparse.SUPPRESS)
-    p.add_argument("--json", type=Path, default=DEFAULT_JSON)
-    p.add_argument("--md", type=Path, default=None, help="default: the JSON path with .md")
-    p.add_argument("--keep-runs", type=Path, default=None, help="keep each run's folder here")
     p.add_argument(
         "--perception-s",
         type=float,

@@ -226,7 +226,7 @@ def draw_grid(result: dict, tiers, png: Path) -> None:
         ax.set_zlabel("")
         ax.tick_params(labelsize=5)
     fig.tight_layout()
-    save_figure(fig, png)
+    save_figure(fig, png, dpi=60)
     plt.close(fig)
 
 

@@ -46,7 +46,7 @@ from common import (  # noqa: E402
 )
 from engine import sweep  # noqa: E402
 from stats import rate  # noqa: E402
-from task_suite import _csv, _fmt, false_success, run_one  # noqa: E402
+from task_suite import _csv, _fmt, _mean, failure_list, false_success, run_one  # noqa: E402
 
 TIERS = ("T1", "T2", "T3", "T4")
 #: success-rate targets of issue 28, held-out design seeds
@@ -105,11 +105,6 @@ def failed_row(job: tuple, reason: str, tb: str | None = None) -> dict:
     }  # fmt: skip
 
 
-def _mean(xs) -> float | None:
-    xs = [float(x) for x in xs if x is not None]
-    return sum(xs) / len(xs) if xs else None
-
-
 def summarise(rows: list[dict]) -> dict:
     """One tier's figures (module docstring)."""
     rows = sorted(rows, key=lambda r: r["seed"])
@@ -135,11 +130,7 @@ def summarise(rows: list[dict]) -> dict:
         "false_success": sum(false_success(r) for r in built),
         "blocks": _mean(r["blocks"] for r in built),
         "mean_wall_s": _mean(r["kpis"].get("wall_s") for r in built),
-        "failures": [
-            {"seed": r["seed"], "status": r["status"], "reasons": r["reasons"]}
-            for r in rows
-            if not r["success"]
-        ],
+        "failures": failure_list(rows),
         "per_run": [
             {
                 "seed": r["seed"],

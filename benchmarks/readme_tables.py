@@ -272,7 +272,7 @@ def design_table(dev: dict | None, held: dict | None) -> list[str]:
         s = data.get(tier)
         if not s or not s.get("designs"):
             return None
-        k = round(s["success_rate"] * s["designs"])
+        k = sum(r["success"] for r in s["per_run"])
         placed = s.get("placed_ok_rate")
         return (
             f"| {tier} | {label} | {_pct_ci(k, s['designs'], s.get('success_ci95'))} "

@@ -223,6 +223,15 @@ def _mean(xs) -> float | None:
     return sum(xs) / len(xs) if xs else None
 
 
+def failure_list(rows: list[dict]) -> list[dict]:
+    """Seed, status and reasons of each row that is not a success."""
+    return [
+        {"seed": r["seed"], "status": r["status"], "reasons": r["reasons"]}
+        for r in rows
+        if not r["success"]
+    ]
+
+
 def summarise(rows: list[dict]) -> dict:
     rows = sorted(rows, key=lambda r: r["seed"])
     ok = [r for r in rows if r["success"]]
@@ -265,11 +274,7 @@ def summarise(rows: list[dict]) -> dict:
         "collisions": sum(c for c in collisions if c is not None),
         "runs_with_collisions": sum(1 for c in collisions if c),
         "max_torque_ratio": max((kpi(r, "max_torque_ratio") or 0.0 for r in rows), default=None),
-        "failures": [
-            {"seed": r["seed"], "status": r["status"], "reasons": r["reasons"]}
-            for r in rows
-            if not r["success"]
-        ],
+        "failures": failure_list(rows),
         "per_run": [
             {
                 "seed": r["seed"],

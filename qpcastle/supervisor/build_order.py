@@ -55,6 +55,7 @@ from .clearance import (
     PAD_THICKNESS,
     PAD_TIP,
     PAD_WIDTH,
+    Obstacle,
     polygons_overlap,
 )
 
@@ -66,6 +67,7 @@ __all__ = [
     "build_order",
     "with_steps",
     "in_the_way",
+    "axis_gap",
 ]
 
 _TOL = 0.0005
@@ -74,17 +76,23 @@ _TOL = 0.0005
 @dataclass(frozen=True)
 class Sweep:
     """What the gripper sweeps putting a block down with one grip: ``yaw`` (rad, world) of its
-    closing axis, ``T_world_tcp`` the tcp at release, ``width`` (m) held, and the swept
-    regions as (corners (4, 2) in world xy, bottom z, whether studs nest there)."""
+    closing axis, ``T_world_tcp`` the tcp at release, and the swept regions as (corners (4, 2)
+    in world xy, bottom z, whether studs nest there): the two pads first."""
 
     yaw: float
     T_world_tcp: pin.SE3
-    width: float
     regions: tuple[tuple[np.ndarray, float, bool], ...]
 
-    def pads(self, release: float, margin: float) -> tuple[tuple[np.ndarray, float, bool], ...]:
-        """The two pads' regions when opened ``release`` (m) wider than the block."""
-        return _pads(self.T_world_tcp, self.width, release, margin)
+    @property
+    def pads(self) -> tuple[tuple[np.ndarray, float, bool], ...]:
+        """The two pads' regions."""
+        return self.regions[:2]
+
+
+def axis_gap(a: float, b: float) -> float:
+    """The angle (rad, in [0, pi/2]) between two horizontal axes of world yaws ``a`` and ``b``
+    (rad): an axis has no direction, so yaws a half turn apart are the same axis."""
+    return float(abs(np.remainder(a - b + 0.5 * np.pi, np.pi) - 0.5 * np.pi))
 
 
 def _pads(T: pin.SE3, w: float, release: float, margin: float):
@@ -118,18 +126,17 @@ def _rect(c: np.ndarray, u: np.ndarray, lo_u: float, hi_u: float, half_v: float)
 
 
 def _footprint(class_name: str, T: pin.SE3, grow: float = 0.0) -> np.ndarray:
-    X, Y = 0.5 * np.asarray(BLOCK_CLASSES[class_name].size[:2]) + grow
-    local = np.array([[-X, -Y, 0], [X, -Y, 0], [X, Y, 0], [-X, Y, 0]])
-    return (local @ T.rotation.T + T.translation)[:, :2]
+    """The corners (4, 2) of an upright block's footprint, each side moved out by ``grow``."""
+    return Obstacle.of_block(class_name, T).corners_xy(-grow)
 
 
 def grip_sweeps(
     class_name: str, T_world_block: pin.SE3, table_z: float, release: float, margin: float
 ) -> list[Sweep]:
-    # release: the opening's growth over the block's width (m) swept by the pads
     """The sweeps of the grips the place may use for a block of ``class_name`` put down at
     ``T_world_block`` (upright): one per distinct closing axis among the class's yaw
-    symmetries (module docstring)."""
+    symmetries (module docstring); ``release``: the opening's growth over the block's width
+    (m) the pads sweep, ``margin`` (m) each region is grown by."""
     block = BLOCK_CLASSES[class_name]
     T_table = pin.SE3(T_world_block.rotation, np.r_[T_world_block.translation[:2], table_z])
     plan = plan_vertical_grasp(block, T_table, table_z)
@@ -140,9 +147,7 @@ def grip_sweeps(
         T = T_world_block * pin.SE3(pin.utils.rotate("z", float(sym)), np.zeros(3)) * T_block_tcp
         u = T.rotation[:2, 0] / np.linalg.norm(T.rotation[:2, 0])
         yaw = float(np.arctan2(u[1], u[0]) % np.pi)
-        if any(
-            abs(np.remainder(yaw - s.yaw + 0.5 * np.pi, np.pi) - 0.5 * np.pi) < 1e-3 for s in out
-        ):
+        if any(axis_gap(yaw, s.yaw) < 1e-3 for s in out):
             continue
         c, zt = T.translation[:2], float(T.translation[2])
         regions = [
@@ -164,7 +169,7 @@ def grip_sweeps(
                 True,
             ),
         ]
-        out.append(Sweep(yaw, T, w, tuple(regions)))
+        out.append(Sweep(yaw, T, tuple(regions)))
     return out
 
 
@@ -239,8 +244,7 @@ def build_order(
             if way & under(i):
                 blocked_by = min(way & under(i))
                 continue
-            pads = sweep.pads(min_release, margin)
-            grazed = sum(_in_way(pads, pieces[j], True) for j in range(n) if j != i)
+            grazed = sum(_in_way(sweep.pads, pieces[j], True) for j in range(n) if j != i)
             if best is None or (len(way), grazed) < best[2]:
                 best = (sweep, way, (len(way), grazed))
         if best is None:
@@ -304,9 +308,10 @@ def in_the_way(
     taking a block of ``class_name`` off (or putting it down) at ``T_world_block``: none if one
     of its grips is clear (module docstring), else those in the way of the grip with the
     fewest."""
+    pieces = [(k, _pieces(c, T)) for k, c, T in standing]
     best: set[int] | None = None
     for sweep in grip_sweeps(class_name, T_world_block, table_z, min_release, margin):
-        way = {k for k, c, T in standing if _in_way(sweep.regions, _pieces(c, T), False)}
+        way = {k for k, p in pieces if _in_way(sweep.regions, p, False)}
         if best is None or len(way) < len(best):
             best = way
     return best or set()

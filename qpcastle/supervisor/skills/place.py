@@ -13,6 +13,7 @@ import numpy as np
 import pinocchio as pin
 
 from ...model.blocks import BLOCK_CLASSES
+from ..build_order import axis_gap
 from ..clearance import Carried
 from .base import Held, Refusal, SkillContext, SkillError, SkillResult, finished
 from .geometry import above_table, lifted
@@ -77,8 +78,7 @@ def _gripped_along(cands: list[pin.SE3], yaws: tuple[float, ...]) -> list[pin.SE
         return cands
 
     def off(T: pin.SE3, yaw: float) -> float:
-        a = np.arctan2(T.rotation[1, 0], T.rotation[0, 0]) - yaw
-        return abs(np.remainder(a + 0.5 * np.pi, np.pi) - 0.5 * np.pi)
+        return axis_gap(float(np.arctan2(T.rotation[1, 0], T.rotation[0, 0])), yaw)
 
     kept = [T for T in cands if min(off(T, y) for y in yaws) <= np.deg2rad(5.0)]
     return kept or cands

@@ -1,7 +1,8 @@
 """Design suite: generated castle designs of each difficulty tier, each built once, run on Ray.
 
     python benchmarks/design_suite.py --tiers T1,T2,T3,T4 --designs N --seed-offset S \\
-        --json PATH [--workers W] [--png PATH] [--md PATH] [--keep-runs DIR] [--address A]
+        --json PATH [--workers W] [--perception-s S] [--planning-s S] [--png PATH] \
+        [--md PATH] [--keep-runs DIR] [--address A]
 
 Protocol.  For every tier and every design seed ``S .. S+N-1`` a worker draws the seed's first
 valid design (:func:`qpcastle.design.check.generate_valid_design`: the generator's candidates
@@ -11,7 +12,9 @@ it once with the castle task (``config/castle.yaml`` with ``--design``, the qp s
 scene is generated from the same seed: the design's blocks in any posture), on the engine of
 :mod:`engine`.  Success is :func:`task_suite.gt_success` (the supervisor says success and
 ground truth places every block within 5 mm and 5 degrees); ``false_success`` counts reported
-successes ground truth does not confirm.
+successes ground truth does not confirm.  The robot's clock charges the compute it waits for,
+measured (the default: two workers on two cores slow each other) or fixed per frame and per
+arm command (``--perception-s``, ``--planning-s``: the same run every time).
 
 JSON, per tier: ``designs`` (built), ``refused`` (candidate designs the checks refused on the
 way, with ``refusals``: reason and whether it names a block), ``success_rate`` with
@@ -64,9 +67,17 @@ def warm_up():
     return DesignCell()
 
 
-def run_design(tier: str, seed: int, out_root: str, state=None) -> dict:
+def run_design(
+    tier: str,
+    seed: int,
+    out_root: str,
+    perception_s: float | None = None,
+    planning_s: float | None = None,
+    state=None,
+) -> dict:
     """One design in a worker: draw the seed's first valid design of ``tier`` (``state``: the
-    design checker), build it (never raises: an exception becomes a failed row)."""
+    design checker), build it (never raises: an exception becomes a failed row);
+    ``perception_s``, ``planning_s``: fixed compute charges (None: measured)."""
     from qpcastle.design import save_design
     from qpcastle.design.check import generate_valid_design
     from qpcastle.model.config_io import ConfigError
@@ -84,7 +95,10 @@ def run_design(tier: str, seed: int, out_root: str, state=None) -> dict:
             "placed_ok": 0, "required": None, "score": None, "design": None,
         }  # fmt: skip
     path = save_design(out / "design.yaml", design)
-    row = run_one("castle", "qp", seed, out_root, design=str(path), out=str(out / "run"))
+    row = run_one(
+        "castle", "qp", seed, out_root, perception_s, planning_s, design=str(path),
+        out=str(out / "run"),
+    )  # fmt: skip
     row.update(
         tier=tier,
         built=True,
@@ -231,6 +245,18 @@ def main(argv: list[str] | None = None) -> int:
     )
     p.add_argument("--designs", type=int, default=5, help="design seeds per tier")
     p.add_argument("--seed-offset", type=int, default=0, help="first design seed")
+    p.add_argument(
+        "--perception-s",
+        type=float,
+        default=None,
+        help="fixed perception charge per frame (s; default: measured)",
+    )
+    p.add_argument(
+        "--planning-s",
+        type=float,
+        default=None,
+        help="fixed planning charge per arm command (s; default: measured)",
+    )
     add_sweep_args(p, DEFAULT_JSON)
     p.add_argument("--png", type=Path, default=None, help="default: the JSON path with .png")
     args = p.parse_args(argv)
@@ -246,6 +272,8 @@ def main(argv: list[str] | None = None) -> int:
         "designs": args.designs,
         "seed_offset": args.seed_offset,
         "workers": args.workers,
+        "perception_s": args.perception_s,
+        "planning_s": args.planning_s,
         "argv": sys.argv[1:] if argv is None else list(argv),
     }
     prov = provenance(seeds, args_dict["argv"])
@@ -275,7 +303,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         sweep(
             "design_suite:run_design",
-            [(t, s, out_root) for t, s in jobs],
+            [(t, s, out_root, args.perception_s, args.planning_s) for t, s in jobs],
             args.workers,
             failed_row,
             on_row,

@@ -193,6 +193,7 @@ def _run(tmp_path: Path, cfg: Path, **kw):
             video=False,
             quiet=True,
             perception_s=0.5,
+            planning_s=0.1,  # fixed charges: the same simulated run every time
             **kw,
         )
     )
@@ -232,6 +233,28 @@ def _single_with(tmp_path: Path, block: dict, fault: dict):
     cfg = tmp_path / "run.yaml"
     cfg.write_text(yaml.safe_dump(raw))
     return _run(tmp_path, cfg)
+
+
+def test_a_block_let_go_as_it_lands_on_the_build_is_verified_at_its_target(tmp_path):
+    """The column's top block: a protective stop as it comes down onto the keep (within 3 mm
+    above its target), the arm backs off and lets go.  The supervisor looks for it at its
+    target first (the perception leaves out what stands on the build, so a look at the table
+    does not find it), verifies it there and does not search the table: ground truth has
+    both within 5 mm / 5 deg."""
+    cfg = _castle_column(tmp_path, [{"name": "stop", "during": "landing", "after": 2}])
+    rep, code = _run(tmp_path, cfg)
+    assert rep.faults[0]["fired"] == 1, rep.faults
+    top = rep.blocks[1].label
+    ev = [e for e in _events(tmp_path) if e["block"] == top]
+    stop = next(i for i, e in enumerate(ev) if e["state"] == "STOP")
+    after = [e["state"] for e in ev[stop:]]
+    assert "LOCATE" in after and "let go at its target" in ev[stop + after.index("LOCATE")][
+        "detail"]  # fmt: skip
+    assert after.index("VERIFY") < after.index("DONE")
+    assert "PERCEIVE" not in after[: after.index("DONE")]  # verified, not searched for
+    assert code == 0 and rep.status == "success", rep.message
+    assert rep.score["placed_ok"] == rep.score["required"] == 2
+    assert rep.score["max_pos_err_mm"] <= 5.0 and rep.score["max_yaw_err_deg"] <= 5.0
 
 
 def test_a_block_that_slips_out_of_the_grip_is_found_and_placed(tmp_path):

@@ -101,6 +101,49 @@ def test_an_upright_block_in_reach_is_picked_from_straight_above_its_centre(ctx)
     assert abs(np.rad2deg(np.arcsin(T.rotation[2, 0]))) < 1.0
 
 
+def test_a_block_on_the_build_is_picked_with_its_pads_above_the_studs_beside_it(ctx):
+    """An X1-Y1-Z2 on a corner stud of an X2-Y2-Z2 keep (its bottom 37.5 mm up): the keep's
+    free studs stand 19.5 mm above its top in the cells beside the block, 3.3 mm from its
+    faces, less than a pad's 4 mm.  The pads' lower edges (12 mm below the tcp) come at
+    least 2 mm above those studs; the same block on the table is held at the middle of its
+    57 mm, stud included (the pads' lower edges 16.5 mm up, among the studs of a block below
+    if it stood on one)."""
+    on_table = _seen("X1-Y1-Z2", "upright", (0.60, 0.55), 0.3)
+    up = 0.0375
+    T = on_table.T_world_block
+    on_keep = BlockObservation(
+        "X1-Y1-Z2", "upright", pin.SE3(T.rotation, T.translation + [0, 0, up]), 1.0, 1.0,
+        1.0, 0.0, 0,
+    )  # fmt: skip
+    low = plan_pick(ctx, on_table).poses[0].translation[2] - 0.012 - Z0
+    high = plan_pick(ctx, on_keep).poses[0].translation[2] - 0.012 - (Z0 + up)
+    assert low * 1e3 == pytest.approx(57.0 / 2 - 12.0, abs=0.5)  # mid-height on the table
+    assert high * 1e3 >= 19.5 + 2.0 - 0.1  # above the studs beside it on the keep
+    assert high * 1e3 <= 37.5 - 12.0 + 0.1  # the pads still hold 12 mm of its faces
+
+
+def test_a_pick_for_a_design_target_closes_along_the_axis_its_place_holds_it_by(ctx):
+    """An X1-Y2-Z2 to be put down at a yaw of 90 degrees, held by a grip closing along world
+    x there: that is the block's y axis (its 63 mm), so the pick closes across 63 mm, not the
+    31 mm it would choose alone.  A square class may be held either way."""
+    from qpcastle.supervisor.planner import Target
+
+    at = pin.SE3(pin.utils.rotate("z", np.pi / 2), np.array([0.80, 0.62, Z0]))
+    t = Target(0, "X1-Y2-Z2", at, (), "t", grip_yaws=(0.0,))
+    assert t.grip_axes() == (1,)
+    assert Target(0, "X2-Y2-Z2", at, (), "t", grip_yaws=(0.0,)).grip_axes() == (0, 1)
+    obs = _seen("X1-Y2-Z2", "upright", (0.40, 0.55), 0.2)
+    alone = plan_pick(ctx, obs)
+    along = plan_pick(ctx, obs, axes=t.grip_axes())
+    assert alone.grasp.width * 1e3 == pytest.approx(31.0, abs=1.0)
+    assert along.grasp.width * 1e3 == pytest.approx(63.0, abs=1.0)
+    y = obs.T_world_block.rotation[:, 1]
+    assert (
+        _deg(along.poses[0].rotation[:, 0], y) < 1.0
+        or _deg(-along.poses[0].rotation[:, 0], y) < 1.0
+    )
+
+
 def test_a_block_out_of_reach_is_refused_before_the_arm_moves(ctx):
     far = _seen("X1-Y2-Z2", "upright", (2.0, 0.55), 0.2)
     plan = plan_pick(ctx, far)

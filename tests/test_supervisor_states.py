@@ -194,7 +194,7 @@ def test_an_upright_block_out_of_reach_by_the_box_is_carried_within_its_budget(
     r.p.box_carries = used
 
     class Skills:  # every vertical grasp refused before the arm moves
-        def pick_plan(self, o, strict=True, across=None):
+        def pick_plan(self, o, strict=True, across=None, axes=()):
             raise Unreachable("no reachable grasp pose")
 
         def pick(self, o, strict=True, across=None, plan=None):
@@ -372,3 +372,70 @@ def test_a_castles_blocks_are_relocated_anywhere_but_near_its_designs_footprints
     stand_x0, stand_y0, _, _ = settings.keep_clear[0]
     in_stand = [s for s in spots if s[0] > stand_x0 and s[1] > stand_y0]
     assert in_stand and not any(x0 < s[0] < x1 and y0 < s[1] < y1 for s in in_stand)
+
+
+def test_on_a_crowded_table_a_block_is_relocated_with_the_crowded_clearance():
+    """A table covered with X2-Y2-Z2 blocks 130 mm apart on a square grid: no spot for an
+    X1-Y1-Z2 keeps ``spot_clearance`` (40 mm) from every footprint circle (the cells' middles
+    are 92 mm from four blocks, 106.5 mm would be needed); the nearest that keeps
+    ``crowded_clearance`` (20 mm) is taken instead; with no such fallback there is none."""
+    from qpcastle.supervisor.looking import Observer
+    from qpcastle.supervisor.moving import Mover
+    from qpcastle.supervisor.planner import footprint_radius
+
+    settings = SupervisorSettings()
+    ctx = Context.offline(TaskConfig(kind="single"), settings)
+    table = ctx.workcell.table
+    z0 = table.top_z
+    xs = np.arange(table.min_xy[0], table.max_xy[0] + 0.13, 0.13)
+    ys = np.arange(table.min_xy[1], table.max_xy[1] + 0.13, 0.13)
+
+    def seen(cls, x, y):
+        T = pin.SE3(np.eye(3), np.array([x, y, z0]))
+        return BlockObservation(cls, "upright", T, 0.9, 0.9, 0.9, 1, 400)
+
+    grid = [seen("X2-Y2-Z2", x, y) for x in xs for y in ys]
+    o = seen("X1-Y1-Z2", 0.45, 0.45)
+    ctx.world.observations = grid + [o]
+    r, rc = footprint_radius("X1-Y1-Z2"), footprint_radius("X2-Y2-Z2")
+    spot = Mover(ctx, Observer(ctx)).spot(o)
+    assert spot is not None
+    gaps = [np.linalg.norm(spot - g.T_world_block.translation[:2]) - r - rc for g in grid]
+    assert settings.crowded_clearance - 1e-9 <= min(gaps) < settings.spot_clearance
+    strict = settings.model_copy(update={"crowded_clearance": settings.spot_clearance})
+    ctx.s = strict
+    assert Mover(ctx, Observer(ctx)).spot(o) is None
+
+
+def test_a_pick_whose_move_was_stopped_is_planned_across_that_grasp_next_time():
+    """A design target held by a grip along world x; the pick's move along that grip is
+    halted by the protective stop (it met something on its way): the next pick plan asks for
+    grasps across that closing axis first and no longer insists on the target's grip (the
+    same grasp would meet the same thing)."""
+    from types import SimpleNamespace
+
+    from qpcastle.supervisor.motion import ProtectiveStop
+
+    m, r = _machine()
+    r.o = BlockObservation(
+        "X1-Y2-Z2", "upright", pin.SE3(np.eye(3), np.array([0.4, 0.5, 0.866])), 0.9, 0.9, 0.9,
+        1, 400,
+    )  # fmt: skip
+    r.p.target = Target(0, "X1-Y2-Z2", pin.SE3.Identity(), (), "t", grip_yaws=(0.0,))
+    asked = []
+    along_x = SimpleNamespace(poses=[pin.SE3.Identity()], crowded=False)
+
+    class Skills:
+        def pick_plan(self, o, strict=True, across=None, axes=()):
+            asked.append((None if across is None else tuple(across), axes))
+            return along_x
+
+        def pick(self, o, strict=True, across=None, plan=None):
+            raise ProtectiveStop("protective stop in a transfer move: the tcp held back 1.6 mm")
+
+    m.c.skills = Skills()
+    m.mover.push_apart = lambda p, o, plan: None
+    for _ in range(2):
+        with pytest.raises(ProtectiveStop):
+            m.pick(r)
+    assert asked == [(None, (0,)), ((1.0, 0.0, 0.0), ())]

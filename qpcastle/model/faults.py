@@ -20,7 +20,10 @@ When each fires (``after``; its default in brackets):
 - ``burst``: a frame with heavy depth noise (``noise_mm`` standard deviation), each frame with
   probability ``rate`` from the ``after``-th frame on [1];
 - ``stop``: a protective stop at a random point of the ``after``-th arm move of at least 1 s
-  [3] (the safety system's; the arm holds where it stopped).
+  [3] (the safety system's; the arm holds where it stopped); with ``during: landing``, as the
+  block held comes down onto a target of its class, in the ``after``-th such landing: its
+  centre within 10 mm (xy) of the target and 0 to 3 mm above its height (the force sensor
+  trips as the block meets the build).
 
 Each fires at most ``times`` times (default: once; dropout and burst: on every frame the rate
 picks), its randomness drawn from the run's seed.
@@ -60,9 +63,12 @@ class FaultSpec(StrictModel):
     distance_mm: tuple[float, float] = (30.0, 60.0)  # bump: how far the block is pushed
     turn_deg: tuple[float, float] = (15.0, 60.0)  # bump: how far it is turned (either way)
     noise_mm: float = Field(40.0, gt=0.0, le=500.0, description="burst: depth noise (mm)")
+    during: Literal["move", "landing"] = Field("move", description="stop: when it fires")
 
     @model_validator(mode="after")
     def _ranges(self) -> FaultSpec:
+        if self.during != "move" and self.name != "stop":
+            raise ValueError("during: only a stop has it")
         for name in ("distance_mm", "turn_deg"):
             lo, hi = getattr(self, name)
             if not 0.0 <= lo <= hi:

@@ -43,6 +43,7 @@ _SLIP_HEIGHT = 0.06  # slip: the tcp at least this high above the table (m) ...
 _SLIP_CLEAR = 0.15  # ... and this far (m, xy) from every target, ...
 _SLIP_VERTICAL_COS = float(np.cos(np.deg2rad(15.0)))  # ... in a vertical grasp (within 15 deg)
 _AT_TARGET = 0.010  # a block within this (m) of a target of its class stands there
+_LANDING = 0.003  # stop during landing: the held block at most this (m) above its target
 _SLIP_FRICTION = np.array([1e-4, 1e-5, 1e-6])  # the pads' friction while the grip fails
 _LET_GO_TICKS = 50  # a carry ends when the pads have not held its block for this many ticks
 _EVERY = 10  # bump, knock: their conditions checked every this many control ticks
@@ -120,6 +121,8 @@ class FaultInjector:
         self._ticks = 0
         self._moves = 0
         self._stop_at: int | None = None
+        self._landings = 0
+        self._landing: _Body | None = None  # the block held in the landing counted last
         self._carries = 0
         self._held: _Body | None = None
         self._free_ticks = 0
@@ -352,6 +355,8 @@ class FaultInjector:
         if not live:
             return ""
         i = live[0]
+        if self.specs[i].during == "landing":
+            return self._landing_stop(i)
         if k == 0 and n * self.executor.dt_control >= 1.0:
             self._moves += 1
             if self._moves == self.after[i]:
@@ -361,6 +366,28 @@ class FaultInjector:
             self._log(i, f"protective stop {k * self.executor.dt_control:.2f} s into a move")
             return "protective stop: the safety system stopped the arm"
         return ""
+
+    def _landing_stop(self, i: int) -> str:
+        """A stop as the block held lands on a target of its class (see the module of the
+        fault specs), in the ``after``-th landing: one landing per block held."""
+        held = self._touching_pads()
+        if held is None:
+            return ""
+        p = self._pose(held).translation
+        if not any(
+            n == held.class_name
+            and np.linalg.norm(p[:2] - t[:2]) <= _AT_TARGET
+            and 0.0 <= p[2] - t[2] <= _LANDING
+            for n, t in self.targets
+        ):
+            return ""
+        if held is not self._landing:
+            self._landing = held
+            self._landings += 1
+        if self._landings != self.after[i]:
+            return ""
+        self._log(i, f"protective stop as {held.class_name} lands on its target")
+        return "protective stop: the safety system stopped the arm"
 
     # -- the camera ------------------------------------------------------------------------
     def _frame(self, frame: Frame) -> Frame:

@@ -129,16 +129,21 @@ class Acceptance:
 
     def still_at_target(self, t: Target, o: BlockObservation) -> BlockObservation | None:
         """After a failed re-pick of ``t``'s block from its target (``o`` within
-        ``repick_mm`` of it): the block measured there, as the verification measures it, if
-        it is still there.  The perception leaves out what overlaps the placed blocks, and a
-        block put on them is part of the build to it, so only a measurement at the target
-        finds it."""
+        ``repick_mm`` of it): the block measured there (:meth:`seen_at_target`) if it is
+        still there.  The perception leaves out what overlaps the placed blocks, and a block
+        put on them is part of the build to it, so only a measurement at the target finds
+        it."""
+        if 1e3 * xy_dist(o, t.T_world_block.translation) > self.c.r.repick_mm:
+            return None
+        return self.seen_at_target(t, "still at its target")
+
+    def seen_at_target(self, t: Target, why: str = "at its target") -> BlockObservation | None:
+        """``t``'s block measured at its target as the verification measures it, on one
+        frame: its observation if the fit is credible (``verify_min_fitness``) and within
+        ``repick_mm`` of the target, else None."""
         c = self.c
-        repick = c.r.repick_mm
-        if 1e3 * xy_dist(o, t.T_world_block.translation) > repick:
-            return None
         m = self.eyes.measure(t.class_name, t.T_world_block)
-        if m is None or m.fitness < c.s.verify_min_fitness or m.pos_err_mm > repick:
+        if m is None or m.fitness < c.s.verify_min_fitness or m.pos_err_mm > c.r.repick_mm:
             return None
-        c.log("LOCATE", t.label, f"still at its target, {m.pos_err_mm:.1f} mm off")
+        c.log("LOCATE", t.label, f"{why}, {m.pos_err_mm:.1f} mm off")
         return m.observation(t.class_name)

@@ -258,6 +258,11 @@ class SupervisorSettings(StrictModel):
         its design (its axis-aligned bounding rectangle) instead of out of ``keep_clear``: the
         build stands where its design says, wherever that is, and the rest of the table is
         free (the pads open 14 mm beyond a face; the rest is a put-down's landing error).
+    crowded_clearance: on a table with no spot that keeps ``spot_clearance`` from the blocks
+        and ``design_clearance`` from the design, the nearest spot that keeps this much (m)
+        from both is taken (the pads' 14 mm and 6 mm of landing error): a large design's
+        scene holds up to twenty blocks, and a lying block in the inner zone must be moved
+        out of it to be turned.
     perception_charge_s: simulated seconds charged for each perception call (the arm holds
         still that long) instead of its measured compute time, which varies with the
         machine's load: with it set, a seed's run is repeatable.  None: the measured time.
@@ -294,6 +299,7 @@ class SupervisorSettings(StrictModel):
     spot_clearance: float = Field(0.04, ge=0)
     keep_clear: tuple[tuple[float, float, float, float], ...] = ((0.58, 0.48, 1.0, 0.8),)
     design_clearance: float = Field(0.06, ge=0)
+    crowded_clearance: float = Field(0.02, ge=0)
     perception_charge_s: float | None = Field(None, gt=0, le=10)
     charge_planning: bool = True
     planning_charge_s: float | None = Field(None, ge=0, le=10)

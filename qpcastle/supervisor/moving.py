@@ -85,7 +85,16 @@ class Mover:
     ) -> np.ndarray | None:
         """Free spots for ``o`` (see :func:`free_spot`), ``edge`` (m; default its footprint
         radius and 35 mm) from the table's edges, clear also of what the last perception saw
-        standing on the table but ``o`` (a block no detector box held is still there)."""
+        standing on the table but ``o`` (a block no detector box held is still there); on a
+        table with none, those that keep ``crowded_clearance`` instead of ``spot_clearance``
+        and ``design_clearance``."""
+        found = self._spot(o, count, near, edge, self.c.s.spot_clearance, self.keep_clear())
+        if found is None or not len(found):
+            tight = self.c.s.crowded_clearance
+            found = self._spot(o, count, near, edge, tight, self.keep_clear(tight))
+        return found
+
+    def _spot(self, o, count, near, edge, clearance: float, keep_clear) -> np.ndarray | None:
         c = self.c
         occupied = c.world.occupied(lambda x: x is o)
         r = footprint_radius(o.class_name)
@@ -101,21 +110,23 @@ class Mover:
             c.workcell,
             c.workcell.zones.r_relocate_min,
             c.s.box_clearance + 0.04,
-            c.s.spot_clearance,
-            self.keep_clear(),
+            clearance,
+            keep_clear,
             count=count,
             points_xy=cells,
             **margin,
         )
 
-    def keep_clear(self) -> tuple[tuple[float, float, float, float], ...]:
+    def keep_clear(
+        self, grow: float | None = None
+    ) -> tuple[tuple[float, float, float, float], ...]:
         """Where no block is relocated to (x0, y0, x1, y1; world m): a castle design's
-        footprints (bounding rectangles) grown by ``design_clearance``; else ``keep_clear``
-        (the final stand of A1-A3)."""
+        footprints (bounding rectangles) grown by ``grow`` (default ``design_clearance``);
+        else ``keep_clear`` (the final stand of A1-A3)."""
         c = self.c
         if c.book is None or not c.book.design:
             return c.s.keep_clear
-        m = c.s.design_clearance
+        m = c.s.design_clearance if grow is None else grow
         out = []
         for t in c.book.targets:
             xy = Obstacle.of_block(t.class_name, t.T_world_block).corners_xy()

@@ -34,7 +34,7 @@ from ..model.config_io import ConfigError
 from ..model.workcell import Workcell
 from ..perception.types import BlockObservation
 from ..traj.grasps import plan_vertical_grasp
-from .build_order import BuildOrderError, build_order, with_steps
+from .build_order import BuildOrderError, axis_gap, build_order, with_steps
 from .clearance import polygons_overlap
 from .config import DesignBlock, TaskConfig
 
@@ -67,6 +67,21 @@ class Target:
     supports: tuple[int, ...]
     label: str
     grip_yaws: tuple[float, ...] = ()
+
+    def grip_axes(self) -> tuple[int, ...]:
+        """The block axes (0: x, 1: y) a grasp may close along for the block to be put down
+        by one of ``grip_yaws``, under the class's symmetry yaws (empty: any): the axis
+        whose direction at the target, turned by a symmetry yaw, is within 45 degrees of a
+        grip's closing axis (modulo a half turn)."""
+        if not self.grip_yaws:
+            return ()
+        R = self.T_world_block.rotation
+        yaw = float(np.arctan2(R[1, 0], R[0, 0]))
+        axes = set()
+        for s in BLOCK_CLASSES[self.class_name].symmetry_yaw:
+            for g in self.grip_yaws:
+                axes.add(int(axis_gap(g, yaw + s) > 0.25 * np.pi))
+        return tuple(sorted(axes))
 
 
 def _pose(block: BlockClass, x: float, y: float, z_bottom: float, yaw: float) -> pin.SE3:

@@ -78,6 +78,7 @@ class Outcome(StrEnum):
     ACCEPTED = "accepted"
     OFF_TARGET = "off target"  # measured near its target but off: re-picked from there
     NOT_AT_TARGET = "not at target"
+    LET_GO_AT_TARGET = "let go at its target"  # a failed place's block measured there
     SKILL_FAILED = "skill failed"
 
 
@@ -131,6 +132,7 @@ TRANSITIONS: dict[tuple[State, Outcome], State] = {
     (S.LOOK, O.NOT_LOCATED): S.FIND,
     (S.RECOVER, O.LOCATED): S.ASSESS,
     (S.RECOVER, O.NOT_LOCATED): S.FIND,
+    (S.RECOVER, O.LET_GO_AT_TARGET): S.VERIFY,
 }
 
 #: A target starts by looking for its block if it has no observation of it, else here.

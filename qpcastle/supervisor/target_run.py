@@ -11,12 +11,14 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+import numpy as np
+
 from ..perception.types import LEANING, BlockObservation
 from .acceptance import Acceptance
 from .context import Context
 from .identity import Identity
 from .looking import Observer
-from .motion import MotionError
+from .motion import MotionError, ProtectiveStop
 from .moving import Mover
 from .progress import NOT_SEEN, TargetProgress
 from .recovery import Search, let_go
@@ -40,7 +42,8 @@ class TargetRun:
     """The working memory of one target's run: its progress, the current observation of its
     block (None: not located), where it was last seen, the block's observation as another
     class if the target was dropped as misidentified, the error of the last failed skill, the
-    block held, and the path taken ((state, outcome) pairs)."""
+    block held, the path taken ((state, outcome) pairs), and the closing axis (world) of the
+    last pick whose move the protective stop halted (None: none was)."""
 
     p: TargetProgress
     o: BlockObservation | None
@@ -49,6 +52,7 @@ class TargetRun:
     error: Exception | None = None
     held: Held | None = None
     path: list[tuple[State, Outcome]] = field(default_factory=list)
+    stopped_axis: np.ndarray | None = None
 
     def located(self) -> Outcome:
         return O.LOCATED if self.o is not None else O.NOT_LOCATED
@@ -258,20 +262,30 @@ class TargetMachine:
         return r.located()
 
     def pick(self, r: TargetRun) -> Outcome:
-        """The vertical grasp.  An upright block by the box that no vertical grasp reaches
-        (the housing would come too near the box) is carried away from the box first, by a
-        tilted grasp (``recovery.box_carries`` times at most).  One standing so near another
-        block that every grasp would put a pad down on that one is pushed away from it first
-        (:meth:`Mover.push_apart`) and assessed again from where it was pushed."""
+        """The vertical grasp, closing first along a block axis the target's grip holds it
+        by (:meth:`~.planner.Target.grip_axes`).  An upright block by the box that no
+        vertical grasp reaches (the housing would come too near the box) is carried away
+        from the box first, by a tilted grasp (``recovery.box_carries`` times at most).  One
+        standing so near another block that every grasp would put a pad down on that one is
+        pushed away from it first (:meth:`Mover.push_apart`) and assessed again from where
+        it was pushed; where it is not pushed, a grasp along another axis whose pads come
+        down clear is taken instead.  After a pick whose move was stopped (it met something
+        on its way), the grasps closing across that one's axis come first, whatever the
+        target's grip (the same grasp would meet the same thing)."""
         c, p = self.c, r.p
+        across = r.stopped_axis
+        axes = p.target.grip_axes() if across is None else ()
         try:
-            plan, refused = c.skills.pick_plan(r.o), None
+            plan, refused = c.skills.pick_plan(r.o, across=across, axes=axes), None
         except Unreachable as exc:
             plan, refused = None, exc
         pushed = None if plan is None else self.mover.push_apart(p, r.o, plan)
         if pushed is not None:
             r.o = c.world.track(r.o, pushed)
             return r.located()
+        if plan is not None and plan.crowded and axes:
+            clear = c.skills.pick_plan(r.o)  # reachable: the plan above is one of its options
+            plan = plan if clear.crowded else clear
         c.log("PICK", p.label, f"from {xy_text(r.o)}")
         p.attempts += 1
         if refused is not None:
@@ -281,7 +295,11 @@ class TargetMachine:
             r.error = refused
             c.log("RELOCATE", p.label, f"{refused}: carried away from the box by a tilted grasp")
             return O.UNREACHABLE
-        r.held = c.skills.pick(r.o, plan=plan)
+        try:
+            r.held = c.skills.pick(r.o, plan=plan)
+        except ProtectiveStop:
+            r.stopped_axis = plan.poses[0].rotation[:, 0].copy()
+            raise
         p.held += 1
         return O.HELD
 
@@ -300,9 +318,17 @@ class TargetMachine:
 
     def recover(self, r: TargetRun) -> Outcome:
         """Let go of what the gripper holds, step back, look again; the block seen near where
-        it was, or measured still at its target (a re-pick from the build)."""
+        it was, or measured still at its target (a re-pick from the build).  After a failed
+        place (the block may have been let go as it landed: a protective stop as it met the
+        build), it is measured at its target first, and verified there when it is found."""
         c, t = self.c, r.p.target
+        placing = bool(r.path) and r.path[-1][0] is State.PLACE
         let_go(c, t.label, r.error)
+        if placing:
+            o = self.acceptance.seen_at_target(t, "let go at its target")
+            if o is not None:
+                r.o = o
+                return O.LET_GO_AT_TARGET
         self.eyes.perceive(t.label)
         r.o = self.eyes.pick_candidate(t, near=r.o) or self.acceptance.still_at_target(t, r.o)
         return r.located()

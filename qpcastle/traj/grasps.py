@@ -63,6 +63,7 @@ def plan_vertical_grasp(
     reach: float = 0.045,
     min_height: float = 0.016,
     axis: int | None = None,
+    clear_below: float = 0.0,
 ) -> GraspPlan:
     """The vertical grasp of ``block`` at ``T_world_block`` (block frame in the world).
 
@@ -73,6 +74,10 @@ def plan_vertical_grasp(
         min_height: lowest tcp height above the table (m).
         axis: close along this block axis (0, 1, 2 = x, y, z) instead of choosing one; it
             must be horizontal.
+        clear_below: an upright block: the pads' lower edges at least this far (m) above
+            its bottom (clear of what stands beside its lowest part: the studs of the blocks
+            it stands on), where that leaves the pads ``pad_half_height`` of its body's
+            faces (its studs not counted); otherwise the mid-block grasp.
 
     Raises:
         ValueError: no block axis lies within 20 degrees of horizontal (or ``axis`` is not).
@@ -82,6 +87,9 @@ def plan_vertical_grasp(
     # mid-block: between the block's own top and bottom (a block lying on another rests on it,
     # not on the table)
     zg = max(bottom + 0.5 * (top - bottom), top - reach, table_z + min_height)
+    base = float(T_world_block.translation[2])
+    if clear_below > 0.0 and block.size[2] - clear_below >= pad_half_height:
+        zg = max(zg, base + clear_below + pad_half_height)
     sl = P[np.abs(P[:, 2] - zg) <= pad_half_height]
     R = T_world_block.rotation
     horizontal = [k for k in range(3) if abs(R[2, k]) <= np.sin(np.deg2rad(20.0))]

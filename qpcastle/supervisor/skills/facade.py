@@ -45,10 +45,13 @@ class Skills(SkillContext):
         pads stop more than ``empty_width`` apart (:func:`~.grip.check_empty`)."""
         _check_empty(self)
 
-    def pick_plan(self, obs: BlockObservation, strict: bool = True, across=None) -> PickPlan:
-        """The plan :meth:`pick` runs (:func:`~.pick.plan_pick`); raises :class:`Unreachable`
-        if no grasp pose is reachable.  Planned once, it also tells :meth:`crowding`."""
-        return _or_raise(plan_pick(self, obs, strict, across), Unreachable)
+    def pick_plan(
+        self, obs: BlockObservation, strict: bool = True, across=None, axes=()
+    ) -> PickPlan:
+        """The plan :meth:`pick` runs (:func:`~.pick.plan_pick`; ``axes``: the block axes
+        its place will hold it by, first); raises :class:`Unreachable` if no grasp pose is
+        reachable.  Planned once, it also tells :meth:`crowding`."""
+        return _or_raise(plan_pick(self, obs, strict, across, axes), Unreachable)
 
     def pick(
         self, obs: BlockObservation, strict: bool = True, across=None, plan: PickPlan | None = None

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 import pinocchio as pin
 
-from ...model.blocks import BLOCK_CLASSES
+from ...model.blocks import BLOCK_CLASSES, STUD_HEIGHT
 from ...perception.types import BlockObservation
 from ...traj.grasps import GraspPlan, plan_vertical_grasp
 from ..clearance import Carried, Obstacle, clears
@@ -50,6 +50,7 @@ _FLIP = pin.SE3(pin.utils.rotate("z", np.pi), np.zeros(3))  # the other way roun
 # the tilts (deg) of a grasp about its closing axis that may keep the housing off the box
 _TILTS_DEG = (20.0, -20.0, 30.0, -30.0, 40.0, -40.0)
 _PADS_OFF_BOX = 0.012  # m: the open pads of a tilted grasp keep this off the box
+_STUD_MARGIN = 0.002  # m: a block on blocks is gripped with the pads this far above the studs
 
 
 @dataclass(frozen=True)
@@ -106,17 +107,24 @@ def grasp_plans(ctx: SkillContext, obs: BlockObservation) -> list[GraspPlan]:
     horizontal axes that fit the gripper (near the box the housing may only fit one way);
     none for a block with no axis near horizontal (leaning with its axes tilted both ways);
     on a block whose top is shaped along y (chamfer, fillets), closing along x first (its
-    x faces are full height where the pads touch)."""
+    x faces are full height where the pads touch).  An upright block standing on blocks is
+    gripped with the pads' lower edges ``_STUD_MARGIN`` above the studs beside its bottom
+    (the blocks below it show studs in the cells next to it, as high as ``STUD_HEIGHT``;
+    a pad coming down among them stops on one), where it is tall enough."""
     block = BLOCK_CLASSES[obs.class_name]
     T_b = obs.T_world_block
+    # on blocks: the studs of the cells beside it stand up to STUD_HEIGHT above its bottom
+    clear = STUD_HEIGHT + _STUD_MARGIN if obs.face == "upright" and above_table(ctx, T_b) else 0.0
     try:
-        best = plan_vertical_grasp(block, T_b, ctx.table_z, ctx.s.max_width)
+        best = plan_vertical_grasp(block, T_b, ctx.table_z, ctx.s.max_width, clear_below=clear)
     except ValueError:  # no axis within 20 deg of horizontal (leaning, tilted both ways)
         return []
     plans = [best]
     for k in (0, 1):
         try:
-            p = plan_vertical_grasp(block, T_b, ctx.table_z, ctx.s.max_width, axis=k)
+            p = plan_vertical_grasp(
+                block, T_b, ctx.table_z, ctx.s.max_width, axis=k, clear_below=clear
+            )
         except ValueError:
             continue
         same = abs(p.T_world_tcp.rotation[:, 0] @ best.T_world_tcp.rotation[:, 0]) > 0.99
@@ -288,6 +296,7 @@ def plan_pick(
     obs: BlockObservation,
     strict: bool = True,
     across: np.ndarray | None = None,
+    axes: tuple[int, ...] = (),
 ) -> PickPlan | Refusal:
     """The vertical grasp of an observed block and its reachable poses, tried in this order:
     the usual 12 mm of the arm from the table and the box; grasps moved off the middle along
@@ -300,12 +309,33 @@ def plan_pick(
     (:func:`tilted`: it is put down at the same tilt, upright).  ``across``: the closing
     axis (world) of a grasp of this block whose descent was stopped: grasps closing across
     it come first (the estimate erred along it, and along a face the pads still hold).
+    ``axes``: the block axes (0: x, 1: y) the block is to be held by where it is put down
+    (:meth:`~qpcastle.supervisor.planner.Target.grip_axes`; the place holds the block as it
+    was picked): only grasps closing along one of them are planned, crowded or not (a
+    crowded block is pushed apart first), the others only where none of those is reachable.
     Through all of these the grasps whose open pads keep off every other block known
     (:func:`pads_blocker`) come first; only when none of them is reachable are the others
     tried, and the plan is ``crowded``.  A :class:`Refusal` if none is reachable."""
     plans = grasp_plans(ctx, obs)
+    if axes:
+        along = [p for p in plans if closing_axis(obs, p.T_world_tcp) in axes]
+        if along and along != plans:
+            found = _plan_from(ctx, obs, strict, across, along)
+            if not isinstance(found, Refusal):
+                return found
+    return _plan_from(ctx, obs, strict, across, plans)
+
+
+def _plan_from(
+    ctx: SkillContext,
+    obs: BlockObservation,
+    strict: bool,
+    across: np.ndarray | None,
+    plans: list[GraspPlan],
+) -> PickPlan | Refusal:
+    """:func:`plan_pick` from the vertical grasps ``plans``."""
     if across is not None:
-        plans.sort(key=lambda p: abs(p.T_world_tcp.rotation[:, 0] @ across) > 0.5)
+        plans = sorted(plans, key=lambda p: abs(p.T_world_tcp.rotation[:, 0] @ across) > 0.5)
     options = both_ways(plans)
     moved = [(T, p) for T0, p in options for T in shifted(obs, T0)]
     tries = [(options, 0.012), (moved, 0.012), (options, TIGHT_CLEARANCE)]

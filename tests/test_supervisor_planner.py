@@ -125,3 +125,31 @@ def test_free_spot_keeps_clear_of_points_no_block_accounts_for():
     r = footprint_radius("X1-Y1-Z2")
     d = np.min(np.linalg.norm(unseen - p, axis=1))
     assert r + 0.04 - 1e-9 <= d <= r + 0.04 + 0.015
+
+
+@pytest.mark.parametrize("yaw_deg, fits", [(0.0, True), (90.0, False)])
+def test_a_long_block_finds_a_spot_along_a_corridor_its_circle_does_not_fit(yaw_deg, fits):
+    """Two rows of X2-Y2-Z2 blocks (63 mm) across the far half of the table, leaving a
+    corridor 75 mm wide along x at y = 0.60: an X1-Y4-Z2 (31 x 127 mm) lying along it keeps
+    22 mm from both rows and is put there, 20 mm asked; its circle (65 mm radius) would need
+    the corridor 170 mm wide.  Turned across the corridor it does not fit."""
+    from qpcastle.supervisor.clearance import Obstacle
+
+    z0 = WORKCELL.table.top_z
+    rows = [
+        Obstacle.of_block("X2-Y2-Z2", pin.SE3(np.eye(3), np.array([x, y, z0])))
+        for x in np.arange(0.03, 1.0, 0.064)
+        for y in (0.60 - 0.0375 - 0.0315, 0.60 + 0.0375 + 0.0315)
+    ]
+    T = pin.SE3(pin.utils.rotate("z", np.deg2rad(90.0 + yaw_deg)), np.array([0.3, 0.45, z0]))
+    mine = Obstacle.of_block("X1-Y4-Z2", T)
+    args = ("X1-Y4-Z2", np.array([0.7, 0.6]), [], WORKCELL, 0.40, 0.08, 0.02, ())
+    p = free_spot(*args, footprint=mine, boxes=rows)
+    if not fits:
+        # a spot may remain beyond the rows' ends or off their half of the table, not between
+        assert p is None or not 0.50 < p[1] < 0.70
+        return
+    assert p is not None and abs(p[1] - 0.60) < 0.005
+    circles = [(b.xy, footprint_radius("X2-Y2-Z2")) for b in rows]
+    q = free_spot("X1-Y4-Z2", np.array([0.7, 0.6]), circles, WORKCELL, 0.40, 0.08, 0.02, ())
+    assert q is None or not 0.50 < q[1] < 0.70  # its circle: nowhere between the rows

@@ -375,13 +375,13 @@ def test_a_castles_blocks_are_relocated_anywhere_but_near_its_designs_footprints
 
 
 def test_on_a_crowded_table_a_block_is_relocated_with_the_crowded_clearance():
-    """A table covered with X2-Y2-Z2 blocks 130 mm apart on a square grid: no spot for an
-    X1-Y1-Z2 keeps ``spot_clearance`` (40 mm) from every footprint circle (the cells' middles
-    are 92 mm from four blocks, 106.5 mm would be needed); the nearest that keeps
-    ``crowded_clearance`` (20 mm) is taken instead; with no such fallback there is none."""
+    """A table covered with X2-Y2-Z2 blocks 130 mm apart on a square grid (67 mm between
+    their 63 mm footprints): an X1-Y1-Z2 (31 mm) keeps at most 18 mm from two of them along
+    a row, 25.5 mm from four in a cell's middle.  No spot keeps ``spot_clearance`` (40 mm)
+    from every footprint; the nearest that keeps ``crowded_clearance`` (20 mm) is taken,
+    near a cell's middle; with no such fallback there is none."""
     from qpcastle.supervisor.looking import Observer
     from qpcastle.supervisor.moving import Mover
-    from qpcastle.supervisor.planner import footprint_radius
 
     settings = SupervisorSettings()
     ctx = Context.offline(TaskConfig(kind="single"), settings)
@@ -397,11 +397,12 @@ def test_on_a_crowded_table_a_block_is_relocated_with_the_crowded_clearance():
     grid = [seen("X2-Y2-Z2", x, y) for x in xs for y in ys]
     o = seen("X1-Y1-Z2", 0.45, 0.45)
     ctx.world.observations = grid + [o]
-    r, rc = footprint_radius("X1-Y1-Z2"), footprint_radius("X2-Y2-Z2")
     spot = Mover(ctx, Observer(ctx)).spot(o)
     assert spot is not None
-    gaps = [np.linalg.norm(spot - g.T_world_block.translation[:2]) - r - rc for g in grid]
-    assert settings.crowded_clearance - 1e-9 <= min(gaps) < settings.spot_clearance
+    d = np.abs(np.array([g.T_world_block.translation[:2] for g in grid]) - spot)
+    gaps_mm = 1e3 * np.linalg.norm(np.maximum(d - (0.0155 + 0.0315), 0.0), axis=1)
+    assert 1e3 * settings.crowded_clearance - 0.1 <= gaps_mm.min() < 1e3 * settings.spot_clearance
+    assert (gaps_mm < 1e3 * settings.spot_clearance).sum() >= 3  # near a cell's middle
     strict = settings.model_copy(update={"crowded_clearance": settings.spot_clearance})
     ctx.s = strict
     assert Mover(ctx, Observer(ctx)).spot(o) is None

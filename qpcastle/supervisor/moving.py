@@ -96,7 +96,6 @@ class Mover:
 
     def _spot(self, o, count, near, edge, clearance: float, keep_clear) -> np.ndarray | None:
         c = self.c
-        occupied = c.world.occupied(lambda x: x is o)
         r = footprint_radius(o.class_name)
         cells = c.world.scene_xy
         if len(cells):
@@ -106,7 +105,7 @@ class Mover:
         return free_spot(
             o.class_name,
             o.T_world_block.translation[:2] if near is None else near,
-            occupied,
+            [],
             c.workcell,
             c.workcell.zones.r_relocate_min,
             c.s.box_clearance + 0.04,
@@ -114,6 +113,8 @@ class Mover:
             keep_clear,
             count=count,
             points_xy=cells,
+            footprint=Obstacle.of_block(o.class_name, o.T_world_block),
+            boxes=c.world.footprints(lambda x: x is o),
             **margin,
         )
 

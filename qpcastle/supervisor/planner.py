@@ -35,7 +35,7 @@ from ..model.workcell import Workcell
 from ..perception.types import BlockObservation
 from ..traj.grasps import plan_vertical_grasp
 from .build_order import BuildOrderError, axis_gap, build_order, with_steps
-from .clearance import polygons_overlap
+from .clearance import Obstacle, polygons_overlap
 from .config import DesignBlock, TaskConfig
 
 __all__ = [
@@ -383,17 +383,31 @@ def free_spot(
     spacing: float = 0.06,
     edge_margin: float = 0.035,
     points_xy: np.ndarray | None = None,
+    footprint: Obstacle | None = None,
+    boxes: list[Obstacle] = (),
 ) -> np.ndarray | None:
     """The free spot (world xy, m) nearest to ``near_xy`` for a block of ``class_name``: at
-    least ``r_min`` from the shoulder axis, its footprint circle on the table with
-    ``edge_margin`` to spare (a turn moves a block a few cm; a failed grasp may push it),
-    ``box_clearance`` from the box, ``clearance`` from the circles ``occupied`` ((centre xy,
-    radius)) and from the points ``points_xy`` ((N, 2): what else was seen standing on the
-    table), outside the ``keep_clear`` rectangles.  None if there is none.
-    With ``count``: up to that many spots (K, 2), nearest first, ``spacing`` (m) apart."""
+    least ``r_min`` from the shoulder axis, its footprint on the table with ``edge_margin``
+    to spare (a turn moves a block a few cm; a failed grasp may push it), ``box_clearance``
+    from the box, ``clearance`` from the circles ``occupied`` ((centre xy, radius)), from
+    the footprints ``boxes`` and from the points ``points_xy`` ((N, 2): what else was seen
+    standing on the table), outside the ``keep_clear`` rectangles.  None if there is none.
+    With ``count``: up to that many spots (K, 2), nearest first, ``spacing`` (m) apart.
+
+    The block's footprint is its circle (half its diagonal), or with ``footprint`` (the
+    block's footprint as it lies, :class:`Obstacle`) that rectangle moved to the spot,
+    turned as it is: the spot is its centre, and its gap to a footprint of ``boxes``, to the
+    points, the box and the ``keep_clear`` rectangles is measured from that rectangle (a
+    long block fits along a gap its circle does not); from the table's edges, from its
+    circle (a turn there may swing it round)."""
     t = workcell.table
     r = footprint_radius(class_name)
-    lo = np.array(t.min_xy) + r + edge_margin
+    if footprint is None:
+        half, shape = np.array([r, r]), None
+    else:
+        shape = footprint.corners_xy() - footprint.xy  # (4, 2) about its centre
+        half = np.abs(shape).max(axis=0)
+    lo = np.array(t.min_xy) + r + edge_margin  # its circle: a turn may swing it round
     hi = np.array(t.max_xy) - r - edge_margin
     xs = np.arange(lo[0], hi[0] + 1e-9, step)
     ys = np.arange(lo[1], hi[1] + 1e-9, step)
@@ -402,14 +416,29 @@ def free_spot(
     ok = np.linalg.norm(P - o, axis=1) >= r_min
     box = workcell.box
     box_hi_y = box.center[1] + box.size[1] / 2
-    ok &= P[:, 1] - r >= box_hi_y + box_clearance
+    ok &= P[:, 1] - half[1] >= box_hi_y + box_clearance
+    hx, hy = half
     for x0, y0, x1, y1 in keep_clear:
-        ok &= ~((P[:, 0] + r > x0) & (P[:, 0] - r < x1) & (P[:, 1] + r > y0) & (P[:, 1] - r < y1))
+        ok &= ~(
+            (P[:, 0] + hx > x0) & (P[:, 0] - hx < x1) & (P[:, 1] + hy > y0) & (P[:, 1] - hy < y1)
+        )
     for c, rc in occupied:
         ok &= np.linalg.norm(P - np.asarray(c)[:2], axis=1) >= r + rc + clearance
+    if shape is not None:
+        for b in boxes:
+            idx = np.flatnonzero(ok)
+            ok[idx[_rect_gaps(P[idx], footprint, b) < clearance]] = False
     if points_xy is not None and len(points_xy) and ok.any():
-        d, _ = cKDTree(np.asarray(points_xy, dtype=float)).query(P[ok])
-        ok[np.flatnonzero(ok)[d < r + clearance]] = False
+        pts = np.asarray(points_xy, dtype=float)
+        idx = np.flatnonzero(ok)
+        d, _ = cKDTree(pts).query(P[idx])
+        if shape is None:
+            ok[idx[d < r + clearance]] = False
+        else:  # the points near its circle, measured to its rectangle
+            for i in idx[d < r + clearance]:
+                q = (pts - P[i]) @ footprint.axes
+                gap = np.linalg.norm(np.maximum(np.abs(q) - footprint.half, 0.0), axis=1)
+                ok[i] = bool(gap.min() >= clearance)
     if not ok.any():
         return None if count is None else np.zeros((0, 2))
     P = P[ok]
@@ -423,3 +452,33 @@ def free_spot(
         if min(np.linalg.norm(q - c) for c in chosen) >= spacing:
             chosen.append(q)
     return np.array(chosen)
+
+
+def _boundary(ob: Obstacle, step: float = 0.01) -> np.ndarray:
+    """Points (M, 2) along the edges of ``ob``'s footprint, at most ``step`` (m) apart,
+    relative to its centre."""
+    c = ob.corners_xy() - ob.xy
+    out = []
+    for a, b in zip(c, np.roll(c, -1, axis=0), strict=True):
+        n = max(int(np.ceil(np.linalg.norm(b - a) / step)), 1)
+        out.append(a + np.linspace(0.0, 1.0, n, endpoint=False)[:, None] * (b - a))
+    return np.vstack(out)
+
+
+def _box_distance(q: np.ndarray, ob: Obstacle) -> np.ndarray:
+    """Distances (...) of points ``q`` (..., 2; world) to ``ob``'s footprint rectangle (0
+    inside)."""
+    local = (q - ob.xy) @ ob.axes
+    return np.linalg.norm(np.maximum(np.abs(local) - ob.half, 0.0), axis=-1)
+
+
+def _rect_gaps(P: np.ndarray, mine: Obstacle, other: Obstacle) -> np.ndarray:
+    """The gaps (N,) between ``mine``'s footprint moved to centres ``P`` (N, 2) and
+    ``other``'s: the least distance from the edge points of either to the other rectangle
+    (0 where they overlap; two rectangles crossing without a corner inside the other share
+    edge points, so their gap is 0 too)."""
+    a = _box_distance(P[:, None, :] + _boundary(mine)[None], other).min(axis=1)
+    edge = _boundary(other) + other.xy  # (M, 2), world
+    local = (edge[None] - P[:, None, :]) @ mine.axes
+    b = np.linalg.norm(np.maximum(np.abs(local) - mine.half, 0.0), axis=-1).min(axis=1)
+    return np.minimum(a, b)

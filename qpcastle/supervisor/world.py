@@ -236,6 +236,14 @@ class WorldModel:
             if not skip(x)
         ] + [(t.T_world_block.translation[:2], footprint_radius(t.class_name)) for t in self.placed]
 
+    def footprints(self, skip) -> list[Obstacle]:
+        """The footprint rectangles (:class:`Obstacle`) of the blocks seen (but those
+        ``skip`` accepts) and of the placed targets."""
+        return [Obstacle.of_block(x.class_name, x.T_world_block) for x in self.observations
+                if not skip(x)] + [
+            Obstacle.of_block(t.class_name, t.T_world_block) for t in self.placed
+        ]  # fmt: skip
+
     def unexplained(self, margin: float) -> np.ndarray:
         """The cells (K, 2) of what stood on the table at the last perception that lie
         outside every footprint circle of :meth:`occupied`, widened by ``margin`` (m: the

@@ -440,3 +440,44 @@ def test_a_pick_whose_move_was_stopped_is_planned_across_that_grasp_next_time():
         with pytest.raises(ProtectiveStop):
             m.pick(r)
     assert asked == [(None, (0,)), ((1.0, 0.0, 0.0), ())]
+
+
+def test_a_target_with_no_room_to_move_its_block_fails_at_once_and_is_run_again_once_room_is_made():
+    """A castle target whose block must be moved first (a lying block in the inner zone) and
+    finds no free spot fails at once (not five times over on the same table), and records
+    how many targets were done then; the final check's rounds run it again, with the target
+    that stood on it, only once more targets are done (their blocks left the table)."""
+    from types import SimpleNamespace
+
+    from qpcastle.supervisor.config import DesignBlock
+    from qpcastle.supervisor.machine import Supervisor
+    from qpcastle.supervisor.progress import BELOW_FAILED, NO_ROOM
+    from qpcastle.supervisor.skills import SkillError
+
+    m, r = _machine()
+    design = tuple(
+        DesignBlock.model_validate({"class": "X1-Y2-Z2", "x": 0.7, "y": 0.6 + 0.1 * i, "z": z})
+        for i, z in ((0, 0.0), (0, 0.0375), (1, 0.0))
+    )
+    task = TaskConfig(kind="castle", design=design)
+    z0 = m.c.workcell.table.top_z
+    targets = [
+        Target(i, "X1-Y2-Z2", pin.SE3(np.eye(3), np.array([b.x, b.y, z0 + b.z])), s, f"t{i}")
+        for i, (b, s) in enumerate(zip(design, ((), (0,), ()), strict=True))
+    ]
+    m.c.book = TargetBook(task, targets, True, m.c.workcell)
+    low, top, other = m.c.book
+    r.p = low
+
+    def no_room(p, o):
+        raise SkillError(NO_ROOM)
+
+    m.turning = SimpleNamespace(relocate=no_room)
+    assert m.relocate(r) is Outcome.NO_ROOM
+    assert next_state(State.RELOCATE, Outcome.NO_ROOM) is State.FAILED
+    assert low.status == "failed" and low.roomless and low.done_at_failure == 0
+    top.end("failed", BELOW_FAILED)
+    sup = SimpleNamespace(c=m.c)
+    assert Supervisor._room_made(sup) == []  # nothing built since: the same table
+    other.end("done")
+    assert Supervisor._room_made(sup) == [low, top]

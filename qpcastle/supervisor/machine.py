@@ -250,17 +250,24 @@ class Supervisor:
         for want of their block (``NOT_SEEN``: it was not seen where it was looked for,
         after a turn that sent it where the camera missed it, say) are run again in the same
         rounds, with the targets that failed because they did, when the last frame shows a
-        block of that class (:meth:`_lost_seen`)."""
+        block of that class (:meth:`_lost_seen`); so are those that failed for want of room
+        (``NO_ROOM``: a block to be moved first found no free spot), with theirs, when a
+        target has been done since (:meth:`_room_made`)."""
         c = self.c
         for k in range(c.r.rebuilds + 1):
             off = self.check()
             retry = self._lost_seen() if k < c.r.rebuilds else []
+            if k < c.r.rebuilds:
+                retry += [p for p in self._room_made() if p not in retry]
             if not off and not retry:
                 return
             for p in retry:
+                why = "room made on the table" if p.roomless else (
+                    f"{p.target.class_name} seen on the table"
+                )  # fmt: skip
                 p.reopen()
                 chosen.pop(p.slot, None)
-                c.log("REBUILD", p.label, f"tried again: {p.target.class_name} seen on the table")
+                c.log("REBUILD", p.label, f"tried again: {why}")
             for p, why in off:
                 if k == c.r.rebuilds:
                     p.end("failed", f"off at the final check of the build: {why}")
@@ -275,6 +282,20 @@ class Supervisor:
             self.eyes.perceive_from_home("the blocks to rebuild", must_reach=False)
             self.mover.clear_build_area()
             self._run_targets(chosen, look_again=False)
+
+    def _room_made(self) -> list:
+        """A design's targets that failed for want of room (``NO_ROOM``) with more targets
+        done now than when they failed (the blocks built took room off the table), and those
+        that failed because a block below them failed, if there is such a target (none
+        otherwise)."""
+        c = self.c
+        if not c.book.design:
+            return []
+        done = c.book.done_count()
+        roomless = [p for p in c.book if p.roomless and done > p.done_at_failure]
+        if not roomless:
+            return []
+        return roomless + [p for p in c.book if p.status == "failed" and p.reason == BELOW_FAILED]
 
     def _lost_seen(self) -> list:
         """A design's lost targets (``NOT_SEEN``) of a class seen on the table (perceived

@@ -23,9 +23,10 @@ from .config import TaskConfig
 from .planner import Target, task_targets
 from .report import BlockOutcome
 
-__all__ = ["NOT_SEEN", "BELOW_FAILED", "STOPPED", "TargetBook", "TargetProgress"]
+__all__ = ["NOT_SEEN", "NO_ROOM", "BELOW_FAILED", "STOPPED", "TargetBook", "TargetProgress"]
 
 NOT_SEEN = "no block of this class seen"  # a target's failure: its block was lost
+NO_ROOM = "no free spot to relocate to"  # its block must be moved first, and the table is full
 BELOW_FAILED = "a block below it failed"
 STOPPED = "the run stopped"
 FINAL = (BELOW_FAILED, STOPPED)  # failures not tried again after the last target
@@ -49,6 +50,7 @@ class TargetProgress:
     of a placement off in yaw only (rotation) or tilt only (deg).  looked_in_place: a
     reopened target's block was measured at its target once before it is looked for
     elsewhere.  rebuilds: times the final check of the build reopened it (:meth:`reopen`).
+    done_at_failure: the targets done when it failed for want of room (:data:`NO_ROOM`).
     """
 
     target: Target
@@ -80,6 +82,7 @@ class TargetProgress:
     tilt_read: float | None = None
     rebuilds: int = 0
     looked_in_place: bool = False
+    done_at_failure: int = 0
 
     @property
     def slot(self) -> int:
@@ -124,6 +127,12 @@ class TargetProgress:
     def lost(self) -> bool:
         """Failed because its block was not found."""
         return self.status == "failed" and self.reason == NOT_SEEN
+
+    @property
+    def roomless(self) -> bool:
+        """Failed because its block had to be moved first and no spot on the table was free
+        (:data:`NO_ROOM`): the blocks built since may have made room."""
+        return self.status == "failed" and self.reason == NO_ROOM
 
     @property
     def unproven(self) -> bool:
@@ -216,6 +225,10 @@ class TargetBook:
     def wanted(self, p: TargetProgress) -> set[str]:
         """Classes of the targets other than ``p`` that are still pending."""
         return {x.target.class_name for x in self.entries if x is not p and not x.ended}
+
+    def done_count(self) -> int:
+        """How many targets are done."""
+        return sum(p.status == "done" for p in self.entries)
 
     def lost(self) -> list[TargetProgress]:
         """The targets that failed because their block was not found."""

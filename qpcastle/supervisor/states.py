@@ -67,6 +67,7 @@ class Outcome(StrEnum):
     OUT_OF_ATTEMPTS = "out of attempts"
     OUT_OF_TURNS = "out of turns"
     UNREACHABLE = "grasp unreachable"
+    NO_ROOM = "no room"  # its block must be moved first, and no spot on the table is free
     REFUSED = "refused"  # a recovery that does not apply (the slide): go on without it
     CONFIRMED = "class confirmed"
     MISIDENTIFIED = "misidentified"
@@ -103,6 +104,7 @@ TRANSITIONS: dict[tuple[State, Outcome], State] = {
     (S.RELOCATE, O.LOCATED): S.ASSESS,
     (S.RELOCATE, O.NOT_LOCATED): S.FIND,
     (S.RELOCATE, O.UNREACHABLE): S.SLIDE,
+    (S.RELOCATE, O.NO_ROOM): S.FAILED,
     (S.RELOCATE, O.SKILL_FAILED): S.RECOVER,
     (S.SLIDE, O.LOCATED): S.ASSESS,
     (S.SLIDE, O.REFUSED): S.ASSESS,

@@ -20,7 +20,7 @@ from .identity import Identity
 from .looking import Observer
 from .motion import MotionError, ProtectiveStop
 from .moving import Mover
-from .progress import NOT_SEEN, TargetProgress
+from .progress import NO_ROOM, NOT_SEEN, TargetProgress
 from .recovery import Search, let_go
 from .skills import Held, SkillError, Unreachable
 from .states import END_STATES, SKILL_STATES, START, Outcome, State, next_state
@@ -216,11 +216,20 @@ class TargetMachine:
         return O.UPRIGHT
 
     def relocate(self, r: TargetRun) -> Outcome:
+        """Move the block (:meth:`TurnPolicy.relocate`); its grasp out of reach: slid first;
+        no free spot on the table: the target fails at once (the same table has none the
+        next time; the final check's rounds run it again once blocks have been built)."""
         try:
             r.o = self.c.world.track(r.o, self.turning.relocate(r.p, r.o))
         except Unreachable as exc:
             r.error = exc
             return O.UNREACHABLE
+        except SkillError as exc:
+            if str(exc) != NO_ROOM:
+                raise
+            r.p.end("failed", NO_ROOM)
+            r.p.done_at_failure = self.c.book.done_count()
+            return O.NO_ROOM
         return r.located()
 
     def slide(self, r: TargetRun) -> Outcome:

@@ -27,7 +27,7 @@ from .context import Context
 from .looking import Observer
 from .motion import MotionError, ProtectiveStop
 from .moving import Mover, reach
-from .progress import TargetProgress
+from .progress import NO_ROOM, TargetProgress
 from .skills import SkillError, Skills, reorientation_plans, tipping_turns
 from .world import xy_text
 
@@ -339,6 +339,6 @@ class TurnPolicy:
         if spot is None:
             spot = self.mover.spot(o)
         if spot is None:
-            raise SkillError("no free spot to relocate to")
+            raise SkillError(NO_ROOM)
         self.c.log("RELOCATE", p.label, f"to ({spot[0]:.3f}, {spot[1]:.3f})")
         return self.mover.carry(p, o, spot, 0.0)

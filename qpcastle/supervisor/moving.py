@@ -82,19 +82,23 @@ class Mover:
         count: int | None = None,
         near: np.ndarray | None = None,
         edge: float | None = None,
+        turned: bool = False,
     ) -> np.ndarray | None:
         """Free spots for ``o`` (see :func:`free_spot`), ``edge`` (m; default its footprint
         radius and 35 mm) from the table's edges, clear also of what the last perception saw
         standing on the table but ``o`` (a block no detector box held is still there); on a
         table with none, those that keep ``crowded_clearance`` instead of ``spot_clearance``
-        and ``design_clearance``."""
-        found = self._spot(o, count, near, edge, self.c.s.spot_clearance, self.keep_clear())
+        and ``design_clearance``.  Its footprint there is the one it has now, moved; for a
+        block to be ``turned`` there (it will lie otherwise), its circle."""
+        found = self._spot(o, count, near, edge, self.c.s.spot_clearance, self.keep_clear(), turned)
         if found is None or not len(found):
             tight = self.c.s.crowded_clearance
-            found = self._spot(o, count, near, edge, tight, self.keep_clear(tight))
+            found = self._spot(o, count, near, edge, tight, self.keep_clear(tight), turned)
         return found
 
-    def _spot(self, o, count, near, edge, clearance: float, keep_clear) -> np.ndarray | None:
+    def _spot(
+        self, o, count, near, edge, clearance: float, keep_clear, turned: bool
+    ) -> np.ndarray | None:
         c = self.c
         r = footprint_radius(o.class_name)
         cells = c.world.scene_xy
@@ -105,7 +109,7 @@ class Mover:
         return free_spot(
             o.class_name,
             o.T_world_block.translation[:2] if near is None else near,
-            [],
+            c.world.occupied(lambda x: x is o) if turned else [],
             c.workcell,
             c.workcell.zones.r_relocate_min,
             c.s.box_clearance + 0.04,
@@ -113,7 +117,7 @@ class Mover:
             keep_clear,
             count=count,
             points_xy=cells,
-            footprint=Obstacle.of_block(o.class_name, o.T_world_block),
+            footprint=None if turned else Obstacle.of_block(o.class_name, o.T_world_block),
             boxes=c.world.footprints(lambda x: x is o),
             **margin,
         )

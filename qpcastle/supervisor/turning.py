@@ -223,7 +223,7 @@ class TurnPolicy:
         """Free spots for ``o`` as far from the table's edges as a relocation puts a block to
         be turned (:func:`turn_edge` with ``put``)."""
         edge = turn_edge(o, self.turn_plans(o), put=True)
-        return self.mover.spot(o, count=count, edge=edge)
+        return self.mover.spot(o, count=count, edge=edge, turned=True)
 
     def put(self, o: BlockObservation, xy: np.ndarray, dyaw: float) -> BlockObservation:
         """``o`` as it would lie relocated to ``xy`` turned by ``dyaw`` (a prediction)."""
@@ -305,7 +305,9 @@ class TurnPolicy:
         here = Skills.centre_xy(o)
         choices: dict[int, tuple] = {}  # rank (0 best) -> the first spot and yaw of that rank
         off = np.deg2rad(self.c.r.reach_yaw_deg)
-        for xy in np.vstack([far, self.mover.spot(o, count=8)]):  # far from the edges first
+        for xy in np.vstack(
+            [far, self.mover.spot(o, count=8, turned=True)]
+        ):  # far from edges first
             if np.linalg.norm(xy - here) < 0.02:
                 continue  # where it is
             for dyaw in (0.0, np.pi / 2, -np.pi / 2, np.pi):
@@ -336,8 +338,8 @@ class TurnPolicy:
         (by the box, out of every vertical grasp: carried by a tilted one) or a leaning one
         (it falls onto a face when put down) to a free spot."""
         spot = self.turn_spots(o) if o.face not in ("upright", LEANING) else None
-        if spot is None:
-            spot = self.mover.spot(o)
+        if spot is None:  # a lying or leaning block lies otherwise once turned or let go
+            spot = self.mover.spot(o, turned=o.face != "upright")
         if spot is None:
             raise SkillError(NO_ROOM)
         self.c.log("RELOCATE", p.label, f"to ({spot[0]:.3f}, {spot[1]:.3f})")

@@ -200,7 +200,7 @@ class _FixedSpots(Mover):
         super().__init__(ctx, eyes)
         self.carried: list = []
 
-    def spot(self, o, count=None, near=None, edge=None):
+    def spot(self, o, count=None, near=None, edge=None, turned=False):
         return self.SPOTS
 
     def carry(self, p, o, xy, dyaw):

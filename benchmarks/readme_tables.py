@@ -55,10 +55,15 @@ def _load(path: Path) -> dict | None:
 
 
 def _source(name: str, data: dict) -> str:
+    """Where a table's rows come from; a file merged from several sweeps names each one's
+    commit (``provenance.sweeps``)."""
     prov = data.get("provenance") or {}
-    commit = (prov.get("git_commit") or "unknown")[:10]
-    if prov.get("git_dirty"):
-        commit += " (dirty)"
+    commits = []
+    for p in prov.get("sweeps") or [prov]:
+        c = (p.get("git_commit") or "unknown")[:10] + (" (dirty)" if p.get("git_dirty") else "")
+        if c not in commits:
+            commits.append(c)
+    commit = " and ".join(commits)
     seeds = prov.get("seeds")
     seed_txt = f", seeds {seeds['first']}-{seeds['last']}" if seeds else ""
     date = (prov.get("date") or "undated")[:10]

@@ -292,10 +292,9 @@ class Supervisor:
         if not c.book.design:
             return []
         done = c.book.done_count()
-        roomless = [p for p in c.book if p.roomless and done > p.done_at_failure]
-        if not roomless:
-            return []
-        return roomless + [p for p in c.book if p.status == "failed" and p.reason == BELOW_FAILED]
+        return _with_those_above(
+            c.book, [p for p in c.book if p.roomless and done > p.done_at_failure]
+        )
 
     def _lost_seen(self) -> list:
         """A design's lost targets (``NOT_SEEN``) of a class seen on the table (perceived
@@ -306,10 +305,9 @@ class Supervisor:
             return []
         self.eyes.perceive_from_home("for the blocks not seen", must_reach=False)
         seen = {o.class_name for o in c.world.observations}
-        lost = [p for p in c.book if p.lost and p.target.class_name in seen]
-        if not lost:
-            return []
-        return lost + [p for p in c.book if p.status == "failed" and p.reason == BELOW_FAILED]
+        return _with_those_above(
+            c.book, [p for p in c.book if p.lost and p.target.class_name in seen]
+        )
 
     def _judge_lost(self) -> None:
         """A1-A3, after every target (those planned after the last look too): the lost
@@ -347,3 +345,11 @@ class Supervisor:
             self.c.motion.home(self.c.q_home)
         except MotionError as exc:
             self.c.log("HOME", "", f"not reached: {exc}")
+
+
+def _with_those_above(book: TargetBook, retry: list) -> list:
+    """``retry`` and the targets of ``book`` that failed because a block below them failed,
+    if ``retry`` holds any target (none otherwise)."""
+    if not retry:
+        return []
+    return retry + [p for p in book if p.status == "failed" and p.reason == BELOW_FAILED]

@@ -118,7 +118,7 @@ class Mover:
             count=count,
             points_xy=cells,
             footprint=None if turned else Obstacle.of_block(o.class_name, o.T_world_block),
-            boxes=c.world.footprints(lambda x: x is o),
+            boxes=[] if turned else c.world.footprints(lambda x: x is o),
             **margin,
         )
 

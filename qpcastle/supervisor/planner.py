@@ -403,10 +403,9 @@ def free_spot(
     t = workcell.table
     r = footprint_radius(class_name)
     if footprint is None:
-        half, shape = np.array([r, r]), None
-    else:
-        shape = footprint.corners_xy() - footprint.xy  # (4, 2) about its centre
-        half = np.abs(shape).max(axis=0)
+        half = np.array([r, r])
+    else:  # its axis-aligned half extents
+        half = np.abs(footprint.corners_xy() - footprint.xy).max(axis=0)
     lo = np.array(t.min_xy) + r + edge_margin  # its circle: a turn may swing it round
     hi = np.array(t.max_xy) - r - edge_margin
     xs = np.arange(lo[0], hi[0] + 1e-9, step)
@@ -424,7 +423,7 @@ def free_spot(
         )
     for c, rc in occupied:
         ok &= np.linalg.norm(P - np.asarray(c)[:2], axis=1) >= r + rc + clearance
-    if shape is not None:
+    if footprint is not None:
         for b in boxes:
             idx = np.flatnonzero(ok)
             ok[idx[_rect_gaps(P[idx], footprint, b) < clearance]] = False
@@ -432,12 +431,11 @@ def free_spot(
         pts = np.asarray(points_xy, dtype=float)
         idx = np.flatnonzero(ok)
         d, _ = cKDTree(pts).query(P[idx])
-        if shape is None:
+        if footprint is None:
             ok[idx[d < r + clearance]] = False
-        else:  # the points near its circle, measured to its rectangle
+        else:  # the points near its circle, measured to its rectangle moved there
             for i in idx[d < r + clearance]:
-                q = (pts - P[i]) @ footprint.axes
-                gap = np.linalg.norm(np.maximum(np.abs(q) - footprint.half, 0.0), axis=1)
+                gap = _box_distance(pts - P[i] + footprint.xy, footprint)
                 ok[i] = bool(gap.min() >= clearance)
     if not ok.any():
         return None if count is None else np.zeros((0, 2))
@@ -479,6 +477,5 @@ def _rect_gaps(P: np.ndarray, mine: Obstacle, other: Obstacle) -> np.ndarray:
     edge points, so their gap is 0 too)."""
     a = _box_distance(P[:, None, :] + _boundary(mine)[None], other).min(axis=1)
     edge = _boundary(other) + other.xy  # (M, 2), world
-    local = (edge[None] - P[:, None, :]) @ mine.axes
-    b = np.linalg.norm(np.maximum(np.abs(local) - mine.half, 0.0), axis=-1).min(axis=1)
+    b = _box_distance(edge[None] - P[:, None, :] + mine.xy, mine).min(axis=1)
     return np.minimum(a, b)

@@ -319,7 +319,7 @@ def plan_pick(
     plans = grasp_plans(ctx, obs)
     if axes:
         along = [p for p in plans if closing_axis(obs, p.T_world_tcp) in axes]
-        if along and along != plans:
+        if along and len(along) < len(plans):
             found = _plan_from(ctx, obs, strict, across, along)
             if not isinstance(found, Refusal):
                 return found

@@ -3,22 +3,30 @@ against ground truth on held-out scenes.
 
     python benchmarks/perception_eval.py --scenes N --seed S --json PATH [--width W --height H]
         [--workers W] [--address RAY_ADDRESS] [--kinds castle,towers,leaning,heap]
+        [--rows detector+icp,boxes+icp,geometric] [--confusion-png PATH]
 
-Scenes: generated from seeds S, S+1, ... (never the detector's training seeds), alternating
-per_class (upright, 5 blocks) and towers (5 blocks, lying and upright), or the ``--kinds``
-in turn (``castle``: config/castle.yaml's eight blocks in any lying posture; ``leaning``: the
-same with blocks leaning on others; ``heap``: six towers blocks with heaps of two or three;
-results per kind in ``by_kind``), depth noise on; every
+Scenes: generated from seeds S, S+1, ... (never the detector's training seeds), of the
+``--kinds`` in turn (default all: ``single``: one upright block; ``per_class``: five upright
+blocks of distinct classes; ``towers``: five blocks, lying and upright; ``castle``:
+config/castle.yaml's eight blocks in any lying posture; ``leaning``: the same with blocks
+leaning on others; ``heap``: six towers blocks with heaps of two or three; results per kind
+in ``by_kind``), depth noise on; every
 third frame has the arm moved into view over the table (the joint state goes to the service,
-as on the robot).  Rows: ``detector+icp`` (the shipped detector's boxes, then kiss-icp) when
-weights exist, and the geometric-only ablation (depth clustering, no detector).
+as on the robot).  Rows: ``detector+icp`` (the shipped detector's two stages: its boxes, and its
+classifier's class prior weighed in registration), the ablations ``boxes+icp`` (the boxes
+alone, the class left to kiss-icp registration) and ``geometric`` (depth clustering, no
+detector).  Scene seeds lie below the training renders' (``BENCHMARK_SEEDS_BELOW``).
 
 Matching: the (true block, observation) pairs closest first, each used once, whose geometric
 centres lie within ``MATCH_MM`` (60 mm: about half the longest block, so that a block seen far
 off its pose is a matched block with a large error, not a miss and a false positive).  Every
 matched block's position error counts, whatever its class read (``pos_err_mm``; the class-right
 ones apart, ``pos_err_class_ok_mm``); true blocks left unmatched are ``misses``, observations
-left unmatched ``false_positives``.  ``class_accuracy`` is over all true blocks (a miss is a
+left unmatched ``false_positives``.  ``pos_err_all_mm`` has no matching radius for a
+ceiling: every true block's distance to the nearest observation, matched or not (a failed
+scene's blocks infinitely far; a statistic that falls on one is None).  ``confusion``: true
+class against the class read over the matched blocks, and the misses per class (also drawn
+as a PNG beside the JSON).  ``class_accuracy`` is over all true blocks (a miss is a
 wrong class); ``face_accuracy`` over the blocks whose class was right.  Pose error is
 symmetry-aware: the smallest rotation over the class's yaw symmetries; "face" is right when the
 same block axis points up (up to symmetry).  ADD-S 10 %: mean closest-point distance of the
@@ -49,7 +57,8 @@ from stats import rate  # noqa: E402
 from qpcastle.model import RobotModel  # noqa: E402
 from qpcastle.model.block_mesh import render_mesh, surface_points  # noqa: E402
 from qpcastle.model.blocks import BLOCK_CLASSES  # noqa: E402
-from qpcastle.perception import VisionService  # noqa: E402
+from qpcastle.perception import VisionService, VisionSettings  # noqa: E402
+from qpcastle.perception.train import BENCHMARK_SEEDS_BELOW  # noqa: E402
 from qpcastle.sim import RGBDCamera, SceneSettings, generate_scene, scene_world  # noqa: E402
 from qpcastle.sim.truth import block_poses  # noqa: E402
 
@@ -95,20 +104,58 @@ def _arm_in_view(rng, world) -> np.ndarray:
     return q
 
 
-def make_services(weights: str | None = None) -> dict:
-    """A worker's vision services: ``detector+icp`` (when the detector loads) and
-    ``geometric``, with the robot model."""
+ROWS = ("detector+icp", "boxes+icp", "geometric")
+
+
+def make_services(
+    weights: str | None = None,
+    classifier: str | None = None,
+    rows: tuple = ROWS,
+    prior_prune: float | None = None,
+) -> dict:
+    """A worker's vision services of ``rows``: ``detector+icp`` (both detector stages: the
+    boxes and the classifier's class prior), ``boxes+icp`` (the boxes alone, the class left
+    to registration) and ``geometric`` (depth clustering, no detector), with the robot
+    model.  ``prior_prune``: the registration's ``prior_prune`` (default: its own)."""
     robot = RobotModel()
     services = {}
+    settings = VisionSettings()
+    if prior_prune is not None:
+        settings = VisionSettings(
+            registration=settings.registration.model_copy(update={"prior_prune": prior_prune})
+        )
     try:
+        from qpcastle.perception.classifier import BlockClassifier
         from qpcastle.perception.detector import Detector
 
         det = Detector.load(weights) if weights else Detector.load()
-        services["detector+icp"] = VisionService(robot, detector=det)
+        cls = BlockClassifier.load(classifier) if classifier else BlockClassifier.load()
+        if "detector+icp" in rows:
+            services["detector+icp"] = VisionService(
+                robot, detector=det, settings=settings, classifier=cls
+            )
+        if "boxes+icp" in rows:
+            services["boxes+icp"] = VisionService(robot, detector=det, settings=settings)
     except (ImportError, FileNotFoundError, ValueError, TypeError) as exc:
         print(f"  no detector ({exc}): geometric-only ablation alone", file=sys.stderr)
-    services["geometric"] = VisionService(robot)
-    return {"robot": robot, "services": services}
+        cls = None
+    if "geometric" in rows or not services:
+        services["geometric"] = VisionService(robot)
+    return {"robot": robot, "services": services, "classifier": cls}
+
+
+def classifier_alone(classifier, frame, names: list[str], min_pixels: int = 60) -> list:
+    """(true class, class read) of the classifier alone on each block's visible box (from the
+    frame's segmentation; blocks of at least ``min_pixels`` visible pixels)."""
+    boxes, true = [], []
+    for i, name in enumerate(names):
+        rows, cols = np.nonzero(frame.segmentation == i)
+        if rows.size >= min_pixels:
+            boxes.append((cols.min(), rows.min(), cols.max() + 1, rows.max() + 1))
+            true.append(name)
+    k = frame.intrinsics
+    probs = classifier.probabilities(frame.rgb, frame.depth, boxes, k.fx, k.fy)
+    return [(t, list(BLOCK_CLASSES)[int(np.argmax(p))]) for t, p in zip(true, probs, strict=True)]
 
 
 def _match(true: list, obs: list) -> list[tuple[int, int]]:
@@ -136,6 +183,7 @@ _CASTLE_CLASSES = (
 )  # fmt: skip
 _LYING = ("upright", "side", "upside_down", "end")
 SCENE_KINDS = {
+    "single": {"kind": "single"},
     "per_class": {"kind": "per_class", "n_blocks": 5, "postures": ("upright",)},
     "towers": {"kind": "towers", "n_blocks": 5, "postures": ("upright", "side", "upside_down")},
     "castle": {"kind": "castle", "classes": _CASTLE_CLASSES, "postures": _LYING},
@@ -181,10 +229,20 @@ def eval_scene(k: int, seed: int, width: int, height: int, kind: str = "", *, st
         seen = [(o, o.T_world_block.act(_centre_local(o.class_name))) for o in obs]
         r = {"objects": len(true), "observations": len(obs), "time_s": dt, "matched": 0}
         r |= {"class_ok": 0, "face_ok": 0, "adds": 0, "pos": [], "pos_class_ok": [], "rot": []}
+        # every true block's distance to the nearest observation, matched or not (inf when
+        # nothing was seen): position errors with no matching radius as their ceiling
+        centres = np.array([c for _, c in seen]).reshape(-1, 3)
+        r["pos_all"] = [
+            float(np.min(np.linalg.norm(centres - c, axis=1)) * 1e3) if len(centres) else np.inf
+            for _, _, c in true
+        ]
+        r["pairs"] = []  # (true class, read class) of the matched blocks
+        r["true_classes"] = [c for c, _, _ in true]
         for i, j in _match(true, seen):
             cname, T, c_true = true[i]
             o, c_obs = seen[j]
             r["matched"] += 1
+            r["pairs"].append((cname, o.class_name))
             err = float(np.linalg.norm(c_obs - c_true) * 1e3)
             r["pos"].append(err)
             if o.class_name != cname:
@@ -196,13 +254,16 @@ def eval_scene(k: int, seed: int, width: int, height: int, kind: str = "", *, st
             r["rot"].append(_rot_err_deg(cname, T.rotation, R_o))
             r["adds"] += int(_adds_ok(cname, T, o.T_world_block))
         out[name] = r
-    return {"scene": k, "kind": kind, "rows": out, "blocks": len(true)}
+    alone = []
+    if state.get("classifier") is not None:
+        alone = classifier_alone(state["classifier"], frame, [b.class_name for b in scene.blocks])
+    return {"scene": k, "kind": kind, "rows": out, "blocks": len(true), "classifier": alone}
 
 
 def failed_scene(job: tuple, reason: str, tb: str | None = None) -> dict:
     kind = job[4] if len(job) > 4 else ""
     spec = SCENE_KINDS[kind or "towers"]
-    n = spec.get("n_blocks") or len(spec["classes"])
+    n = spec.get("n_blocks") or len(spec.get("classes", ())) or 1
     return {
         "scene": job[0],
         "kind": kind,
@@ -214,11 +275,67 @@ def failed_scene(job: tuple, reason: str, tb: str | None = None) -> dict:
 
 
 def _stats(v: list[float]) -> dict:
+    """median, p95 and max of ``v``; None for none, or for an infinite one (a statistic that
+    falls on a block no observation was near)."""
+
+    def finite(x: float) -> float | None:
+        return float(x) if np.isfinite(x) else None
+
     return {
-        "median": float(np.median(v)) if v else None,
-        "p95": float(np.percentile(v, 95)) if v else None,
-        "max": float(np.max(v)) if v else None,
+        "median": finite(np.median(v)) if v else None,
+        "p95": finite(np.percentile(v, 95)) if v else None,
+        "max": finite(np.max(v)) if v else None,
     }
+
+
+def confusion(rows: list[dict]) -> dict:
+    """Per-class confusion of the matched blocks: ``matrix`` rows the true class, columns the
+    class read, and ``missed`` (per true class, the blocks not matched), in ``classes``
+    order."""
+    names = list(BLOCK_CLASSES)
+    m = np.zeros((len(names), len(names)), dtype=int)
+    for r in rows:
+        for t, o in r.get("pairs", []):
+            m[names.index(t), names.index(o)] += 1
+    per_class = np.zeros(len(names), dtype=int)
+    for r in rows:
+        for c in r.get("true_classes", []):
+            per_class[names.index(c)] += 1
+    missed = np.maximum(per_class - m.sum(axis=1), 0)
+    return {"classes": names, "matrix": m.tolist(), "missed": missed.tolist()}
+
+
+def draw_confusion(conf: dict, path: Path, title: str) -> Path:
+    """The confusion matrix as a PNG (counts in the cells, rows normalised for the colour),
+    written atomically."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    names = conf["classes"]
+    m = np.array(conf["matrix"], dtype=float)
+    missed = np.array(conf["missed"], dtype=float)
+    full = np.concatenate([m, missed[:, None]], axis=1)
+    norm = full / np.maximum(full.sum(axis=1, keepdims=True), 1)
+    fig, ax = plt.subplots(figsize=(9.5, 8))
+    ax.imshow(norm, cmap="Blues", vmin=0, vmax=1)
+    for i in range(full.shape[0]):
+        for j in range(full.shape[1]):
+            if full[i, j]:
+                ax.text(j, i, f"{int(full[i, j])}", ha="center", va="center", fontsize=7,
+                        color="white" if norm[i, j] > 0.5 else "black")  # fmt: skip
+    ax.set_xticks(range(len(names) + 1), [*names, "missed"], rotation=60, ha="right", fontsize=7)
+    ax.set_yticks(range(len(names)), names, fontsize=7)
+    ax.set_xlabel("class read")
+    ax.set_ylabel("true class")
+    ax.set_title(title, fontsize=9)
+    fig.tight_layout()
+    tmp = path.with_suffix(".tmp.png")
+    fig.savefig(tmp, dpi=110)
+    plt.close(fig)
+    os.replace(tmp, path)
+    return path
 
 
 def summarise(scenes: list[dict], names: list[str], n_objects: int) -> dict:
@@ -241,6 +358,13 @@ def summarise(scenes: list[dict], names: list[str], n_objects: int) -> dict:
             return [x for r in rows for x in r[key]]
 
         rec, cls = rate(matched, objects), rate(class_ok, objects)
+        prec, face, adds_r = (
+            rate(matched, max(observations, 1)),
+            rate(face_ok, max(class_ok, 1)),
+            rate(adds, max(objects, 1)),
+        )
+        # a failed scene's blocks are misses: infinitely far from any observation
+        pos_all = cat("pos_all") + [np.inf] * lost
         out[name] = {
             "scenes": len(scenes),
             "failed_scenes": failed,
@@ -250,14 +374,19 @@ def summarise(scenes: list[dict], names: list[str], n_objects: int) -> dict:
             "recall": rec["rate"],
             "recall_ci95": rec["ci95"],
             "precision": matched / max(observations, 1),
+            "precision_ci95": prec["ci95"],
             "class_accuracy": cls["rate"],
             "class_accuracy_ci95": cls["ci95"],
             "face_accuracy": face_ok / max(class_ok, 1),
+            "face_accuracy_ci95": face["ci95"],
             "pos_err_mm": _stats(cat("pos")),
+            "pos_err_all_mm": _stats(pos_all),
             "pos_err_class_ok_mm": _stats(cat("pos_class_ok")),
             "yaw_err_deg": _stats(cat("rot")),
             "adds_10pct": adds / max(objects, 1),
+            "adds_10pct_ci95": adds_r["ci95"],
             "time_per_frame_s": _stats([r["time_s"] for r in rows]),
+            "confusion": confusion(rows),
         }
     return out
 
@@ -270,20 +399,43 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--width", type=int, default=1280)
     p.add_argument("--height", type=int, default=720)
     p.add_argument("--weights", type=Path, default=None, help="detector weights (default: shipped)")
+    p.add_argument(
+        "--classifier", type=Path, default=None, help="classifier weights (default: shipped)"
+    )
+    p.add_argument(
+        "--prior-prune",
+        type=float,
+        default=None,
+        help="classes the classifier gives less than this are not tried (default: the "
+        "registration's setting)",
+    )
+    p.add_argument(
+        "--rows", default=",".join(ROWS), help=f"comma-separated services ({', '.join(ROWS)})"
+    )
+    p.add_argument(
+        "--confusion-png", type=Path, default=None, help="default: the JSON path with .png"
+    )
     p.add_argument("--workers", type=int, default=os.cpu_count() or 1, help="Ray actors")
     p.add_argument("--address", default=None, help="an existing Ray cluster (default: start one)")
     p.add_argument(
         "--kinds",
         default=None,
-        help=f"comma-separated scene kinds, in turn ({', '.join(SCENE_KINDS)}; default: "
-        "per_class and towers alternating)",
+        help=f"comma-separated scene kinds, in turn (default all: {', '.join(SCENE_KINDS)})",
     )
     args = p.parse_args(argv)
-    kinds = [k.strip() for k in args.kinds.split(",") if k.strip()] if args.kinds else []
+    kinds = (
+        [k.strip() for k in args.kinds.split(",") if k.strip()] if args.kinds else list(SCENE_KINDS)
+    )
     bad = [k for k in kinds if k not in SCENE_KINDS]
     if bad or (args.kinds is not None and not kinds):
         p.error(f"--kinds: unknown {', '.join(bad) or '(none)'}: expected some of "
                 f"{', '.join(SCENE_KINDS)}")  # fmt: skip
+    rows = tuple(r.strip() for r in args.rows.split(",") if r.strip())
+    if not rows or any(r not in ROWS for r in rows):
+        p.error(f"--rows: expected some of {', '.join(ROWS)}, got '{args.rows}'")
+    if args.seed + args.scenes > BENCHMARK_SEEDS_BELOW or args.seed < 0:
+        p.error(f"--seed: scene seeds must lie in [0, {BENCHMARK_SEEDS_BELOW}) (the detector's "
+                "training renders use the seeds above)")  # fmt: skip
     prov = provenance(
         list(range(args.seed, args.seed + args.scenes)),
         sys.argv[1:] if argv is None else list(argv),
@@ -312,18 +464,31 @@ def main(argv: list[str] | None = None) -> int:
         on_row,
         address=args.address,
         setup_ref="perception_eval:make_services",
-        setup_args=(weights,),
+        setup_args=(
+            weights,
+            str(args.classifier) if args.classifier else None,
+            rows,
+            args.prior_prune,
+        ),
     )
-    names = sorted({n for s in scenes for n in s["rows"]}, key=lambda n: n != "detector+icp")
+    names = sorted({n for s in scenes for n in s["rows"]}, key=lambda n: ROWS.index(n))
     res = summarise(scenes, names or ["geometric"], 5)
-    main_row = res.get("detector+icp", res.get("geometric"))
-    main_name = "detector+icp" if "detector+icp" in res else "geometric"
+    main_name = names[0] if names else "geometric"
+    main_row = res[main_name]
     by_kind = {
         kind: summarise([s for s in scenes if s.get("kind") == kind], [main_name], 5)[main_name]
         for kind in dict.fromkeys(s.get("kind") for s in scenes)
         if kind
     }
+    alone = [pair for s in scenes for pair in s.get("classifier", [])]
+    right = rate(sum(t == o for t, o in alone), max(len(alone), 1))
     out = dict(main_row) | {
+        "classifier_alone": {
+            "boxes": len(alone),
+            "class_accuracy": right["rate"],
+            "class_accuracy_ci95": right["ci95"],
+            "confusion": confusion([{"pairs": alone, "true_classes": [t for t, _ in alone]}]),
+        },
         "by_kind": by_kind,
         "ablation": res.get("geometric"),
         "rows": res,
@@ -333,11 +498,17 @@ def main(argv: list[str] | None = None) -> int:
         "provenance": prov | {"workers": args.workers},
     }
     write_json_atomic(args.json, out)
+    png = args.confusion_png or args.json.with_suffix(".png")
+    draw_confusion(
+        main_row["confusion"], png,
+        f"{main_name}: {main_row['objects']} blocks, {args.scenes} scenes from seed {args.seed}",
+    )  # fmt: skip
     from rich.console import Console
     from rich.table import Table
 
     t = Table(
-        title=f"Perception on {args.scenes} held-out scenes ({args.width}x{args.height}, noise on)"
+        title=f"Perception on {args.scenes} scenes, seeds {args.seed}-"
+        f"{args.seed + args.scenes - 1} ({args.width}x{args.height}, noise on)"
     )
     for c in (
         "mode",
@@ -347,6 +518,7 @@ def main(argv: list[str] | None = None) -> int:
         "class",
         "face",
         "pos mm med/p95",
+        "pos all p95",
         "rot ° med/p95",
         "ADD-S 10%",
         "s/frame med/p95",
@@ -365,12 +537,18 @@ def main(argv: list[str] | None = None) -> int:
             f"{r['class_accuracy']:.3f}",
             f"{r['face_accuracy']:.3f}",
             f2(r["pos_err_mm"]),
+            "—" if r["pos_err_all_mm"]["p95"] is None else f"{r['pos_err_all_mm']['p95']:.2f}",
             f2(r["yaw_err_deg"]),
             f"{r['adds_10pct']:.3f}",
             f2(r["time_per_frame_s"]),
         )
     Console(width=150).print(t)
-    print(f"wrote {args.json}")
+    if alone:
+        print(
+            f"the classifier alone, on the true boxes: {right['rate']:.3f} "
+            f"({right['ci95'][0]:.3f}-{right['ci95'][1]:.3f}) of {len(alone)}"
+        )
+    print(f"wrote {args.json} and {png}")
     return 0
 
 

@@ -10,9 +10,11 @@ Each table names the file it comes from, with its commit and date.  The files:
 - ``task_suite_dev.json`` and ``task_suite_heldout.json`` (:mod:`task_suite`, qp): per task,
   success with its Wilson 95 % interval, clean and false successes, simulated time (mean,
   median, p95 over all runs) and the planning time charged;
-- ``perception_eval.json``: recall, class accuracy (over all true blocks) with their
-  intervals, face accuracy, position error (median, p95, max, all matched blocks), misses,
-  false positives, time per frame;
+- ``perception_eval.json`` (held-out) and ``perception_eval_dev.json``: recall, precision
+  and class accuracy (over all true blocks) with their intervals, face accuracy, ADD-S 10 %,
+  position error (median and p95 of the matched blocks; p95 of every block to its nearest
+  observation, no matching radius), yaw p95, time per frame, by scene kind, and the
+  detector's classifier alone on the true boxes;
 - ``grasp_suite.json``: cases held, cases held or turned by the supervisor's skills, the
   largest slip, the tower's drift;
 - ``ik_compare.json``: global solve rate and time per call (median, p99) of each solver;
@@ -75,11 +77,11 @@ def _num(x, spec: str = ".1f") -> str:
     return "-" if x is None else f"{x:{spec}}"
 
 
-def _pct_ci(k: int, n: int, ci=None) -> str:
+def _pct_ci(k: int, n: int, ci=None, digits: int = 0) -> str:
     if not n:
         return "-"
     lo, hi = ci if ci is not None else wilson_interval(k, n)
-    return f"{k}/{n} ({100 * k / n:.0f} %, {100 * lo:.0f}-{100 * hi:.0f})"
+    return f"{k}/{n} ({100 * k / n:.{digits}f} %, {100 * lo:.{digits}f}-{100 * hi:.{digits}f})"
 
 
 def _times(s: dict, key: str) -> str:
@@ -166,26 +168,58 @@ def fault_table(dev: dict | None, held: dict | None) -> list[str]:
     return _side_by_side("fault_suite", dev, held, header, FAULTS, row)
 
 
-def perception_table(d: dict) -> list[str]:
+def perception_table(d: dict, name: str = "perception_eval.json") -> list[str]:
     out = [
-        f"- {_source('perception_eval.json', d)}",
+        f"- {_source(name, d)}",
         "",
-        "| mode | blocks | recall | class accuracy | face | position mm median / p95 / max "
-        "| misses | false pos. | s per frame |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "| mode | blocks | recall | precision | class accuracy | face | ADD-S 10 % "
+        "| position mm median / p95 (all p95) | yaw deg p95 | s per frame |",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for name, r in (d.get("rows") or {}).items():
         n = r["objects"]
         pos = r["pos_err_mm"]
-        mx = pos.get("max")
+        pos_all = (r.get("pos_err_all_mm") or {}).get("p95")
+        n_obs = n - r.get("misses", 0) + r.get("false_positives", 0)
+        adds = r.get("adds_10pct")
         out.append(
-            f"| {name} | {n} | {_pct_ci(round(r['recall'] * n), n, r.get('recall_ci95'))} "
-            f"| {_pct_ci(round(r['class_accuracy'] * n), n, r.get('class_accuracy_ci95'))} "
+            f"| {name} | {n} | {_pct_ci(round(r['recall'] * n), n, r.get('recall_ci95'), 1)} "
+            f"| {_pct_ci(round(r['precision'] * n_obs), n_obs, r.get('precision_ci95'), 1)} "
+            f"| {_pct_ci(round(r['class_accuracy'] * n), n, r.get('class_accuracy_ci95'), 1)} "
             f"| {100 * r['face_accuracy']:.1f} % "
-            f"| {_num(pos['median'])} / {_num(pos['p95'])} / {_num(mx)} "
-            f"| {r.get('misses', '-')} | {r.get('false_positives', '-')} "
+            f"| {'-' if adds is None else f'{100 * adds:.1f} %'} "
+            f"| {_num(pos['median'])} / {_num(pos['p95'])} ({_num(pos_all)}) "
+            f"| {_num(r['yaw_err_deg']['p95'])} "
             f"| {_num(r['time_per_frame_s']['median'], '.2f')} |"
         )
+    kinds = d.get("by_kind") or {}
+    if kinds:
+        first = next(iter(d.get("rows") or {}), "")
+        out += [
+            "",
+            f"By scene kind ({first}):",
+            "",
+            "| kind | blocks | recall | class accuracy | ADD-S 10 % | position mm p95 "
+            "| s per frame |",
+            "|---|---|---|---|---|---|---|",
+        ]
+        for kind, r in kinds.items():
+            n = r["objects"]
+            out.append(
+                f"| {kind} | {n} | {_pct_ci(round(r['recall'] * n), n, r.get('recall_ci95'), 1)} "
+                f"| {_pct_ci(round(r['class_accuracy'] * n), n, r.get('class_accuracy_ci95'), 1)} "
+                f"| {100 * r['adds_10pct']:.1f} % | {_num(r['pos_err_mm']['p95'])} "
+                f"| {_num(r['time_per_frame_s']['median'], '.2f')} |"
+            )
+    alone = d.get("classifier_alone")
+    if alone:
+        n = alone["boxes"]
+        out += [
+            "",
+            "The detector alone (its classifier on the true boxes): class accuracy "
+            f"{_pct_ci(round(alone['class_accuracy'] * n), n, alone.get('class_accuracy_ci95'), 1)}"
+            f" over {n} boxes.",
+        ]
     return out
 
 
@@ -313,7 +347,12 @@ def tables(results: Path) -> str:
         parts += ["", "### Generated designs by tier (`benchmarks/design_suite.py`, qp)", ""]
         parts += design_table(d, h)
     for title, name, fn in (
-        ("Perception", "perception_eval.json", perception_table),
+        ("Perception (held-out seeds)", "perception_eval.json", perception_table),
+        (
+            "Perception (development seeds)",
+            "perception_eval_dev.json",
+            lambda d: perception_table(d, "perception_eval_dev.json"),
+        ),
         ("Grasps", "grasp_suite.json", grasp_table),
         ("IK", "ik_compare.json", ik_table),
     ):

@@ -90,13 +90,15 @@ DEFAULT_JSON = Path(__file__).resolve().parent / "results" / "task_suite.json"
 
 def warm_up() -> None:
     """A worker's set-up, once: every registration template built and the shipped detector
-    loaded (both are cached in the process), so that no run pays for them."""
-    from qpcastle.perception.detector import DEFAULT_WEIGHTS
+    and classifier loaded (all are cached in the process), so that no run pays for them."""
+    from qpcastle.perception.classifier import DEFAULT_CLASSIFIER_WEIGHTS, BlockClassifier
+    from qpcastle.perception.detector import DEFAULT_WEIGHTS, Detector
     from qpcastle.perception.templates import distinct_templates
-    from qpcastle.run import load_detector
+    from qpcastle.run import load_weights
 
     distinct_templates()
-    load_detector(DEFAULT_WEIGHTS)
+    load_weights(DEFAULT_WEIGHTS, Detector)
+    load_weights(DEFAULT_CLASSIFIER_WEIGHTS, BlockClassifier)
 
 
 def run_one(

@@ -23,7 +23,7 @@ from .model.config_io import ConfigError, resolve_path
 from .supervisor.config import RunConfig, config_hash, load_run_config
 from .supervisor.report import BlockOutcome, RunReport
 
-__all__ = ["RunOptions", "load_detector", "run_task", "main_run"]
+__all__ = ["RunOptions", "load_detector", "load_weights", "run_task", "main_run"]
 
 
 @dataclass
@@ -245,17 +245,28 @@ def _run(cfg, opts, out: Path, report_path: Path, rep: RunReport, wall0: float):
             source,
             field,
         )
-    detector = None
+    detector = classifier = None
     if cfg.perception.detector:
-        from .perception.detector import DEFAULT_WEIGHTS
+        from .perception.classifier import DEFAULT_CLASSIFIER_WEIGHTS, BlockClassifier
+        from .perception.detector import DEFAULT_WEIGHTS, Detector
 
-        w = resolve_path(cfg.perception.weights) if cfg.perception.weights else DEFAULT_WEIGHTS
-        try:
-            detector = load_detector(w)
-        except (OSError, ValueError) as exc:
-            raise ConfigError(
-                src, "perception.weights", f"a readable weights file ({exc})"
-            ) from None
+        p = cfg.perception
+        stages = [("weights", p.weights, DEFAULT_WEIGHTS, Detector)]
+        if p.classifier:
+            stages.append(
+                ("classifier_weights", p.classifier_weights, DEFAULT_CLASSIFIER_WEIGHTS,
+                 BlockClassifier)
+            )  # fmt: skip
+        loaded = []
+        for field, given, default, cls in stages:
+            try:
+                loaded.append(load_weights(resolve_path(given) if given else default, cls))
+            except (OSError, ValueError) as exc:
+                raise ConfigError(
+                    src, f"perception.{field}", f"a readable weights file ({exc})"
+                ) from None
+        detector = loaded[0]
+        classifier = loaded[1] if len(loaded) > 1 else None
     scene = _scene(cfg, robot, sim_settings, src)
 
     # -- the simulated cell ------------------------------------------------------------------
@@ -288,7 +299,7 @@ def _run(cfg, opts, out: Path, report_path: Path, rep: RunReport, wall0: float):
             world, arm.executor, camera, cfg.faults, cfg.seed, score_targets, robot
         ).attach()
     viewer = _open_viewer(world, arm, opts.viewer)
-    vision = VisionService(robot, workcell, detector, cfg.perception.settings)
+    vision = VisionService(robot, workcell, detector, cfg.perception.settings, classifier)
     _warm_up(vision, camera)
     log = EventLog(out / "events.jsonl", arm.time, quiet=opts.quiet)
     motion = motion_for(arm)
@@ -368,18 +379,23 @@ def _run(cfg, opts, out: Path, report_path: Path, rep: RunReport, wall0: float):
     return rep, 0 if status == "success" else 1
 
 
+def load_weights(path, cls):
+    """The network ``cls.load(path)`` (the detector or its classifier), loaded once per
+    process (and again when the file changes): a sweep's worker runs many tasks, and
+    inference leaves the network as it was."""
+    p = Path(path).resolve()
+    return _load_weights(str(p), p.stat().st_mtime_ns, cls)
+
+
 def load_detector(path):
-    """The detector of the weights file ``path``, loaded once per process (and again when the
-    file changes): a sweep's worker runs many tasks, and inference leaves the network as it
-    was."""
+    """The detector of the weights file ``path`` (:func:`load_weights`)."""
     from .perception.detector import Detector
 
-    p = Path(path).resolve()
-    return _load_detector(str(p), p.stat().st_mtime_ns, Detector)
+    return load_weights(path, Detector)
 
 
-@functools.lru_cache(maxsize=4)
-def _load_detector(path: str, mtime_ns: int, cls):
+@functools.lru_cache(maxsize=8)
+def _load_weights(path: str, mtime_ns: int, cls):
     return cls.load(path)
 
 
@@ -391,7 +407,11 @@ def _warm_up(vision, camera) -> None:
     all_templates()
     if vision.detector is not None:
         cam = camera.camera
-        vision.detector.detect(np.zeros((cam.height, cam.width, 3), dtype=np.uint8))
+        rgb = np.zeros((cam.height, cam.width, 3), dtype=np.uint8)
+        vision.detector.detect(rgb)
+        if vision.classifier is not None:
+            depth = np.ones((cam.height, cam.width), dtype=np.float32)
+            vision.classifier.probabilities(rgb, depth, [(0.0, 0.0, 32.0, 32.0)], 500.0, 500.0)
 
 
 def _open_viewer(world, arm, wanted: bool):

@@ -9,6 +9,7 @@ import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 import torch  # noqa: E402
 
+from qpcastle.perception.classifier import BlockClassifier  # noqa: E402
 from qpcastle.perception.detector import (  # noqa: E402
     CLASS_NAMES,
     DEFAULT_WEIGHTS,
@@ -47,21 +48,29 @@ def test_network_output_is_one_cell_per_stride_with_box_objectness_and_classes()
     assert out.shape == (2, 5 + len(CLASS_NAMES), INPUT_HW[0] // STRIDE, INPUT_HW[1] // STRIDE)
 
 
-def test_missing_weights_name_the_file(tmp_path):
+# both stages' weights files: the box finder's and the classifier's
+LOADERS = pytest.mark.parametrize(
+    "load", [Detector.load, BlockClassifier.load], ids=["detector", "classifier"]
+)
+
+
+@LOADERS
+def test_missing_weights_name_the_file(tmp_path, load):
     path = tmp_path / "nope.pt"
     with pytest.raises(FileNotFoundError, match="nope.pt"):
-        Detector.load(path)
+        load(path)
 
 
-def test_corrupt_weights_name_the_file(tmp_path):
+@LOADERS
+def test_corrupt_weights_name_the_file(tmp_path, load):
     path = tmp_path / "broken.pt"
     path.write_bytes(b"not a torch file at all")
     with pytest.raises(ValueError, match="broken.pt"):
-        Detector.load(path)
+        load(path)
     other = tmp_path / "other.pt"
     torch.save({"format": "something-else"}, other)
     with pytest.raises(ValueError, match="other.pt"):
-        Detector.load(other)
+        load(other)
 
 
 def test_shipped_weights_are_small():
@@ -107,12 +116,13 @@ def test_shipped_weights_find_the_blocks_of_a_fixed_scene(fixed_scene_frame):
         if ious and max(ious) >= 0.5:
             found += 1
             right_class += detections[int(np.argmax(ious))].class_name == name
-    # Thresholds set from the shipped run (1600 images, 30 epochs, seed 0: 11/11 found, 3/11
-    # with the right class in this all-classes scene; held-out recall 0.984, class accuracy
-    # 0.616).  The class bound stays low until the detector tells the variants apart; chance
-    # is 1/11.  Class is settled by the registration against the templates downstream.
+    # Thresholds set from the shipped run (2304 images of training scenes 10,000,000 on, 20
+    # epochs, seed 0: 11/11 found, 9/11 with the right class in this all-classes scene; on its
+    # held-out renders recall 0.949 at IoU 0.5, class accuracy 0.588).  This first stage sees
+    # the table at half resolution; the class is the second stage's (the classifier of the
+    # full-resolution crop, tests/test_classifier.py) and the registration's.  Chance is 1/11.
     assert found / len(truth) >= 0.8
-    assert right_class / len(truth) >= 0.2
+    assert right_class / len(truth) >= 0.45
     assert len(detections) <= len(truth) + 3
 
 

@@ -40,6 +40,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from ..model.blocks import BLOCK_CLASSES
+from .weights_file import load_state, read_weights, write_weights
 
 __all__ = [
     "CROP_UV",
@@ -336,50 +337,14 @@ class Detector:
             ValueError: the file is not a detector weights file or does not fit the network
                 (truncated, corrupt, another format; the message names it).
         """
-        path = Path(path)
-        if not path.is_file():
-            raise FileNotFoundError(f"detector weights not found: {path}")
-        try:
-            blob = torch.load(path, map_location="cpu", weights_only=True)
-        except Exception as exc:  # torch raises many types for a damaged file
-            raise ValueError(f"detector weights {path}: cannot be read ({exc})") from exc
-        if not isinstance(blob, dict) or blob.get("format") != _FORMAT:
-            raise ValueError(f"detector weights {path}: not a {_FORMAT} file")
-        if blob.get("version") != _VERSION:
-            raise ValueError(
-                f"detector weights {path}: version {blob.get('version')}, expected {_VERSION}"
-            )
-        if tuple(blob.get("classes", ())) != CLASS_NAMES:
-            raise ValueError(f"detector weights {path}: trained for other block classes")
+        state, blob = read_weights(path, _FORMAT, _VERSION, "detector")
         net = DetectorNet(num_classes=len(CLASS_NAMES), width=int(blob.get("width", 48)))
-        try:
-            state = {
-                k: v.float() if v.is_floating_point() else v for k, v in blob["state_dict"].items()
-            }
-            net.load_state_dict(state)
-        except Exception as exc:
-            raise ValueError(f"detector weights {path}: do not fit the network ({exc})") from exc
+        load_state(net, state, path, "detector")
         return cls(net, **kwargs)
 
     def save(self, path: str | Path, meta: dict | None = None) -> Path:
         """Write the weights (fp16) with the format tag, classes and ``meta``."""
-        path = Path(path)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        state = {
-            k: v.half() if v.is_floating_point() else v for k, v in self.net.state_dict().items()
-        }
-        torch.save(
-            {
-                "format": _FORMAT,
-                "version": _VERSION,
-                "classes": list(CLASS_NAMES),
-                "width": self.net.width,
-                "state_dict": state,
-                "meta": meta or {},
-            },
-            path,
-        )
-        return path
+        return write_weights(path, _FORMAT, _VERSION, self.net, self.net.width, meta or {})
 
     # -- inference ---------------------------------------------------------------------------
     @torch.no_grad()

@@ -91,6 +91,19 @@ class RegistrationSettings(StrictModel):
     blur_reference_range: float = Field(
         1.0, ge=0, description="the tolerances allow for the noise up to this range (m)"
     )
+    prior_weight: float = Field(
+        0.05,
+        ge=0,
+        description="a class prior p adds prior_weight ln(max(p, prior_min)) to a fit's score "
+        "when fits are ranked",
+    )
+    prior_min: float = Field(1e-3, gt=0, le=1, description="the prior's floor in that term")
+    prior_prune: float = Field(
+        0.0,
+        ge=0,
+        le=1,
+        description="classes of a prior below this are not tried, unless no other is plausible",
+    )
 
 
 #: Directions (rad, in [0, pi)) along which a segment's extent is measured (2 degree steps).
@@ -564,6 +577,13 @@ def _plausible(
     return err if err <= tol else None
 
 
+def _prior_term(prior: dict[str, float] | None, class_name: str, s: RegistrationSettings) -> float:
+    """prior_weight ln(max(p, prior_min)) of a class under ``prior`` (0 without one)."""
+    if prior is None:
+        return 0.0
+    return s.prior_weight * float(np.log(max(prior.get(class_name, 0.0), s.prior_min)))
+
+
 def identify(
     segment: np.ndarray,
     table_z: float,
@@ -572,6 +592,7 @@ def identify(
     settings: RegistrationSettings | None = None,
     view: SceneView | None = None,
     label: int = -1,
+    prior: dict[str, float] | None = None,
 ) -> RegistrationResult | None:
     """Class, face and pose of a world segment (N, 3) resting on the table at ``table_z``.
 
@@ -593,6 +614,14 @@ def identify(
     class; hence the lying templates only, and the margin.
     None when no candidate is plausible.  camera_position, view and label: as in
     :func:`register`.
+
+    prior: a class distribution (the detector's second stage,
+    :class:`~qpcastle.perception.classifier.BlockClassifier`), None: uniform.  Fits are ranked
+    by score + ``prior_weight`` ln(max(p, ``prior_min``)) (a log-linear pool of the geometric
+    evidence and the image's): a class the image rules out (p = 0.001) needs a score 0.35
+    better than one it is sure of, while two classes the image cannot tell apart are ranked by
+    geometry alone.  Classes below ``prior_prune`` are not tried when another is plausible.
+    The returned score stays the geometric one.
     """
     if camera_position is None and view is not None:
         camera_position = view.camera_position
@@ -616,6 +645,9 @@ def identify(
     # registered once
     screened: dict = {}
     registered: dict = {}
+
+    def bonus(t: Template) -> float:
+        return _prior_term(prior, t.class_name, s)
 
     def screen(t: Template, pose, iterations: int):
         key = (t, pose, iterations)
@@ -641,15 +673,18 @@ def identify(
             for t in among
             if _plausible(t, feat, s.extent_tolerance, s.overhang_tolerance, short) is not None
         ]
+        if prior is not None and s.prior_prune > 0:
+            likely = [t for t in plausible if prior.get(t.class_name, 0.0) >= s.prior_prune]
+            plausible = likely or plausible
         coarse = [
             screen(t, hyp, min(s.screen_iterations, s.refine_iterations))
             for t in plausible
             for hyp in _hypotheses(t, feat, partial_shift)
         ]
-        coarse.sort(key=lambda e: -e[0])
+        coarse.sort(key=lambda e: -(e[0] + bonus(e[1])))
         rest = max(s.refine_iterations - s.screen_iterations, 0)
         coarse = [screen(t, pose, rest) for _, t, pose in coarse[: s.screen_keep]]
-        coarse.sort(key=lambda e: -e[0])
+        coarse.sort(key=lambda e: -(e[0] + bonus(e[1])))
         # stage 2: kiss-icp from the best few
         best = None
         for _, t, pose in coarse[: s.max_candidates]:
@@ -666,15 +701,18 @@ def identify(
                     label=label,
                 )
             r = registered[t, pose]
-            if best is None or r.score > best.score:
-                best = r
-        return best
+            if best is None or r.score + bonus(t) > best[0]:
+                best = (r.score + bonus(t), r)
+        return None if best is None else best[1]
 
     best = search(_SHORTFALL_WEIGHT, None, pool)
     lying = [t for t in pool if t.lying]
     if best is not None and best.fitness < s.partial_below_fitness and lying:
         # a weak fit: maybe a partial view of a longer lying block (see _hypotheses)
         again = search(s.shortfall_weight, s.partial_shift, lying)
-        if again is not None and again.score > best.score + s.partial_margin:
-            best = again
+        if again is not None:
+            gain = again.score - best.score
+            gain += _prior_term(prior, again.class_name, s) - _prior_term(prior, best.class_name, s)
+            if gain > s.partial_margin:
+                best = again
     return best

@@ -2,9 +2,12 @@
 
 Pipeline: depth -> world points (:func:`depth_to_points`) -> table, box and out-of-table points
 removed (:func:`remove_workcell`) -> arm and gripper removed (:class:`SelfFilter`, when the
-joint state is given) -> segments -> split by colour (:func:`colour_parts`) -> :func:`identify`
-per segment (and :func:`split_heap` where one block explains it poorly).  Segments come from
-Euclidean clustering (geometric-only mode, no detector) or from the detector's boxes.
+joint state is given) -> segments (those cut by the image border set aside, unread) -> split
+by colour (:func:`colour_parts`) -> :func:`identify` per segment (and :func:`split_heap` where
+one block explains it poorly).  Segments come from Euclidean clustering (geometric-only mode,
+no detector) or from the detector's boxes; with the detector's second stage (the classifier,
+:mod:`qpcastle.perception.classifier`), each box's class distribution is the registration's
+prior for its segment.
 """
 
 from __future__ import annotations
@@ -29,7 +32,20 @@ from .templates import distinct_templates, solid_template
 from .types import BlockObservation
 from .visibility import SceneView
 
-__all__ = ["Detector", "VisionService", "VisionSettings", "similar_classes"]
+__all__ = ["ClassLike", "Detector", "VisionService", "VisionSettings", "similar_classes"]
+
+
+def _touches_border(px: np.ndarray, height: int, width: int, margin: int) -> bool:
+    """Whether any pixel (N, 2: row, col) lies within ``margin`` px of the image's border."""
+    return bool(
+        len(px)
+        and (
+            px[:, 0].min() < margin
+            or px[:, 1].min() < margin
+            or px[:, 0].max() >= height - margin
+            or px[:, 1].max() >= width - margin
+        )
+    )
 
 
 def _in_box(px: np.ndarray, box) -> np.ndarray:
@@ -52,6 +68,9 @@ class VisionSettings(StrictModel):
         0.2, ge=0, le=1, description="results of a weaker registration score are dropped"
     )
     min_detector_score: float = Field(0.25, ge=0, le=1)
+    border_px: int = Field(
+        2, ge=0, description="a segment this near the image border is cut by it: not read"
+    )
     box_grow: float = Field(
         0.15, ge=0, le=1, description="detector boxes grown by this fraction on each side"
     )
@@ -100,6 +119,14 @@ class Detector(Protocol):
     def detect(self, rgb: np.ndarray) -> list[DetectionLike]: ...
 
 
+class ClassLike(Protocol):
+    """What the service needs of the detector's second stage
+    (:class:`qpcastle.perception.classifier.BlockClassifier`): (N, C) class distributions, in
+    the order of :data:`~qpcastle.model.blocks.BLOCK_CLASSES`, of N boxes of an RGB-D frame."""
+
+    def probabilities(self, rgb, depth, boxes, fx: float, fy: float) -> np.ndarray: ...
+
+
 def _surface_distance(points: np.ndarray, r) -> np.ndarray:
     """(N,) distance (m) of each point to block reading ``r``'s surface (every surface of its
     class's solid at its pose)."""
@@ -122,6 +149,8 @@ class VisionService:
         robot: the robot model (self-filter); workcell: table and box (default the robot's).
         detector: optional (:class:`Detector`); None: geometric-only mode (depth clustering).
         settings: :class:`VisionSettings`.
+        classifier: the detector's second stage (:class:`ClassLike`), whose class
+            distribution of each box is the registration's prior; None: a uniform prior.
     """
 
     def __init__(
@@ -130,10 +159,12 @@ class VisionService:
         workcell: Workcell | None = None,
         detector: Detector | None = None,
         settings: VisionSettings | None = None,
+        classifier: ClassLike | None = None,
     ):
         self.robot = robot
         self.workcell = workcell if workcell is not None else robot.workcell
         self.detector = detector
+        self.classifier = classifier
         self.settings = settings if settings is not None else VisionSettings()
         self.self_filter = SelfFilter(robot)
 
@@ -149,6 +180,16 @@ class VisionService:
             keep = self.self_filter.keep_mask(pts, q_arm, gripper_width)
             pts, px = pts[keep], px[keep]
         return pts, px
+
+    def class_priors(self, frame, boxes) -> list[dict[str, float] | None]:
+        """The classifier's class distribution (class name: probability) of each box
+        (x0, y0, x1, y1 image px) of ``frame`` (its rgb and depth); None for each without a
+        classifier."""
+        if self.classifier is None or not len(boxes):
+            return [None] * len(boxes)
+        k = frame.intrinsics
+        probs = self.classifier.probabilities(frame.rgb, frame.depth, boxes, k.fx, k.fy)
+        return [dict(zip(BLOCK_CLASSES, map(float, p), strict=True)) for p in probs]
 
     def _box_margin(self, bbox) -> tuple[float, float]:
         """Pixels added on each side of a detector box (u, v): ``box_grow`` of its size,
@@ -187,21 +228,25 @@ class VisionService:
             return [], [], pts
         table_z = self.workcell.table.top_z
         cam = np.asarray(frame.T_world_camera.translation, dtype=float)
-        # (point indices, candidate templates, detector box, detector score) per segment
-        segments: list[tuple[np.ndarray, list | None, tuple | None, float]] = []
+        # (point indices, candidate templates, detector box, detector score, class prior)
+        segments: list[tuple[np.ndarray, list | None, tuple | None, float, dict | None]] = []
         unboxed: set[int] = set()  # the segments of points outside every detector box
         eps = self._cluster_eps(frame, pts, cam)
         if self.detector is None:
             for idx in cluster(pts, eps, s.min_points, planar=True):
-                segments.append((idx, None, None, 1.0))
+                segments.append((idx, None, None, 1.0, None))
         else:
             # strongest boxes first; a point belongs to one segment only (two boxes on one
             # block must not give it twice)
             claimed = np.zeros(len(pts), dtype=bool)
-            for det in sorted(self.detector.detect(frame.rgb), key=lambda d: -d.score):
+            dets = [
+                d
+                for d in sorted(self.detector.detect(frame.rgb), key=lambda d: -d.score)
+                if d.score >= s.min_detector_score and d.class_name in BLOCK_CLASSES
+            ]
+            priors = self.class_priors(frame, [d.bbox_xyxy for d in dets])
+            for det, prior in zip(dets, priors, strict=True):
                 bbox, name, score = det.bbox_xyxy, det.class_name, det.score
-                if score < s.min_detector_score or name not in BLOCK_CLASSES:
-                    continue
                 # Boxes are often a few pixels short of a tall block's top: grow them.
                 mu, mv = self._box_margin(bbox)
                 grown = (bbox[0] - mu, bbox[1] - mv, bbox[2] + mu, bbox[3] + mv)
@@ -210,43 +255,59 @@ class VisionService:
                 parts = cluster(pts[inside], eps, s.min_points, planar=True)
                 if not parts:
                     continue
-                # The detector's box gives the segment; its class only orders nothing here: the
-                # registration against every plausible template (pruned by extent) decides the
-                # class, since the shipped detector confuses same-size variants.
+                # The detector's box gives the segment, its second stage (the classifier) the
+                # class prior; the registration against every plausible template (pruned by
+                # extent) weighs that prior with the geometric fit.
                 cands = (
                     None
                     if s.detector_class_hint == "none"
                     else distinct_templates(similar_classes(name))
                 )
                 claimed[inside[parts[0]]] = True
-                segments.append((inside[parts[0]], cands, tuple(map(float, bbox)), float(score)))
+                segments.append(
+                    (inside[parts[0]], cands, tuple(map(float, bbox)), float(score), prior)
+                )
                 # Another cluster in the box, apart in depth, is another block (a small one
                 # hidden but for its top behind a long one shares its box): a segment of its
                 # own, any class, kept only if its registration scores well.
                 for part in parts[1:]:
                     if in_box[inside[part]].sum() >= 2 * s.min_points:
                         claimed[inside[part]] = True
-                        segments.append((inside[part], None, None, float(score)))
+                        segments.append((inside[part], None, None, float(score), None))
             # a block the detector missed: what no box claimed, clustered, is a segment too,
             # kept only if one block explains it as well as a fit that needs no fallback
             rest = np.flatnonzero(~claimed)
             for part in cluster(pts[rest], eps, s.min_points, planar=True):
                 if len(part) >= 2 * s.min_points:
                     unboxed.add(len(segments))
-                    segments.append((rest[part], None, None, 1.0))
+                    segments.append((rest[part], None, None, 1.0, None))
+        # a segment cut by the image border is a lower bound on its block: what the border
+        # hides could make it any longer class, so it is not read (seen, as an unread segment)
+        h, w = np.shape(frame.depth)
+        cut_off = [
+            pts[idx].mean(axis=0)
+            for idx, *_ in segments
+            if _touches_border(px[idx], h, w, s.border_px)
+        ]
+        kept = [not _touches_border(px[idx], h, w, s.border_px) for idx, *_ in segments]
+        unboxed = {sum(kept[:k]) for k in unboxed if kept[k]}
+        segments = [seg for seg, keep in zip(segments, kept, strict=True) if keep]
         # touching blocks of different colours are different blocks (perception/colour_split.py)
         rgb = getattr(frame, "rgb", None)
         split: set[int] = set()  # the segments that are parts of a segment split by colour
         if rgb is not None and s.colour_split.enabled:
             by_colour, unboxed_parts = [], set()
-            for j, (idx, cands, bbox, score) in enumerate(segments):
+            for j, (idx, cands, bbox, score, prior) in enumerate(segments):
                 parts = colour_parts(rgb, px[idx], pts[idx], s.min_points, s.colour_split)
                 for part in parts:
                     if len(parts) > 1:
                         split.add(len(by_colour))
                     if j in unboxed:
                         unboxed_parts.add(len(by_colour))
-                    by_colour.append((idx[part], cands if len(parts) == 1 else None, bbox, score))
+                    one = len(parts) == 1
+                    by_colour.append(
+                        (idx[part], cands if one else None, bbox, score, prior if one else None)
+                    )
             segments, unboxed = by_colour, unboxed_parts
         # which segment each pixel's point belongs to: template points behind another
         # segment (or behind the arm, the box: label -1) are occluded, not missing
@@ -255,8 +316,8 @@ class VisionService:
             labels[px[idx, 0], px[idx, 1]] = k
         view = SceneView.from_frame(frame, labels, table_z + s.min_height)
         read = [
-            self._read(pts[idx], px[idx], cands, k, view, cam, k in split, k in unboxed)
-            for k, (idx, cands, *_) in enumerate(segments)
+            self._read(pts[idx], px[idx], cands, k, view, cam, k in split, k in unboxed, prior)
+            for k, (idx, cands, _, _, prior) in enumerate(segments)
         ]
         if rgb is not None and s.colour_split.enabled:
             segments, read = self._join_fragments(segments, read, pts, px, rgb, view, cam, eps)
@@ -264,13 +325,13 @@ class VisionService:
             if s.touching_cuts and self._weak(read[k][0]):
                 parts = self._split_touching(segments[k][0], read[k][0], pts, px, view, cam)
                 if parts is not None:
-                    (a, found_a, b, found_b), (_, _, bbox, score) = parts, segments[k]
-                    segments[k], read[k] = (a, None, bbox, score), (found_a, None)
-                    segments.append((b, None, bbox, score))
+                    (a, found_a, b, found_b), (_, _, bbox, score, _) = parts, segments[k]
+                    segments[k], read[k] = (a, None, bbox, score, None), (found_a, None)
+                    segments.append((b, None, bbox, score, None))
                     read.append((found_b, None))
-        out, rejected = [], []
+        out, rejected = [], cut_off
         on_block: list[tuple[int, np.ndarray]] = []  # (index in out, centroid) read on a block
-        for (idx, _, bbox, det_score), (found, raised) in zip(segments, read, strict=True):
+        for (idx, _, bbox, det_score, _), (found, raised) in zip(segments, read, strict=True):
             # the geometric evidence decides whether the block is there; the detector's score
             # only scales the reported confidence (its box has already passed its threshold)
             if not found or any(x.score < s.min_confidence for x in found):
@@ -311,7 +372,7 @@ class VisionService:
             found[0].fitness < s.heap_below_fitness or found[0].coverage < s.free_below_coverage
         )
 
-    def _read(self, seg, seg_px, cands, k, view, cam, split: bool, unboxed: bool):
+    def _read(self, seg, seg_px, cands, k, view, cam, split: bool, unboxed: bool, prior=None):
         """The blocks (a list, bottom-up) segment ``k`` (world points ``seg``, their pixels
         ``seg_px``) shows, and the reading resting on another block if that is the one
         (else None): one block on the table (:func:`identify`), on a block's top for a
@@ -320,10 +381,11 @@ class VisionService:
         a part's hidden remnant is no heap), one block in any orientation
         (:func:`identify_free`, accepted only when it explains the segment as a plain fit
         must: free in 6 DoF it fits fragments too).  ``unboxed``: outside every detector
-        box, kept only if explained that well."""
+        box, kept only if explained that well.  ``prior``: the class distribution of the
+        segment's detector box (:meth:`class_priors`), for :func:`identify`."""
         s = self.settings
         table_z = self.workcell.table.top_z
-        r = identify(seg, table_z, cands, cam, s.registration, view=view, label=k)
+        r = identify(seg, table_z, cands, cam, s.registration, view=view, label=k, prior=prior)
         raised = None
         if r is None or r.fitness < s.heap_below_fitness:
             raised = on_support(seg, table_z, r, s.registration, cam, view, k)
@@ -422,8 +484,8 @@ class VisionService:
                 if self._weak(found[0]):
                     continue  # one block does not explain the two well either
                 if value(found[0], len(union)) > apart + s.free_margin * len(union):
-                    _, _, bbox, score = segments[k]
-                    segments[k], read[k], view = (union, None, bbox, score), found, v
+                    _, _, bbox, score, _ = segments[k]
+                    segments[k], read[k], view = (union, None, bbox, score, None), found, v
                     colour[k] = chromaticity(rgb[px[union, 0], px[union, 1]])[0].mean(axis=0)
                     alive[m] = False
         keep = [i for i in range(len(segments)) if alive[i]]

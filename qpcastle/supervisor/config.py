@@ -75,11 +75,15 @@ class IKChoice(StrictModel):
 
 
 class PerceptionConfig(StrictModel):
-    """detector: use the shipped (or ``weights``) detector, else geometric-only mode;
-    depth_noise: the simulated camera's noise; settings: :class:`VisionSettings`."""
+    """detector: use the shipped (or ``weights``) detector and its second stage, the block
+    classifier (``classifier_weights``; ``classifier``: false leaves the class to the
+    registration alone), else geometric-only mode; depth_noise: the simulated camera's noise;
+    settings: :class:`VisionSettings`."""
 
     detector: bool = True
     weights: str | None = None
+    classifier: bool = True
+    classifier_weights: str | None = None
     depth_noise: bool = True
     settings: VisionSettings = VisionSettings()
 
@@ -338,9 +342,10 @@ def load_run_config(path: str | Path) -> RunConfig:
             )
     if not resolve_path(cfg.ik.config).is_file():
         raise ConfigError(path, "ik.config", f"an existing settings file (got '{cfg.ik.config}')")
-    w = cfg.perception.weights
-    if w is not None and not resolve_path(w).is_file():
-        raise ConfigError(path, "perception.weights", f"an existing weights file (got '{w}')")
+    for field in ("weights", "classifier_weights"):
+        w = getattr(cfg.perception, field)
+        if w is not None and not resolve_path(w).is_file():
+            raise ConfigError(path, f"perception.{field}", f"an existing weights file (got '{w}')")
     d = cfg.task.design_file
     if d is not None and not resolve_path(d).is_file():
         raise ConfigError(path, "task.design_file", f"an existing design file (got '{d}')")

@@ -1,9 +1,10 @@
 """Perception benchmark: class, resting face and 6D pose of every block from one RGB-D frame,
-against ground truth on held-out scenes.
+against ground truth on generated scenes (development or held-out seeds).
 
     python benchmarks/perception_eval.py --scenes N --seed S --json PATH [--width W --height H]
         [--workers W] [--address RAY_ADDRESS] [--kinds castle,towers,leaning,heap]
         [--rows detector+icp,boxes+icp,geometric] [--confusion-png PATH]
+        [--prior-weight W] [--prior-prune P]   # the registration's use of the class prior
 
 Scenes: generated from seeds S, S+1, ... (never the detector's training seeds), of the
 ``--kinds`` in turn (default all: ``single``: one upright block; ``per_class``: five upright
@@ -112,18 +113,21 @@ def make_services(
     classifier: str | None = None,
     rows: tuple = ROWS,
     prior_prune: float | None = None,
+    prior_weight: float | None = None,
 ) -> dict:
     """A worker's vision services of ``rows``: ``detector+icp`` (both detector stages: the
     boxes and the classifier's class prior), ``boxes+icp`` (the boxes alone, the class left
     to registration) and ``geometric`` (depth clustering, no detector), with the robot
-    model.  ``prior_prune``: the registration's ``prior_prune`` (default: its own)."""
+    model.  ``prior_prune``, ``prior_weight``: the registration's settings of those names
+    (default: its own)."""
     robot = RobotModel()
     services = {}
     settings = VisionSettings()
-    if prior_prune is not None:
-        settings = VisionSettings(
-            registration=settings.registration.model_copy(update={"prior_prune": prior_prune})
-        )
+    given = {"prior_prune": prior_prune, "prior_weight": prior_weight}
+    update = {k: v for k, v in given.items() if v is not None}
+    if update:
+        registration = type(settings.registration)(**(settings.registration.model_dump() | update))
+        settings = settings.model_copy(update={"registration": registration})
     try:
         from qpcastle.perception.classifier import BlockClassifier
         from qpcastle.perception.detector import Detector
@@ -410,6 +414,13 @@ def main(argv: list[str] | None = None) -> int:
         "registration's setting)",
     )
     p.add_argument(
+        "--prior-weight",
+        type=float,
+        default=None,
+        help="weight of the classifier's log-probability in the registration's ranking "
+        "(default: the registration's setting)",
+    )
+    p.add_argument(
         "--rows", default=",".join(ROWS), help=f"comma-separated services ({', '.join(ROWS)})"
     )
     p.add_argument(
@@ -469,6 +480,7 @@ def main(argv: list[str] | None = None) -> int:
             str(args.classifier) if args.classifier else None,
             rows,
             args.prior_prune,
+            args.prior_weight,
         ),
     )
     names = sorted({n for s in scenes for n in s["rows"]}, key=lambda n: ROWS.index(n))

@@ -4,15 +4,18 @@ the box finder (:mod:`.detector`) and the block classifier (:mod:`.classifier`).
     python -m qpcastle.perception.train --scenes 600 --val-scenes 60 --stage both --seed 0
     python -m qpcastle.perception.train --cached --stage classifier --threads 1   # from the cache
 
+The defaults (600 + 60 scenes, 20 box-finder epochs, 14 classifier epochs, seed 0) are the
+shipped weights' run.
+
 Images are rendered by :mod:`qpcastle.perception.dataset` into shards of 10 scenes
 (``views_per_scene`` images each; beside each, the classifier's RoIs) under ``--cache`` and
 reused by later runs (``--cached``: train on every shard there).  Training scenes take seeds
 from :data:`TRAIN_SEED0`, held-out ones from :data:`VAL_SEED0`; both lie above
 :data:`BENCHMARK_SEEDS_BELOW`, below which every benchmark's and test's scene seeds stay, and
 the weights' metadata records the ranges used.  Measured on the 2-core development machine:
-about 2.5 s per scene of four 1280 x 720 views (generation and settling included; 600 scenes
-in 15 min with ``--workers 2``); with one thread per stage, the detector takes about 0.4 s per
-step of 16 images and the classifier 0.2 s per step of 64 crops.
+about 2 s per scene of four 1280 x 720 views (generation and settling included; 660 scenes
+in 10 min with ``--workers 2``); with one thread per stage, the detector takes about 0.4 s per
+step of 16 images and the classifier 0.25 s per step of 64 crops (each stage about 20 min).
 
 At the end the held-out set is scored: for the box finder, recall at IoU 0.5 (a ground-truth
 box matched by any detection) and its own class accuracy on the matched boxes; for the
@@ -332,7 +335,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--cached", action="store_true", help="train on the shards already rendered")
     p.add_argument("--stage", choices=("both", "detector", "classifier"), default="both")
     p.add_argument("--epochs", type=int, default=20, help="detector epochs")
-    p.add_argument("--classifier-epochs", type=int, default=10)
+    p.add_argument("--classifier-epochs", type=int, default=14)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--batch-size", type=int, default=16)
     p.add_argument("--threads", type=int, default=2, help="torch threads for training")

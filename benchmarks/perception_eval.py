@@ -27,14 +27,18 @@ left unmatched ``false_positives``.  ``pos_err_all_mm`` has no matching radius f
 ceiling: every true block's distance to the nearest observation, matched or not (a failed
 scene's blocks infinitely far; a statistic that falls on one is None).  ``confusion``: true
 class against the class read over the matched blocks, and the misses per class (also drawn
-as a PNG beside the JSON).  ``class_accuracy`` is over all true blocks (a miss is a
+as a PNG beside the JSON); ``mistakes``: each block missed or read as another class (scene
+index from the seed, kind, block index, true and read class, the pixels of it the camera
+saw).  ``class_accuracy`` is over all true blocks (a miss is a
 wrong class); ``face_accuracy`` over the blocks whose class was right.  Pose error is
 symmetry-aware: the smallest rotation over the class's yaw symmetries; "face" is right when the
 same block axis points up (up to symmetry).  ADD-S 10 %: mean closest-point distance of the
 surface under the two poses below 10 % of the block's diameter, over all true blocks.  Time per
 frame: everything after the render.  The scenes run on Ray actors (:mod:`engine`), each with
 the services built once; a scene that raised or whose worker died is counted in
-``failed_scenes`` (its blocks are misses).  Rates come with their Wilson 95 % interval.
+``failed_scenes`` (its blocks are misses); a seed for which the scene generator finds no
+valid scene has nothing to perceive: it is listed in ``ungenerated`` and counts nowhere else.
+Rates come with their Wilson 95 % interval.
 """
 
 from __future__ import annotations
@@ -208,7 +212,10 @@ def eval_scene(k: int, seed: int, width: int, height: int, kind: str = "", *, st
     robot, services = state["robot"], state["services"]
     rng = np.random.default_rng([seed, k])
     kind = kind or ("per_class" if k % 2 == 0 else "towers")
-    scene = generate_scene(scene_settings(kind), seed + k, robot)
+    try:
+        scene = generate_scene(scene_settings(kind), seed + k, robot)
+    except ValueError as exc:  # the generator found no valid scene: nothing to perceive
+        return {"scene": k, "kind": kind, "rows": {}, "blocks": 0, "ungenerated": str(exc)}
     world = scene_world(scene, robot)
     q_arm = None
     if k % 3 == 2:
@@ -217,6 +224,7 @@ def eval_scene(k: int, seed: int, width: int, height: int, kind: str = "", *, st
     with RGBDCamera(world.model, width=width, height=height, seed=seed + k) as cam:
         frame = cam.capture(world.data)
     truth = block_poses(world)
+    visible = [int(np.count_nonzero(frame.segmentation == i)) for i in range(len(scene.blocks))]
     true = []
     for i, b in enumerate(scene.blocks):
         T = truth[f"block_{i}_{b.class_name}"]
@@ -242,7 +250,15 @@ def eval_scene(k: int, seed: int, width: int, height: int, kind: str = "", *, st
         ]
         r["pairs"] = []  # (true class, read class) of the matched blocks
         r["true_classes"] = [c for c, _, _ in true]
-        for i, j in _match(true, seen):
+        matches = _match(true, seen)
+        matched = {i for i, _ in matches}
+        # the blocks missed or read as another class, with how much of them the camera saw
+        r["mistakes"] = [
+            {"block": i, "true": true[i][0], "read": None, "visible_px": visible[i]}
+            for i in range(len(true))
+            if i not in matched
+        ]
+        for i, j in matches:
             cname, T, c_true = true[i]
             o, c_obs = seen[j]
             r["matched"] += 1
@@ -250,6 +266,9 @@ def eval_scene(k: int, seed: int, width: int, height: int, kind: str = "", *, st
             err = float(np.linalg.norm(c_obs - c_true) * 1e3)
             r["pos"].append(err)
             if o.class_name != cname:
+                r["mistakes"].append(
+                    {"block": i, "true": cname, "read": o.class_name, "visible_px": visible[i]}
+                )
                 continue
             r["class_ok"] += 1
             r["pos_class_ok"].append(err)
@@ -348,9 +367,10 @@ def summarise(scenes: list[dict], names: list[str], n_objects: int) -> dict:
     misses)."""
     out = {}
     for name in names:
-        rows = [s["rows"][name] for s in scenes if name in s["rows"]]
-        failed = len(scenes) - len(rows)
-        lost = sum(s.get("blocks", n_objects) for s in scenes if name not in s["rows"])
+        made = [s for s in scenes if not s.get("ungenerated")]
+        rows = [s["rows"][name] for s in made if name in s["rows"]]
+        failed = len(made) - len(rows)
+        lost = sum(s.get("blocks", n_objects) for s in made if name not in s["rows"])
         objects = sum(r["objects"] for r in rows) + lost
         matched = sum(r["matched"] for r in rows)
         observations = sum(r["observations"] for r in rows)
@@ -370,7 +390,8 @@ def summarise(scenes: list[dict], names: list[str], n_objects: int) -> dict:
         # a failed scene's blocks are misses: infinitely far from any observation
         pos_all = cat("pos_all") + [np.inf] * lost
         out[name] = {
-            "scenes": len(scenes),
+            "scenes": len(made),
+            "ungenerated_scenes": len(scenes) - len(made),
             "failed_scenes": failed,
             "objects": objects,
             "misses": objects - matched,
@@ -391,6 +412,12 @@ def summarise(scenes: list[dict], names: list[str], n_objects: int) -> dict:
             "adds_10pct_ci95": adds_r["ci95"],
             "time_per_frame_s": _stats([r["time_s"] for r in rows]),
             "confusion": confusion(rows),
+            "mistakes": [
+                {"scene": sc["scene"], "kind": sc.get("kind", "")} | m
+                for sc in scenes
+                if name in sc["rows"]
+                for m in sc["rows"][name].get("mistakes", [])
+            ],
         }
     return out
 
@@ -460,7 +487,8 @@ def main(argv: list[str] | None = None) -> int:
 
     def on_row(job: tuple, row: dict) -> None:
         done[0] += 1
-        note = f"  {row['error']}" if row.get("error") else ""
+        reason = row.get("error") or row.get("ungenerated")
+        note = f"  {reason}" if reason else ""
         print(
             f"  scene {done[0]}/{args.scenes} {eta(done[0], args.scenes, t0)}{note}",
             file=sys.stderr,
@@ -505,6 +533,11 @@ def main(argv: list[str] | None = None) -> int:
         "ablation": res.get("geometric"),
         "rows": res,
         "failures": [{"scene": s["scene"], "error": s["error"]} for s in scenes if s.get("error")],
+        "ungenerated": [
+            {"scene": s["scene"], "kind": s["kind"], "reason": s["ungenerated"]}
+            for s in scenes
+            if s.get("ungenerated")
+        ],
         "machine": machine_info()
         | {"wall_s": time.perf_counter() - t0, "resolution": [args.width, args.height]},
         "provenance": prov | {"workers": args.workers},

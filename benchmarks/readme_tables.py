@@ -211,6 +211,13 @@ def perception_table(d: dict, name: str = "perception_eval.json") -> list[str]:
                 f"| {100 * r['adds_10pct']:.1f} % | {_num(r['pos_err_mm']['p95'])} "
                 f"| {_num(r['time_per_frame_s']['median'], '.2f')} |"
             )
+    ungenerated = d.get("ungenerated") or []
+    if ungenerated:
+        out += [
+            "",
+            f"{len(ungenerated)} seeds for which the scene generator found no valid scene are "
+            "not counted.",
+        ]
     alone = d.get("classifier_alone")
     if alone:
         n = alone["boxes"]

@@ -23,7 +23,7 @@ from .model.config_io import ConfigError, resolve_path
 from .supervisor.config import RunConfig, config_hash, load_run_config
 from .supervisor.report import BlockOutcome, RunReport
 
-__all__ = ["RunOptions", "load_detector", "load_weights", "run_task", "main_run"]
+__all__ = ["RunOptions", "load_weights", "run_task", "main_run"]
 
 
 @dataclass
@@ -385,13 +385,6 @@ def load_weights(path, cls):
     inference leaves the network as it was."""
     p = Path(path).resolve()
     return _load_weights(str(p), p.stat().st_mtime_ns, cls)
-
-
-def load_detector(path):
-    """The detector of the weights file ``path`` (:func:`load_weights`)."""
-    from .perception.detector import Detector
-
-    return load_weights(path, Detector)
 
 
 @functools.lru_cache(maxsize=8)

@@ -171,7 +171,8 @@ def test_the_prior_moves_the_choice_between_look_alikes_by_its_log_ratio_only(ro
     reads the class that fits worse, one below it does not, and no prior overturns a gap
     beyond prior_weight ln(1 / prior_min) (a class the geometry rules out stays out)."""
     from qpcastle.perception import VisionService
-    from qpcastle.perception.registration import RegistrationSettings, identify
+    from qpcastle.perception.identification import identify
+    from qpcastle.perception.registration import RegistrationSettings
     from qpcastle.perception.templates import distinct_templates
 
     scene, world, frame, truth = _frame(robot, SCENES / "look_alikes_side_by_side.yaml")

@@ -8,7 +8,7 @@ import pinocchio as pin
 import pytest
 from scipy.spatial import cKDTree
 
-from qpcastle.perception.registration import identify
+from qpcastle.perception.identification import identify
 from qpcastle.perception.templates import distinct_templates, get_template
 from qpcastle.perception.visibility import SceneView, self_visible
 
@@ -113,7 +113,8 @@ def test_the_depth_noise_beyond_a_metre_widens_a_far_segment_along_the_ray_only(
     """The camera at (-0.40, 0.475, 1.45) m: a segment in the table's far corner (1.45 m away)
     is widened along the ray's azimuth by 2 (sigma(r) - sigma(1 m)) cos(e), about 3 mm, and
     not across it; one within 1 m is not widened."""
-    from qpcastle.perception.registration import _DIRECTIONS, RegistrationSettings, ray_blur
+    from qpcastle.perception.footprint import _DIRECTIONS, ray_blur
+    from qpcastle.perception.registration import RegistrationSettings
 
     cam = np.array([-0.40, 0.475, 1.45])
     s = RegistrationSettings()

@@ -19,7 +19,7 @@ Network (:class:`ClassifierNet`): five 3 x 3 conv-BN-SiLU layers (strides 2, 1, 
 to 128 channels), global average pooling, the scalars concatenated, two linear layers (dropout
 0.2 between them in training) to 11 class logits.  ``softmax`` of the logits is the class
 distribution the registration takes as its prior
-(:func:`qpcastle.perception.registration.identify`, ``prior``).
+(:func:`qpcastle.perception.identification.identify`, ``prior``).
 
 Weights ship as ``weights/classifier.pt`` (fp16) with the training metadata (scene seed
 ranges, held-out accuracy); :meth:`BlockClassifier.load` validates them.

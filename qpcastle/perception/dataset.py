@@ -43,7 +43,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .detector import CLASS_NAMES, INPUT_HW, crop_window
+from .detector import CLASS_NAMES, input_crop
 
 __all__ = [
     "RENDER_HW",
@@ -210,7 +210,6 @@ def render_samples(
     noise = DepthNoise()
     fx, fy = float(camera.intrinsics.fx), float(camera.intrinsics.fy)
     block_of_geom = camera.geom_labels
-    r0, c0, r1, c1 = crop_window(*RENDER_HW)
     q_home = world.Q_HOME.copy()
     samples, rois = [], []
     try:
@@ -239,12 +238,8 @@ def render_samples(
             rgb, depth, seg = camera.render_true(d)
             rgb = _colour_jitter(np.ascontiguousarray(rgb), rng, s.pixel_noise_sigma)
             # the detector: the crop window at input size, as Detector.detect resizes it
-            crop = cv2.resize(
-                rgb[r0:r1, c0:c1], (INPUT_HW[1], INPUT_HW[0]), interpolation=cv2.INTER_AREA
-            )
-            seg_small = cv2.resize(
-                seg[r0:r1, c0:c1], (INPUT_HW[1], INPUT_HW[0]), interpolation=cv2.INTER_NEAREST
-            )
+            crop = input_crop(rgb)
+            seg_small = input_crop(seg, cv2.INTER_NEAREST)
             boxes, labels = _labels_from_segmentation(seg_small, class_of, s.min_pixels)
             samples.append(Sample(crop, boxes, labels))
             # the classifier: every block seen well enough, from the full image

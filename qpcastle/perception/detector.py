@@ -296,19 +296,30 @@ def crop_window(height: int, width: int) -> tuple[int, int, int, int]:
     )
 
 
+def input_crop(image: np.ndarray, interpolation: int | None = None) -> np.ndarray:
+    """The :data:`CROP_UV` window of a camera-sized image (H, W[, C]) at the network's input
+    size :data:`INPUT_HW`, resized with ``interpolation`` (default ``cv2.INTER_AREA``; nearest
+    for label images)."""
+    import cv2
+
+    r0, c0, r1, c1 = crop_window(*image.shape[:2])
+    crop = image[r0:r1, c0:c1]
+    H, W = INPUT_HW
+    if crop.shape[:2] != (H, W):
+        flags = cv2.INTER_AREA if interpolation is None else interpolation
+        crop = cv2.resize(crop, (W, H), interpolation=flags)
+    return crop
+
+
 def preprocess(rgb: np.ndarray) -> tuple[torch.Tensor, float, float, int, int]:
     """Camera image (H, W, 3) uint8 → input (1, 3, 272, 400), and the map back to the image:
     x_image = col0 + x_input sx, y_image = row0 + y_input sy; returns (x, sx, sy, col0, row0)."""
-    import cv2
-
     rgb = np.asarray(rgb)
     if rgb.ndim != 3 or rgb.shape[2] != 3 or rgb.dtype != np.uint8:
         raise ValueError(f"rgb: expected an (H, W, 3) uint8 image, got {rgb.shape} {rgb.dtype}")
     r0, c0, r1, c1 = crop_window(*rgb.shape[:2])
-    crop = rgb[r0:r1, c0:c1]
+    crop = input_crop(rgb)
     H, W = INPUT_HW
-    if crop.shape[:2] != (H, W):
-        crop = cv2.resize(crop, (W, H), interpolation=cv2.INTER_AREA)
     x = torch.from_numpy(np.ascontiguousarray(crop)).permute(2, 0, 1).float().div(255.0)[None]
     return x, (c1 - c0) / W, (r1 - r0) / H, c0, r0
 

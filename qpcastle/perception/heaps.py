@@ -25,7 +25,8 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from ..model.blocks import BLOCK_CLASSES
-from .registration import RegistrationResult, RegistrationSettings, identify
+from .identification import identify
+from .registration import RegistrationResult, RegistrationSettings
 from .templates import distinct_templates, get_template
 
 __all__ = [

@@ -1,6 +1,6 @@
 """Blocks in any orientation, such as one leaning on another: a 6-DoF registration.
 
-:func:`qpcastle.perception.registration.identify` fits a block resting on a face (x, y and yaw
+:func:`qpcastle.perception.identification.identify` fits a block resting on a face (x, y and yaw
 free).  A block leaning on another rests on an edge, tilted some tens of degrees from every
 face, and no planar pose explains it.  Its box faces are still planes, and the planes the
 camera sees give its axes:

@@ -25,9 +25,10 @@ from ..model.workcell import Workcell
 from .colour_split import ColourSplitSettings, chromaticity, colour_parts
 from .frame_check import FrameCheckSettings
 from .heaps import on_support, split_heap, stands_on_something, supports
+from .identification import identify
 from .leaning import identify_free
 from .pointcloud import SelfFilter, cluster, depth_to_points, remove_workcell
-from .registration import RegistrationSettings, identify, template_tree
+from .registration import RegistrationSettings, template_tree
 from .templates import distinct_templates, solid_template
 from .types import BlockObservation
 from .visibility import SceneView
@@ -284,14 +285,11 @@ class VisionService:
         # a segment cut by the image border is a lower bound on its block: what the border
         # hides could make it any longer class, so it is not read (seen, as an unread segment)
         h, w = np.shape(frame.depth)
-        cut_off = [
-            pts[idx].mean(axis=0)
-            for idx, *_ in segments
-            if _touches_border(px[idx], h, w, s.border_px)
-        ]
         kept = [not _touches_border(px[idx], h, w, s.border_px) for idx, *_ in segments]
+        pairs = list(zip(segments, kept, strict=True))
+        cut_off = [pts[seg[0]].mean(axis=0) for seg, keep in pairs if not keep]
         unboxed = {sum(kept[:k]) for k in unboxed if kept[k]}
-        segments = [seg for seg, keep in zip(segments, kept, strict=True) if keep]
+        segments = [seg for seg, keep in pairs if keep]
         # touching blocks of different colours are different blocks (perception/colour_split.py)
         rgb = getattr(frame, "rgb", None)
         split: set[int] = set()  # the segments that are parts of a segment split by colour

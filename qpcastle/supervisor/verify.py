@@ -17,7 +17,8 @@ import numpy as np
 import pinocchio as pin
 
 from ..model.blocks import BLOCK_CLASSES
-from ..perception.registration import RegistrationSettings, identify, refine_free, register
+from ..perception.identification import identify
+from ..perception.registration import RegistrationSettings, refine_free, register
 from ..perception.service import VisionService
 from ..perception.templates import distinct_templates, get_template
 from ..perception.types import BlockObservation

@@ -1,0 +1,163 @@
+"""Class, face and pose of one observed segment: every plausible template registered
+(:mod:`.registration`) from its footprint's hypotheses (:mod:`.footprint`), ranked by score and
+the image's class prior."""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from .footprint import SHORTFALL_WEIGHT, hypotheses, plausible, segment_features
+from .registration import (
+    RegistrationResult,
+    RegistrationSettings,
+    _refine_planar,
+    _score,
+    _voxel_downsample,
+    register,
+)
+from .templates import Template, distinct_templates
+from .visibility import SceneView
+
+__all__ = ["identify"]
+
+
+def _prior_term(prior: dict[str, float] | None, class_name: str, s: RegistrationSettings) -> float:
+    """prior_weight ln(max(p, prior_min)) of a class under ``prior`` (0 without one)."""
+    if prior is None:
+        return 0.0
+    return s.prior_weight * float(np.log(max(prior.get(class_name, 0.0), s.prior_min)))
+
+
+def identify(
+    segment: np.ndarray,
+    table_z: float,
+    candidates: list[Template] | None = None,
+    camera_position: np.ndarray | None = None,
+    settings: RegistrationSettings | None = None,
+    view: SceneView | None = None,
+    label: int = -1,
+    prior: dict[str, float] | None = None,
+) -> RegistrationResult | None:
+    """Class, face and pose of a world segment (N, 3) resting on the table at ``table_z``.
+
+    Candidates (default every class and face, less the faces that look like another,
+    :func:`distinct_templates`) are pruned by robust footprint extent and height; each
+    plausible one gets 1-4 yaw hypotheses (the best-fitting yaw of the footprint and its
+    footprint symmetries, less the template's own symmetries), refined in the plane and
+    scored, the ``screen_keep`` best after ``screen_iterations`` steps (stage 1); the
+    ``max_candidates`` best are registered with kiss-icp (stage 2) and the best score wins.
+    A best fit below ``partial_below_fitness`` is searched again as a possible partial view
+    of a lying block (the camera sees a lying block's low end at a grazing angle; upright and
+    upside down, its walls are vertical): the lying templates only, pruned with the lighter
+    ``shortfall_weight``, the hypotheses also at the footprint's ends (:func:`hypotheses`,
+    ``partial_shift``); that result wins only if it scores ``partial_margin`` better.  A long
+    block's end explains a short block's segment about as well as the short block does:
+    over every template and by any margin, the search lets a long block explain a short one
+    beside other blocks by a small margin (about 0.05 in score, where a true partial view
+    wins by about 0.2), and reads weakly fitted tilted blocks as upright ones of another
+    class; hence the lying templates only, and the margin.
+    None when no candidate is plausible.  camera_position, view and label: as in
+    :func:`register`.
+
+    prior: a class distribution (the detector's second stage,
+    :class:`~qpcastle.perception.classifier.BlockClassifier`), None: uniform.  Fits are ranked
+    by score + ``prior_weight`` ln(max(p, ``prior_min``)) (a log-linear pool of the geometric
+    evidence and the image's): a class the image rules out (p = 0.001) needs a score 0.35
+    better than one it is sure of, while two classes the image cannot tell apart are ranked by
+    geometry alone.  Classes below ``prior_prune`` are not tried when another is plausible.
+    The returned score stays the geometric one.
+    """
+    if camera_position is None and view is not None:
+        camera_position = view.camera_position
+    s = settings if settings is not None else RegistrationSettings()
+    seg = np.asarray(segment, dtype=np.float64).reshape(-1, 3)
+    if len(seg) < 10:
+        return None
+    n_points = len(seg)
+    seg = _voxel_downsample(seg, s.score_voxel)
+    feat = segment_features(seg, table_z, camera_position, s)
+    pool = candidates if candidates is not None else distinct_templates()
+    # stage 1: every hypothesis of every plausible template, planar refinement only (cheap):
+    # a few steps for all, then the rest of the steps for the ``screen_keep`` best
+    seg_coarse = _voxel_downsample(seg, s.coarse_voxel)
+    coarse_tree = cKDTree(seg_coarse)
+    gate = 3.0 * s.inlier_distance
+    inlier = max(s.inlier_distance, s.coarse_voxel)
+
+    # the partial-view search re-screens the hypotheses the first search screened, and may
+    # re-register its poses: each (template, pose, steps) is screened once, each pose
+    # registered once
+    screened: dict = {}
+    registered: dict = {}
+
+    def bonus(t: Template) -> float:
+        return _prior_term(prior, t.class_name, s)
+
+    def screen(t: Template, pose, iterations: int):
+        key = (t, pose, iterations)
+        if key not in screened:
+            refined = _refine_planar(seg_coarse, t, pose, table_z, iterations, gate)
+            fit, cov, _ = _score(
+                seg_coarse,
+                coarse_tree,
+                t,
+                refined,
+                table_z,
+                camera_position,
+                inlier,
+                view,
+                label,
+            )
+            screened[key] = (fit * cov, t, refined)
+        return screened[key]
+
+    def search(short: float, partial_shift: float | None, among) -> RegistrationResult | None:
+        fitting = [
+            t
+            for t in among
+            if plausible(t, feat, s.extent_tolerance, s.overhang_tolerance, short) is not None
+        ]
+        if prior is not None and s.prior_prune > 0:
+            likely = [t for t in fitting if prior.get(t.class_name, 0.0) >= s.prior_prune]
+            fitting = likely or fitting
+        coarse = [
+            screen(t, hyp, min(s.screen_iterations, s.refine_iterations))
+            for t in fitting
+            for hyp in hypotheses(t, feat, partial_shift)
+        ]
+        coarse.sort(key=lambda e: -(e[0] + bonus(e[1])))
+        rest = max(s.refine_iterations - s.screen_iterations, 0)
+        coarse = [screen(t, pose, rest) for _, t, pose in coarse[: s.screen_keep]]
+        coarse.sort(key=lambda e: -(e[0] + bonus(e[1])))
+        # stage 2: kiss-icp from the best few
+        best = None
+        for _, t, pose in coarse[: s.max_candidates]:
+            if (t, pose) not in registered:
+                registered[t, pose] = register(
+                    seg,
+                    t,
+                    [pose],
+                    table_z,
+                    camera_position,
+                    s,
+                    n_points=n_points,
+                    view=view,
+                    label=label,
+                )
+            r = registered[t, pose]
+            if best is None or r.score + bonus(t) > best[0]:
+                best = (r.score + bonus(t), r)
+        return None if best is None else best[1]
+
+    best = search(SHORTFALL_WEIGHT, None, pool)
+    lying = [t for t in pool if t.lying]
+    if best is not None and best.fitness < s.partial_below_fitness and lying:
+        # a weak fit: maybe a partial view of a longer lying block (see footprint.hypotheses)
+        again = search(s.shortfall_weight, s.partial_shift, lying)
+        if again is not None:
+            gain = again.score - best.score
+            gain += _prior_term(prior, again.class_name, s) - _prior_term(prior, best.class_name, s)
+            if gain > s.partial_margin:
+                best = again
+    return best

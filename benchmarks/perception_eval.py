@@ -249,6 +249,7 @@ def eval_scene(k: int, seed: int, width: int, height: int, kind: str = "", *, st
             for _, _, c in true
         ]
         r["pairs"] = []  # (true class, read class) of the matched blocks
+        r["margins"] = []  # (true class, read class, runner-up, class margin) of the matched
         r["true_classes"] = [c for c, _, _ in true]
         matches = _match(true, seen)
         matched = {i for i, _ in matches}
@@ -263,6 +264,8 @@ def eval_scene(k: int, seed: int, width: int, height: int, kind: str = "", *, st
             o, c_obs = seen[j]
             r["matched"] += 1
             r["pairs"].append((cname, o.class_name))
+            margin = o.class_margin if np.isfinite(o.class_margin) else None
+            r["margins"].append((cname, o.class_name, o.runner_up, margin))
             err = float(np.linalg.norm(c_obs - c_true) * 1e3)
             r["pos"].append(err)
             if o.class_name != cname:
@@ -361,6 +364,29 @@ def draw_confusion(conf: dict, path: Path, title: str) -> Path:
     return path
 
 
+#: The class margins at which :func:`margin_table` counts the readings a second look would take.
+MARGINS = (0.02, 0.05, 0.1)
+
+
+def margin_table(margins: list) -> dict:
+    """How well the registration's class margin flags its own class errors: per threshold
+    m of :data:`MARGINS`, of the matched blocks read as the wrong class and as the right
+    one, how many read with a margin below m (those a second look would be asked for), and
+    how many errors had the true class as their runner-up."""
+    wrong = [x for x in margins if x[0] != x[1]]
+    right = [x for x in margins if x[0] == x[1]]
+
+    def low(rows, m):
+        return sum(1 for x in rows if x[3] is not None and x[3] < m)
+
+    return {
+        "errors": len(wrong),
+        "correct": len(right),
+        "errors_runner_up_true": sum(1 for x in wrong if x[2] == x[0]),
+        "below": {f"{m:g}": {"errors": low(wrong, m), "correct": low(right, m)} for m in MARGINS},
+    }
+
+
 def summarise(scenes: list[dict], names: list[str], n_objects: int) -> dict:
     """Per service, the rates (with Wilson intervals) and error statistics over ``scenes``
     (their per-scene rows; a failed scene's blocks, ``n_objects`` if it does not say, count as
@@ -412,6 +438,9 @@ def summarise(scenes: list[dict], names: list[str], n_objects: int) -> dict:
             "adds_10pct_ci95": adds_r["ci95"],
             "time_per_frame_s": _stats([r["time_s"] for r in rows]),
             "confusion": confusion(rows),
+            "class_margin": margin_table(
+                cat("margins") if all("margins" in r for r in rows) else []
+            ),
             "mistakes": [
                 {"scene": sc["scene"], "kind": sc.get("kind", "")} | m
                 for sc in scenes

@@ -130,3 +130,56 @@ def test_the_depth_noise_beyond_a_metre_widens_a_far_segment_along_the_ray_only(
     assert 1e3 * far[k_across] < 0.1
     near = ray_blur(np.array([0.30, 0.30, 0.885]), cam, s)
     assert np.all(near == 0.0)
+
+
+def test_nearest_field_answers_as_the_kd_tree_within_its_cell():
+    """The screening's lookup table finds a template point at most sqrt(3) cells (1.5 mm
+    cells: 2.6 mm) farther than the true nearest one, never one beyond the bound, and
+    reports nothing where the KD-tree reports nothing."""
+    from qpcastle.perception.nearest_field import nearest_field
+    from qpcastle.perception.registration import template_tree
+
+    t = get_template("X2-Y2-Z2-FILLET", "upright")
+    rng = np.random.default_rng(7)
+    x = t.points[rng.integers(0, len(t.points), 2000)] + rng.normal(0.0, 0.004, (2000, 3))
+    d_kd, _ = template_tree(t).query(x, distance_upper_bound=0.012)
+    field = nearest_field(t)
+    d_f, idx = field.query(x, distance_upper_bound=0.012)
+    both = np.isfinite(d_kd) & np.isfinite(d_f)
+    assert np.all(d_f[both] >= d_kd[both] - 1e-12)
+    assert np.all(d_f[both] - d_kd[both] <= np.sqrt(3) * field.cell + 1e-9)
+    assert not np.any(np.isfinite(d_f) & ~np.isfinite(d_kd))  # never past the bound
+    assert np.mean(np.isfinite(d_f) == np.isfinite(d_kd)) > 0.99
+    ok = np.isfinite(d_f)
+    assert np.allclose(np.linalg.norm(x[ok] - t.points[idx[ok]], axis=1), d_f[ok])
+    assert np.all(idx[~ok] == len(t.points))
+    far = t.points.max(axis=0) + 0.05  # outside the table: nothing
+    assert not np.isfinite(field.query(far[None])[0][0])
+
+
+def test_a_coarse_template_samples_the_same_surface_sparsely():
+    from qpcastle.perception.templates import coarse
+
+    t = get_template("X1-Y2-Z2-CHAMFER", "upright")
+    c = coarse(t, 0.004)
+    assert c.spacing == 0.004 and len(c.points) < len(t.points) / 2.5
+    d, _ = cKDTree(c.points).query(t.points)
+    assert d.max() < np.sqrt(3) * 0.004  # every template point near a coarse one
+    assert coarse(t, 0.001) is t
+
+
+def test_the_class_margin_is_the_gap_to_the_best_other_class():
+    """A chamfered block seen whole is read as itself, its runner-up a block of its size, by
+    a clear margin; registered alone, the runner-up's templates score that margin lower (the
+    margin is the gap between the two classes' best fits)."""
+    from qpcastle.perception.templates import distinct_templates
+
+    t = get_template("X1-Y2-Z2-CHAMFER", "upright")
+    seg = _seen(t, 0.35, 0.45, 0.4, sigma=0.0005, seed=3)
+    whole = identify(seg, TABLE_Z, camera_position=CAMERA)
+    assert whole.class_name == "X1-Y2-Z2-CHAMFER"
+    assert whole.runner_up in ("X1-Y2-Z2", "X1-Y2-Z2-TWINFILLET")
+    assert whole.class_margin > 0.1
+    alone = identify(seg, TABLE_Z, distinct_templates((whole.runner_up,)), CAMERA)
+    assert alone.class_name == whole.runner_up and alone.class_margin == np.inf
+    assert abs((whole.score - alone.score) - whole.class_margin) < 0.03

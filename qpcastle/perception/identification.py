@@ -4,19 +4,22 @@ the image's class prior."""
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 from scipy.spatial import cKDTree
 
 from .footprint import SHORTFALL_WEIGHT, hypotheses, plausible, segment_features
+from .nearest_field import nearest_field
+from .pointcloud import voxel_downsample
 from .registration import (
     RegistrationResult,
     RegistrationSettings,
     _refine_planar,
     _score,
-    _voxel_downsample,
     register,
 )
-from .templates import Template, distinct_templates
+from .templates import Template, coarse, distinct_templates
 from .visibility import SceneView
 
 __all__ = ["identify"]
@@ -45,8 +48,11 @@ def identify(
     :func:`distinct_templates`) are pruned by robust footprint extent and height; each
     plausible one gets 1-4 yaw hypotheses (the best-fitting yaw of the footprint and its
     footprint symmetries, less the template's own symmetries), refined in the plane and
-    scored, the ``screen_keep`` best after ``screen_iterations`` steps (stage 1); the
-    ``max_candidates`` best are registered with kiss-icp (stage 2) and the best score wins.
+    scored, the ``screen_keep`` best after ``screen_iterations`` steps (stage 1: the
+    segment and the template's coverage sampled at ``coarse_voxel``, the correspondences
+    from the template's lookup table, :mod:`.nearest_field`); the ``max_candidates`` best
+    of those screened within ``register_margin`` of the best are registered with kiss-icp
+    and scored in full (stage 2) and the best score wins.
     A best fit below ``partial_below_fitness`` is searched again as a possible partial view
     of a lying block (the camera sees a lying block's low end at a grazing angle; upright and
     upside down, its walls are vertical): the lying templates only, pruned with the lighter
@@ -67,6 +73,11 @@ def identify(
     better than one it is sure of, while two classes the image cannot tell apart are ranked by
     geometry alone.  Classes below ``prior_prune`` are not tried when another is plausible.
     The returned score stays the geometric one.
+
+    The result names the best other class (``runner_up``) and by how much the winner's
+    ranking value (score plus prior term) beats that class's best (``class_margin``; a class
+    not registered counts with its screened value): a small margin to a look-alike is a
+    reading a second look may settle.
     """
     if camera_position is None and view is not None:
         camera_position = view.camera_position
@@ -75,12 +86,12 @@ def identify(
     if len(seg) < 10:
         return None
     n_points = len(seg)
-    seg = _voxel_downsample(seg, s.score_voxel)
+    seg = voxel_downsample(seg, s.score_voxel)
     feat = segment_features(seg, table_z, camera_position, s)
     pool = candidates if candidates is not None else distinct_templates()
     # stage 1: every hypothesis of every plausible template, planar refinement only (cheap):
     # a few steps for all, then the rest of the steps for the ``screen_keep`` best
-    seg_coarse = _voxel_downsample(seg, s.coarse_voxel)
+    seg_coarse = voxel_downsample(seg, s.coarse_voxel)
     coarse_tree = cKDTree(seg_coarse)
     gate = 3.0 * s.inlier_distance
     inlier = max(s.inlier_distance, s.coarse_voxel)
@@ -90,14 +101,21 @@ def identify(
     # registered once
     screened: dict = {}
     registered: dict = {}
+    # the best ranking value (score + prior term) of each class: registered, else screened
+    registered_value: dict[str, float] = {}
+    screened_value: dict[str, float] = {}
+
+    def bonus_of(class_name: str) -> float:
+        return _prior_term(prior, class_name, s)
 
     def bonus(t: Template) -> float:
-        return _prior_term(prior, t.class_name, s)
+        return bonus_of(t.class_name)
 
     def screen(t: Template, pose, iterations: int):
         key = (t, pose, iterations)
         if key not in screened:
-            refined = _refine_planar(seg_coarse, t, pose, table_z, iterations, gate)
+            field = nearest_field(t)
+            refined = _refine_planar(seg_coarse, t, pose, table_z, iterations, gate, field)
             fit, cov, _ = _score(
                 seg_coarse,
                 coarse_tree,
@@ -108,6 +126,8 @@ def identify(
                 inlier,
                 view,
                 label,
+                coarse(t, s.coarse_voxel),
+                field,
             )
             screened[key] = (fit * cov, t, refined)
         return screened[key]
@@ -121,18 +141,23 @@ def identify(
         if prior is not None and s.prior_prune > 0:
             likely = [t for t in fitting if prior.get(t.class_name, 0.0) >= s.prior_prune]
             fitting = likely or fitting
-        coarse = [
+        ranked = [
             screen(t, hyp, min(s.screen_iterations, s.refine_iterations))
             for t in fitting
             for hyp in hypotheses(t, feat, partial_shift)
         ]
-        coarse.sort(key=lambda e: -(e[0] + bonus(e[1])))
+        ranked.sort(key=lambda e: -(e[0] + bonus(e[1])))
         rest = max(s.refine_iterations - s.screen_iterations, 0)
-        coarse = [screen(t, pose, rest) for _, t, pose in coarse[: s.screen_keep]]
-        coarse.sort(key=lambda e: -(e[0] + bonus(e[1])))
-        # stage 2: kiss-icp from the best few
+        kept = [screen(t, pose, rest) for _, t, pose in ranked[: s.screen_keep]]
+        kept.sort(key=lambda e: -(e[0] + bonus(e[1])))
+        for value, t, _ in ranked + kept:
+            name = t.class_name
+            screened_value[name] = max(screened_value.get(name, -np.inf), value + bonus(t))
+        # stage 2: kiss-icp from the best few, those within register_margin of the best
         best = None
-        for _, t, pose in coarse[: s.max_candidates]:
+        top = kept[0][0] + bonus(kept[0][1]) if kept else 0.0
+        near = [e for e in kept if e[0] + bonus(e[1]) >= top - s.register_margin]
+        for _, t, pose in near[: s.max_candidates]:
             if (t, pose) not in registered:
                 registered[t, pose] = register(
                     seg,
@@ -146,8 +171,11 @@ def identify(
                     label=label,
                 )
             r = registered[t, pose]
-            if best is None or r.score + bonus(t) > best[0]:
-                best = (r.score + bonus(t), r)
+            value = r.score + bonus(t)
+            name = t.class_name
+            registered_value[name] = max(registered_value.get(name, -np.inf), value)
+            if best is None or value > best[0]:
+                best = (value, r)
         return None if best is None else best[1]
 
     best = search(SHORTFALL_WEIGHT, None, pool)
@@ -160,4 +188,12 @@ def identify(
             gain += _prior_term(prior, again.class_name, s) - _prior_term(prior, best.class_name, s)
             if gain > s.partial_margin:
                 best = again
-    return best
+    if best is None:
+        return None
+    value = screened_value | registered_value
+    others = {c: v for c, v in value.items() if c != best.class_name}
+    if not others:
+        return best
+    runner_up = max(others, key=others.get)
+    margin = best.score + bonus_of(best.class_name) - others[runner_up]
+    return dataclasses.replace(best, runner_up=runner_up, class_margin=max(float(margin), 0.0))

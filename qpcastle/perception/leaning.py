@@ -34,13 +34,15 @@ import pinocchio as pin
 from scipy.spatial import cKDTree
 
 from ..model.blocks import BLOCK_CLASSES
+from .nearest_field import nearest_field
+from .pointcloud import voxel_downsample
 from .registration import (
     RegistrationResult,
     RegistrationSettings,
     refine_free,
     score_pose,
-    template_tree,
 )
+from .templates import coarse as coarse_template
 from .templates import solid_template
 from .types import LEANING
 from .visibility import SceneView
@@ -53,7 +55,10 @@ _SPIN_DEG = 15.0  # without a second plane: n2 tried this often about n1 (a box:
 _RANSAC_ITERATIONS = 150
 _MIN_PLANE_POINTS = 25
 _SCREEN_POINTS = 120  # segment points scoring the unrefined poses
-_REFINE_KEEP = 4  # poses of each class refined and scored in full
+_REFINE_KEEP = 4  # poses of each class refined on a coarse sample
+_FULL_KEEP = 2  # of those, poses of each class refined and scored in full
+_ROUGH_STEPS = 4  # refinement steps on the coarse sample
+_FULL_STEPS = 12  # refinement steps in all
 
 
 def _symmetric(class_name: str, A: pin.SE3, B: pin.SE3, tol: float = 0.01) -> bool:
@@ -81,21 +86,21 @@ def _plane(points: np.ndarray, inlier: float, rng: np.random.Generator):
     n = len(points)
     if n < _MIN_PLANE_POINTS:
         return None
-    best_count, best = 0, None
-    for _ in range(_RANSAC_ITERATIONS):
-        a, b, c = points[rng.choice(n, 3, replace=False)]
-        normal = np.cross(b - a, c - a)
-        norm = np.linalg.norm(normal)
-        if norm < 1e-9:
-            continue
-        normal /= norm
-        mask = np.abs((points - a) @ normal) < inlier
-        count = int(mask.sum())
-        if count > best_count:
-            best_count, best = count, (normal, mask)
-    if best is None or best_count < _MIN_PLANE_POINTS:
+    # every hypothesis at once: the plane through three random points (a repeated point
+    # gives no normal and no hypothesis), its inliers counted
+    a, b, c = (points[rng.integers(0, n, _RANSAC_ITERATIONS)] for _ in range(3))
+    normals = np.cross(b - a, c - a)
+    norm = np.linalg.norm(normals, axis=1)
+    good = norm > 1e-9
+    if not good.any():
         return None
-    normal, mask = best
+    normals = normals[good] / norm[good, None]
+    offsets = np.einsum("ij,ij->i", normals, a[good])
+    counts = (np.abs(points @ normals.T - offsets) < inlier).sum(axis=0)
+    k = int(np.argmax(counts))
+    if counts[k] < _MIN_PLANE_POINTS:
+        return None
+    mask = np.abs(points @ normals[k] - offsets[k]) < inlier
     # least-squares normal of the inliers
     q = points[mask] - points[mask].mean(axis=0)
     normal = np.linalg.svd(q, full_matrices=False)[2][-1]
@@ -177,8 +182,7 @@ def identify_free(
     if len(seg) < 2 * _MIN_PLANE_POINTS:
         return None
     n_points = len(seg)
-    cells = np.floor(seg / s.score_voxel).astype(np.int64)
-    seg = seg[np.unique(cells, axis=0, return_index=True)[1]]
+    seg = voxel_downsample(seg, s.score_voxel)
     tree = cKDTree(seg)
     cam = np.asarray(camera_position, dtype=float) if camera_position is not None else None
     centre = seg.mean(axis=0)
@@ -206,12 +210,18 @@ def identify_free(
             p_lo = np.where(_PERM_SIGN > 0, b_lo[_PERM_J], -b_hi[_PERM_J])
             p_hi = np.where(_PERM_SIGN > 0, b_hi[_PERM_J], -b_lo[_PERM_J])
             fits = np.all(p_hi - p_lo <= (hi - lo) + s.extent_tolerance, axis=1)
+            poses = []
             for i in np.flatnonzero(fits):
                 R = basis @ _PERMS[i]
                 toward = (cam - centre) @ R if cam is not None else np.ones(3)
-                T0 = pin.SE3(R, R @ np.where(toward > 0, p_hi[i] - hi, p_lo[i] - lo))
-                d, _ = template_tree(t).query((coarse - T0.translation) @ R)
-                screened.append((float(np.mean(d < 2.0 * s.inlier_distance)), name, T0))
+                poses.append(pin.SE3(R, R @ np.where(toward > 0, p_hi[i] - hi, p_lo[i] - lo)))
+            if not poses:
+                continue
+            # the coarse sample in each pose's block frame, all queried at once
+            local = np.concatenate([(coarse - T0.translation) @ T0.rotation for T0 in poses])
+            d, _ = nearest_field(t).query(local, distance_upper_bound=2.0 * s.inlier_distance)
+            fit = np.isfinite(d).reshape(len(poses), len(coarse)).mean(axis=1)
+            screened += [(float(f), name, T0) for f, T0 in zip(fit, poses, strict=True)]
     screened.sort(key=lambda e: -e[0])
     chosen: list = []
     for e in screened:  # the best few of each class (a look-alike must not crowd one out),
@@ -221,10 +231,32 @@ def identify_free(
         if len(same) >= _REFINE_KEEP or any(_symmetric(name, c[2], T0) for c in same):
             continue
         chosen.append(e)
-    best = None
+    # stage 2: the chosen poses refined a few steps on a coarse sample and scored there (the
+    # coarse template's coverage); the best ``_FULL_KEEP`` of each class refined to the end
+    # and scored in full
+    gate = 2.0 * s.inlier_distance
+    seg_coarse = voxel_downsample(seg, s.coarse_voxel)
+    coarse_tree = cKDTree(seg_coarse)
+    inlier = max(s.inlier_distance, s.coarse_voxel)
+    rough = []
     for _, name, T0 in chosen:
         t = solid_template(name)
-        T = refine_free(seg, t, T0, iterations=12, gate=2.0 * s.inlier_distance)
+        field = nearest_field(t)
+        T = refine_free(seg_coarse, t, T0, iterations=_ROUGH_STEPS, gate=gate, nearest=field)
+        fit, cov, _ = score_pose(
+            seg_coarse, coarse_tree, t, T, cam, inlier, view, label,
+            coarse_template(t, s.coarse_voxel), field,
+        )  # fmt: skip
+        rough.append((fit * cov, name, T))
+    rough.sort(key=lambda e: -e[0])
+    kept: dict[str, int] = {}
+    best = None
+    for _, name, T0 in rough:
+        if kept.get(name, 0) >= _FULL_KEEP:
+            continue
+        kept[name] = kept.get(name, 0) + 1
+        t = solid_template(name)
+        T = refine_free(seg, t, T0, iterations=_FULL_STEPS - _ROUGH_STEPS, gate=gate)
         if _lowest(t, T) < table_z - max_penetration:
             continue
         fit, cov, rmse = score_pose(seg, tree, t, T, cam, s.inlier_distance, view, label)

@@ -21,10 +21,32 @@ __all__ = [
     "cluster",
     "depth_to_points",
     "remove_workcell",
+    "voxel_downsample",
 ]
 
 #: Frames whose origins, in order, bound the capsules of the self-filter (shoulder to flange).
 ARM_CHAIN = ARM_LINKS[1:]
+
+
+def voxel_indices(points: np.ndarray, voxel: float) -> np.ndarray:
+    """Indices (sorted) of the first of the points (N, 3) (m) in each cube of edge ``voxel``
+    (m) of a grid anchored at the world origin."""
+    p = np.asarray(points, dtype=float).reshape(-1, 3)
+    if len(p) == 0:
+        return np.zeros(0, dtype=np.int64)
+    cell = np.floor(p / voxel).astype(np.int64)
+    cell -= cell.min(axis=0)
+    span = cell.max(axis=0) + 1
+    key = (cell[:, 0] * span[1] + cell[:, 1]) * span[2] + cell[:, 2]
+    _, first = np.unique(key, return_index=True)
+    return np.sort(first)
+
+
+def voxel_downsample(points: np.ndarray, voxel: float) -> np.ndarray:
+    """The points (N, 3) (m) thinned to the first in each cube of edge ``voxel`` (m), in their
+    order (:func:`voxel_indices`)."""
+    p = np.asarray(points, dtype=float).reshape(-1, 3)
+    return p[voxel_indices(p, voxel)]
 
 
 def depth_to_points(

@@ -23,6 +23,7 @@ from pydantic import Field
 from scipy.spatial import cKDTree
 
 from ..model.config_io import StrictModel
+from .pointcloud import voxel_downsample
 from .templates import Template
 from .visibility import SceneView, self_visible
 
@@ -47,6 +48,12 @@ class RegistrationSettings(StrictModel):
     max_iterations: int = Field(30, ge=1)
     convergence: float = Field(1e-5, gt=0)
     refine_iterations: int = Field(4, ge=0, description="planar point-to-point steps")
+    final_iterations: int = Field(
+        16,
+        ge=0,
+        description="planar point-to-point steps after kiss-icp, at most (they stop when a "
+        "step moves the pose less than 0.01 mm and 0.006 degrees)",
+    )
     inlier_distance: float = Field(0.004, gt=0, description="fitness: a point is explained")
     extent_tolerance: float = Field(0.012, gt=0, description="footprint and height pruning")
     overhang_tolerance: float = Field(
@@ -75,6 +82,11 @@ class RegistrationSettings(StrictModel):
     coarse_voxel: float = Field(0.004, gt=0, description="segment downsampling, stage 1")
     score_voxel: float = Field(0.002, gt=0, description="segment downsampling for scoring")
     max_candidates: int = Field(3, ge=1, description="coarse poses refined by kiss-icp")
+    register_margin: float = Field(
+        0.15,
+        ge=0,
+        description="of those, only the ones screened within this of the best screened score",
+    )
     screen_iterations: int = Field(1, ge=0, description="planar steps before the first cut")
     screen_keep: int = Field(8, ge=1, description="hypotheses kept after the first cut")
     depth_sigma_2: float = Field(
@@ -113,6 +125,9 @@ class RegistrationResult:
     coverage: fraction of the template points the camera can see (facing it, not hidden by
     the template itself nor, given the frame, by other objects) within ``inlier_distance`` of
     the segment; rmse_mm: RMS distance of the inliers (mm); score = fitness * coverage.
+    runner_up, class_margin: the best other class of a search over several classes and how
+    much better this fit ranked (:func:`~qpcastle.perception.identification.identify`; None
+    and inf when no other class was tried).
     """
 
     class_name: str
@@ -126,6 +141,8 @@ class RegistrationResult:
     rmse_mm: float
     score: float
     n_points: int
+    runner_up: str | None = None
+    class_margin: float = np.inf
 
 
 def _rz(yaw: float) -> np.ndarray:
@@ -141,12 +158,6 @@ def wrap_yaw(yaw: float, symmetry_yaw: tuple[float, ...]) -> float:
         return float(np.arctan2(np.sin(yaw), np.cos(yaw)))
     step = 2.0 * np.pi / n
     return float(np.mod(yaw, step))
-
-
-def _voxel_downsample(points: np.ndarray, voxel: float) -> np.ndarray:
-    cell = np.floor(points / voxel).astype(np.int64)
-    _, first = np.unique(cell, axis=0, return_index=True)
-    return points[np.sort(first)]
 
 
 @cache
@@ -181,6 +192,11 @@ def _planar(T_world_template: np.ndarray) -> tuple[float, float, float]:
     return float(T_world_template[0, 3]), float(T_world_template[1, 3]), yaw
 
 
+#: The planar refinement stops when a step moves the pose less than this (m, rad).
+_CONVERGED_M = 1e-5
+_CONVERGED_RAD = 1e-4
+
+
 def _refine_planar(
     seg: np.ndarray,
     template: Template,
@@ -188,11 +204,19 @@ def _refine_planar(
     table_z: float,
     iterations: int,
     gate: float,
+    nearest=None,
 ) -> tuple[float, float, float]:
+    """``pose`` (x, y, yaw of the template frame on the table at ``table_z``; m, rad) after at
+    most ``iterations`` planar point-to-point steps: each pairs the segment points (N, 3,
+    world) with their nearest template points within ``gate`` (m) and solves the 2-D Kabsch
+    problem of their xy; it stops early when a step moves the pose less than
+    ``_CONVERGED_M`` and ``_CONVERGED_RAD``, or when fewer than 10 pairs are found.
+    nearest: as in :func:`score_pose`."""
     x, y, yaw = pose
-    tree = template_tree(template)
+    tree = template_tree(template) if nearest is None else nearest
     for _ in range(iterations):
         R = _rz(yaw)
+        previous = yaw
         local = (seg - np.array([x, y, table_z])) @ R  # world -> template frame
         d, idx = tree.query(local, distance_upper_bound=gate)
         ok = np.isfinite(d)
@@ -205,8 +229,25 @@ def _refine_planar(
         H = (p - pc).T @ (q - qc)
         yaw = float(np.arctan2(H[0, 1] - H[1, 0], H[0, 0] + H[1, 1]))
         t = qc - _rz(yaw)[:2, :2] @ pc
+        step = max(abs(float(t[0]) - x), abs(float(t[1]) - y))
+        turn = abs(float(np.arctan2(np.sin(yaw - previous), np.cos(yaw - previous))))
         x, y = float(t[0]), float(t[1])
+        if step < _CONVERGED_M and turn < _CONVERGED_RAD:
+            break
     return x, y, yaw
+
+
+def _cross_rows(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Row-wise cross products of (N, 3) arrays (np.cross's generality costs more than the
+    product itself on the few hundred rows of a segment)."""
+    return np.stack(
+        [
+            a[:, 1] * b[:, 2] - a[:, 2] * b[:, 1],
+            a[:, 2] * b[:, 0] - a[:, 0] * b[:, 2],
+            a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0],
+        ],
+        axis=1,
+    )
 
 
 def refine_free(
@@ -216,6 +257,7 @@ def refine_free(
     iterations: int = 15,
     gate: float = 0.004,
     damping: float = 1e-6,
+    nearest=None,
 ) -> pin.SE3:
     """The template frame freed from the table: a 6-DoF point-to-plane refinement of a
     registered pose, for a block that may not rest flat (seated askew on the studs below).
@@ -227,9 +269,9 @@ def refine_free(
     template; the rotation centre is the template origin (on the table, below the block).
     Only the points the camera sees enter, so a side not seen leaves the motion along it to
     the damping.  Returns ``T_world_template`` refined (unchanged when fewer than 20 pairs are
-    found).
+    found).  nearest: as in :func:`score_pose`.
     """
-    tree = template_tree(template)
+    tree = template_tree(template) if nearest is None else nearest
     seg = np.asarray(segment, dtype=float).reshape(-1, 3)
     T = pin.SE3(T_world_template)
     for _ in range(iterations):
@@ -240,7 +282,7 @@ def refine_free(
             break
         p, q, n = local[ok], template.points[idx[ok]], template.normals[idx[ok]]
         r = np.einsum("ij,ij->i", n, p - q)
-        J = np.hstack([n, np.cross(p, n)])
+        J = np.hstack([n, _cross_rows(p, n)])
         step = np.linalg.solve(J.T @ J + damping * np.eye(6), -J.T @ r)
         # the segment moves by (t, w) in the template frame: the template by its inverse
         T = T * pin.exp6(pin.Motion(step[:3], step[3:])).inverse()
@@ -259,11 +301,13 @@ def _score(
     inlier: float,
     view: SceneView | None = None,
     label: int = -1,
+    surface: Template | None = None,
+    nearest=None,
 ) -> tuple[float, float, float]:
     x, y, yaw = pose
     return score_pose(
         seg, seg_tree, template, pin.SE3(_rz(yaw), np.array([x, y, table_z])),
-        camera_position, inlier, view, label,
+        camera_position, inlier, view, label, surface, nearest,
     )  # fmt: skip
 
 
@@ -276,27 +320,36 @@ def score_pose(
     inlier: float,
     view: SceneView | None = None,
     label: int = -1,
+    surface: Template | None = None,
+    nearest=None,
 ) -> tuple[float, float, float]:
     """(fitness, coverage, rmse in m) of ``template`` at ``T_world_template`` against the
     world segment ``seg`` (N, 3; ``seg_tree`` its KD-tree), see :class:`RegistrationResult`:
     coverage counts only the template points the camera at ``camera_position`` can see
     (facing it, not behind the template's own surface nor, given ``view``, behind another
-    object than segment ``label``)."""
+    object than segment ``label``).  surface: the template's points the coverage is counted
+    on (default: the template's own; a coarser sample of it,
+    :func:`~qpcastle.perception.templates.coarse`, for a cheaper screening score);
+    nearest: what finds the template point nearest a segment point (default the template's
+    KD-tree, :func:`template_tree`; its
+    :func:`~qpcastle.perception.nearest_field.nearest_field`, for screening)."""
     R = T_world_template.rotation
     origin = T_world_template.translation
     local = (seg - origin) @ R
-    d, _ = template_tree(template).query(local, distance_upper_bound=4 * inlier)
+    tree = template_tree(template) if nearest is None else nearest
+    d, _ = tree.query(local, distance_upper_bound=4 * inlier)
     ok = d < inlier
     fitness = float(ok.mean()) if len(d) else 0.0
     rmse = float(np.sqrt(np.mean(d[ok] ** 2))) if ok.any() else np.inf
-    pts_world = template.points @ R.T + origin
+    surface = template if surface is None else surface
+    pts_world = surface.points @ R.T + origin
     if camera_position is not None:
         # the template points the camera can see: facing it, not behind the template's own
         # surface, not behind another object of the frame
-        n_world = template.normals @ R.T
+        n_world = surface.normals @ R.T
         facing = np.einsum("ij,ij->i", n_world, camera_position - pts_world) > 0
         pts_world = pts_world[facing]
-        pts_world = pts_world[self_visible(pts_world, camera_position, template.spacing)]
+        pts_world = pts_world[self_visible(pts_world, camera_position, surface.spacing)]
         if view is not None:
             pts_world = pts_world[~view.occluded(pts_world, label)]
     if len(pts_world) == 0:
@@ -353,7 +406,7 @@ def register(
     seg = np.asarray(segment, dtype=np.float64).reshape(-1, 3)
     if len(seg) == 0 or not hypotheses:
         raise ValueError("register: expected a non-empty segment and at least one hypothesis")
-    src = _voxel_downsample(seg, s.source_voxel)
+    src = voxel_downsample(seg, s.source_voxel)
     seg_tree = cKDTree(seg)
     vmap = _voxel_map(template, s.voxel_size)
     reg = _registration(s.max_iterations, s.convergence)
@@ -363,7 +416,7 @@ def register(
         T_template_world = reg.align_points_to_map(src, vmap, guess, s.max_correspondence, s.kernel)
         pose = _planar(np.linalg.inv(T_template_world))
         pose = _refine_planar(
-            src, template, pose, table_z, s.refine_iterations, 2.0 * s.inlier_distance
+            src, template, pose, table_z, s.final_iterations, 2.0 * s.inlier_distance
         )
         fit, cov, rmse = _score(
             seg,

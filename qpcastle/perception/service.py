@@ -349,6 +349,8 @@ class VisionService:
                         rmse_mm=x.rmse_mm,
                         n_points=x.n_points,
                         bbox_px=bbox,
+                        runner_up=x.runner_up,
+                        class_margin=x.class_margin,
                     )
                 )
         # a block read resting above the table must rest on something

@@ -9,6 +9,7 @@ with ``T_world_template = (Rz(psi), (x, y, table_top_z))``.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 from functools import cache
 
@@ -17,8 +18,16 @@ import pinocchio as pin
 
 from ..model.block_mesh import render_mesh, sample_surface, surface_points
 from ..model.blocks import BLOCK_CLASSES, BlockClass, get_block_class
+from .pointcloud import voxel_indices
 
-__all__ = ["Template", "all_templates", "distinct_templates", "get_template", "solid_template"]
+__all__ = [
+    "Template",
+    "all_templates",
+    "coarse",
+    "distinct_templates",
+    "get_template",
+    "solid_template",
+]
 
 #: The resting faces with the block's z axis vertical (its walls are vertical).
 VERTICAL_FACES = ("upright", "upside_down")
@@ -138,6 +147,21 @@ def solid_template(class_name: str, spacing: float = 0.002) -> Template:
         symmetry_yaw=(0.0,),
         spacing=spacing,
     )
+
+
+@cache
+def coarse(template: Template, spacing: float) -> Template:
+    """``template`` thinned to one point per cube of edge ``spacing`` (m) (the same surface,
+    sampled more sparsely: the screening stage of a search scores many poses on it, the
+    final scores are on the full template).  The template itself when ``spacing`` is not
+    coarser than its own."""
+    if spacing <= template.spacing:
+        return template
+    keep = voxel_indices(template.points, spacing)
+    p, n = template.points[keep], template.normals[keep]
+    for a in (p, n):
+        a.flags.writeable = False
+    return dataclasses.replace(template, points=p, normals=n, spacing=spacing)
 
 
 def all_templates(

@@ -25,6 +25,9 @@ class BlockObservation:
     fitness: fraction of the segment's points explained by the template; coverage: fraction of
     the template's camera-facing points seen; rmse_mm: RMS residual of the inliers (mm);
     n_points: points of the segment.  bbox_px: (u0, v0, u1, v1) detector box, if any.
+    runner_up: the best other class the registration tried, class_margin how much better
+    this class ranked (score units, fitness times coverage; None and inf when no other class
+    was tried): a small margin to a look-alike asks for a second look.
     """
 
     class_name: str
@@ -36,3 +39,5 @@ class BlockObservation:
     rmse_mm: float
     n_points: int
     bbox_px: tuple[float, float, float, float] | None = None
+    runner_up: str | None = None
+    class_margin: float = float("inf")

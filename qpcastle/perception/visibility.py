@@ -38,11 +38,11 @@ def self_visible(points: np.ndarray, camera_position: np.ndarray, spacing: float
         return np.zeros(0, dtype=bool)
     d = p.mean(axis=0) - np.asarray(camera_position, dtype=float)
     d /= np.linalg.norm(d)
-    a = np.cross(d, [0.0, 0.0, 1.0])
+    a = np.array([d[1], -d[0], 0.0])  # d x z
     if np.linalg.norm(a) < 1e-6:
         a = np.array([1.0, 0.0, 0.0])
     a /= np.linalg.norm(a)
-    b = np.cross(d, a)
+    b = np.array([d[1] * a[2] - d[2] * a[1], d[2] * a[0] - d[0] * a[2], d[0] * a[1] - d[1] * a[0]])
     cell = _CELL_SPACINGS * spacing
     ij = np.floor(np.stack([p @ a, p @ b], axis=1) / cell).astype(np.int64)
     depth = p @ d

@@ -278,6 +278,9 @@ def _run(cfg, opts, out: Path, report_path: Path, rep: RunReport, wall0: float):
     arm = SimArm(world)
     noise = DepthNoise() if cfg.perception.depth_noise else DepthNoise(enabled=False)
     camera = SimCamera(world, noise=noise, seed=cfg.seed)
+    wrist = None
+    if sim_settings.wrist_camera.enabled and cfg.supervisor.second_look_margin > 0:
+        wrist = SimCamera(world, noise=noise, seed=cfg.seed + 1, wrist=True)
     monitor = ContactMonitor(world)
     monitor.attach(arm.executor)
     recorder = None
@@ -317,6 +320,7 @@ def _run(cfg, opts, out: Path, report_path: Path, rep: RunReport, wall0: float):
         log,
         World.Q_HOME,
         world.gripper.open_width,
+        wrist,
     )
     status, message = "failed", ""
     try:
@@ -372,6 +376,8 @@ def _run(cfg, opts, out: Path, report_path: Path, rep: RunReport, wall0: float):
     if viewer is not None:
         viewer.close()
     camera.close()
+    if wrist is not None:
+        wrist.close()
     rep.files = files
     rep.kpis["wall_s"] = time.perf_counter() - wall0
     rep.write(report_path)

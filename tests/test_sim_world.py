@@ -106,6 +106,40 @@ def test_camera_at_the_seed_pose(world):
     np.testing.assert_allclose(T.rotation[:, 2], axis, atol=1e-12)
 
 
+def test_the_wrist_camera_rides_on_the_flange_looking_along_its_z(robot, world, ik, rng):
+    """The wrist camera's optical frame is the flange's (Pinocchio's tool0) moved by the
+    mount offset, its optical axis the flange's z, its image x the flange's x, for any arm
+    configuration; a frame of it sees the table from the set distance."""
+    from qpcastle.sim.robot_io import SimCamera
+
+    wrist = world.settings.wrist_camera
+    cam = SimCamera(world, wrist=True, seed=0)
+    try:
+        for q in robot.random_configurations(5, rng):
+            world.set_arm_qpos(q)
+            world.forward()
+            T_flange = robot.fk(q, "tool0")
+            T = cam.capture().T_world_camera
+            np.testing.assert_allclose(
+                T.translation, T_flange.act(np.array(wrist.position)), atol=1e-9
+            )
+            np.testing.assert_allclose(T.rotation[:, 2], T_flange.rotation[:, 2], atol=1e-9)
+            np.testing.assert_allclose(T.rotation[:, 0], T_flange.rotation[:, 0], atol=1e-9)
+        # the tcp 0.25 m over the table, tool down: the table lies the camera's height
+        # above it (the tcp's plus its 0.07 m above the tcp) away along the axis
+        q = q_at(ik, 0.45, 0.45, TABLE_TOP + 0.25, 0.3, world.Q_HOME)
+        world.set_arm_qpos(q)
+        world.forward()
+        f = cam.capture()
+        assert (f.intrinsics.width, f.intrinsics.height) == (wrist.width, wrist.height)
+        h, w = f.depth.shape
+        centre = np.nanmedian(f.depth[h // 2 - 5 : h // 2 + 5, w // 2 - 5 : w // 2 + 5])
+        above_tcp = robot.T_tool0_tcp.translation[2] - wrist.position[2]
+        assert abs(centre - (0.25 + above_tcp)) < 0.002
+    finally:
+        cam.close()
+
+
 def test_full_hd_camera_by_config(robot):
     w = World(robot, SimSettings(camera=CameraSettings(width=1920, height=1080)))
     assert (w.model.vis.global_.offwidth, w.model.vis.global_.offheight) == (1920, 1080)

@@ -326,6 +326,30 @@ def test_a_block_taken_for_its_look_alike_is_replanned_before_the_pick(tmp_path,
     _assert_replanned(rep, code, "X2-Y2-Z2", "X2-Y2-Z2-FILLET")
 
 
+def test_a_reading_that_cannot_tell_look_alikes_apart_gets_a_second_look(tmp_path, monkeypatch):
+    """The first perception is made to read an upright X2-Y2-Z2-FILLET as an X2-Y2-Z2 by a
+    margin of 0.01 over the fillet: the arm takes the wrist camera over the block, whose
+    close reading (the fillet, by a clear margin) replaces the first one before any target
+    is planned on it; the fillet is placed at its place, no target dropped."""
+    _alter_perception(
+        monkeypatch,
+        first=lambda out: [
+            replace(o, class_name="X2-Y2-Z2", runner_up="X2-Y2-Z2-FILLET", class_margin=0.01)
+            for o in out
+        ],
+    )
+    rep, code = _run_blocks(
+        tmp_path, {"class": "X2-Y2-Z2-FILLET", "posture": "upright", "xy": [0.45, 0.70], "yaw": 0.4}
+    )
+    looks = [e for e in _events(tmp_path) if e["state"] == "SECOND_LOOK"]
+    assert len(looks) == 1 and "-> X2-Y2-Z2-FILLET/upright" in looks[0]["detail"], looks
+    margin = float(looks[0]["detail"].split("margin ")[-1].split(" ")[0])
+    assert margin > 0.05
+    assert code == 0 and rep.status == "success", rep.to_dict()
+    assert [(b.class_name, b.status) for b in rep.blocks] == [("X2-Y2-Z2-FILLET", "done")]
+    assert rep.score["placed_ok"] == 1 and rep.score["max_pos_err_mm"] <= 5.0
+
+
 def test_a_long_block_taken_for_a_short_one_is_replanned_before_the_pick(tmp_path, monkeypatch):
     """Towers 145: an X1-Y3-Z2-FILLET (95 mm long) far from the camera was read as an
     X1-Y2-Z2-CHAMFER (63 mm), picked, placed and accepted at the CHAMFER's place.  The first

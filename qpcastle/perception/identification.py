@@ -49,8 +49,10 @@ def identify(
     plausible one gets 1-4 yaw hypotheses (the best-fitting yaw of the footprint and its
     footprint symmetries, less the template's own symmetries), refined in the plane and
     scored, the ``screen_keep`` best after ``screen_iterations`` steps (stage 1: the
-    segment and the template's coverage sampled at ``coarse_voxel``, the correspondences
-    from the template's lookup table, :mod:`.nearest_field`); the ``max_candidates`` best
+    segment and the template's coverage sampled at ``coarse_voxel``, the fitness from the
+    template's nearest-point lookup table, :mod:`.nearest_field`; the refinement keeps the
+    KD-tree's exact correspondences: the table's approximate ones shift the screened poses,
+    and a noisy fillet block ended 0.35 mm farther off); the ``max_candidates`` best
     of those screened within ``register_margin`` of the best are registered with kiss-icp
     and scored in full (stage 2) and the best score wins.
     A best fit below ``partial_below_fitness`` is searched again as a possible partial view
@@ -115,7 +117,7 @@ def identify(
         key = (t, pose, iterations)
         if key not in screened:
             field = nearest_field(t)
-            refined = _refine_planar(seg_coarse, t, pose, table_z, iterations, gate, field)
+            refined = _refine_planar(seg_coarse, t, pose, table_z, iterations, gate)
             fit, cov, _ = _score(
                 seg_coarse,
                 coarse_tree,

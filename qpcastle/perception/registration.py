@@ -49,10 +49,12 @@ class RegistrationSettings(StrictModel):
     convergence: float = Field(1e-5, gt=0)
     refine_iterations: int = Field(4, ge=0, description="planar point-to-point steps")
     final_iterations: int = Field(
-        16,
+        4,
         ge=0,
         description="planar point-to-point steps after kiss-icp, at most (they stop when a "
-        "step moves the pose less than 0.01 mm and 0.006 degrees)",
+        "step moves the pose less than 0.01 mm and 0.006 degrees; run to convergence, the "
+        "point-to-point objective pulls a small square block seen from two sides 3 degrees off "
+        "in yaw, while a noisy fillet block gains 2 mm: a point-to-plane step is the cure)",
     )
     inlier_distance: float = Field(0.004, gt=0, description="fitness: a point is explained")
     extent_tolerance: float = Field(0.012, gt=0, description="footprint and height pruning")

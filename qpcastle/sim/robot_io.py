@@ -65,10 +65,12 @@ class SimArm:
 
 
 class SimCamera:
-    """:class:`~qpcastle.cell.CameraInterface` of the world's RGB-D camera (depth noise on by
-    default).  :meth:`capture` returns a :class:`~qpcastle.cell.Frame`: colour, depth,
-    intrinsics, pose and time, without the segmentation of the simulator's
-    :class:`~qpcastle.sim.camera.CameraFrame` (ground truth, for evaluation only)."""
+    """:class:`~qpcastle.cell.CameraInterface` of one of the world's RGB-D cameras (depth noise
+    on by default): the fixed one, or with ``wrist`` the one on the gripper
+    (:class:`~qpcastle.sim.settings.WristCameraSettings`).  :meth:`capture` returns a
+    :class:`~qpcastle.cell.Frame`: colour, depth, intrinsics, pose and time, without the
+    segmentation of the simulator's :class:`~qpcastle.sim.camera.CameraFrame` (ground truth,
+    for evaluation only)."""
 
     def __init__(
         self,
@@ -77,8 +79,14 @@ class SimCamera:
         seed: int | None = 0,
         width: int | None = None,
         height: int | None = None,
+        wrist: bool = False,
     ):
-        cam = world.settings.camera
+        cam = world.settings.wrist_camera if wrist else world.settings.camera
+        if wrist and not cam.enabled:
+            raise ValueError("SimCamera: the world has no wrist camera (wrist_camera.enabled)")
+        if wrist:  # a short-range sensor: its own depth range, the same noise model
+            base = noise if noise is not None else DepthNoise()
+            noise = base.model_copy(update={"min_range": cam.min_range, "max_range": cam.max_range})
         self.world = world
         self.camera = RGBDCamera(
             world.model,

@@ -184,6 +184,32 @@ class CameraSettings(StrictModel):
         return pin.SE3(R, np.array(self.position, dtype=float))
 
 
+class WristCameraSettings(StrictModel):
+    """A small RGB-D camera on the gripper housing, for a second, close look at one block.
+
+    ``position`` (m) in the flange frame ``tool0``; the optical axis is the flange's z (along
+    the fingers: straight down when the gripper points down), image x along the flange's x
+    (the fingers' axis).  It sits beside the housing (0.13 x 0.06 x 0.09 m below the flange),
+    so the fingers lie off its axis; the self-filter removes what of them it sees.
+    """
+
+    name: str = "wrist"
+    enabled: bool = True
+    position: Vec3 = (0.0, 0.045, 0.08)
+    width: int = Field(640, ge=16, le=4096)
+    height: int = Field(480, ge=16, le=4096)
+    hfov: float = Field(1.2, gt=0, lt=np.pi, description="horizontal field of view (rad)")
+    min_range: float = Field(
+        0.07, ge=0, description="nearer: no depth (m; a short-range stereo camera's)"
+    )
+    max_range: float = Field(1.0, gt=0, description="farther: no depth (m)")
+
+    @property
+    def fovy(self) -> float:
+        """Vertical field of view (rad)."""
+        return 2.0 * float(np.arctan(np.tan(0.5 * self.hfov) * self.height / self.width))
+
+
 class ProtectiveStopSettings(StrictModel):
     """The controller's protective stop (a UR's): it halts a motion where the arm is, backs off
     a little and holds, as soon as the arm or the gripper is pushed off what it was commanded
@@ -237,6 +263,7 @@ class SimSettings(StrictModel):
     arm: ArmServoSettings = ArmServoSettings()
     gripper: GripperSettings = GripperSettings()
     camera: CameraSettings = CameraSettings()
+    wrist_camera: WristCameraSettings = WristCameraSettings()
     protective_stop: ProtectiveStopSettings = ProtectiveStopSettings()
 
     @model_validator(mode="after")

@@ -154,9 +154,19 @@ def build_world_spec(
         fovy=float(np.degrees(cam.fovy)),
         resolution=[cam.width, cam.height],
     )
+    wrist = settings.wrist_camera
+    if wrist.enabled:
+        # MuJoCo's camera looks along its -z with y up: -z on the flange's z, x on its x
+        spec.body("tool0").add_camera(
+            name=wrist.name,
+            pos=list(wrist.position),
+            quat=[0.0, 1.0, 0.0, 0.0],
+            fovy=float(np.degrees(wrist.fovy)),
+            resolution=[wrist.width, wrist.height],
+        )
     vis = spec.visual
-    vis.global_.offwidth = max(cam.width, 640)
-    vis.global_.offheight = max(cam.height, 480)
+    vis.global_.offwidth = max(cam.width, wrist.width, 640)
+    vis.global_.offheight = max(cam.height, wrist.height, 480)
     vis.quality.shadowsize = 1024  # facts.md 6: 4096 costs 3-5x the render time on the CPU
     vis.quality.offsamples = 0
     spec.worldbody.add_light(

@@ -274,6 +274,11 @@ class SupervisorSettings(StrictModel):
         conversion, timing, clearance checks), as a real arm does.
     planning_charge_s: simulated seconds charged per arm command instead of the measured
         planning compute (with ``perception_charge_s``: a repeatable run).
+    second_look_margin: a block read as one class by a margin below this (score units) over
+        a look-alike of its size is looked at again from the wrist camera, where the cell
+        has one (:mod:`qpcastle.supervisor.second_look`; 0: never).
+    second_look_height: the tcp's height above the table for that look (m; the camera,
+        0.07 m above the tcp, then sees the block from about this high).
     recovery: the recovery policies' budgets (:class:`RecoverySettings`).
     """
 
@@ -307,6 +312,8 @@ class SupervisorSettings(StrictModel):
     perception_charge_s: float | None = Field(None, gt=0, le=10)
     charge_planning: bool = True
     planning_charge_s: float | None = Field(None, ge=0, le=10)
+    second_look_margin: float = Field(0.05, ge=0, le=1)
+    second_look_height: float = Field(0.25, ge=0.15, le=0.5)
     recovery: RecoverySettings = RecoverySettings()
     skills: SkillSettings = SkillSettings()
 

@@ -40,6 +40,8 @@ class Context:
     clock: RobotClock
     q_home: np.ndarray
     book: TargetBook | None = None
+    #: the camera on the gripper, for second looks (:mod:`.second_look`); None: the cell has none
+    wrist: CameraInterface | None = None
 
     @classmethod
     def offline(

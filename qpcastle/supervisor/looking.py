@@ -2,7 +2,9 @@
 
 :class:`Observer` perceives the whole table (:meth:`Observer.perceive`), measures one block
 in a crop of a new frame (:meth:`Observer.measure`), locates a block a skill just moved
-(:meth:`Observer.locate`) and re-identifies a block of known class seen as another one.
+(:meth:`Observer.locate`) and re-identifies a block of known class seen as another one; a
+reading that cannot tell two look-alikes apart gets a second look from the wrist camera
+(:mod:`.second_look`).
 Every frame's compute is charged to the robot's clock (:class:`RobotClock`).
 """
 
@@ -17,6 +19,7 @@ from .context import Context
 from .motion import MotionError
 from .planner import Target, assign
 from .progress import TargetProgress
+from .second_look import SecondLook
 from .skills import Skills
 from .verify import measure_block
 from .world import xy_dist, xy_text
@@ -34,6 +37,7 @@ class Observer:
 
     def __init__(self, ctx: Context):
         self.c = ctx
+        self.second = SecondLook(ctx)
 
     def frame(self):
         """A new frame that can be read: one that cannot (dead, black, implausibly noisy:
@@ -85,6 +89,7 @@ class Observer:
         )
         foreign = c.book.foreign if c.book is not None else (lambda name: False)
         seen = c.world.perceived(obs, pts, c.motion.motion_s, foreign)
+        seen = self.second.settle(seen, label)
         c.log("SEEN", label, ", ".join(f"{o.class_name}/{o.face}" for o in seen) or "nothing")
         return seen
 

@@ -97,6 +97,7 @@ class Supervisor:
         log: EventLog,
         q_home: np.ndarray,
         open_width: float,
+        wrist: CameraInterface | None = None,
     ):
         s = settings
         clock = RobotClock(arm, s.perception_charge_s, s.planning_charge_s, s.charge_planning)
@@ -117,6 +118,7 @@ class Supervisor:
             log,
             clock,
             np.asarray(q_home, dtype=float),
+            wrist=wrist,
         )
         if design is not None:
             c.book = TargetBook(task, list(design), True, workcell)

@@ -227,6 +227,17 @@ def perception_table(d: dict, name: str = "perception_eval.json") -> list[str]:
             f"{_pct_ci(round(alone['class_accuracy'] * n), n, alone.get('class_accuracy_ci95'), 1)}"
             f" over {n} boxes.",
         ]
+    margin = d.get("rows", {}).get("detector+icp", {}).get("class_margin")
+    if margin and margin.get("errors") is not None:
+        low = margin["below"].get("0.05", {})
+        out += [
+            "",
+            "The class margin (the reading's lead over its best other class): of the "
+            f"{margin['errors']} blocks read as another class, {low.get('errors', 0)} were read "
+            f"by a margin below 0.05 (a second look's trigger; the true class the runner-up for "
+            f"{margin['errors_runner_up_true']}), as were {low.get('correct', 0)} of the "
+            f"{margin['correct']} read right.",
+        ]
     return out
 
 

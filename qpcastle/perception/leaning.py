@@ -241,11 +241,10 @@ def identify_free(
     rough = []
     for _, name, T0 in chosen:
         t = solid_template(name)
-        field = nearest_field(t)
-        T = refine_free(seg_coarse, t, T0, iterations=_ROUGH_STEPS, gate=gate, nearest=field)
+        T = refine_free(seg_coarse, t, T0, iterations=_ROUGH_STEPS, gate=gate)
         fit, cov, _ = score_pose(
             seg_coarse, coarse_tree, t, T, cam, inlier, view, label,
-            coarse_template(t, s.coarse_voxel), field,
+            coarse_template(t, s.coarse_voxel), nearest_field(t),
         )  # fmt: skip
         rough.append((fit * cov, name, T))
     rough.sort(key=lambda e: -e[0])

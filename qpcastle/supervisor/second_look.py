@@ -24,6 +24,8 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
+from ..model.blocks import BLOCK_CLASSES
+from ..perception.heaps import supports
 from ..perception.service import VisionService, similar_classes
 from ..perception.types import BlockObservation
 from .context import Context
@@ -34,6 +36,30 @@ __all__ = ["SecondLook"]
 
 #: The wrist's reading is the block's when its centre lies this near the first reading's (m).
 _SAME_BLOCK = 0.03
+#: A wrist reading replaces the first only if it covers this much of the template it sees.
+_MIN_COVERAGE = 0.8
+
+
+def _top(o: BlockObservation) -> float:
+    """The highest world z (m) of ``o``'s body box (block frame: x, y centred, z from 0 at
+    the bottom to the body's height)."""
+    X, Y, H = BLOCK_CLASSES[o.class_name].size
+    corners = np.array(
+        [(sx * X / 2, sy * Y / 2, z) for sx in (-1, 1) for sy in (-1, 1) for z in (0, H)]
+    )
+    return float(
+        (corners @ o.T_world_block.rotation.T)[:, 2].max() + o.T_world_block.translation[2]
+    )
+
+
+def _over(x: BlockObservation, o: BlockObservation, table_z: float) -> bool:
+    """Whether block ``x`` lies over block ``o``: resting on it (:func:`supports`), or its
+    centre within ``o``'s footprint and its top above ``o``'s (a block leaning on it)."""
+    if supports(o, x, table_z):
+        return True
+    reach = 0.5 * float(max(BLOCK_CLASSES[o.class_name].size[:2]))
+    d = float(np.linalg.norm(Skills.centre_xy(x) - Skills.centre_xy(o)))
+    return d < reach and _top(x) > _top(o) + 0.01
 
 
 class SecondLook:
@@ -48,9 +74,11 @@ class SecondLook:
         tr = self.c.world.track_of(o)
         return id(tr) if tr is not None else id(o)
 
-    def wanted(self, o: BlockObservation) -> bool:
+    def wanted(self, o: BlockObservation, others: list[BlockObservation] = ()) -> bool:
         """Whether ``o`` asks for a second look: a wrist camera, a margin below
-        ``second_look_margin`` to a look-alike, a class the task may use, not looked at yet."""
+        ``second_look_margin`` to a look-alike, a class the task may use, nothing of
+        ``others`` (the blocks seen with it) over it (a look from above sees less of a block
+        under another, not more), not looked at yet."""
         c = self.c
         if c.wrist is None or o.runner_up is None or o.class_margin >= c.s.second_look_margin:
             return False
@@ -58,6 +86,8 @@ class SecondLook:
             return False
         book = c.book
         if book is not None and not (book.possible(o.class_name) or book.possible(o.runner_up)):
+            return False
+        if any(x is not o and _over(x, o, c.table_z) for x in others):
             return False
         return self._key(o) not in self._looked
 
@@ -109,8 +139,15 @@ class SecondLook:
             return o
         new = min(near, key=lambda s: float(np.linalg.norm(Skills.centre_xy(s) - p)))
         verdict = f"{new.class_name}/{new.face} (margin {new.class_margin:.2f} to {new.runner_up})"
-        if not np.isfinite(new.class_margin) or new.class_margin <= o.class_margin:
-            c.log("SECOND_LOOK", label, f"{what}: the wrist reads {verdict}, no clearer: kept")
+        # the wrist settles between the two look-alikes, on a clean fit that compared them
+        clean = new.fitness >= c.s.verify_min_fitness and new.coverage >= _MIN_COVERAGE
+        if (
+            new.class_name not in (o.class_name, o.runner_up)
+            or not clean
+            or not np.isfinite(new.class_margin)
+            or new.class_margin <= o.class_margin
+        ):
+            c.log("SECOND_LOOK", label, f"{what}: the wrist reads {verdict}, not clearer: kept")
             return o
         c.log("SECOND_LOOK", label, f"{what} -> {verdict}")
         found = c.world.track(o, new)
@@ -123,6 +160,6 @@ class SecondLook:
         out = list(seen)
         order = sorted(range(len(out)), key=lambda i: out[i].class_margin)
         for i in order:
-            if self.wanted(out[i]):
+            if self.wanted(out[i], out):
                 out[i] = self.look(out[i], label)
         return out

@@ -62,3 +62,26 @@ def test_a_view_pose_looks_straight_down_from_the_set_height_above_the_block():
     xs = [T.rotation[:, 0] for T in poses]
     assert all(abs(float(xs[i] @ xs[(i + 1) % 4])) < 1e-9 for i in range(4))
     assert np.ptp([T.translation[:2] for T in poses], axis=0).max() < 1e-12
+
+
+def test_a_block_with_another_over_it_gets_no_look_from_above():
+    """The heap of tests/scenes/heap_upright_block_on_a_lying_square_block.yaml as the
+    camera reads it: the lying X2-Y2-Z2 under the X1-Y2-Z2, read as its fillet look-alike by
+    0.001.  From above the upper block hides it: no second look while that block is over it;
+    with the upper block gone, one."""
+    from qpcastle.model.blocks import BLOCK_CLASSES
+
+    z0 = 0.866
+    side = BLOCK_CLASSES["X2-Y2-Z2-FILLET"].resting_face("end_y+")
+    R = pin.utils.rotate("z", 0.4) @ side.R_face
+    lower = BlockObservation(
+        "X2-Y2-Z2-FILLET", "end_y+", pin.SE3(R, np.array([0.33, 0.45, z0 + side.height])),
+        0.9, 0.99, 0.95, 1.0, 900, None, "X2-Y2-Z2", 0.001,
+    )  # fmt: skip
+    upper = BlockObservation(
+        "X1-Y2-Z2", "upright", pin.SE3(pin.utils.rotate("z", 0.4), np.array([0.36, 0.46, 0.929])),
+        0.9, 0.99, 0.98, 1.0, 700, None, "X1-Y2-Z2-CHAMFER", 0.4,
+    )  # fmt: skip
+    look = _looker()
+    assert not look.wanted(lower, [lower, upper])
+    assert look.wanted(lower, [lower])

@@ -234,9 +234,9 @@ def perception_table(d: dict, name: str = "perception_eval.json") -> list[str]:
             "",
             "The class margin (the reading's lead over its best other class): of the "
             f"{margin['errors']} blocks read as another class, {low.get('errors', 0)} were read "
-            f"by a margin below 0.05 (a second look's trigger; the true class the runner-up for "
-            f"{margin['errors_runner_up_true']}), as were {low.get('correct', 0)} of the "
-            f"{margin['correct']} read right.",
+            f"by a margin below 0.05 (where the supervisor asks for a second look), as were "
+            f"{low.get('correct', 0)} of the {margin['correct']} read right; the true class was "
+            f"the runner-up of {margin['errors_runner_up_true']} of the {margin['errors']}.",
         ]
     return out
 

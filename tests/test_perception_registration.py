@@ -183,3 +183,25 @@ def test_the_class_margin_is_the_gap_to_the_best_other_class():
     alone = identify(seg, TABLE_Z, distinct_templates((whole.runner_up,)), CAMERA)
     assert alone.class_name == whole.runner_up and alone.class_margin == np.inf
     assert abs((whole.score - alone.score) - whole.class_margin) < 0.03
+
+
+@pytest.mark.parametrize(
+    "true, other", [("X1-Y2-Z2-CHAMFER", "X1-Y2-Z2"), ("X1-Y2-Z2", "X1-Y2-Z2-CHAMFER")]
+)
+def test_the_top_profile_tells_a_chamfered_block_from_a_plain_one(true, other):
+    """A block's segment (1 mm depth noise) confirms its own template's upward faces at its
+    pose (agreement above 0.95) and not its look-alike's at the same pose: the chamfer's
+    slope lies up to 18.5 mm below the plain top over a quarter of the footprint."""
+    from qpcastle.perception.profile import profile_agreement
+
+    x, y, yaw = 0.35, 0.45, 0.4
+    seg = _seen(get_template(true, "upright"), x, y, yaw, sigma=0.001, seed=5)
+    tree = cKDTree(seg[:, :2])
+    T = pin.SE3(_rz(yaw), np.array([x, y, TABLE_Z]))
+
+    def agreement(name):
+        t = get_template(name, "upright")
+        return profile_agreement(tree, seg[:, 2], t, T, CAMERA, 0.0008, 0.0015)
+
+    assert agreement(true) > 0.95
+    assert agreement(other) < 0.85

@@ -12,6 +12,7 @@ from scipy.spatial import cKDTree
 from .footprint import SHORTFALL_WEIGHT, hypotheses, plausible, segment_features
 from .nearest_field import nearest_field
 from .pointcloud import voxel_downsample
+from .profile import profile_agreement
 from .registration import (
     RegistrationResult,
     RegistrationSettings,
@@ -74,12 +75,15 @@ def identify(
     evidence and the image's): a class the image rules out (p = 0.001) needs a score 0.35
     better than one it is sure of, while two classes the image cannot tell apart are ranked by
     geometry alone.  Classes below ``prior_prune`` are not tried when another is plausible.
-    The returned score stays the geometric one.
+    A registered fit's value also gains ``profile_weight`` (agreement - 1) from its top's
+    profile (:func:`~qpcastle.perception.profile.profile_agreement`: do the segment's heights
+    confirm the template's upward faces), the feature that tells look-alikes apart weighed on
+    its own.  The returned score stays the geometric one.
 
     The result names the best other class (``runner_up``) and by how much the winner's
-    ranking value (score plus prior term) beats that class's best (``class_margin``; a class
-    not registered counts with its screened value): a small margin to a look-alike is a
-    reading a second look may settle.
+    ranking value (score plus prior and profile terms) beats that class's best
+    (``class_margin``; a class not registered counts with its screened value): a small
+    margin to a look-alike is a reading a second look may settle.
     """
     if camera_position is None and view is not None:
         camera_position = view.camera_position
@@ -103,9 +107,27 @@ def identify(
     # registered once
     screened: dict = {}
     registered: dict = {}
-    # the best ranking value (score + prior term) of each class: registered, else screened
+    # the best ranking value (score + prior and profile terms) of each class: registered,
+    # else screened (no profile term)
     registered_value: dict[str, float] = {}
     screened_value: dict[str, float] = {}
+
+    seg_xy_tree = cKDTree(seg[:, :2]) if s.profile_weight > 0 else None
+    profile_value: dict = {}
+
+    def profile_term(t: Template, r: RegistrationResult) -> float:
+        """profile_weight (agreement - 1) of a registered fit (0 without a verdict)."""
+        if seg_xy_tree is None:
+            return 0.0
+        key = (t, r.x, r.y, r.yaw)
+        if key not in profile_value:
+            T = r.T_world_block * t.T_template_block.inverse()
+            a = profile_agreement(
+                seg_xy_tree, seg[:, 2], coarse(t, s.coarse_voxel), T, camera_position,
+                s.depth_sigma_0, s.depth_sigma_2, view, label,
+            )  # fmt: skip
+            profile_value[key] = 0.0 if a is None else s.profile_weight * (a - 1.0)
+        return profile_value[key]
 
     def bonus_of(class_name: str) -> float:
         return _prior_term(prior, class_name, s)
@@ -173,7 +195,7 @@ def identify(
                     label=label,
                 )
             r = registered[t, pose]
-            value = r.score + bonus(t)
+            value = r.score + bonus(t) + profile_term(t, r)
             name = t.class_name
             registered_value[name] = max(registered_value.get(name, -np.inf), value)
             if best is None or value > best[0]:
@@ -197,5 +219,5 @@ def identify(
     if not others:
         return best
     runner_up = max(others, key=others.get)
-    margin = best.score + bonus_of(best.class_name) - others[runner_up]
+    margin = value.get(best.class_name, best.score) - others[runner_up]
     return dataclasses.replace(best, runner_up=runner_up, class_margin=max(float(margin), 0.0))

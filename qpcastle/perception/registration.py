@@ -34,6 +34,7 @@ __all__ = [
     "register",
     "score_pose",
     "template_tree",
+    "visible_surface",
     "wrap_yaw",
 ]
 
@@ -91,6 +92,9 @@ class RegistrationSettings(StrictModel):
     )
     screen_iterations: int = Field(1, ge=0, description="planar steps before the first cut")
     screen_keep: int = Field(8, ge=1, description="hypotheses kept after the first cut")
+    depth_sigma_0: float = Field(
+        0.0008, ge=0, description="the camera's depth noise: sigma = sigma_0 + sigma_2 r^2 (m)"
+    )
     depth_sigma_2: float = Field(
         0.0015, ge=0, description="the camera's depth noise: sigma = sigma_0 + sigma_2 r^2 (1/m)"
     )
@@ -109,6 +113,12 @@ class RegistrationSettings(StrictModel):
         "when fits are ranked",
     )
     prior_min: float = Field(1e-3, gt=0, le=1, description="the prior's floor in that term")
+    profile_weight: float = Field(
+        0.2,
+        ge=0,
+        description="a registered fit's ranking value gains profile_weight (agreement - 1) "
+        "from its top's profile (perception/profile.py; 0: not weighed)",
+    )
     prior_prune: float = Field(
         0.0,
         ge=0,
@@ -313,6 +323,32 @@ def _score(
     )  # fmt: skip
 
 
+def visible_surface(
+    surface: Template,
+    T_world_template: pin.SE3,
+    camera_position: np.ndarray | None,
+    view: SceneView | None = None,
+    label: int = -1,
+) -> tuple[np.ndarray, np.ndarray]:
+    """(points (P, 3), normals (P, 3)), world, of ``surface`` at ``T_world_template`` that the
+    camera at ``camera_position`` can see: facing it, not behind the template's own surface
+    nor, given ``view``, behind another object than segment ``label`` (all of them without a
+    camera)."""
+    R = T_world_template.rotation
+    pts = surface.points @ R.T + T_world_template.translation
+    nrm = surface.normals @ R.T
+    if camera_position is None:
+        return pts, nrm
+    keep = np.einsum("ij,ij->i", nrm, camera_position - pts) > 0
+    pts, nrm = pts[keep], nrm[keep]
+    keep = self_visible(pts, camera_position, surface.spacing)
+    pts, nrm = pts[keep], nrm[keep]
+    if view is not None:
+        keep = ~view.occluded(pts, label)
+        pts, nrm = pts[keep], nrm[keep]
+    return pts, nrm
+
+
 def score_pose(
     seg: np.ndarray,
     seg_tree: cKDTree,
@@ -344,16 +380,7 @@ def score_pose(
     fitness = float(ok.mean()) if len(d) else 0.0
     rmse = float(np.sqrt(np.mean(d[ok] ** 2))) if ok.any() else np.inf
     surface = template if surface is None else surface
-    pts_world = surface.points @ R.T + origin
-    if camera_position is not None:
-        # the template points the camera can see: facing it, not behind the template's own
-        # surface, not behind another object of the frame
-        n_world = surface.normals @ R.T
-        facing = np.einsum("ij,ij->i", n_world, camera_position - pts_world) > 0
-        pts_world = pts_world[facing]
-        pts_world = pts_world[self_visible(pts_world, camera_position, surface.spacing)]
-        if view is not None:
-            pts_world = pts_world[~view.occluded(pts_world, label)]
+    pts_world, _ = visible_surface(surface, T_world_template, camera_position, view, label)
     if len(pts_world) == 0:
         return fitness, 0.0, rmse
     dt, _ = seg_tree.query(pts_world, distance_upper_bound=inlier)

@@ -169,7 +169,8 @@ def test_the_prior_moves_the_choice_between_look_alikes_by_its_log_ratio_only(ro
     """Fits are ranked by score + prior_weight ln max(p, prior_min): between two look-alike
     classes whose fits score a gap apart, a prior whose weighted log-ratio exceeds the gap
     reads the class that fits worse, one below it does not, and no prior overturns a gap
-    beyond prior_weight ln(1 / prior_min) (a class the geometry rules out stays out)."""
+    beyond prior_weight ln(1 / prior_min) (a class the geometry rules out stays out).  The
+    top-profile term is off here: it adds a gap of its own to the ranking."""
     from qpcastle.perception import VisionService
     from qpcastle.perception.identification import identify
     from qpcastle.perception.registration import RegistrationSettings
@@ -180,7 +181,7 @@ def test_the_prior_moves_the_choice_between_look_alikes_by_its_log_ratio_only(ro
     pts, _ = service.points(frame, world.arm_qpos(), 0.09)
     cam = frame.T_world_camera.translation
     z = service.workcell.table.top_z
-    s = RegistrationSettings()
+    s = RegistrationSettings(profile_weight=0.0)
     w, reach = s.prior_weight, s.prior_weight * np.log(1.0 / s.prior_min)
 
     def prior(winner, loser, log_ratio):  # p(loser) / p(winner) = exp(log_ratio)
@@ -195,20 +196,20 @@ def test_the_prior_moves_the_choice_between_look_alikes_by_its_log_ratio_only(ro
         d = np.abs(pts[:, :2] - truth[k].translation[:2])
         seg = pts[(d[:, 0] < half[0]) & (d[:, 1] < half[1])]
         pair = (scene.blocks[k].class_name, other)
-        alone = {n: identify(seg, z, distinct_templates((n,)), cam).score for n in pair}
+        alone = {n: identify(seg, z, distinct_templates((n,)), cam, s).score for n in pair}
         both = distinct_templates(pair)
         winner, loser = sorted(pair, key=lambda n: -alone[n])
         gap = alone[winner] - alone[loser]
-        assert identify(seg, z, both, cam).class_name == winner == pair[0]
+        assert identify(seg, z, both, cam, s).class_name == winner == pair[0]
         if gap + 0.03 < reach:
             branches.add("within reach")
-            flipped = identify(seg, z, both, cam, prior=prior(winner, loser, (gap + 0.03) / w))
+            flipped = identify(seg, z, both, cam, s, prior=prior(winner, loser, (gap + 0.03) / w))
             assert flipped.class_name == loser
             assert flipped.score == pytest.approx(alone[loser], abs=0.02)  # stays geometric
-            held = identify(seg, z, both, cam, prior=prior(winner, loser, (gap - 0.03) / w))
+            held = identify(seg, z, both, cam, s, prior=prior(winner, loser, (gap - 0.03) / w))
             assert held.class_name == winner
         else:
             branches.add("beyond reach")
             certain = {loser: 1.0, winner: 0.0}
-            assert identify(seg, z, both, cam, prior=certain).class_name == winner
+            assert identify(seg, z, both, cam, s, prior=certain).class_name == winner
     assert branches == {"within reach", "beyond reach"}

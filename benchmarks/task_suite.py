@@ -89,14 +89,15 @@ DEFAULT_JSON = Path(__file__).resolve().parent / "results" / "task_suite.json"
 
 
 def warm_up() -> None:
-    """A worker's set-up, once: every registration template built and the shipped detector
-    and classifier loaded (all are cached in the process), so that no run pays for them."""
+    """A worker's set-up, once: every registration template and its lookup table built and the
+    shipped detector and classifier loaded (all are cached in the process), so that no run
+    pays for them."""
     from qpcastle.perception.classifier import DEFAULT_CLASSIFIER_WEIGHTS, BlockClassifier
     from qpcastle.perception.detector import DEFAULT_WEIGHTS, Detector
-    from qpcastle.perception.templates import distinct_templates
+    from qpcastle.perception.identification import prepare
     from qpcastle.run import load_weights
 
-    distinct_templates()
+    prepare()
     load_weights(DEFAULT_WEIGHTS, Detector)
     load_weights(DEFAULT_CLASSIFIER_WEIGHTS, BlockClassifier)
 

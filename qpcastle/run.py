@@ -399,11 +399,11 @@ def _load_weights(path: str, mtime_ns: int, cls):
 
 
 def _warm_up(vision, camera) -> None:
-    """Build the templates and run the detector once before the clock starts (what a robot
-    does at boot, not per frame)."""
-    from .perception.templates import all_templates
+    """Build the templates and their lookup tables and run the detector once before the clock
+    starts (what a robot does at boot, not per frame)."""
+    from .perception.identification import prepare
 
-    all_templates()
+    prepare(vision.settings.registration.coarse_voxel)
     if vision.detector is not None:
         cam = camera.camera
         rgb = np.zeros((cam.height, cam.width, 3), dtype=np.uint8)

@@ -9,6 +9,7 @@ import dataclasses
 import numpy as np
 from scipy.spatial import cKDTree
 
+from ..model.blocks import BLOCK_CLASSES
 from .footprint import SHORTFALL_WEIGHT, hypotheses, plausible, segment_features
 from .nearest_field import nearest_field
 from .pointcloud import voxel_downsample
@@ -20,10 +21,10 @@ from .registration import (
     _score,
     register,
 )
-from .templates import Template, coarse, distinct_templates
+from .templates import Template, coarse, distinct_templates, solid_template
 from .visibility import SceneView
 
-__all__ = ["identify"]
+__all__ = ["identify", "prepare"]
 
 
 def _prior_term(prior: dict[str, float] | None, class_name: str, s: RegistrationSettings) -> float:
@@ -31,6 +32,17 @@ def _prior_term(prior: dict[str, float] | None, class_name: str, s: Registration
     if prior is None:
         return 0.0
     return s.prior_weight * float(np.log(max(prior.get(class_name, 0.0), s.prior_min)))
+
+
+def prepare(coarse_voxel: float | None = None) -> None:
+    """Build, once per process, what the search reads for every template: the templates
+    (every class and face, and every solid), their coarse samples and their nearest-point
+    lookup tables (about 3 s and 60 MB on this machine: a robot does it at boot, not within a
+    frame's time)."""
+    voxel = RegistrationSettings().coarse_voxel if coarse_voxel is None else coarse_voxel
+    for t in distinct_templates() + [solid_template(n) for n in BLOCK_CLASSES]:
+        coarse(t, voxel)
+        nearest_field(t)
 
 
 def identify(
@@ -138,7 +150,6 @@ def identify(
     def screen(t: Template, pose, iterations: int):
         key = (t, pose, iterations)
         if key not in screened:
-            field = nearest_field(t)
             refined = _refine_planar(seg_coarse, t, pose, table_z, iterations, gate)
             fit, cov, _ = _score(
                 seg_coarse,
@@ -151,7 +162,7 @@ def identify(
                 view,
                 label,
                 coarse(t, s.coarse_voxel),
-                field,
+                nearest_field(t),
             )
             screened[key] = (fit * cov, t, refined)
         return screened[key]
@@ -209,7 +220,7 @@ def identify(
         again = search(s.shortfall_weight, s.partial_shift, lying)
         if again is not None:
             gain = again.score - best.score
-            gain += _prior_term(prior, again.class_name, s) - _prior_term(prior, best.class_name, s)
+            gain += bonus_of(again.class_name) - bonus_of(best.class_name)
             if gain > s.partial_margin:
                 best = again
     if best is None:

@@ -216,16 +216,14 @@ def _refine_planar(
     table_z: float,
     iterations: int,
     gate: float,
-    nearest=None,
 ) -> tuple[float, float, float]:
     """``pose`` (x, y, yaw of the template frame on the table at ``table_z``; m, rad) after at
     most ``iterations`` planar point-to-point steps: each pairs the segment points (N, 3,
     world) with their nearest template points within ``gate`` (m) and solves the 2-D Kabsch
     problem of their xy; it stops early when a step moves the pose less than
-    ``_CONVERGED_M`` and ``_CONVERGED_RAD``, or when fewer than 10 pairs are found.
-    nearest: as in :func:`score_pose`."""
+    ``_CONVERGED_M`` and ``_CONVERGED_RAD``, or when fewer than 10 pairs are found."""
     x, y, yaw = pose
-    tree = template_tree(template) if nearest is None else nearest
+    tree = template_tree(template)
     for _ in range(iterations):
         R = _rz(yaw)
         previous = yaw
@@ -269,7 +267,6 @@ def refine_free(
     iterations: int = 15,
     gate: float = 0.004,
     damping: float = 1e-6,
-    nearest=None,
 ) -> pin.SE3:
     """The template frame freed from the table: a 6-DoF point-to-plane refinement of a
     registered pose, for a block that may not rest flat (seated askew on the studs below).
@@ -281,9 +278,9 @@ def refine_free(
     template; the rotation centre is the template origin (on the table, below the block).
     Only the points the camera sees enter, so a side not seen leaves the motion along it to
     the damping.  Returns ``T_world_template`` refined (unchanged when fewer than 20 pairs are
-    found).  nearest: as in :func:`score_pose`.
+    found).
     """
-    tree = template_tree(template) if nearest is None else nearest
+    tree = template_tree(template)
     seg = np.asarray(segment, dtype=float).reshape(-1, 3)
     T = pin.SE3(T_world_template)
     for _ in range(iterations):

@@ -41,15 +41,8 @@ _MIN_COVERAGE = 0.8
 
 
 def _top(o: BlockObservation) -> float:
-    """The highest world z (m) of ``o``'s body box (block frame: x, y centred, z from 0 at
-    the bottom to the body's height)."""
-    X, Y, H = BLOCK_CLASSES[o.class_name].size
-    corners = np.array(
-        [(sx * X / 2, sy * Y / 2, z) for sx in (-1, 1) for sy in (-1, 1) for z in (0, H)]
-    )
-    return float(
-        (corners @ o.T_world_block.rotation.T)[:, 2].max() + o.T_world_block.translation[2]
-    )
+    """The highest world z (m) of ``o``'s box, studs included."""
+    return float(BLOCK_CLASSES[o.class_name].box_points(o.T_world_block)[:, 2].max())
 
 
 def _over(x: BlockObservation, o: BlockObservation, table_z: float) -> bool:

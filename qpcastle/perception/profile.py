@@ -27,9 +27,8 @@ import numpy as np
 import pinocchio as pin
 from scipy.spatial import cKDTree
 
-from .registration import visible_surface
 from .templates import Template
-from .visibility import SceneView
+from .visibility import SceneView, visible_surface
 
 __all__ = ["profile_agreement"]
 

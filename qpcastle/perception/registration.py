@@ -25,7 +25,7 @@ from scipy.spatial import cKDTree
 from ..model.config_io import StrictModel
 from .pointcloud import voxel_downsample
 from .templates import Template
-from .visibility import SceneView, self_visible
+from .visibility import SceneView, visible_surface
 
 __all__ = [
     "RegistrationResult",
@@ -34,7 +34,6 @@ __all__ = [
     "register",
     "score_pose",
     "template_tree",
-    "visible_surface",
     "wrap_yaw",
 ]
 
@@ -318,32 +317,6 @@ def _score(
         seg, seg_tree, template, pin.SE3(_rz(yaw), np.array([x, y, table_z])),
         camera_position, inlier, view, label, surface, nearest,
     )  # fmt: skip
-
-
-def visible_surface(
-    surface: Template,
-    T_world_template: pin.SE3,
-    camera_position: np.ndarray | None,
-    view: SceneView | None = None,
-    label: int = -1,
-) -> tuple[np.ndarray, np.ndarray]:
-    """(points (P, 3), normals (P, 3)), world, of ``surface`` at ``T_world_template`` that the
-    camera at ``camera_position`` can see: facing it, not behind the template's own surface
-    nor, given ``view``, behind another object than segment ``label`` (all of them without a
-    camera)."""
-    R = T_world_template.rotation
-    pts = surface.points @ R.T + T_world_template.translation
-    nrm = surface.normals @ R.T
-    if camera_position is None:
-        return pts, nrm
-    keep = np.einsum("ij,ij->i", nrm, camera_position - pts) > 0
-    pts, nrm = pts[keep], nrm[keep]
-    keep = self_visible(pts, camera_position, surface.spacing)
-    pts, nrm = pts[keep], nrm[keep]
-    if view is not None:
-        keep = ~view.occluded(pts, label)
-        pts, nrm = pts[keep], nrm[keep]
-    return pts, nrm
 
 
 def score_pose(

@@ -15,7 +15,9 @@ import numpy as np
 import pinocchio as pin
 from scipy import ndimage
 
-__all__ = ["SceneView", "seen_through", "self_visible"]
+from .templates import Template
+
+__all__ = ["SceneView", "seen_through", "self_visible", "visible_points", "visible_surface"]
 
 #: z-buffer cell edge, in template point spacings (a coarser grid has no gaps between points).
 _CELL_SPACINGS = 1.6
@@ -143,6 +145,46 @@ class SceneView:
         return out | (p[:, 2] <= self.floor_z)
 
 
+def visible_points(
+    points: np.ndarray,
+    normals: np.ndarray,
+    camera_position: np.ndarray,
+    spacing: float,
+    view: SceneView | None = None,
+    label: int = -1,
+) -> tuple[np.ndarray, np.ndarray]:
+    """(points, normals) of a surface (world ``points`` (P, 3), m, outward ``normals``,
+    sampled every ``spacing``) that the camera at ``camera_position`` can see: facing it, not
+    behind the surface's own points nor, given ``view``, behind another object than segment
+    ``label``."""
+    keep = np.einsum("ij,ij->i", normals, camera_position - points) > 0
+    points, normals = points[keep], normals[keep]
+    keep = self_visible(points, camera_position, spacing)
+    points, normals = points[keep], normals[keep]
+    if view is not None:
+        keep = ~view.occluded(points, label)
+        points, normals = points[keep], normals[keep]
+    return points, normals
+
+
+def visible_surface(
+    surface: Template,
+    T_world_template: pin.SE3,
+    camera_position: np.ndarray | None,
+    view: SceneView | None = None,
+    label: int = -1,
+) -> tuple[np.ndarray, np.ndarray]:
+    """(points (P, 3), normals (P, 3)), world, of template ``surface`` at
+    ``T_world_template`` that the camera at ``camera_position`` can see
+    (:func:`visible_points`; all of them without a camera)."""
+    R = T_world_template.rotation
+    pts = surface.points @ R.T + T_world_template.translation
+    nrm = surface.normals @ R.T
+    if camera_position is None:
+        return pts, nrm
+    return visible_points(pts, nrm, camera_position, surface.spacing, view, label)
+
+
 def seen_through(frame, points: np.ndarray, normals: np.ndarray, spacing: float) -> float:
     """The fraction of a surface's camera-facing, not self-hidden points (world ``points``
     (P, 3), m, outward ``normals``, sampled every ``spacing``) that the camera of ``frame``
@@ -158,10 +200,7 @@ def seen_through(frame, points: np.ndarray, normals: np.ndarray, spacing: float)
     view = dataclasses.replace(
         SceneView.from_frame(frame, np.full(np.shape(depth), -1), -np.inf), depth=near
     )
-    cam = view.camera_position
-    facing = np.einsum("ij,ij->i", normals, cam - points) > 0
-    p = points[facing]
-    p = p[self_visible(p, cam, spacing)]
+    p, _ = visible_points(points, normals, view.camera_position, spacing)
     if len(p) == 0:
         return 0.0
     return float(view.beyond(p).mean())

@@ -1,14 +1,17 @@
 """Trajectory benchmark: the report's constant-speed law, our ruckig path timing and TOPP-RA on
-the same joint paths, under the same limits.
+the same joint paths, under the same limits; and the pick and place sequences as the tasks run
+them, blended into one move against stopped at every waypoint.
 
-    python benchmarks/traj_compare.py [--quick] --json PATH [--plot PNG]
+    python benchmarks/traj_compare.py [--quick] [--acceleration A --jerk J] --json PATH [--plot PNG]
 
 Moves: the tasks' own (transfers from the spawn area to the final stand by Bézier paths that go
 around the shoulder axis, vertical approaches and landings, 45-degree re-orientations, homing
 joint moves) plus a fixed random set of table-top lines.  Every Cartesian move is converted once
 to a JointPath with the QP IK; each timing law then times that same joint path.
 
-Limits for every method: the UR5 speed limits, 8 rad/s^2 and 80 rad/s^3 on every joint.
+Limits for every method: the UR5 speed limits and, on every joint, the acceleration and jerk
+limits of config/robot.yaml (18 rad/s^2, 400 rad/s^3), or those given (the earlier reports
+used 8 and 80).
 Ratios are peak |value| / limit over all samples of a 1 kHz resampling (jerk: finite differences
 of the acceleration); null where the method has no such limit.  Path deviation: distance of the
 FK tcp position from the Cartesian polyline of the path (mm).
@@ -31,12 +34,19 @@ from tracking_paths import Q_HOME  # noqa: E402
 
 from qpcastle.ik import make_solver  # noqa: E402
 from qpcastle.model import RobotModel  # noqa: E402
+from qpcastle.model.robot import load_robot_settings  # noqa: E402
 from qpcastle.traj import JointPath, KinematicLimits  # noqa: E402
 from qpcastle.traj import paths as P  # noqa: E402
 from qpcastle.traj import task_paths as TP  # noqa: E402
 from qpcastle.traj.convert import to_joint_path  # noqa: E402
 from qpcastle.traj.settings import load_traj_settings  # noqa: E402
-from qpcastle.traj.timing import constant_speed, ruckig_joint_move, ruckig_path  # noqa: E402
+from qpcastle.traj.timing import (  # noqa: E402
+    SpeedZone,
+    constant_speed,
+    limit_ratios,
+    ruckig_joint_move,
+    ruckig_path,
+)
 
 EVAL_HZ = 1000.0
 
@@ -227,6 +237,146 @@ def run_toppra(move: Move, limits: KinematicLimits):
     return t, jt(t), jt(t, 1), jt(t, 2), dt, (True, True, False)
 
 
+# ----------------------------------------------------------------------------------------
+# blended sequences: a pick and a place as the tasks run them, as one move and stopped at
+# every waypoint
+#: The pick's slow end of the descent (skills settings slow_descent, descent_speed) and the
+#: landing line a place rises and lands on (traj.yaml path.landing), the retreat after a
+#: release (retreat_height), the lift of the curves.
+SEQ_DESCENT, SEQ_DESCENT_SPEED, SEQ_LANDING, SEQ_RETREAT, SEQ_LIFT = 0.04, 0.15, 0.025, 0.10, 0.12
+
+
+class Sequence:
+    """One pick or place: its waypoints' pieces (Cartesian paths, in order) and the speed
+    zone of its end (length m, speed m/s; None: none).  ``blended`` is the one path through
+    them; the stopped variant times each piece from rest to rest (the last piece gets the
+    zone's cap over its length when it is the zone)."""
+
+    def __init__(self, name, kind, pieces, blended, end_zone):
+        self.name, self.kind, self.pieces, self.blended = name, kind, pieces, blended
+        self.end_zone = end_zone
+
+
+def make_sequences(robot, n: int, seed: int = 12) -> list[Sequence]:
+    """``n`` picks (from above the last place, retreated, onto a lying block's grasp on the
+    table: transfer, then the slow vertical end) and ``n`` places (from that grasp: up the
+    landing line, transfer, down the landing line onto a stand place)."""
+    rng = np.random.default_rng(seed)
+    top = robot.workcell.table.top_z
+    r_keep = load_ik_keepout_radius()
+    seqs: list[Sequence] = []
+    for k in range(n):
+        a = _spawn_point(rng, robot)
+        b = STAND[k % len(STAND)]
+        c = STAND[(k + 5) % len(STAND)]
+        grasp = P.grasp_pose(a[0], a[1], top + 0.02, rng.uniform(-np.pi / 2, np.pi / 2))
+        start = P.grasp_pose(c[0], c[1], top + 0.03 + SEQ_RETREAT, np.pi / 2)
+        place = P.grasp_pose(b[0], b[1], top + 0.05, np.pi / 2)
+        above = TP.approach_path(grasp, SEQ_DESCENT)
+        curve = TP.transfer_path(robot, start, above.start, SEQ_LIFT, r_keep, eased=True)
+        seqs.append(
+            Sequence(
+                f"pick_{k}",
+                "pick",
+                [curve, above],
+                TP.transfer_path(robot, start, grasp, SEQ_LIFT, r_keep, land=SEQ_DESCENT),
+                (SEQ_DESCENT, SEQ_DESCENT_SPEED),
+            )
+        )
+        up = TP.retreat_path(grasp, SEQ_LANDING)
+        down = TP.approach_path(place, SEQ_LANDING)
+        curve = TP.transfer_path(robot, up.end, down.start, SEQ_LIFT, r_keep, eased=True)
+        blended = TP.transfer_path(
+            robot, grasp, place, SEQ_LIFT, r_keep, rise=SEQ_LANDING, land=SEQ_LANDING
+        )
+        seqs.append(Sequence(f"place_{k}", "place", [up, curve, down], blended, None))
+    return seqs
+
+
+def load_ik_keepout_radius() -> float:
+    from qpcastle.ik.settings import load_ik_settings
+
+    return load_ik_settings().keepout.r_shoulder
+
+
+def _zone(jp: JointPath, end_zone, whole: bool = False) -> list[SpeedZone]:
+    """The end zone of ``jp`` (its last end_zone[0] m, or all of it if ``whole``)."""
+    if end_zone is None:
+        return []
+    s0 = 0.0 if whole else max(0.0, jp.length - end_zone[0])
+    return [SpeedZone(s0, jp.length, end_zone[1])]
+
+
+def bench_sequences(robot, seqs: list[Sequence], limits: KinematicLimits) -> dict:
+    """Each sequence converted by the QP IK (the stopped pieces each from the last one's
+    end) and timed by ruckig_path, blended and stopped: durations, the limit ratios on the
+    samples, the path deviation of the blended move (mm), and the peak tcp speed in the
+    end zone (m/s)."""
+    settings = load_traj_settings()
+    qp, analytic = make_solver("qp", robot), make_solver("analytic", robot)
+    rows = []
+    for i, sq in enumerate(seqs):
+        res = analytic.solve(sq.blended.start, Q_HOME)
+        if not res.success:
+            continue
+        try:
+            jp = to_joint_path(sq.blended, qp, res.q, settings.path)
+            blended = ruckig_path(jp, limits, EVAL_HZ, settings.ruckig, _zone(jp, sq.end_zone))
+            stopped, q = [], res.q
+            for k, piece in enumerate(sq.pieces):
+                jpk = to_joint_path(piece, qp, q, settings.path)
+                last = k == len(sq.pieces) - 1
+                zones = _zone(jpk, sq.end_zone, whole=True) if last else []
+                stopped.append(ruckig_path(jpk, limits, EVAL_HZ, settings.ruckig, zones))
+                q = jpk.q[-1]
+        except ValueError as exc:
+            print(f"  skipped {sq.name}: {exc}", file=sys.stderr)
+            continue
+        r = limit_ratios(blended, limits)
+        zone_speed = None
+        if sq.end_zone is not None:
+            p = np.array([robot.fk(qq).translation for qq in blended.q])
+            v = np.linalg.norm(np.diff(p, axis=0), axis=1) * EVAL_HZ
+            low = p[1:, 2] <= sq.blended.end.translation[2] + sq.end_zone[0] - 1e-4
+            zone_speed = float(v[low].max())
+        rows.append(
+            {
+                "name": sq.name,
+                "kind": sq.kind,
+                "blended_s": blended.duration,
+                "stopped_s": float(sum(t.duration for t in stopped)),
+                "vel_ratio": r["velocity"],
+                "acc_ratio": r["acceleration"],
+                "jerk_ratio": r["jerk"],
+                "path_dev_mm": _path_deviation_mm(robot, jp, blended.q),
+                "zone_peak_speed_m_s": zone_speed,
+                "stops": len(sq.pieces) - 1,
+            }
+        )
+        print(f"  sequences: {i + 1}/{len(seqs)}", end="\r", file=sys.stderr, flush=True)
+    print("  sequences: done            ", file=sys.stderr)
+    out = {}
+    for kind in ("pick", "place", "all"):
+        sel = [r for r in rows if kind == "all" or r["kind"] == kind]
+        if not sel:
+            continue
+        b = sum(r["blended_s"] for r in sel)
+        s = sum(r["stopped_s"] for r in sel)
+        speeds = [r["zone_peak_speed_m_s"] for r in sel if r["zone_peak_speed_m_s"] is not None]
+        out[kind] = {
+            "sequences": len(sel),
+            "blended_s": b,
+            "stopped_s": s,
+            "blended_over_stopped": b / s,
+            "max_vel_ratio": max(r["vel_ratio"] for r in sel),
+            "max_acc_ratio": max(r["acc_ratio"] for r in sel),
+            "max_jerk_ratio": max(r["jerk_ratio"] for r in sel),
+            "max_path_dev_mm": max(r["path_dev_mm"] for r in sel),
+            "zone_peak_speed_m_s": max(speeds) if speeds else None,
+        }
+    return {"summary": out, "rows": rows}
+
+
 METHODS = {"constant_speed": run_constant_speed, "ruckig": run_ruckig, "toppra": run_toppra}
 
 
@@ -278,10 +428,11 @@ def print_table(result: dict) -> None:
     from rich.table import Table
 
     res = result["methods"]
+    lim = result["limits"]
     ref = res.get("toppra", {}).get("total_duration_s")
     t = Table(
-        title=f"Timing laws on {res['ruckig']['paths']} moves (UR5 speeds, 8 rad/s², "
-        "80 rad/s³), ratios on 1 kHz samples"
+        title=f"Timing laws on {res['ruckig']['paths']} moves (UR5 speeds, "
+        f"{lim['acceleration']:g} rad/s², {lim['jerk']:g} rad/s³), ratios on 1 kHz samples"
     )
     for c in (
         "method",
@@ -311,7 +462,26 @@ def print_table(result: dict) -> None:
             f(r["max_path_dev_mm"], "{:.4f}"),
             f(r["mean_compute_ms"], "{:.2f}"),
         )
-    Console(width=130).print(t)
+    console = Console(width=130)
+    console.print(t)
+    seq = Table(title="Pick and place sequences: one blended move against stopped at waypoints")
+    for c in ("sequence", "n", "blended s", "stopped s", "ratio", "vel", "acc", "jerk", "dev mm"):
+        seq.add_column(c, justify="right")
+    seq.add_column("zone peak m/s", justify="right")
+    for kind, r in result["sequences"].items():
+        seq.add_row(
+            kind,
+            str(r["sequences"]),
+            f(r["blended_s"], "{:.2f}"),
+            f(r["stopped_s"], "{:.2f}"),
+            f(r["blended_over_stopped"]),
+            f(r["max_vel_ratio"]),
+            f(r["max_acc_ratio"]),
+            f(r["max_jerk_ratio"]),
+            f(r["max_path_dev_mm"], "{:.4f}"),
+            f(r["zone_peak_speed_m_s"]),
+        )
+    console.print(seq)
 
 
 def plot(robot, moves, limits, path: Path) -> None:
@@ -370,18 +540,28 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--quick", action="store_true", help="small move set (under a minute)")
     p.add_argument("--json", type=Path, required=True)
     p.add_argument("--plot", type=Path, help="PNG of q, qd, qdd, jerk of one transfer")
+    p.add_argument("--acceleration", type=float, help="rad/s^2 (default: config/robot.yaml)")
+    p.add_argument("--jerk", type=float, help="rad/s^3 (default: config/robot.yaml)")
     args = p.parse_args(argv)
     robot = RobotModel()
-    limits = KinematicLimits.from_robot(robot, acceleration=8.0, jerk=80.0)
+    limits = KinematicLimits.from_robot(
+        robot, load_robot_settings(), acceleration=args.acceleration, jerk=args.jerk
+    )
+    acc, jerk = float(limits.acceleration.max()), float(limits.jerk.max())
     t0 = time.perf_counter()
     n_task, n_random = (2, 4) if args.quick else (8, 24)
     print(f"building moves ({n_task} per task kind, {n_random} random)", file=sys.stderr)
     moves = make_moves(robot, n_random=n_random, n_task=n_task)
     methods, per_move = bench(robot, moves, limits)
+    n_seq = 3 if args.quick else 12
+    print(f"building {n_seq} picks and {n_seq} places", file=sys.stderr)
+    sequences = bench_sequences(robot, make_sequences(robot, n_seq), limits)
     result = {
         "methods": methods,
+        "sequences": sequences["summary"],
         "moves": per_move,
-        "limits": {"velocity": limits.velocity.tolist(), "acceleration": 8.0, "jerk": 80.0},
+        "sequence_rows": sequences["rows"],
+        "limits": {"velocity": limits.velocity.tolist(), "acceleration": acc, "jerk": jerk},
         "machine": machine_info() | {"wall_s": time.perf_counter() - t0, "quick": args.quick},
         "provenance": provenance(None, sys.argv[1:] if argv is None else list(argv)),
     }

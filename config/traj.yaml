@@ -22,10 +22,17 @@ constant_speed:
 ruckig:
   control_rate_hz: 500.0
   # ruckig_path keeps the shortest verified of: TOPP (accelerations x each scale) smoothed by a
-  # moving average of the path speed over each width (s), and one constant-limit ruckig profile
+  # moving average of the path speed over each width, and constant-limit ruckig profiles (the
+  # path's limits at each quantile); widths in units of the acceleration ramp time
+  # tau = max_j a_j / J_j (0.045 s at config/robot.yaml's 18 rad/s^2 and 400 rad/s^3)
   method: best            # best | topp_smoothed | uniform
-  smoothing_widths_s: [0.1, 0.14, 0.2, 0.26]
-  topp_acceleration_scales: [1.0, 0.9]
+  smoothing_widths: [1.0, 1.33, 2.0]
+  topp_acceleration_scales: [1.0]
+  uniform_quantiles: [0.0, 0.5]
+  # a candidate over a limit is slowed where it is (local time warps, each reaching warp_width
+  # around the excess) before it is stretched as a whole
+  warps: 8
+  warp_width: 1.0
   # grid in s: points per path sample interval, clipped
   grid_per_sample: 2
   grid_min: 200

@@ -222,19 +222,31 @@ def test_the_carried_block_where_it_was_seen_is_left_out(motion, monkeypatch):
 
 
 def test_a_landing_line_takes_the_faster_of_low_and_default_lift(motion, monkeypatch):
-    """0.6 m onto a 25 mm landing line: the 0.08 m curve bends sharply onto the line, which it
-    meets at speed, and takes 1.33 s against 0.98 s at 0.25 m; 0.1 m onto one, the low curve
-    is the faster (0.65 against 0.91 s).  Without the line the lowest lift that clears."""
+    """Onto a 25 mm landing line the lowest lift that clears and the default lift are both
+    timed (a low curve bends sharply onto the line, which it meets at speed) and the faster
+    is taken; without the line only the lowest that clears is.  0.48 m and 0.1 m moves."""
     s = motion.traj.path
     z = Z0 + 0.06
     far = grasp_pose(0.30, 0.70, z, 0.0), grasp_pose(0.78, 0.62, z + 0.04, 0.0)
     near = grasp_pose(0.50, 0.75, z, 0.0), grasp_pose(0.60, 0.70, z + 0.04, 0.0)
-    land = s.landing
-    assert _planned_lift(motion, monkeypatch, *far, [], land=land) == pytest.approx(s.bezier_lift)
-    assert _planned_lift(motion, monkeypatch, *near, [], land=land) == pytest.approx(
-        min(s.low_lifts)
-    )
-    assert _planned_lift(motion, monkeypatch, *far, []) == pytest.approx(min(s.low_lifts))
+    real = motion._convert
+    for ends, kw in ((far, {"land": s.landing}), (near, {"land": s.landing}), (far, {})):
+        timed = []
+
+        def convert(path, *a, _timed=timed, **k):
+            traj = real(path, *a, **k)
+            _timed.append(traj.duration)
+            return traj
+
+        monkeypatch.setattr(motion, "_convert", convert)
+        lift = _planned_lift(motion, monkeypatch, *ends, [], **kw)
+        if kw:
+            assert len(timed) == 2  # min(low_lifts) and bezier_lift
+            assert lift == pytest.approx(
+                min(s.low_lifts) if timed[0] <= timed[1] else s.bezier_lift
+            )
+        else:
+            assert len(timed) == 1 and lift == pytest.approx(min(s.low_lifts))
 
 
 def test_the_fallback_joint_move_is_refused_where_it_sweeps_the_arm_into_the_table(motion):

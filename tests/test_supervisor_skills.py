@@ -399,8 +399,9 @@ def test_a_block_picked_off_two_columns_comes_down_on_a_vertical_line_and_lifts_
     X1-Y1-Z2s was stopped in its transfer (a 1.5 mm lag; a finger pushed open to 61 mm):
     the low curve over the castle still turns the wrist as the pads pass the block's top,
     6 mm from its sides.  The grasp now ends on a vertical line at the grasp's orientation
-    that starts with the pads' lower edges 10 mm above the body; the block is held across
-    its 31 mm and lifted off the columns, which stay where they stood."""
+    that starts with the pads' lower edges 10 mm above the body, the end of the transfer
+    itself taken at most at the descent speed; the block is held across its 31 mm and
+    lifted off the columns, which stay where they stood."""
     from qpcastle.perception.service import VisionService
     from qpcastle.sim.robot_io import SimCamera
     from qpcastle.supervisor.verify import measure_block
@@ -425,25 +426,32 @@ def test_a_block_picked_off_two_columns_comes_down_on_a_vertical_line_and_lifts_
     m = measure_block(VisionService(ROBOT), frame, world.arm_qpos(), 0.09, lintel, target)
     assert m is not None and m.pos_err_mm < 2.0
     sk = _skills(world)
-    moves = []
-    for name in ("transfer", "line"):
-        real = getattr(sk.motion, name)
+    executed = []
+    real_execute = sk.motion.arm.execute
 
-        def rec(*a, _real=real, _name=name, **k):
-            T0 = sk.motion.tcp_pose()
-            out = _real(*a, **k)
-            moves.append((_name, T0, sk.motion.tcp_pose()))
-            return out
+    def record(traj, *a, **k):
+        executed.append(traj)
+        return real_execute(traj, *a, **k)
 
-        setattr(sk.motion, name, rec)
+    sk.motion.arm.execute = record
     held = sk.pick(m.observation(lintel))
     assert abs(held.width - 0.031) < 0.001
-    kind, T0, T1 = moves[-1]  # the move that ended the descent
-    assert kind == "line"
-    assert np.linalg.norm(T1.translation[:2] - T0.translation[:2]) < 5e-4  # vertical
-    assert np.rad2deg(np.linalg.norm(pin.log3(T0.rotation.T @ T1.rotation))) < 0.5
+    traj = executed[-1]  # the move that ended the descent: the transfer, blended into it
+    assert np.all(traj.qd[-1] == 0.0)  # at rest where the gripper closes
+    p = np.array([ROBOT.fk(q).translation for q in traj.q])
+    R_end = ROBOT.fk(traj.q[-1]).rotation
     body_top = before[f"block_4_{lintel}"].translation[2] + BLOCK_CLASSES[lintel].size[2]
-    assert (T0.translation[2] - 0.012) - body_top > 0.0095  # the pads start above it
+    # the pads' lower edges (12 mm below the tcp) 9.5 mm above the body and below: on a
+    # vertical line at the grasp's orientation, at most descent_speed
+    low = p[:, 2] - 0.012 <= body_top + 0.0095
+    assert low.sum() > 50
+    assert np.max(np.linalg.norm(p[low, :2] - p[-1, :2], axis=1)) < 5e-4
+    for k in np.flatnonzero(low)[::10]:
+        R = ROBOT.fk(traj.q[k]).rotation
+        assert np.rad2deg(np.linalg.norm(pin.log3(R.T @ R_end))) < 0.5
+    speed = np.linalg.norm(np.diff(p, axis=0), axis=1) / np.diff(traj.t)
+    assert speed[low[1:]].max() <= SkillSettings().descent_speed * 1.01
+    assert speed.max() > 2 * SkillSettings().descent_speed  # it did not crawl all the way
     sk.motion.line(lifted(sk.motion.tcp_pose(), 0.05))
     after = block_poses(world)
     assert (

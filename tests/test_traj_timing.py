@@ -9,6 +9,7 @@ from qpcastle.ik import make_solver
 from qpcastle.traj import JointPath, JointTrajectory, KinematicLimits
 from qpcastle.traj.settings import RuckigSettings
 from qpcastle.traj.timing import (
+    SpeedZone,
     check_position_limits,
     constant_speed,
     ruckig_joint_move,
@@ -151,6 +152,48 @@ def test_ruckig_path_within_15_percent_of_toppra(transfer, transfer_traj, limits
     )
     optimal = inst.compute_trajectory(0.0, 0.0).duration
     assert transfer_traj.duration <= 1.15 * optimal
+
+
+def test_local_warps_are_shorter_than_a_global_stretch(transfer, limits):
+    """Slowing a candidate only where it exceeds a limit ends sooner than stretching all of it
+    (the same candidates, warps off), and meets every limit."""
+    warped = ruckig_path(transfer, limits, EVAL_HZ)
+    stretched = ruckig_path(transfer, limits, EVAL_HZ, RuckigSettings(warps=0))
+    assert max(ratios(warped, limits)) <= 1.0 + RATIO_TOL
+    assert warped.duration < 0.98 * stretched.duration
+
+
+def test_a_speed_zone_caps_the_tcp_speed_and_beats_stopping_before_it(robot, limits):
+    """A 0.15 m vertical descent whose last 40 mm are capped at 0.15 m/s: in the zone the tcp
+    never exceeds 0.15 m/s (FK, 1 kHz), the limits hold, the end is at rest; as one move it
+    is shorter than stopping 40 mm above and coming down the rest at half the limits (the
+    pick's descent before blending: velocity, acceleration and jerk limits x 0.5, 0.25,
+    0.125)."""
+    top = robot.workcell.table.top_z
+    T_top, T_mid = grasp_pose(0.3, 0.6, top + 0.17, 0.4), grasp_pose(0.3, 0.6, top + 0.06, 0.4)
+    T_end = grasp_pose(0.3, 0.6, top + 0.02, 0.4)
+    path = line_path(robot, T_top, T_end)
+    zone = SpeedZone(path.length - 0.04, path.length, 0.15)
+    traj = ruckig_path(path, limits, EVAL_HZ, zones=[zone])
+    assert max(ratios(traj, limits)) <= 1.0 + RATIO_TOL
+    p = np.array([robot.fk(q).translation for q in traj.q])
+    speed = np.linalg.norm(np.diff(p, axis=0), axis=1) * EVAL_HZ
+    in_zone = p[1:, 2] <= T_mid.translation[2] + 1e-6
+    assert in_zone.sum() > 100
+    assert speed[in_zone].max() <= 0.15 * 1.01  # m/s, finite differences of the FK
+    assert speed[~in_zone].max() > 0.3  # and faster before it
+    np.testing.assert_allclose(p[-1], T_end.translation, atol=1e-6)
+    first = ruckig_path(line_path(robot, T_top, T_mid), limits, EVAL_HZ)
+    slow = limits.scaled(0.5, 0.25, 0.125)
+    second = ruckig_path(line_path(robot, T_mid, T_end), slow, EVAL_HZ)
+    assert traj.duration < first.duration + second.duration
+
+
+def test_a_speed_zone_is_validated():
+    with pytest.raises(ValueError, match="max_speed"):
+        SpeedZone(0.0, 0.1, 0.0)
+    with pytest.raises(ValueError, match="s0 <= s1"):
+        SpeedZone(0.2, 0.1, 0.1)
 
 
 def test_constant_speed_at_approach_speed_is_slower_than_ruckig(transfer, transfer_traj):

@@ -29,7 +29,7 @@ from ..traj import KinematicLimits, LinePath, to_joint_path
 from ..traj.convert import PathInfeasible
 from ..traj.settings import TrajSettings
 from ..traj.task_paths import transfer_path
-from ..traj.timing import ruckig_joint_move, ruckig_path
+from ..traj.timing import SpeedZone, ruckig_joint_move, ruckig_path
 from .clearance import Carried, Obstacle, clears
 
 __all__ = ["Motion", "MotionError", "ProtectiveStop"]
@@ -50,6 +50,16 @@ def _best_plan(plans: list[tuple]) -> tuple:
     from the joint limits, else the one ending farthest from them."""
     good = [p for p in plans if p[0] >= 1.0]
     return min(good, key=lambda p: p[1]) if good else max(plans, key=lambda p: p[0])
+
+
+def _end_zone(jp, zone) -> tuple[SpeedZone, ...]:
+    """The :class:`SpeedZone` over the last ``zone[0]`` (m) of the joint path ``jp``'s
+    parameter at ``zone[1]`` m/s (none if ``zone`` is None).  A transfer's landing line is
+    vertical at the target's orientation, so along it s is the tcp's height above the
+    target."""
+    if zone is None:
+        return ()
+    return (SpeedZone(max(0.0, jp.length - zone[0]), jp.length, zone[1]),)
 
 
 class MotionError(RuntimeError):
@@ -230,7 +240,9 @@ class Motion:
             raise ProtectiveStop(f"protective stop in a {kind} move: {out.stopped}")
         return out
 
-    def _convert(self, path, speed: float = 1.0):
+    def _convert(self, path, speed: float = 1.0, end_zone: tuple[float, float] | None = None):
+        """``path`` to joints from the arm's configuration and timed (limits x ``speed``; the
+        last ``end_zone[0]`` m at most ``end_zone[1]`` m/s, see :func:`_end_zone`)."""
         q0 = self.arm.joint_positions()
         try:
             jp = to_joint_path(path, self.solver, q0, self.traj.path)
@@ -238,7 +250,8 @@ class Motion:
             qs = np.array2string(q0, precision=3, separator=", ")
             raise MotionError(f"path not followable from q = {qs}: {exc}") from None
         limits = self.limits if speed == 1.0 else self.limits.scaled(speed, speed**2, speed**3)
-        return ruckig_path(jp, limits, self.traj.ruckig.control_rate_hz)
+        rate = self.traj.ruckig.control_rate_hz
+        return ruckig_path(jp, limits, rate, self.traj.ruckig, _end_zone(jp, end_zone))
 
     def lines_followable(self, q0: np.ndarray, poses: list[pin.SE3]) -> bool:
         """Whether the IK can follow straight lines from the tcp pose of ``q0`` (rad) through
@@ -328,6 +341,7 @@ class Motion:
         rise: float = 0.0,
         land: float = 0.0,
         skip: Callable[[Obstacle], bool] | None = None,
+        land_speed: float | None = None,
     ) -> pin.SE3:
         """A long move to ``targets`` (one pose, or equivalent poses to choose from, e.g. the
         two grasps of a symmetric gripper): the Bézier transfer that keeps the wrist centre out
@@ -345,8 +359,11 @@ class Motion:
         without the line 0.82 and 0.95 s).  Among the candidates whose curve the IK can
         follow, the one ending farthest from the joint limits (wrist 3 winds up over many
         moves) wins.  If no curve can be followed: straight up to the safe height, a joint
-        move there, straight down (:meth:`_high_joint_transfer`).  Returns the pose moved
-        to.
+        move there, straight down (:meth:`_high_joint_transfer`).  ``land_speed`` (m/s): the
+        landing line is taken at most this fast, within the one move (a
+        :class:`~qpcastle.traj.timing.SpeedZone`: the arm keeps its speed down to the line
+        instead of stopping above it).  Returns the pose moved to; a protective stop on the
+        way carries it as ``target``.
 
         Raises:
             MotionError: no candidate can be reached either way (nothing has moved).
@@ -362,16 +379,21 @@ class Motion:
             obstacles = self._known(skip)
             carried = carried or self._open_gripper(gripper_width)
             gap = self.traj.path.obstacle_clearance
+        zone = (land, land_speed) if land > 0.0 and land_speed is not None else None
         plans, notes = self._transfer_plans(
-            cands, T0, h, checked, rise, land, carried, obstacles, gap
+            cands, T0, h, checked, rise, land, carried, obstacles, gap, zone
         )
         if plans:
             _, _, T, traj, k = _best_plan(plans)
-            self._run(traj, gripper_width, "transfer", f" (lift {k:.2f} m)")
+            try:
+                self._run(traj, gripper_width, "transfer", f" (lift {k:.2f} m)")
+            except ProtectiveStop as exc:
+                exc.target = T
+                raise
             return T
         return self._fallback_transfer(cands, gripper_width, notes, carried)
 
-    def _transfer_plans(self, cands, T0, h, checked, rise, land, carried, obstacles, gap):
+    def _transfer_plans(self, cands, T0, h, checked, rise, land, carried, obstacles, gap, zone):
         """The curves' plans (joint-limit margin in rad, duration in s, target, trajectory,
         lift in m), one per candidate in turn until one ends 1 rad from the limits, and the
         refusals of the candidates with none."""
@@ -379,7 +401,7 @@ class Motion:
         lines = rise > 0.0 or land > 0.0
         for T in cands:
             found, err = self._transfer_curves(
-                T0, T, h, checked, lines, rise, land, carried, obstacles, gap
+                T0, T, h, checked, lines, rise, land, carried, obstacles, gap, zone
             )
             if not found:
                 notes.append(err)
@@ -390,10 +412,13 @@ class Motion:
                 break
         return plans, notes
 
-    def _transfer_curves(self, T0, T, h, checked, lines, rise, land, carried, obstacles, gap):
+    def _transfer_curves(
+        self, T0, T, h, checked, lines, rise, land, carried, obstacles, gap, zone=None
+    ):
         """The transfer curves from ``T0`` to ``T`` (world tcp poses) the IK can follow, as
         (joint trajectory, lift in m): the lowest ``checked`` lift whose curve clears the
-        obstacles (and ``h`` too, with lines), else ``h`` unchecked; and the last refusal."""
+        obstacles (and ``h`` too, with lines), else ``h`` unchecked; and the last refusal.
+        ``zone``: (length m, speed m/s) of the path's end taken at most that fast."""
         found, err, h_tried = [], "", False
         # the lowest that clears and can be followed (and h, with lines); none clears: h,
         # as without obstacles
@@ -409,7 +434,7 @@ class Motion:
                 if check and not self._clears(path, carried, obstacles, gap):
                     continue
                 h_tried = h_tried or k == h
-                found.append((self._convert(path), k))
+                found.append((self._convert(path, end_zone=zone), k))
                 if not lines or k >= h:
                     break
             except (MotionError, ValueError) as exc:

@@ -61,23 +61,37 @@ class ConstantSpeedSettings(StrictModel):
 
 
 class RuckigSettings(StrictModel):
-    """Jerk-limited timing (:mod:`qpcastle.traj.timing`).
+    r"""Jerk-limited timing (:mod:`qpcastle.traj.timing`).
 
     ``ruckig_path`` keeps the shortest verified candidate (``method`` "best") of: the
     time-optimal acceleration-limited parameterisation (accelerations scaled by each of
     ``topp_acceleration_scales``) smoothed by a moving average of ṡ(t) over each of
-    ``smoothing_widths_s`` ("topp_smoothed"), and one ruckig profile with constant s-limits
-    ("uniform").  Its grid in s has ``grid_per_sample`` points per path sample interval,
+    ``smoothing_widths`` ("topp_smoothed"), and ruckig profiles with constant s-limits, the
+    path's pointwise limits at each of ``uniform_quantiles`` ("uniform").  A candidate over a
+    limit is slowed where it exceeds it, up to ``warps`` times, each slow-down reaching
+    ``warp_width`` around the excess, before it is stretched as a whole.  Widths are in units
+    of the acceleration ramp time :math:`\tau = \max_j a_j / J_j` of the limits timed (the
+    time a joint's jerk limit takes to bring it to its acceleration limit), so that they scale
+    with the limits.  Its grid in s has ``grid_per_sample`` points per path sample interval,
     clipped to [grid_min, grid_max].
     """
 
     control_rate_hz: float = Field(500.0, gt=0)
     method: Literal["best", "topp_smoothed", "uniform"] = "best"
-    smoothing_widths_s: list[Annotated[float, Field(gt=0)]] = Field(
-        [0.1, 0.14, 0.2, 0.26], min_length=1
+    smoothing_widths: list[Annotated[float, Field(gt=0)]] = Field(
+        [1.0, 1.33, 2.0], min_length=1, description="moving-average widths (tau)"
     )
-    topp_acceleration_scales: list[Annotated[float, Field(gt=0, le=1)]] = Field(
-        [1.0, 0.9], min_length=1
+    topp_acceleration_scales: list[Annotated[float, Field(gt=0, le=1)]] = Field([1.0], min_length=1)
+    uniform_quantiles: list[Annotated[float, Field(ge=0, le=1)]] = Field(
+        [0.0, 0.5],
+        min_length=1,
+        description="the constant-limit profiles' s-limits: these quantiles along the path",
+    )
+    warps: int = Field(
+        8, ge=0, description="local time warps of a candidate before a global stretch"
+    )
+    warp_width: float = Field(
+        1.0, gt=0, description="a warp's slow-down reaches this far (tau) around an excess"
     )
     grid_per_sample: int = Field(2, ge=1)
     grid_min: int = Field(200, ge=2)

@@ -33,6 +33,8 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Sequence
+from dataclasses import dataclass
 
 import numpy as np
 import ruckig
@@ -43,6 +45,7 @@ from .settings import RuckigSettings
 from .trajectory import JointTrajectory
 
 __all__ = [
+    "SpeedZone",
     "constant_speed",
     "ruckig_path",
     "ruckig_joint_move",
@@ -60,6 +63,33 @@ _RATIO_MAX = 1.0 - 1e-9
 _MAX_STRETCHES = 60
 #: A candidate timing longer than this many samples is dropped (a degenerate profile).
 _MAX_SAMPLES = 2_000_000
+
+
+@dataclass(frozen=True)
+class SpeedZone:
+    """A stretch ``[s0, s1]`` of a path (in its parameter s) taken at a path speed of at
+    most ``max_speed`` (units of s per second: m/s along a Cartesian path without rotation),
+    e.g. the last centimetres of a descent onto a block, within a move that keeps its speed
+    up to there."""
+
+    s0: float
+    s1: float
+    max_speed: float
+
+    def __post_init__(self):
+        if not (math.isfinite(self.s0) and math.isfinite(self.s1) and self.s0 <= self.s1):
+            raise ValueError(f"SpeedZone: need finite s0 <= s1, got {self.s0}, {self.s1}")
+        if not (math.isfinite(self.max_speed) and self.max_speed > 0.0):
+            raise ValueError(f"SpeedZone: max_speed must be finite and > 0, got {self.max_speed}")
+
+
+def _zone_cap(zones, s: np.ndarray) -> np.ndarray:
+    """The path-speed cap at each s: the smallest of the zones that hold it, else inf."""
+    cap = np.full(np.shape(s), np.inf)
+    for z in zones:
+        inside = (s >= z.s0 - 1e-12) & (s <= z.s1 + 1e-12)
+        cap[inside] = np.minimum(cap[inside], z.max_speed)
+    return cap
 
 
 # ----------------------------------------------------------------------------------------
@@ -199,7 +229,7 @@ def constant_speed(
 
 # ----------------------------------------------------------------------------------------
 # timing of a joint path: s(t)
-def _topp_profile(path: JointPath, limits: KinematicLimits, n: int):
+def _topp_profile(path: JointPath, limits: KinematicLimits, n: int, zones=()):
     r"""Time-optimal path parameterisation under the velocity and acceleration limits only
     (TOPP by reachability analysis, as TOPP-RA), rest to rest.  On a grid s_0..s_n with
     x = ṡ² and a constant u = s̈ on each interval (:math:`x_{i+1} = x_i + 2 u_i \Delta s`),
@@ -211,7 +241,8 @@ def _topp_profile(path: JointPath, limits: KinematicLimits, n: int):
     :math:`[-(q''_j/q'_j)\, x - a_j/|q'_j|,\; -(q''_j/q'_j)\, x + a_j/|q'_j|]`: lines in x.
     The backward pass gives the largest controllable x_i: every pair of a lower and an upper
     line, with :math:`0 \le x_i + 2 u \Delta s \le K_{i+1}`, bounds x from above.  The forward
-    pass then takes the largest u at each step.  Returns (s grid, ṡ on it).
+    pass then takes the largest u at each step.  In a :class:`SpeedZone` ṡ is also capped
+    by the zone's speed.  Returns (s grid, ṡ on it).
     """
     s = np.linspace(0.0, path.length, n + 1)
     ds = s[1] - s[0]
@@ -219,7 +250,7 @@ def _topp_profile(path: JointPath, limits: KinematicLimits, n: int):
     d1 = np.where(np.abs(d1) < _D1_FLOOR, np.where(d1 < 0.0, -_D1_FLOOR, _D1_FLOOR), d1)
     slope = -d2 / d1
     half = limits.acceleration / np.abs(d1)
-    xv = ((limits.velocity / np.abs(d1)) ** 2).min(axis=1)
+    xv = np.minimum(((limits.velocity / np.abs(d1)) ** 2).min(axis=1), _zone_cap(zones, s) ** 2)
     k2 = 1.0 / (2.0 * ds)
     # lower lines (slope, intercept): the joints' (slope, -half) and -x / (2 ds); upper lines:
     # (slope, +half) and (K_{i+1} - x) / (2 ds), the last intercept set in the backward pass
@@ -265,28 +296,50 @@ def _smoothed(path: JointPath, sg: np.ndarray, sdg: np.ndarray, w: float, dt: fl
     k = max(1, int(round(w / dt)))
     sd = np.convolve(np.interp(t, tg, sdg), np.full(k, 1.0 / k))
     sd[0] = sd[-1] = 0.0
+    return _from_speed(path.length, sd, dt)
+
+
+def _from_speed(length: float, sd: np.ndarray, dt: float):
+    """Samples (t, s, ṡ, s̈) from the path speed ṡ at t = k dt (at rest at both ends): s its
+    trapezoidal integral, scaled (with ṡ) to end at ``length``; s̈ its central differences,
+    zero at the ends."""
     s = np.concatenate([[0.0], np.cumsum(0.5 * (sd[1:] + sd[:-1]) * dt)])
-    f = path.length / s[-1]
+    f = length / s[-1]
     s *= f
-    sd *= f
+    sd = sd * f
     sdd = np.gradient(sd, dt)
     sdd[0] = sdd[-1] = 0.0
     return np.arange(s.size) * dt, s, sd, sdd
 
 
-def _uniform_profile(path: JointPath, limits: KinematicLimits, n: int, dt: float):
+def _uniform_profile(
+    path: JointPath,
+    limits: KinematicLimits,
+    n: int,
+    dt: float,
+    quantile: float = 0.0,
+    zones=(),
+):
     r"""One ruckig profile of s (offline: ``Ruckig(1, dt)``, ``calculate`` into a
-    ``Trajectory`` with ``DurationDiscretization.Discrete``, ``at_time``) with the constant
-    s-limits :math:`\min_{s, j} v_j/|q'_j|`, :math:`\min a_j/|q'_j|`, :math:`\min J_j/|q'_j|`
-    along the path (on a grid of n intervals); the curvature terms q'' ṡ², 3 q'' ṡ s̈ + q''' ṡ³
-    are left to the verification.  Exact for a straight joint path.  Samples (t, s, ṡ, s̈)."""
+    ``Trajectory`` with ``DurationDiscretization.Discrete``, ``at_time``) with constant
+    s-limits: of the path's pointwise s-limits :math:`\min_j v_j/|q'_j(s)|`,
+    :math:`\min_j a_j/|q'_j(s)|`, :math:`\min_j J_j/|q'_j(s)|` (on a grid of n intervals),
+    their ``quantile`` along the path.  Quantile 0 (the smallest) keeps every limit but the
+    curvature terms q'' ṡ², 3 q'' ṡ s̈ + q''' ṡ³, left to the verification, and is exact for
+    a straight joint path; above 0 the verification's local warps slow the profile where it
+    exceeds them.  A :class:`SpeedZone` caps the pointwise velocity limit in it.  Samples
+    (t, s, ṡ, s̈)."""
     sg = np.linspace(0.0, path.length, n + 1)
     inv = 1.0 / np.maximum(np.abs(path(sg, 1)), _D1_FLOOR)
     otg, inp, tr = ruckig.Ruckig(1, dt), ruckig.InputParameter(1), ruckig.Trajectory(1)
     inp.current_position, inp.target_position = [0.0], [path.length]
-    inp.max_velocity = [float((limits.velocity * inv).min())]
-    inp.max_acceleration = [float((limits.acceleration * inv).min())]
-    inp.max_jerk = [float((limits.jerk * inv).min())]
+
+    def at(lim: np.ndarray, cap: np.ndarray | float = np.inf) -> float:
+        return float(np.quantile(np.minimum((lim * inv).min(axis=1), cap), quantile))
+
+    inp.max_velocity = [at(limits.velocity, _zone_cap(zones, sg))]
+    inp.max_acceleration = [at(limits.acceleration)]
+    inp.max_jerk = [at(limits.jerk)]
     inp.duration_discretization = ruckig.DurationDiscretization.Discrete
     if otg.calculate(inp, tr) != ruckig.Result.Working:
         raise RuntimeError("ruckig_path: ruckig found no profile with constant s-limits")
@@ -297,12 +350,10 @@ def _uniform_profile(path: JointPath, limits: KinematicLimits, n: int, dt: float
     return t, S[:, 0], S[:, 1], S[:, 2]
 
 
-def _hermite_resample(t, s, v, a, c, dt):
-    """s(τ), ṡ, s̈ at τ = k dt / c (k = 0..K, the last one the end) from the quintic Hermite
-    interpolant of the samples (t, s, ṡ, s̈); returns (k dt, s, ṡ / c, s̈ / c²): the same
-    motion along the path, c times slower."""
-    K = max(1, math.ceil(t[-1] * c / dt - 1e-9))
-    tau = np.minimum(np.arange(K + 1) * dt / c, t[-1])
+def _hermite_at(t, s, v, a, tau):
+    """s, ṡ, s̈ at the times ``tau`` (within [t_0, t_K]) of the quintic Hermite interpolant
+    of the samples (t, s, ṡ, s̈): on each interval the quintic that matches the position,
+    velocity and acceleration at both ends."""
     i = np.clip(np.searchsorted(t, tau, side="right") - 1, 0, t.size - 2)
     h = t[i + 1] - t[i]
     x = tau - t[i]
@@ -313,9 +364,72 @@ def _hermite_resample(t, s, v, a, c, dt):
     sn = p0 + v0 * x + 0.5 * a0 * x**2 + c3 * x**3 + c4 * x**4 + c5 * x**5
     vn = v0 + a0 * x + 3 * c3 * x**2 + 4 * c4 * x**3 + 5 * c5 * x**4
     an = a0 + 6 * c3 * x + 12 * c4 * x**2 + 20 * c5 * x**3
-    sn = np.maximum.accumulate(np.clip(sn, 0.0, s[-1]))
+    return np.maximum.accumulate(np.clip(sn, 0.0, s[-1])), vn, an
+
+
+def _hermite_resample(t, s, v, a, c, dt):
+    """s(τ), ṡ, s̈ at τ = k dt / c (k = 0..K, the last one the end) from the quintic Hermite
+    interpolant of the samples (t, s, ṡ, s̈); returns (k dt, s, ṡ / c, s̈ / c²): the same
+    motion along the path, c times slower."""
+    K = max(1, math.ceil(t[-1] * c / dt - 1e-9))
+    tau = np.minimum(np.arange(K + 1) * dt / c, t[-1])
+    sn, vn, an = _hermite_at(t, s, v, a, tau)
     sn[-1], vn[-1], an[-1] = s[-1], 0.0, 0.0
     return np.arange(K + 1) * dt, sn, np.maximum(vn, 0.0) / c, an / c**2
+
+
+def _box(x: np.ndarray, k: int) -> np.ndarray:
+    """Centred moving average of ``x`` over ``k`` samples (ends held at their values)."""
+    if k <= 1:
+        return x
+    pad = np.concatenate([np.full(k, x[0]), x, np.full(k, x[-1])])
+    return np.convolve(pad, np.full(k, 1.0 / k), mode="same")[k:-k]
+
+
+def _sample_need(
+    traj: JointTrajectory,
+    limits: KinematicLimits,
+    sd: np.ndarray | None = None,
+    cap: np.ndarray | None = None,
+) -> np.ndarray:
+    r"""Per sample, the slow-down :math:`\max(r_v, \sqrt{r_a}, \sqrt[3]{r_j})` that brings it
+    within the limits (r: the ratio |value| / limit of the worst joint; the forward-difference
+    jerk of an interval counts at both its samples); with the path speed ``sd`` and its
+    ``cap`` per sample (:class:`SpeedZone`), r_v counts ṡ / cap too."""
+    rv = np.max(np.abs(traj.qd) / limits.velocity, axis=1)
+    if sd is not None and cap is not None:
+        rv = np.maximum(rv, np.abs(sd) / cap)
+    ra = np.max(np.abs(traj.qdd) / limits.acceleration, axis=1)
+    rj = np.zeros_like(rv)
+    if traj.t.size > 1:
+        j = np.max(np.abs(np.diff(traj.qdd, axis=0) / np.diff(traj.t)[:, None]) / limits.jerk, 1)
+        rj[:-1] = j
+        rj[1:] = np.maximum(rj[1:], j)
+    return np.maximum(np.maximum(rv, np.sqrt(ra)), np.cbrt(rj))
+
+
+def _warped(t, v, need: np.ndarray, dt: float, width_s: float):
+    r"""Local time warping: the same motion along the path, slowed by c(t) >= 1 only where
+    ``need`` (per sample, :func:`_sample_need`) exceeds 1.  c is the need (a hair over it),
+    spread by a running maximum over ``width_s`` and smoothed by two moving averages over
+    that width (so that ċ, which adds :math:`-\dot s\,\dot c / c^3` to s̈, stays small and
+    continuous); the new time is :math:`T(t) = \int_0^t c`, the duration rounded up to whole
+    cycles by scaling c.  With :math:`t(T)` its inverse, the new path speed at
+    :math:`T_k = k\,dt` is :math:`\dot s_n = \dot s(t) / c(t)`, and s and s̈ follow from it as
+    in :func:`_smoothed` (integral rescaled to the path's length, finite differences), so the
+    samples stay consistent to the jerk the verification measures.  Velocity falls by c,
+    acceleration by about c² and jerk by about c³ where c is flat."""
+    k = max(1, int(round(width_s / dt)))
+    c = np.maximum(need * (1.0 + 2e-3), 1.0)
+    c = np.lib.stride_tricks.sliding_window_view(np.pad(c, k, mode="edge"), 2 * k + 1).max(1)
+    c = _box(_box(c, k), k)
+    T = np.concatenate([[0.0], np.cumsum(0.5 * (c[1:] + c[:-1]) * np.diff(t))])
+    K = max(1, math.ceil(T[-1] / dt - 1e-9))
+    f = K * dt / T[-1]
+    tau = np.interp(np.arange(K + 1) * dt, T * f, t)
+    sd = np.interp(tau, t, v) / (np.interp(tau, t, c) * f)
+    sd[0] = sd[-1] = 0.0
+    return sd
 
 
 def _joint_samples(path: JointPath, t, s, v, a) -> JointTrajectory:
@@ -326,23 +440,46 @@ def _joint_samples(path: JointPath, t, s, v, a) -> JointTrajectory:
     return JointTrajectory(t, q, d1 * v[:, None], d1 * a[:, None] + d2 * (v * v)[:, None])
 
 
-def _verified(path: JointPath, limits: KinematicLimits, samples, dt: float):
-    """The joint samples of (t, s, ṡ, s̈), stretched in time until every ratio is at most 1:
-    (trajectory, s at its samples, stretch factor c, ratios)."""
+def _verified(
+    path: JointPath,
+    limits: KinematicLimits,
+    samples,
+    dt: float,
+    warps: int = 0,
+    warp_width_s: float = 0.05,
+    zones: Sequence[SpeedZone] = (),
+):
+    """The joint samples of (t, s, ṡ, s̈) brought within every limit (and the path speed
+    within the ``zones``' caps): first up to ``warps`` local time warps (:func:`_warped`:
+    slowed only where a limit is exceeded), then, if one still is, stretched in time as a
+    whole (t -> c t, resampled by quintic Hermite interpolation) until none is:
+    (trajectory, s at its samples, duration over the candidate's, ratios)."""
+    t0_end = samples[0][-1]
     t, s, v, a = samples
+
+    def need_of(t, s, v, a):
+        traj = _joint_samples(path, t, s, v, a)
+        return traj, _sample_need(traj, limits, v, _zone_cap(zones, s))
+
+    for _ in range(warps):
+        traj, need = need_of(t, s, v, a)
+        if need.max() <= _RATIO_MAX:
+            return traj, s, t[-1] / t0_end, limit_ratios(traj, limits)
+        t, s, v, a = _from_speed(path.length, _warped(t, v, need, dt, warp_width_s), dt)
     c = 1.0
     tk, sk, vk, ak = t, s, v, a
     for _ in range(_MAX_STRETCHES):
-        traj = _joint_samples(path, tk, sk, vk, ak)
-        r = limit_ratios(traj, limits)
-        need = max(r["velocity"], math.sqrt(r["acceleration"]), r["jerk"] ** (1.0 / 3.0))
-        if need <= _RATIO_MAX:
-            return traj, sk, c, r
-        c *= max(need / _RATIO_MAX, 1.0 + 1e-4)
+        traj, need = need_of(tk, sk, vk, ak)
+        if need.max() <= _RATIO_MAX:
+            return traj, sk, tk[-1] / t0_end, limit_ratios(traj, limits)
+        c *= max(float(need.max()) / _RATIO_MAX, 1.0 + 1e-4)
         if t[-1] * c / dt > _MAX_SAMPLES:
             break
         tk, sk, vk, ak = _hermite_resample(t, s, v, a, c, dt)
-    raise RuntimeError(f"ruckig_path: limits not met after stretching time by {c:.3f} ({r})")
+    raise RuntimeError(
+        f"ruckig_path: limits not met after stretching time by {c:.3f} "
+        f"({limit_ratios(traj, limits)})"
+    )
 
 
 def ruckig_path(
@@ -350,6 +487,7 @@ def ruckig_path(
     limits: KinematicLimits,
     rate_hz: float = 500.0,
     settings: RuckigSettings | None = None,
+    zones: Sequence[SpeedZone] = (),
 ) -> JointTrajectory:
     r"""Jerk-limited, time-near-optimal timing of a joint path that keeps the joints on it.
 
@@ -359,34 +497,45 @@ def ruckig_path(
         q = q(s), \quad \dot q = q' \dot s, \quad \ddot q = q' \ddot s + q'' \dot s^2,
         \quad \dddot q = q' \dddot s + 3 q'' \dot s \ddot s + q''' \dot s^3 .
 
-    Candidates for s(t) (``settings.method``: "best" computes both and keeps the shorter):
+    Candidates for s(t) (``settings.method``: "best" computes all and keeps the shortest);
+    widths are in units of the acceleration ramp time :math:`\tau = \max_j a_j / J_j`:
 
     * ``topp_smoothed``: the time-optimal parameterisation under the velocity and
       acceleration limits (:func:`_topp_profile`, TOPP-RA's reachability analysis, with the
       acceleration limits scaled by each of ``settings.topp_acceleration_scales``), made
-      jerk-limited by a moving average of ṡ(t) over w seconds (:func:`_smoothed`) for each w
-      of ``settings.smoothing_widths_s``;
-    * ``uniform``: one ruckig profile of s with constant s-limits, the smallest of
-      v_j/|q'_j|, a_j/|q'_j|, J_j/|q'_j| along the path (:func:`_uniform_profile`): the
-      jerk-limited optimum on a straight joint path, and best on short moves.
+      jerk-limited by a moving average of ṡ(t) over w τ (:func:`_smoothed`) for each w of
+      ``settings.smoothing_widths``;
+    * ``uniform``: ruckig profiles of s with constant s-limits, the path's pointwise
+      v_j/|q'_j|, a_j/|q'_j|, J_j/|q'_j| at each of ``settings.uniform_quantiles`` along it
+      (:func:`_uniform_profile`; quantile 0 is the jerk-limited optimum on a straight joint
+      path, and best on short moves).
 
-    Each candidate is verified on its samples (:func:`limit_ratios`: velocity, acceleration,
-    forward-difference jerk of qdd) and stretched in time if a ratio exceeds 1: t -> c t with
+    Each candidate is verified on its samples (per sample: velocity, acceleration and the
+    forward-difference jerk of qdd against the limits, :func:`_sample_need`).  Where it
+    exceeds a limit it is slowed there, by local time warps (:func:`_warped`, up to
+    ``settings.warps``, each reaching ``settings.warp_width`` τ around the excess); if a
+    limit is still exceeded, it is stretched as a whole: t -> c t with
     :math:`c = \max(1, r_v, \sqrt{r_a}, \sqrt[3]{r_j})` (velocity scales by 1/c,
-    acceleration by 1/c², jerk by 1/c³; s(t) resampled by quintic Hermite interpolation),
-    until every ratio is at most 1.  So every kept trajectory meets every limit on its
-    samples.
+    acceleration by 1/c², jerk by 1/c³), until none is.  So every kept trajectory meets
+    every limit on its samples.
+
+    ``zones`` (:class:`SpeedZone`): stretches of the path whose path speed is capped (the
+    joint limits hold as everywhere), e.g. the end of a descent onto a block within a transfer
+    that keeps its speed until there; the profiles respect them and the verification checks
+    them.
 
     ``meta``: the law, the method kept, the duration of every candidate, the limits, the
-    ratios, the stretch factor, the compute time and ``s``, the path parameter at every
-    sample (``path(np.array(meta["s"]))`` is ``q``).
+    ratios, the stretch factor (duration over the candidate's before warps and stretches),
+    the zones, the compute time and ``s``, the path parameter at every sample
+    (``path(np.array(meta["s"]))`` is ``q``).
 
     Args:
         path: the geometric joint path.
         limits: the joint limits; position limits are checked on the result.
         rate_hz: control rate (Hz) of the samples.
-        settings: method, grid, smoothing widths (``config/traj.yaml`` ``ruckig``); defaults
-            if None.
+        settings: method, grid, smoothing widths, warps (``config/traj.yaml`` ``ruckig``);
+            defaults if None.
+        zones: slower stretches of the path (default none).
 
     Raises:
         ValueError: rate_hz not > 0, a zero-length path, a position limit violated.
@@ -398,7 +547,12 @@ def ruckig_path(
     path = _check_path(path)
     limits = _check_limits(limits)
     st = settings if settings is not None else RuckigSettings()
+    zones = tuple(zones)
+    for z in zones:
+        if not isinstance(z, SpeedZone):
+            raise TypeError(f"zones: expected SpeedZone entries, got {type(z).__name__}")
     dt = 1.0 / rate
+    tau = float(np.max(limits.acceleration / limits.jerk))
     n = int(np.clip(st.grid_per_sample * (path.s.size - 1), st.grid_min, st.grid_max))
     found: dict[str, tuple] = {}
     failures: list[str] = []
@@ -407,18 +561,22 @@ def ruckig_path(
         try:
             samples = make()
             if samples is not None:
-                found[name] = _verified(path, limits, samples, dt)
+                found[name] = _verified(
+                    path, limits, samples, dt, st.warps, st.warp_width * tau, zones
+                )
         except RuntimeError as exc:
             failures.append(f"{name}: {exc}")
 
     if st.method in ("best", "topp_smoothed"):
         for scale in st.topp_acceleration_scales:
-            sg, sdg = _topp_profile(path, limits.scaled(acceleration=scale), n)
-            for w in st.smoothing_widths_s:
-                name = f"topp_smoothed(a*{scale:g}, w={w:g})"
-                keep(name, lambda w=w, sg=sg, sdg=sdg: _smoothed(path, sg, sdg, w, dt))
+            sg, sdg = _topp_profile(path, limits.scaled(acceleration=scale), n, zones)
+            for w in st.smoothing_widths:
+                name = f"topp_smoothed(a*{scale:g}, w={w:g} tau)"
+                keep(name, lambda w=w, sg=sg, sdg=sdg: _smoothed(path, sg, sdg, w * tau, dt))
     if st.method in ("best", "uniform"):
-        keep("uniform", lambda: _uniform_profile(path, limits, n, dt))
+        for qt in st.uniform_quantiles:
+            name = "uniform" if qt == 0.0 else f"uniform(q={qt:g})"
+            keep(name, lambda qt=qt: _uniform_profile(path, limits, n, dt, qt, zones))
     if not found:
         raise RuntimeError("ruckig_path: no timing met the limits: " + "; ".join(failures))
     best = min(found, key=lambda k: found[k][0].t[-1])
@@ -433,6 +591,7 @@ def ruckig_path(
         "stretch": c,
         "ratios": r,
         "limits": _limits_meta(limits),
+        "zones": [(z.s0, z.s1, z.max_speed) for z in zones],
         "compute_s": time.perf_counter() - t_start,
         "s": sk.tolist(),
     }

@@ -413,20 +413,30 @@ def square_up(
 
 def _descend(ctx: SkillContext, plan: PickPlan) -> pin.SE3:
     """The transfer onto one of the plan's poses with the gripper opened for its width; with
-    a :func:`descent`, onto the pose that far straight above it and then down a vertical
-    line at ``descent_speed``.  Returns the grasp pose moved to."""
+    a :func:`descent`, the transfer ends on a vertical line that long at the grasp's
+    orientation taken at most at ``descent_speed`` (m/s), in the same move: the arm does not
+    stop above the block.  A protective stop on that line is a :class:`DescentStopped` with
+    the grasp's closing axis.  Returns the grasp pose moved to."""
     width = opening(ctx, plan.grasp.width)
     cands = list(plan.poses)
     if plan.descent <= 0.0:
         return ctx.motion.transfer(cands, gripper_width=width)
-    above = [lifted(T, plan.descent) for T in cands]
-    T_pre = ctx.motion.transfer(above, gripper_width=width)  # one of ``above`` itself
-    T = cands[next(i for i, A in enumerate(above) if A is T_pre)]
     try:
-        ctx.motion.line(T, speed=ctx.s.descent_speed)
+        return ctx.motion.transfer(
+            cands, gripper_width=width, land=plan.descent, land_speed=ctx.s.descent_speed
+        )
     except ProtectiveStop as exc:
+        T = getattr(exc, "target", None)
+        if T is None or not _on_line(ctx.motion.tcp_pose(), T, plan.descent):
+            raise
         raise DescentStopped(str(exc), T.rotation[:, 0]) from exc
-    return T
+
+
+def _on_line(T_tcp: pin.SE3, T: pin.SE3, length: float, tol: float = 0.003) -> bool:
+    """Whether the tcp is on the vertical line ``length`` (m) long above the grasp ``T``
+    (within ``tol`` m across it and along it)."""
+    d = T_tcp.translation - T.translation
+    return bool(np.hypot(d[0], d[1]) <= tol and -tol <= d[2] <= length + tol)
 
 
 def _hold(ctx: SkillContext, plan: PickPlan, T: pin.SE3) -> tuple[pin.SE3, float]:

@@ -47,7 +47,13 @@ class SkillSettings(StrictModel):
         description="a lying block's grasp: the last of the descent on a slow vertical line",
     )
     descent_speed: float = Field(
-        0.5, gt=0, le=1, description="that line's speed, of the joint speed limits"
+        0.15,
+        gt=0,
+        description=(
+            "the tcp's speed (m/s) at most on that line, the end of the transfer onto the "
+            "grasp (the arm keeps its speed down to it); the line at half the joint limits, "
+            "from rest, peaked at about 0.17 m/s"
+        ),
     )
     empty_width: float = Field(
         0.003, gt=0, description="closed on nothing, the pads stop at most this far apart"

@@ -258,9 +258,11 @@ class Sequence:
 
 
 def make_sequences(robot, n: int, seed: int = 12) -> list[Sequence]:
-    """``n`` picks (from above the last place, retreated, onto a lying block's grasp on the
-    table: transfer, then the slow vertical end) and ``n`` places (from that grasp: up the
-    landing line, transfer, down the landing line onto a stand place)."""
+    """``n`` each of: picks (from above the last place, retreated, onto a lying block's grasp
+    on the table: transfer, then the slow vertical end), places (from that grasp: up the
+    landing line, transfer, down the landing line onto a stand place) and whole cycles from
+    a release to the next grasp (up the retreat, transfer, the slow end; the tasks still
+    stop at the retreat's top, where the camera checks the placement)."""
     rng = np.random.default_rng(seed)
     top = robot.workcell.table.top_z
     r_keep = load_ik_keepout_radius()
@@ -269,7 +271,7 @@ def make_sequences(robot, n: int, seed: int = 12) -> list[Sequence]:
         a = _spawn_point(rng, robot)
         b = STAND[k % len(STAND)]
         c = STAND[(k + 5) % len(STAND)]
-        grasp = P.grasp_pose(a[0], a[1], top + 0.02, rng.uniform(-np.pi / 2, np.pi / 2))
+        grasp = P.grasp_pose(a[0], a[1], top + 0.03, rng.uniform(-np.pi / 2, np.pi / 2))
         start = P.grasp_pose(c[0], c[1], top + 0.03 + SEQ_RETREAT, np.pi / 2)
         place = P.grasp_pose(b[0], b[1], top + 0.05, np.pi / 2)
         above = TP.approach_path(grasp, SEQ_DESCENT)
@@ -290,6 +292,14 @@ def make_sequences(robot, n: int, seed: int = 12) -> list[Sequence]:
             robot, grasp, place, SEQ_LIFT, r_keep, rise=SEQ_LANDING, land=SEQ_LANDING
         )
         seqs.append(Sequence(f"place_{k}", "place", [up, curve, down], blended, None))
+        released = P.grasp_pose(c[0], c[1], top + 0.03, np.pi / 2)
+        retreat = TP.retreat_path(released, SEQ_RETREAT)
+        curve = TP.transfer_path(robot, retreat.end, above.start, SEQ_LIFT, r_keep, eased=True)
+        blended = TP.transfer_path(
+            robot, released, grasp, SEQ_LIFT, r_keep, rise=SEQ_RETREAT, land=SEQ_DESCENT
+        )
+        zone = (SEQ_DESCENT, SEQ_DESCENT_SPEED)
+        seqs.append(Sequence(f"cycle_{k}", "cycle", [retreat, curve, above], blended, zone))
     return seqs
 
 
@@ -337,7 +347,10 @@ def bench_sequences(robot, seqs: list[Sequence], limits: KinematicLimits) -> dic
         if sq.end_zone is not None:
             p = np.array([robot.fk(qq).translation for qq in blended.q])
             v = np.linalg.norm(np.diff(p, axis=0), axis=1) * EVAL_HZ
-            low = p[1:, 2] <= sq.blended.end.translation[2] + sq.end_zone[0] - 1e-4
+            end = sq.blended.end.translation
+            low = (p[1:, 2] <= end[2] + sq.end_zone[0] - 1e-4) & (
+                np.linalg.norm(p[1:, :2] - end[:2], axis=1) < 1e-3
+            )  # on the slow line above the grasp
             zone_speed = float(v[low].max())
         rows.append(
             {
@@ -356,7 +369,7 @@ def bench_sequences(robot, seqs: list[Sequence], limits: KinematicLimits) -> dic
         print(f"  sequences: {i + 1}/{len(seqs)}", end="\r", file=sys.stderr, flush=True)
     print("  sequences: done            ", file=sys.stderr)
     out = {}
-    for kind in ("pick", "place", "all"):
+    for kind in ("pick", "place", "cycle", "all"):
         sel = [r for r in rows if kind == "all" or r["kind"] == kind]
         if not sel:
             continue

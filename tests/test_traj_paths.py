@@ -409,3 +409,28 @@ def test_default_solver_needs_a_robot(across, q_start, robot):
     jp = to_joint_path(path, None, q_start, robot=robot)
     assert isinstance(jp, JointPath) and jp.kind == "line"
     assert np.array_equal(jp.q[0], q_start)
+
+
+def test_an_eased_curve_between_lines_has_no_kink_in_its_path_parameter(robot):
+    """A transfer between vertical lines turning the gripper 1.2 rad: at both junctions the
+    path parameter advances with the position alone on either side (its rate per metre of
+    tcp travel matches to 1 %), and along the curve it is the local combined arc length
+    (metres + angle_weight x radians) of the samples, so q(s) has no kink where the turn
+    starts and ends at rest."""
+    from qpcastle.traj import task_paths as TP
+
+    top = robot.workcell.table.top_z
+    T0 = pin.SE3(pin.rpy.rpyToMatrix(np.pi, 0.0, 0.2), np.array([0.3, 0.6, top + 0.05]))
+    T1 = pin.SE3(pin.rpy.rpyToMatrix(np.pi, 0.0, 1.4), np.array([0.8, 0.65, top + 0.08]))
+    path = TP.transfer_path(robot, T0, T1, 0.12, rise=0.025, land=0.025)
+    s, poses = path.sample(0.005, 0.05, 0.1)
+    p = poses[:, :3, 3]
+    dp = np.linalg.norm(np.diff(p, axis=0), axis=1)
+    R = poses[:, :3, :3]
+    dth = np.array([np.linalg.norm(pin.log3(a.T @ b)) for a, b in zip(R[:-1], R[1:], strict=True)])
+    rate = np.diff(s) / dp  # s per metre of travel
+    k1 = int(np.searchsorted(s, 0.025 - 1e-9))  # the end of the rise
+    k2 = int(np.searchsorted(s, s[-1] - 0.025 - 1e-9))  # the start of the landing
+    for k in (k1, k2):
+        assert abs(rate[k] / rate[k - 1] - 1.0) < 0.01
+    np.testing.assert_allclose(np.diff(s), np.hypot(dp, 0.1 * dth), rtol=2e-3)

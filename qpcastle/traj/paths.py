@@ -253,11 +253,18 @@ class _SlerpPiece(CartesianPath):
         u = np.arange(n + 1) / n
         poses = np.zeros((n + 1, 4, 4))
         poses[:, 3, 3] = 1.0
-        poses[:, :3, :3] = slerp(self._R0, self._R1, self._turned(u))
+        turned = self._turned(u)
+        poses[:, :3, :3] = slerp(self._R0, self._R1, turned)
         poses[:, :3, 3] = self._positions(u)
         poses[0] = self._T0.homogeneous
         poses[-1] = self._T1.homogeneous
-        return u * float(np.hypot(self.length, angle_weight * self._angle)), poses
+        if not self.eased:
+            return u * float(np.hypot(self.length, angle_weight * self._angle)), poses
+        # the combined arc length sample by sample: the eased turn's rate varies along the
+        # piece, and where it is zero (at the ends) s advances with the position alone, as on
+        # the lines it joins (a uniform s would kink q(s) there)
+        ds = np.hypot(self.length / n, angle_weight * self._angle * np.diff(turned))
+        return np.concatenate([[0.0], np.cumsum(ds)]), poses
 
 
 class LinePath(_SlerpPiece):

@@ -329,6 +329,7 @@ def _run(cfg, opts, out: Path, report_path: Path, rep: RunReport, wall0: float):
         rep.blocks = result.blocks
         rep.kpis = {
             "perception_s": result.perception_s,
+            "perception_overlapped_s": result.perception_overlapped_s,
             "planning_s": result.planning_s,
             "motion_s": result.motion_s,
             "total_sim_s": result.total_sim_s,

@@ -112,11 +112,17 @@ class Acceptance:
     def measure_target(self, t: Target, frames: int = 5):
         """The placed block measured at its target; when the first frame finds it out of
         tolerance, ``frames`` frames and the one with the median yaw error (depth noise
-        differs per frame; the yaw of a small square block is loosely determined by one)."""
+        differs per frame; the yaw of a small square block is loosely determined by one).
+
+        The first frame's compute runs beside the arm's next move (the arm goes on to the
+        next block as the check computes: :class:`RobotClock`); a first reading that does not
+        accept the placement settles the clock (the arm waited for it after all)."""
         self.c.log("VERIFY", t.label)
         found = []
         for _ in range(frames):
-            m = self.eyes.measure(t.class_name, t.T_world_block)
+            m = self.eyes.measure(t.class_name, t.T_world_block, overlap=not found)
+            if m is None or not self.accepted(m, t):
+                self.c.clock.settle()
             if m is None:
                 break
             found.append(m)

@@ -8,6 +8,16 @@ not wait by itself, so :class:`RobotClock` makes it: it charges each perception'
 gripper command) as :meth:`ArmInterface.wait` on the robot's clock.  With a fixed charge per
 frame (``perception_charge_s``) and per command (``planning_charge_s``) a seeded run is
 repeatable whatever the machine's load.
+
+A perception whose result the next motion does not wait for (``perceive(..., overlap=True)``:
+a placement's check, taken where the arm retreated, while the arm goes on to the next block)
+runs beside that motion, as a cell whose perception has a core of its own runs it: its compute
+is not charged at once but held as *pending*; each trajectory then executed takes its duration
+off it, and whatever is left is charged before the next gripper command or perception (the
+decision and the camera wait for the result) or at :meth:`RobotClock.settle`.  A caller whose
+overlapped result turns out to change the plan (a placement that failed its check) settles at
+once: charged in full, as if the arm had waited (the cost of a move begun and turned back is
+left out; such checks are rare).
 """
 
 from __future__ import annotations
@@ -21,6 +31,9 @@ __all__ = ["ClockedArm", "RobotClock"]
 
 class RobotClock:
     """Charges compute time to the robot's clock (s).
+
+    ``perception_s`` and ``planning_s`` are what the arm waited for; ``overlapped_s`` the
+    perception compute that ran beside motion (or a planning wait) and was not charged.
 
     Args:
         arm: the arm whose clock is charged (its ``wait``).
@@ -43,19 +56,41 @@ class RobotClock:
         self.charge_planning = charge_planning
         self.perception_s = 0.0
         self.planning_s = 0.0
+        self.pending_s = 0.0
+        self.overlapped_s = 0.0
         self._mark = time.perf_counter()
 
-    def perceive(self, fn, *args):
+    def perceive(self, fn, *args, overlap: bool = False):
         """``fn(*args)``, a perception: what was computed before it since the arm last acted
-        is planning (charged first), then its own compute time is charged as perception."""
+        is planning (charged first; so is a pending perception's remainder), then its own
+        compute time is charged as perception, or, with ``overlap``, held as pending: the
+        next motion runs while it computes (see the module's docstring)."""
+        self.settle()
         self.planning()
         w0 = time.perf_counter()
         out = fn(*args)
         dt = self.perception_charge_s or time.perf_counter() - w0
-        self.arm.wait(dt)
-        self.perception_s += dt
+        if overlap:
+            self.pending_s = dt
+        else:
+            self.arm.wait(dt)
+            self.perception_s += dt
         self._mark = time.perf_counter()
         return out
+
+    def moved(self, duration_s: float) -> None:
+        """``duration_s`` (s) of the robot's clock went by (a trajectory ran, or the arm
+        waited for planning): a pending perception computed beside it."""
+        done = min(self.pending_s, max(0.0, float(duration_s)))
+        self.pending_s -= done
+        self.overlapped_s += done
+
+    def settle(self) -> None:
+        """Charge what is left of a pending perception (its result is needed now)."""
+        if self.pending_s > 0.0:
+            self.arm.wait(self.pending_s)
+            self.perception_s += self.pending_s
+            self.pending_s = 0.0
 
     def planning(self) -> None:
         """Charge the compute since the arm last acted (or the fixed charge) as planning."""
@@ -64,6 +99,7 @@ class RobotClock:
         self._mark = now
         if self.charge_planning and dt > 0.0:
             self.arm.wait(dt)
+            self.moved(dt)  # a pending perception computes on while the arm waits
             self.planning_s += dt
             self._mark = time.perf_counter()
 
@@ -89,11 +125,14 @@ class ClockedArm:
     def execute(self, traj, gripper_width=None, contact: bool = False):
         self.clock.planning()
         try:
-            return self._arm.execute(traj, gripper_width, contact=contact)
+            out = self._arm.execute(traj, gripper_width, contact=contact)
+            self.clock.moved(out.duration_s)
+            return out
         finally:
             self.clock.acted()
 
     def move_gripper(self, width: float) -> float:
+        self.clock.settle()
         self.clock.planning()
         try:
             return self._arm.move_gripper(width)

@@ -68,15 +68,18 @@ class Observer:
         reg=None,
         track=False,
         frame=None,
+        overlap=False,
     ):
         """A new frame (or ``frame``, taken where the arm still is), and the block of
         ``class_name`` measured near ``T`` in it (see :func:`measure_block`; ``reg``: its
-        registration settings; ``track``: also from ``T``'s own face)."""
+        registration settings; ``track``: also from ``T``'s own face).  ``overlap``: its
+        compute runs beside the next motion (:class:`RobotClock`); the caller settles the
+        clock if the result changes the plan."""
         c = self.c
         frame = self.frame() if frame is None else frame
         q, w = c.arm.joint_positions(), c.arm.gripper_width()
         args = (c.vision, frame, q, w, class_name, T, expect_upright, z_bottom, rivals, reg)
-        return c.clock.perceive(measure_block, *args, track)
+        return c.clock.perceive(measure_block, *args, track, overlap=overlap)
 
     def perceive(self, label: str = "") -> list[BlockObservation]:
         """Look at the table; the blocks outside the placed targets.  What stands on the table

@@ -62,6 +62,7 @@ class TaskResult:
     motion_s: float
     total_sim_s: float
     wall_s: float
+    perception_overlapped_s: float = 0.0
 
     @property
     def success(self) -> bool:
@@ -183,6 +184,7 @@ class Supervisor:
             for p in c.book:
                 if p.status not in ("done", "dropped"):
                     p.end("failed", f"{STOPPED}: {exc}")
+        c.clock.settle()
         c.log("END")
         return TaskResult(
             self.outcomes,
@@ -191,6 +193,7 @@ class Supervisor:
             c.motion.motion_s,
             c.arm.time() - t0,
             time.perf_counter() - wall0,
+            c.clock.overlapped_s,
         )
 
     def _run_targets(self, chosen: dict[int, BlockObservation], look_again: bool) -> None:

@@ -69,6 +69,7 @@ class BlockOutcome:
 @dataclass
 class RunReport:
     """What a run did.  KPIs: ``perception_s`` (time spent perceiving, on the robot's clock),
+    ``perception_overlapped_s`` (perception compute that ran beside motion, not charged),
     ``planning_s`` (waiting for planning's compute, on the robot's clock),
     ``motion_s`` (moving arm and gripper), ``total_sim_s`` (the whole run on the robot's
     clock), ``wall_s``; ``score`` is filled by the evaluation (ground truth), outside the

@@ -74,3 +74,23 @@ def test_a_perception_after_it_or_a_settle_charges_the_rest():
     clock.settle()  # the result changes the plan: the arm waited for it
     clocked.execute(2.0)
     assert arm.t == pytest.approx(3.5) and clock.overlapped_s == 0.0
+
+
+class _SlowCamera:
+    """A camera whose frames take 0.2 s of compute to render."""
+
+    def capture(self):
+        import time
+
+        time.sleep(0.2)
+        return "frame"
+
+
+def test_a_frame_costs_a_frame_period_not_its_render():
+    arm = _Arm()
+    clock = RobotClock(arm, perception_charge_s=0.5, frame_period_s=1.0 / 15.0)
+    clocked = ClockedArm(arm, clock)
+    assert clock.capture(_SlowCamera()) == "frame"
+    clocked.execute(1.0)  # the planning measured before it leaves the render out
+    assert arm.t == pytest.approx(1.0 + 1.0 / 15.0, abs=0.05)
+    assert clock.planning_s < 0.05

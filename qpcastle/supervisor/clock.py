@@ -18,6 +18,10 @@ decision and the camera wait for the result) or at :meth:`RobotClock.settle`.  A
 overlapped result turns out to change the plan (a placement that failed its check) settles at
 once: charged in full, as if the arm had waited (the cost of a move begun and turned back is
 left out; such checks are rare).
+
+A camera frame (:meth:`RobotClock.capture`) costs the robot one frame period
+(``frame_period_s``: the next frame of a camera streaming at that rate), not the simulator's
+render time, which a real camera does not spend on the cell's computer.
 """
 
 from __future__ import annotations
@@ -41,6 +45,8 @@ class RobotClock:
         planning_charge_s: a fixed charge per arm command (None: the measured compute since
             the arm last acted).
         charge_planning: False charges no planning at all (the arm moves as soon as asked).
+        frame_period_s: what a camera frame costs the robot's clock (s; a ZED2 at full
+            resolution streams at 15 Hz).
     """
 
     def __init__(
@@ -49,8 +55,10 @@ class RobotClock:
         perception_charge_s: float | None = None,
         planning_charge_s: float | None = None,
         charge_planning: bool = True,
+        frame_period_s: float = 1.0 / 15.0,
     ):
         self.arm = arm
+        self.frame_period_s = frame_period_s
         self.perception_charge_s = perception_charge_s
         self.planning_charge_s = planning_charge_s
         self.charge_planning = charge_planning
@@ -77,6 +85,16 @@ class RobotClock:
             self.perception_s += dt
         self._mark = time.perf_counter()
         return out
+
+    def capture(self, camera):
+        """A frame from ``camera``: one frame period is waited for it; the render's own
+        compute is left out of the planning measured since the arm last acted."""
+        w0 = time.perf_counter()
+        frame = camera.capture()
+        self._mark += time.perf_counter() - w0
+        self.arm.wait(self.frame_period_s)
+        self.moved(self.frame_period_s)
+        return frame
 
     def moved(self, duration_s: float) -> None:
         """``duration_s`` (s) of the robot's clock went by (a trajectory ran, or the arm

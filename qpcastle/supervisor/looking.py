@@ -29,7 +29,6 @@ __all__ = ["Observer"]
 # a planned block not seen again is still there if points stand this near its centre (m):
 # the cells' size and the depth noise's spread
 _STANDING = 0.01
-_FRAME_PERIOD_S = 1.0 / 15.0  # the camera's frame period (a ZED2 at full resolution: 15 Hz)
 
 
 class Observer:
@@ -45,7 +44,7 @@ class Observer:
         ``recovery.frame_retakes`` times (the last one is used then, logged)."""
         c = self.c
         settings = c.vision.settings.frame_check
-        frame = c.camera.capture()
+        frame = c.clock.capture(c.camera)
         for k in range(c.r.frame_retakes + 1):
             why = frame_problem(frame, settings)
             if not why:
@@ -53,8 +52,7 @@ class Observer:
             if k == c.r.frame_retakes:
                 break
             c.log("RETAKE", "", f"a frame that cannot be read ({why}): captured again")
-            c.arm.wait(_FRAME_PERIOD_S)
-            frame = c.camera.capture()
+            frame = c.clock.capture(c.camera)  # the next frame, a frame period later
         c.log("RETAKE", "", f"still no readable frame after {c.r.frame_retakes} retakes ({why})")
         return frame
 

@@ -122,7 +122,7 @@ class SecondLook:
             split = v.settings.colour_split.model_copy(update={"enabled": False})
             settings = v.settings.model_copy(update={"colour_split": split})
             self._vision = VisionService(v.robot, v.workcell, settings=settings)
-        frame = c.wrist.capture()
+        frame = c.clock.capture(c.wrist)
         q, w = c.arm.joint_positions(), c.arm.gripper_width()
         seen = c.clock.perceive(self._vision.observe, frame, q, w)
         p = Skills.centre_xy(o)

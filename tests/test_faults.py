@@ -26,6 +26,7 @@ from qpcastle.sim.faults import FaultInjector
 from qpcastle.sim.robot_io import SimCamera
 from qpcastle.sim.scenes import load_scene_yaml, scene_world
 from qpcastle.sim.truth import block_poses
+from qpcastle.supervisor.clock import RobotClock
 from qpcastle.supervisor.config import RecoverySettings
 from qpcastle.supervisor.looking import Observer
 
@@ -82,8 +83,9 @@ def test_a_rendered_frame_passes_the_frame_check_and_a_dead_or_noisy_one_does_no
 
 
 def test_a_frame_that_cannot_be_read_is_captured_again():
-    """The supervisor's frames: a dead one and a noisy one are captured again (each retake a
-    frame period later on the robot's clock, logged); the third frame, readable, is used."""
+    """The supervisor's frames: a dead one and a noisy one are captured again (each frame a
+    frame period on the robot's clock, each retake logged); the third frame, readable, is
+    used."""
     rng = np.random.default_rng(1)
     h, w = 48, 64
     K = CameraIntrinsics(width=w, height=h, fx=60.0, fy=60.0, cx=32.0, cy=24.0)
@@ -107,9 +109,10 @@ def test_a_frame_that_cannot_be_read_is_captured_again():
         arm=SimpleNamespace(wait=waited.append),
         log=lambda *a, **k: logged.append(a),
     )
+    ctx.clock = RobotClock(ctx.arm)
     got = Observer(ctx).frame()
     assert np.allclose(got.depth, plane.astype(np.float32))
-    assert len(waited) == 2 and all(0.03 <= s <= 0.2 for s in waited)
+    assert len(waited) == 3 and all(0.03 <= s <= 0.2 for s in waited)
     assert [a[0] for a in logged] == ["RETAKE", "RETAKE"]
 
 

@@ -317,7 +317,9 @@ def _zone(jp: JointPath, end_zone, whole: bool = False) -> list[SpeedZone]:
     return [SpeedZone(s0, jp.length, end_zone[1])]
 
 
-def bench_sequences(robot, seqs: list[Sequence], limits: KinematicLimits) -> dict:
+def bench_sequences(
+    robot, seqs: list[Sequence], limits: KinematicLimits, plot_path: Path | None = None
+) -> dict:
     """Each sequence converted by the QP IK (the stopped pieces each from the last one's
     end) and timed by ruckig_path, blended and stopped: durations, the limit ratios on the
     samples, the path deviation of the blended move (mm), and the peak tcp speed in the
@@ -325,6 +327,7 @@ def bench_sequences(robot, seqs: list[Sequence], limits: KinematicLimits) -> dic
     settings = load_traj_settings()
     qp, analytic = make_solver("qp", robot), make_solver("analytic", robot)
     rows = []
+    shown = None  # the first place: drawn, blended against stopped
     for i, sq in enumerate(seqs):
         res = analytic.solve(sq.blended.start, Q_HOME)
         if not res.success:
@@ -342,6 +345,8 @@ def bench_sequences(robot, seqs: list[Sequence], limits: KinematicLimits) -> dic
         except ValueError as exc:
             print(f"  skipped {sq.name}: {exc}", file=sys.stderr)
             continue
+        if shown is None and sq.kind == "place":
+            shown = (sq, blended, stopped)
         r = limit_ratios(blended, limits)
         zone_speed = None
         if sq.end_zone is not None:
@@ -368,6 +373,8 @@ def bench_sequences(robot, seqs: list[Sequence], limits: KinematicLimits) -> dic
         )
         print(f"  sequences: {i + 1}/{len(seqs)}", end="\r", file=sys.stderr, flush=True)
     print("  sequences: done            ", file=sys.stderr)
+    if plot_path is not None and shown is not None:
+        plot_sequence(robot, *shown, plot_path)
     out = {}
     for kind in ("pick", "place", "cycle", "all"):
         sel = [r for r in rows if kind == "all" or r["kind"] == kind]
@@ -548,6 +555,38 @@ def plot(robot, moves, limits, path: Path) -> None:
     save_figure(fig, path)
 
 
+def _tcp_speed(robot, traj) -> tuple[np.ndarray, np.ndarray]:
+    """(t, tcp speed in m/s) of a trajectory, by finite differences of its FK."""
+    p = np.array([robot.fk(q).translation for q in traj.q])
+    return traj.t[1:], np.linalg.norm(np.diff(p, axis=0), axis=1) / np.diff(traj.t)
+
+
+def plot_sequence(robot, sq: Sequence, blended, stopped, path: Path) -> None:
+    """The tcp speed over time of one place sequence: the blended move against its pieces
+    each from rest to rest, one after the other."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(10, 4))
+    t, v = _tcp_speed(robot, blended)
+    ax.plot(t, v, "-", color="C0", lw=1.5, label=f"blended: {blended.duration:.2f} s")
+    t0 = 0.0
+    for k, piece in enumerate(stopped):
+        t, v = _tcp_speed(robot, piece)
+        total = sum(p.duration for p in stopped)
+        label = f"stopped at each waypoint: {total:.2f} s" if k == 0 else None
+        ax.plot(t0 + t, v, "--", color="C3", lw=1.2, label=label)
+        t0 += piece.duration
+        ax.axvline(t0, color="C3", lw=0.5, alpha=0.5)
+    ax.set_xlabel("t (s)")
+    ax.set_ylabel("tcp speed (m/s)")
+    ax.set_title(f"{sq.name}: up the landing line, transfer, down the landing line")
+    ax.legend(loc="lower center")
+    save_figure(fig, path)
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--quick", action="store_true", help="small move set (under a minute)")
@@ -568,7 +607,8 @@ def main(argv: list[str] | None = None) -> int:
     methods, per_move = bench(robot, moves, limits)
     n_seq = 3 if args.quick else 12
     print(f"building {n_seq} picks and {n_seq} places", file=sys.stderr)
-    sequences = bench_sequences(robot, make_sequences(robot, n_seq), limits)
+    seq_png = None if args.plot is None else args.plot.with_name(args.plot.stem + "_place.png")
+    sequences = bench_sequences(robot, make_sequences(robot, n_seq), limits, seq_png)
     result = {
         "methods": methods,
         "sequences": sequences["summary"],

@@ -120,9 +120,10 @@ def test_a_task_table_gives_each_rate_with_its_wilson_interval():
 
 
 def test_the_timing_benchmark_runs_its_quick_move_set(tmp_path):
-    """traj_compare.py --quick (4 s): the tasks' moves built from the path library, each timed
+    """traj_compare.py --quick (6 s): the tasks' moves built from the path library, each timed
     by each law (TOPP-RA too where it is installed); the ruckig timing keeps the limits
-    (ratios at most 1)."""
+    (ratios at most 1); the pick and place sequences blended keep them too, are no longer than
+    stopped at every waypoint, and take the pick's slow descent at most at 0.15 m/s."""
     out = tmp_path / "traj.json"
     cmd = [sys.executable, str(BENCH / "traj_compare.py"), "--quick", "--json", str(out)]
     done = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
@@ -131,3 +132,9 @@ def test_the_timing_benchmark_runs_its_quick_move_set(tmp_path):
     r = res["ruckig"]
     assert r["paths"] >= 10
     assert max(r["max_vel_ratio"], r["max_acc_ratio"], r["max_jerk_ratio"]) <= 1.0 + 1e-6
+    seq = res["_details"]["sequences"]["all"]
+    assert seq["sequences"] >= 3
+    assert max(seq["max_vel_ratio"], seq["max_acc_ratio"], seq["max_jerk_ratio"]) <= 1.0 + 1e-6
+    assert seq["blended_s"] < seq["stopped_s"]
+    assert seq["zone_peak_speed_m_s"] <= 0.15 * 1.01
+    assert seq["max_path_dev_mm"] < 1.0

@@ -33,8 +33,10 @@ from common import machine_info, provenance, save_figure, write_json_atomic  # n
 from tracking_paths import Q_HOME  # noqa: E402
 
 from qpcastle.ik import make_solver  # noqa: E402
+from qpcastle.ik.settings import load_ik_settings  # noqa: E402
 from qpcastle.model import RobotModel  # noqa: E402
 from qpcastle.model.robot import load_robot_settings  # noqa: E402
+from qpcastle.supervisor.skills.settings import SkillSettings  # noqa: E402
 from qpcastle.traj import JointPath, KinematicLimits  # noqa: E402
 from qpcastle.traj import paths as P  # noqa: E402
 from qpcastle.traj import task_paths as TP  # noqa: E402
@@ -240,10 +242,8 @@ def run_toppra(move: Move, limits: KinematicLimits):
 # ----------------------------------------------------------------------------------------
 # blended sequences: a pick and a place as the tasks run them, as one move and stopped at
 # every waypoint
-#: The pick's slow end of the descent (skills settings slow_descent, descent_speed) and the
-#: landing line a place rises and lands on (traj.yaml path.landing), the retreat after a
-#: release (retreat_height), the lift of the curves.
-SEQ_DESCENT, SEQ_DESCENT_SPEED, SEQ_LANDING, SEQ_RETREAT, SEQ_LIFT = 0.04, 0.15, 0.025, 0.10, 0.12
+#: The lift of the sequences' curves (m): one of traj.yaml's low lifts.
+SEQ_LIFT = 0.12
 
 
 class Sequence:
@@ -265,56 +265,53 @@ def make_sequences(robot, n: int, seed: int = 12) -> list[Sequence]:
     stop at the retreat's top, where the camera checks the placement)."""
     rng = np.random.default_rng(seed)
     top = robot.workcell.table.top_z
-    r_keep = load_ik_keepout_radius()
+    r_keep = load_ik_settings().keepout.r_shoulder
+    # as the tasks run them: the pick's slow end of the descent, the landing line a place
+    # rises and lands on, the retreat after a release
+    skills = SkillSettings()
+    descent, landing = skills.slow_descent, load_traj_settings().path.landing
+    zone = (descent, skills.descent_speed)
     seqs: list[Sequence] = []
     for k in range(n):
         a = _spawn_point(rng, robot)
         b = STAND[k % len(STAND)]
         c = STAND[(k + 5) % len(STAND)]
         grasp = P.grasp_pose(a[0], a[1], top + 0.03, rng.uniform(-np.pi / 2, np.pi / 2))
-        start = P.grasp_pose(c[0], c[1], top + 0.03 + SEQ_RETREAT, np.pi / 2)
+        start = P.grasp_pose(c[0], c[1], top + 0.03 + skills.retreat_height, np.pi / 2)
         place = P.grasp_pose(b[0], b[1], top + 0.05, np.pi / 2)
-        above = TP.approach_path(grasp, SEQ_DESCENT)
+        above = TP.approach_path(grasp, descent)
         curve = TP.transfer_path(robot, start, above.start, SEQ_LIFT, r_keep, eased=True)
         seqs.append(
             Sequence(
                 f"pick_{k}",
                 "pick",
                 [curve, above],
-                TP.transfer_path(robot, start, grasp, SEQ_LIFT, r_keep, land=SEQ_DESCENT),
-                (SEQ_DESCENT, SEQ_DESCENT_SPEED),
+                TP.transfer_path(robot, start, grasp, SEQ_LIFT, r_keep, land=descent),
+                zone,
             )
         )
-        up = TP.retreat_path(grasp, SEQ_LANDING)
-        down = TP.approach_path(place, SEQ_LANDING)
+        up = TP.retreat_path(grasp, landing)
+        down = TP.approach_path(place, landing)
         curve = TP.transfer_path(robot, up.end, down.start, SEQ_LIFT, r_keep, eased=True)
         blended = TP.transfer_path(
-            robot, grasp, place, SEQ_LIFT, r_keep, rise=SEQ_LANDING, land=SEQ_LANDING
+            robot, grasp, place, SEQ_LIFT, r_keep, rise=landing, land=landing
         )
         seqs.append(Sequence(f"place_{k}", "place", [up, curve, down], blended, None))
         released = P.grasp_pose(c[0], c[1], top + 0.03, np.pi / 2)
-        retreat = TP.retreat_path(released, SEQ_RETREAT)
+        retreat = TP.retreat_path(released, skills.retreat_height)
         curve = TP.transfer_path(robot, retreat.end, above.start, SEQ_LIFT, r_keep, eased=True)
         blended = TP.transfer_path(
-            robot, released, grasp, SEQ_LIFT, r_keep, rise=SEQ_RETREAT, land=SEQ_DESCENT
+            robot, released, grasp, SEQ_LIFT, r_keep, rise=skills.retreat_height, land=descent
         )
-        zone = (SEQ_DESCENT, SEQ_DESCENT_SPEED)
         seqs.append(Sequence(f"cycle_{k}", "cycle", [retreat, curve, above], blended, zone))
     return seqs
-
-
-def load_ik_keepout_radius() -> float:
-    from qpcastle.ik.settings import load_ik_settings
-
-    return load_ik_settings().keepout.r_shoulder
 
 
 def _zone(jp: JointPath, end_zone, whole: bool = False) -> list[SpeedZone]:
     """The end zone of ``jp`` (its last end_zone[0] m, or all of it if ``whole``)."""
     if end_zone is None:
         return []
-    s0 = 0.0 if whole else max(0.0, jp.length - end_zone[0])
-    return [SpeedZone(s0, jp.length, end_zone[1])]
+    return [SpeedZone.last(jp, jp.length if whole else end_zone[0], end_zone[1])]
 
 
 def bench_sequences(
@@ -350,8 +347,7 @@ def bench_sequences(
         r = limit_ratios(blended, limits)
         zone_speed = None
         if sq.end_zone is not None:
-            p = np.array([robot.fk(qq).translation for qq in blended.q])
-            v = np.linalg.norm(np.diff(p, axis=0), axis=1) * EVAL_HZ
+            p, v = _tcp_speed(robot, blended)
             end = sq.blended.end.translation
             low = (p[1:, 2] <= end[2] + sq.end_zone[0] - 1e-4) & (
                 np.linalg.norm(p[1:, :2] - end[:2], axis=1) < 1e-3
@@ -556,9 +552,10 @@ def plot(robot, moves, limits, path: Path) -> None:
 
 
 def _tcp_speed(robot, traj) -> tuple[np.ndarray, np.ndarray]:
-    """(t, tcp speed in m/s) of a trajectory, by finite differences of its FK."""
+    """(tcp positions (K + 1, 3), tcp speed in m/s per interval (K,)) of a trajectory, by
+    finite differences of its FK."""
     p = np.array([robot.fk(q).translation for q in traj.q])
-    return traj.t[1:], np.linalg.norm(np.diff(p, axis=0), axis=1) / np.diff(traj.t)
+    return p, np.linalg.norm(np.diff(p, axis=0), axis=1) / np.diff(traj.t)
 
 
 def plot_sequence(robot, sq: Sequence, blended, stopped, path: Path) -> None:
@@ -570,14 +567,13 @@ def plot_sequence(robot, sq: Sequence, blended, stopped, path: Path) -> None:
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(figsize=(10, 4))
-    t, v = _tcp_speed(robot, blended)
-    ax.plot(t, v, "-", color="C0", lw=1.5, label=f"blended: {blended.duration:.2f} s")
-    t0 = 0.0
+    _, v = _tcp_speed(robot, blended)
+    ax.plot(blended.t[1:], v, "-", color="C0", lw=1.5, label=f"blended: {blended.duration:.2f} s")
+    t0, total = 0.0, sum(p.duration for p in stopped)
     for k, piece in enumerate(stopped):
-        t, v = _tcp_speed(robot, piece)
-        total = sum(p.duration for p in stopped)
+        _, v = _tcp_speed(robot, piece)
         label = f"stopped at each waypoint: {total:.2f} s" if k == 0 else None
-        ax.plot(t0 + t, v, "--", color="C3", lw=1.2, label=label)
+        ax.plot(t0 + piece.t[1:], v, "--", color="C3", lw=1.2, label=label)
         t0 += piece.duration
         ax.axvline(t0, color="C3", lw=0.5, alpha=0.5)
     ax.set_xlabel("t (s)")
@@ -606,7 +602,7 @@ def main(argv: list[str] | None = None) -> int:
     moves = make_moves(robot, n_random=n_random, n_task=n_task)
     methods, per_move = bench(robot, moves, limits)
     n_seq = 3 if args.quick else 12
-    print(f"building {n_seq} picks and {n_seq} places", file=sys.stderr)
+    print(f"building {n_seq} picks, places and release-to-grasp cycles", file=sys.stderr)
     seq_png = None if args.plot is None else args.plot.with_name(args.plot.stem + "_place.png")
     sequences = bench_sequences(robot, make_sequences(robot, n_seq), limits, seq_png)
     result = {

@@ -346,6 +346,7 @@ def _run(cfg, opts, out: Path, report_path: Path, rep: RunReport, wall0: float):
         rep.blocks = sup.outcomes or [BlockOutcome(-1, "", "")]
         rep.kpis = {
             "perception_s": sup.perception_s,
+            "perception_overlapped_s": sup.perception_overlapped_s,
             "planning_s": sup.planning_s,
             "motion_s": sup.motion.motion_s,
             "total_sim_s": arm.time(),

@@ -121,12 +121,13 @@ class Acceptance:
         found = []
         for _ in range(frames):
             m = self.eyes.measure(t.class_name, t.T_world_block, overlap=not found)
-            if m is None or not self.accepted(m, t):
+            ok = m is not None and self.accepted(m, t)
+            if not ok:
                 self.c.clock.settle()
             if m is None:
                 break
             found.append(m)
-            if self.accepted(m, t) and len(found) == 1:
+            if ok and len(found) == 1:
                 return m
         if not found:
             return None

@@ -156,6 +156,10 @@ class Supervisor:
     def planning_s(self) -> float:
         return self.c.clock.planning_s
 
+    @property
+    def perception_overlapped_s(self) -> float:
+        return self.c.clock.overlapped_s
+
     def run(self) -> TaskResult:
         """Run the task to its end (or until interrupted: KeyboardInterrupt propagates after
         the outcomes so far are kept in :attr:`outcomes`)."""

@@ -52,16 +52,6 @@ def _best_plan(plans: list[tuple]) -> tuple:
     return min(good, key=lambda p: p[1]) if good else max(plans, key=lambda p: p[0])
 
 
-def _end_zone(jp, zone) -> tuple[SpeedZone, ...]:
-    """The :class:`SpeedZone` over the last ``zone[0]`` (m) of the joint path ``jp``'s
-    parameter at ``zone[1]`` m/s (none if ``zone`` is None).  A transfer's landing line is
-    vertical at the target's orientation, so along it s is the tcp's height above the
-    target."""
-    if zone is None:
-        return ()
-    return (SpeedZone(max(0.0, jp.length - zone[0]), jp.length, zone[1]),)
-
-
 class MotionError(RuntimeError):
     """A move that cannot be planned (no IK solution outside the keep-outs, a path the IK
     cannot follow); raised before the arm moves."""
@@ -70,7 +60,10 @@ class MotionError(RuntimeError):
 class ProtectiveStop(MotionError):
     """The controller halted a move partway (:attr:`MotionOutcome.stopped`): the arm was held
     back, or a finger pushed, by something it ran into.  The arm backed off a little along
-    its path and holds there."""
+    its path and holds there.  ``target``: the pose the move was going to (set by
+    :meth:`Motion.transfer`, which chooses it among candidates), else None."""
+
+    target: pin.SE3 | None = None
 
 
 class Motion:
@@ -242,7 +235,9 @@ class Motion:
 
     def _convert(self, path, speed: float = 1.0, end_zone: tuple[float, float] | None = None):
         """``path`` to joints from the arm's configuration and timed (limits x ``speed``; the
-        last ``end_zone[0]`` m at most ``end_zone[1]`` m/s, see :func:`_end_zone`)."""
+        last ``end_zone[0]`` m at most ``end_zone[1]`` m/s: :meth:`SpeedZone.last`; a
+        transfer's landing line is vertical at the target's orientation, so along it s is
+        the tcp's height above the target)."""
         q0 = self.arm.joint_positions()
         try:
             jp = to_joint_path(path, self.solver, q0, self.traj.path)
@@ -251,7 +246,8 @@ class Motion:
             raise MotionError(f"path not followable from q = {qs}: {exc}") from None
         limits = self.limits if speed == 1.0 else self.limits.scaled(speed, speed**2, speed**3)
         rate = self.traj.ruckig.control_rate_hz
-        return ruckig_path(jp, limits, rate, self.traj.ruckig, _end_zone(jp, end_zone))
+        zones = () if end_zone is None else (SpeedZone.last(jp, *end_zone),)
+        return ruckig_path(jp, limits, rate, self.traj.ruckig, zones)
 
     def lines_followable(self, q0: np.ndarray, poses: list[pin.SE3]) -> bool:
         """Whether the IK can follow straight lines from the tcp pose of ``q0`` (rad) through
@@ -393,7 +389,9 @@ class Motion:
             return T
         return self._fallback_transfer(cands, gripper_width, notes, carried)
 
-    def _transfer_plans(self, cands, T0, h, checked, rise, land, carried, obstacles, gap, zone):
+    def _transfer_plans(
+        self, cands, T0, h, checked, rise, land, carried, obstacles, gap, zone=None
+    ):
         """The curves' plans (joint-limit margin in rad, duration in s, target, trajectory,
         lift in m), one per candidate in turn until one ends 1 rad from the limits, and the
         refusals of the candidates with none."""

@@ -82,6 +82,12 @@ class SpeedZone:
         if not (math.isfinite(self.max_speed) and self.max_speed > 0.0):
             raise ValueError(f"SpeedZone: max_speed must be finite and > 0, got {self.max_speed}")
 
+    @classmethod
+    def last(cls, path: JointPath, length: float, max_speed: float) -> SpeedZone:
+        """The zone over the last ``length`` of ``path``'s parameter (all of it if the path
+        is shorter): along a line without rotation, its last ``length`` metres."""
+        return cls(max(0.0, path.length - length), path.length, max_speed)
+
 
 def _zone_cap(zones, s: np.ndarray) -> np.ndarray:
     """The path-speed cap at each s: the smallest of the zones that hold it, else inf."""
@@ -143,15 +149,21 @@ def limit_ratios(traj: JointTrajectory, limits: KinematicLimits) -> dict[str, fl
     as forward differences of ``qdd`` (the largest finite-difference jerk of the samples;
     ``np.gradient`` averages two of them, and linear interpolation of qdd onto a finer grid
     reproduces them, so neither reads more)."""
-    r = {
-        "velocity": float(np.max(np.abs(traj.qd) / limits.velocity)),
-        "acceleration": float(np.max(np.abs(traj.qdd) / limits.acceleration)),
-        "jerk": 0.0,
+    rv, ra, rj = _sample_ratios(traj, limits)
+    return {
+        "velocity": float(rv.max()),
+        "acceleration": float(ra.max()),
+        "jerk": float(rj.max()) if rj.size else 0.0,
     }
-    if traj.t.size > 1:
-        jerk = np.diff(traj.qdd, axis=0) / np.diff(traj.t)[:, None]
-        r["jerk"] = float(np.max(np.abs(jerk) / limits.jerk))
-    return r
+
+
+def _sample_ratios(traj: JointTrajectory, limits: KinematicLimits):
+    """|value| / limit of the worst joint: velocity and acceleration per sample (K + 1,), the
+    forward-difference jerk of qdd per interval (K,)."""
+    rv = np.max(np.abs(traj.qd) / limits.velocity, axis=1)
+    ra = np.max(np.abs(traj.qdd) / limits.acceleration, axis=1)
+    jerk = np.diff(traj.qdd, axis=0) / np.diff(traj.t)[:, None]
+    return rv, ra, np.max(np.abs(jerk) / limits.jerk, axis=1)
 
 
 def check_position_limits(traj: JointTrajectory, limits: KinematicLimits) -> None:
@@ -350,10 +362,12 @@ def _uniform_profile(
     return t, S[:, 0], S[:, 1], S[:, 2]
 
 
-def _hermite_at(t, s, v, a, tau):
-    """s, ṡ, s̈ at the times ``tau`` (within [t_0, t_K]) of the quintic Hermite interpolant
-    of the samples (t, s, ṡ, s̈): on each interval the quintic that matches the position,
-    velocity and acceleration at both ends."""
+def _hermite_resample(t, s, v, a, c, dt):
+    """s(τ), ṡ, s̈ at τ = k dt / c (k = 0..K, the last one the end) from the quintic Hermite
+    interpolant of the samples (t, s, ṡ, s̈); returns (k dt, s, ṡ / c, s̈ / c²): the same
+    motion along the path, c times slower."""
+    K = max(1, math.ceil(t[-1] * c / dt - 1e-9))
+    tau = np.minimum(np.arange(K + 1) * dt / c, t[-1])
     i = np.clip(np.searchsorted(t, tau, side="right") - 1, 0, t.size - 2)
     h = t[i + 1] - t[i]
     x = tau - t[i]
@@ -364,16 +378,7 @@ def _hermite_at(t, s, v, a, tau):
     sn = p0 + v0 * x + 0.5 * a0 * x**2 + c3 * x**3 + c4 * x**4 + c5 * x**5
     vn = v0 + a0 * x + 3 * c3 * x**2 + 4 * c4 * x**3 + 5 * c5 * x**4
     an = a0 + 6 * c3 * x + 12 * c4 * x**2 + 20 * c5 * x**3
-    return np.maximum.accumulate(np.clip(sn, 0.0, s[-1])), vn, an
-
-
-def _hermite_resample(t, s, v, a, c, dt):
-    """s(τ), ṡ, s̈ at τ = k dt / c (k = 0..K, the last one the end) from the quintic Hermite
-    interpolant of the samples (t, s, ṡ, s̈); returns (k dt, s, ṡ / c, s̈ / c²): the same
-    motion along the path, c times slower."""
-    K = max(1, math.ceil(t[-1] * c / dt - 1e-9))
-    tau = np.minimum(np.arange(K + 1) * dt / c, t[-1])
-    sn, vn, an = _hermite_at(t, s, v, a, tau)
+    sn = np.maximum.accumulate(np.clip(sn, 0.0, s[-1]))
     sn[-1], vn[-1], an[-1] = s[-1], 0.0, 0.0
     return np.arange(K + 1) * dt, sn, np.maximum(vn, 0.0) / c, an / c**2
 
@@ -396,15 +401,12 @@ def _sample_need(
     within the limits (r: the ratio |value| / limit of the worst joint; the forward-difference
     jerk of an interval counts at both its samples); with the path speed ``sd`` and its
     ``cap`` per sample (:class:`SpeedZone`), r_v counts ṡ / cap too."""
-    rv = np.max(np.abs(traj.qd) / limits.velocity, axis=1)
+    rv, ra, j = _sample_ratios(traj, limits)
     if sd is not None and cap is not None:
         rv = np.maximum(rv, np.abs(sd) / cap)
-    ra = np.max(np.abs(traj.qdd) / limits.acceleration, axis=1)
     rj = np.zeros_like(rv)
-    if traj.t.size > 1:
-        j = np.max(np.abs(np.diff(traj.qdd, axis=0) / np.diff(traj.t)[:, None]) / limits.jerk, 1)
-        rj[:-1] = j
-        rj[1:] = np.maximum(rj[1:], j)
+    rj[:-1] = j
+    rj[1:] = np.maximum(rj[1:], j)
     return np.maximum(np.maximum(rv, np.sqrt(ra)), np.cbrt(rj))
 
 

@@ -426,7 +426,7 @@ def _descend(ctx: SkillContext, plan: PickPlan) -> pin.SE3:
             cands, gripper_width=width, land=plan.descent, land_speed=ctx.s.descent_speed
         )
     except ProtectiveStop as exc:
-        T = getattr(exc, "target", None)
+        T = exc.target
         if T is None or not _on_line(ctx.motion.tcp_pose(), T, plan.descent):
             raise
         raise DescentStopped(str(exc), T.rotation[:, 0]) from exc

@@ -94,3 +94,39 @@ def test_a_frame_costs_a_frame_period_not_its_render():
     clocked.execute(1.0)  # the planning measured before it leaves the render out
     assert arm.t == pytest.approx(1.0 + 1.0 / 15.0, abs=0.05)
     assert clock.planning_s < 0.05
+
+
+def _planned(charge: float):
+    """An arm and its clock charging ``charge`` s of planning per command, perception 0.5 s."""
+    arm = _Arm()
+    clock = RobotClock(arm, perception_charge_s=0.5, planning_charge_s=charge)
+    return arm, clock, ClockedArm(arm, clock)
+
+
+def test_the_next_move_is_planned_while_the_arm_moves():
+    arm, clock, clocked = _planned(0.3)
+    clocked.execute(1.0)  # the first plan: nothing ran before it
+    assert arm.t == pytest.approx(1.3) and clock.planning_s == pytest.approx(0.3)
+    clocked.execute(1.0)  # planned beside the 1 s move before it
+    clocked.move_gripper(0.03)  # and the gripper's plan beside that move
+    assert arm.t == pytest.approx(1.3 + 1.0 + 0.25)
+    assert clock.planning_s == pytest.approx(0.3)
+    assert clock.planning_hidden_s == pytest.approx(0.6)
+
+
+def test_planning_longer_than_the_move_before_it_is_charged_beyond_it():
+    arm, clock, clocked = _planned(0.4)
+    clocked.move_gripper(0.03)  # 0.4 s charged, then 0.25 s closing
+    clocked.execute(1.0)  # 0.25 s of its plan ran beside the gripper, 0.15 s waited
+    assert arm.t == pytest.approx(0.4 + 0.25 + 0.15 + 1.0)
+    assert clock.planning_s == pytest.approx(0.55)
+    assert clocked.gripper_s == pytest.approx(0.25)  # the gripper's own time, no charge
+
+
+def test_a_move_planned_from_what_the_camera_saw_waits_for_its_plan():
+    arm, clock, clocked = _planned(0.3)
+    clocked.execute(1.0)
+    clock.perceive(lambda: "located")  # its plan (0.3 s) ran beside the move
+    clocked.execute(1.0)  # planned from the perception's result: charged in full
+    assert arm.t == pytest.approx(0.3 + 1.0 + 0.5 + 0.3 + 1.0)
+    assert clock.planning_s == pytest.approx(0.6) and clock.planning_hidden_s == pytest.approx(0.3)

@@ -333,7 +333,7 @@ def test_a_block_goes_onto_and_off_studs_on_vertical_lines(from_z, to_z, rise, l
         def tcp_pose(self):
             return pin.SE3.Identity()
 
-        def line(self, T, *a):
+        def line(self, T, *a, **k):
             pass
 
     skills = Skills(Motion_(), ROBOT.workcell, SkillSettings(), 0.085)
@@ -702,3 +702,22 @@ def test_a_block_tilted_with_no_axis_near_horizontal_has_no_vertical_grasp_and_n
         assert sk.crowding(o, strict) is None
     with pytest.raises(Unreachable):
         sk.pick(o, strict=False)
+
+
+def test_a_move_starts_where_the_last_was_commanded_to_end_while_the_servos_hold_it():
+    """The next move's plan does not wait for the encoders: it starts at the last move's
+    commanded end (the servos hold it within 0.1 mm of the tcp), unless the arm was moved
+    off it by more than the hold tolerance (then where the encoders read)."""
+    world = World(ROBOT)
+    sk = _skills(world)
+    m = sk.motion
+    T0 = m.tcp_pose()
+    out = m.line(pin.SE3(T0.rotation, T0.translation + np.array([0.05, 0.0, -0.05])))
+    assert out is not None and not out.stopped
+    q_cmd, q_read = m.start_q(), m.arm.joint_positions()
+    assert not np.array_equal(q_cmd, q_read)  # the encoders read a hair off the command
+    off_mm = 1e3 * np.linalg.norm(ROBOT.fk(q_cmd).translation - ROBOT.fk(q_read).translation)
+    assert off_mm < 0.1
+    pushed = q_read + np.array([0.0, 0.0, 0.0, 0.0, 0.0, 0.01])  # 10 mrad on wrist 3
+    world.set_arm_qpos(pushed)
+    assert np.allclose(m.start_q(), pushed)

@@ -207,9 +207,16 @@ class Gripper:
         data.ctrl[self.actuator_id] = float(np.clip(width, 0.0, self.settings.open_width))
 
     def ramp(self, data: mujoco.MjData, target: float, dt: float) -> bool:
-        """Move the setpoint toward ``target`` by at most ``speed * dt``; True once it is there."""
+        """Move the setpoint toward ``target`` by at most ``speed * dt``; True once it is there.
+
+        Opening from a squeeze (the setpoint inside the pads, which stopped on an object), the
+        setpoint first comes back to where the pads stand: a real gripper's drive stops with
+        its fingers on the object and opens from there, with no dead time spent unwinding a
+        setpoint it never reached."""
         target = float(np.clip(target, 0.0, self.settings.open_width))
         current = float(data.ctrl[self.actuator_id])
+        if target > current:
+            current = max(current, min(self.width(data), target))
         step = self.settings.speed * dt
         if abs(target - current) <= step:
             data.ctrl[self.actuator_id] = target

@@ -19,6 +19,17 @@ overlapped result turns out to change the plan (a placement that failed its chec
 once: charged in full, as if the arm had waited (the cost of a move begun and turned back is
 left out; such checks are rare).
 
+Planning is pipelined: the plan of the next command starts from where the current one leaves
+the arm (its commanded end, which the servos hold: :meth:`Motion.start_q
+<qpcastle.supervisor.motion.Motion>`), not from what it measures, so a cell computes it while
+the current trajectory or gripper command runs.  The planning compute measured after a command
+is therefore charged only where it exceeds that command's duration on the robot's clock
+(:attr:`RobotClock.planning_hidden_s` keeps what it hid).  A perception the plan waits for ends
+the pipeline: what is planned after it (the move to the block it located) depends on its result
+and is charged in full.  A plan that the command's outcome turns out to void (a protective stop,
+a gripper that closed on nothing) was computed in vain beside it: nobody waited for it, and the
+recovery's plan is charged as any other.
+
 A camera frame (:meth:`RobotClock.capture`) costs the robot one frame period
 (``frame_period_s``: the next frame of a camera streaming at that rate), not the simulator's
 render time, which a real camera does not spend on the cell's computer.
@@ -37,7 +48,8 @@ class RobotClock:
     """Charges compute time to the robot's clock (s).
 
     ``perception_s`` and ``planning_s`` are what the arm waited for; ``overlapped_s`` the
-    perception compute that ran beside motion (or a planning wait) and was not charged.
+    perception compute that ran beside motion (or a planning wait) and was not charged;
+    ``planning_hidden_s`` the planning compute that ran beside the command before it.
 
     Args:
         arm: the arm whose clock is charged (its ``wait``).
@@ -66,23 +78,31 @@ class RobotClock:
         self.planning_s = 0.0
         self.pending_s = 0.0
         self.overlapped_s = 0.0
+        self.planning_hidden_s = 0.0
+        self._credit = 0.0  # robot time of the last command, beside which the next plan runs
         self._mark = time.perf_counter()
 
-    def perceive(self, fn, *args, overlap: bool = False):
+    def perceive(self, fn, *args, overlap: bool = False, beside_s: float = 0.0):
         """``fn(*args)``, a perception: what was computed before it since the arm last acted
         is planning (charged first; so is a pending perception's remainder), then its own
         compute time is charged as perception, or, with ``overlap``, held as pending: the
-        next motion runs while it computes (see the module's docstring)."""
+        next motion runs while it computes (see the module's docstring).  ``beside_s`` (s):
+        its frame was taken that long before the arm's last move ended (:meth:`snap`), and
+        that much of its compute ran beside the move."""
         self.settle()
         self.planning()
         w0 = time.perf_counter()
         out = fn(*args)
         dt = self.perception_charge_s or time.perf_counter() - w0
+        hidden = min(dt, max(0.0, float(beside_s)))
+        self.overlapped_s += hidden
+        dt -= hidden
         if overlap:
             self.pending_s = dt
         else:
             self.arm.wait(dt)
             self.perception_s += dt
+            self._credit = 0.0  # what is planned next waits for this result
         self._mark = time.perf_counter()
         return out
 
@@ -94,6 +114,14 @@ class RobotClock:
         self._mark += time.perf_counter() - w0
         self.arm.wait(self.frame_period_s)
         self.moved(self.frame_period_s)
+        return frame
+
+    def snap(self, camera):
+        """A frame from ``camera`` while the arm moves: the camera streams, so the arm does
+        not wait for it; the render's own compute is left out of the planning measured."""
+        w0 = time.perf_counter()
+        frame = camera.capture()
+        self._mark += time.perf_counter() - w0
         return frame
 
     def moved(self, duration_s: float) -> None:
@@ -111,18 +139,29 @@ class RobotClock:
             self.pending_s = 0.0
 
     def planning(self) -> None:
-        """Charge the compute since the arm last acted (or the fixed charge) as planning."""
+        """Charge the compute since the arm last acted (or the fixed charge) as planning,
+        less what of it ran beside the last command (its duration; see the module's
+        docstring)."""
         now = time.perf_counter()
         dt = now - self._mark if self.planning_charge_s is None else self.planning_charge_s
         self._mark = now
-        if self.charge_planning and dt > 0.0:
+        if not self.charge_planning or dt <= 0.0:
+            return
+        hidden = min(dt, self._credit)
+        self._credit -= hidden
+        self.planning_hidden_s += hidden
+        dt -= hidden
+        if dt > 0.0:
             self.arm.wait(dt)
             self.moved(dt)  # a pending perception computes on while the arm waits
             self.planning_s += dt
             self._mark = time.perf_counter()
 
-    def acted(self) -> None:
-        """The arm finished a command: planning time counts from now."""
+    def acted(self, busy_s: float = 0.0) -> None:
+        """The arm finished a command that took ``busy_s`` (s) of the robot's clock: planning
+        time counts from now, and the next plan, computed beside that command, is charged
+        only beyond ``busy_s``."""
+        self._credit = max(0.0, float(busy_s))
         self._mark = time.perf_counter()
 
 
@@ -133,6 +172,8 @@ class ClockedArm:
     def __init__(self, arm: ArmInterface, clock: RobotClock):
         self._arm = arm
         self.clock = clock
+        #: how long the last gripper command took (s), without the charges waited before it
+        self.gripper_s = 0.0
 
     def joint_positions(self):
         return self._arm.joint_positions()
@@ -142,20 +183,23 @@ class ClockedArm:
 
     def execute(self, traj, gripper_width=None, contact: bool = False):
         self.clock.planning()
+        t0 = self._arm.time()
         try:
             out = self._arm.execute(traj, gripper_width, contact=contact)
             self.clock.moved(out.duration_s)
             return out
         finally:
-            self.clock.acted()
+            self.clock.acted(self._arm.time() - t0)
 
     def move_gripper(self, width: float) -> float:
         self.clock.settle()
         self.clock.planning()
+        t0 = self._arm.time()
         try:
             return self._arm.move_gripper(width)
         finally:
-            self.clock.acted()
+            self.gripper_s = self._arm.time() - t0
+            self.clock.acted(self.gripper_s)
 
     def wait(self, seconds: float) -> None:
         self._arm.wait(seconds)

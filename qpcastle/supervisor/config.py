@@ -274,6 +274,9 @@ class SupervisorSettings(StrictModel):
         conversion, timing, clearance checks), as a real arm does.
     planning_charge_s: simulated seconds charged per arm command instead of the measured
         planning compute (with ``perception_charge_s``: a repeatable run).
+    frames_in_motion: a block a skill just let go of is seen from a frame taken during the
+        move away from it, once the arm is out of the camera's view
+        (:mod:`qpcastle.supervisor.sight`), not from one taken when the arm has stopped.
     second_look_margin: a block read as one class by a margin below this (score units) over
         a look-alike of its size is looked at again from the wrist camera, where the cell
         has one (:mod:`qpcastle.supervisor.second_look`; 0: never).
@@ -312,6 +315,7 @@ class SupervisorSettings(StrictModel):
     perception_charge_s: float | None = Field(None, gt=0, le=10)
     charge_planning: bool = True
     planning_charge_s: float | None = Field(None, ge=0, le=10)
+    frames_in_motion: bool = True
     second_look_margin: float = Field(0.05, ge=0, le=1)
     second_look_height: float = Field(0.25, ge=0.15, le=0.5)
     recovery: RecoverySettings = RecoverySettings()

@@ -20,6 +20,7 @@ from .motion import MotionError
 from .planner import Target, assign
 from .progress import TargetProgress
 from .second_look import SecondLook
+from .sight import Sight
 from .skills import Skills
 from .verify import measure_block
 from .world import xy_dist, xy_text
@@ -56,6 +57,38 @@ class Observer:
         c.log("RETAKE", "", f"still no readable frame after {c.r.frame_retakes} retakes ({why})")
         return frame
 
+    def _learn_eye(self, frame) -> None:
+        """The camera's centre, from the pose of a frame of the whole table, for frames taken
+        while the arm moves (``frames_in_motion``; :mod:`.sight`)."""
+        c = self.c
+        if not c.s.frames_in_motion:
+            return
+        eye = frame.T_world_camera.translation
+        if c.motion.sight is None:
+            snap = lambda: c.clock.snap(c.camera)  # noqa: E731
+            c.motion.sight = Sight(snap, eye, c.vision.self_filter)
+        else:
+            c.motion.sight.eye = np.array(eye, dtype=float)
+
+    def _moving_frame(self, class_name, T):
+        """The frame the arm's last move took of ``class_name`` at ``T``, if it took one and
+        the arm was out of view of it (:meth:`Sight.usable`); used once."""
+        c = self.c
+        if c.motion is None:  # a belief with no cell
+            return None
+        mf, sight = c.motion.seen, c.motion.sight
+        if mf is None or sight is None or not mf.shows(class_name, T):
+            return None
+        c.motion.seen = None
+        unread = frame_problem(mf.frame, c.vision.settings.frame_check)
+        if unread or not sight.usable(mf):
+            why = f"taken on the move, not used: {unread or 'the arm in view'}"
+            c.log("FRAME", class_name, why, progress=False)
+            return None
+        why = f"taken on the move, {mf.rest_s:.2f} s before it ended"
+        c.log("FRAME", class_name, why, progress=False)
+        return mf
+
     def measure(
         self,
         class_name,
@@ -68,16 +101,22 @@ class Observer:
         frame=None,
         overlap=False,
     ):
-        """A new frame (or ``frame``, taken where the arm still is), and the block of
+        """A new frame (or ``frame``, taken where the arm still is; or the frame the arm's
+        last move took of this block on its way, :meth:`_moving_frame`), and the block of
         ``class_name`` measured near ``T`` in it (see :func:`measure_block`; ``reg``: its
         registration settings; ``track``: also from ``T``'s own face).  ``overlap``: its
         compute runs beside the next motion (:class:`RobotClock`); the caller settles the
         clock if the result changes the plan."""
         c = self.c
-        frame = self.frame() if frame is None else frame
-        q, w = c.arm.joint_positions(), c.arm.gripper_width()
+        mf = self._moving_frame(class_name, T) if frame is None else None
+        beside = 0.0
+        if mf is not None:  # taken on the move away, once the arm was out of view
+            frame, q, w, beside = mf.frame, mf.q, mf.gripper_width, mf.rest_s
+        else:
+            frame = self.frame() if frame is None else frame
+            q, w = c.arm.joint_positions(), c.arm.gripper_width()
         args = (c.vision, frame, q, w, class_name, T, expect_upright, z_bottom, rivals, reg)
-        return c.clock.perceive(measure_block, *args, track, overlap=overlap)
+        return c.clock.perceive(measure_block, *args, track, overlap=overlap, beside_s=beside)
 
     def perceive(self, label: str = "") -> list[BlockObservation]:
         """Look at the table; the blocks outside the placed targets.  What stands on the table
@@ -85,6 +124,7 @@ class Observer:
         c = self.c
         c.log("PERCEIVE", label)
         frame = self.frame()
+        self._learn_eye(frame)
         obs, _, pts = c.clock.perceive(
             c.vision.observe_scene, frame, c.arm.joint_positions(), c.arm.gripper_width()
         )

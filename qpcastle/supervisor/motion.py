@@ -2,8 +2,11 @@
 tcp, converted to joint paths by the configured IK solver, timed by ruckig and executed through
 the :class:`~qpcastle.cell.ArmInterface`.
 
-Every move starts from the arm's measured joint positions (its forward kinematics is the path's
-first pose), is planned completely before anything moves (a refused move raises
+Every move starts from where the last one left the arm: its commanded end configuration, which
+the servos hold, while the encoders read within ``_HOLD_TOL`` of it, else the measured joint
+positions (its forward kinematics is the path's first pose).  A plan so made does not wait for
+the move before it to finish (:class:`~qpcastle.supervisor.clock.RobotClock` charges it
+pipelined).  Every move is planned completely before anything moves (a refused move raises
 :class:`MotionError` with the arm at rest where it was), and adds its duration to
 :attr:`Motion.motion_s`.  A move the controller's protective stop halted (the arm or a finger
 ran into something) raises :class:`ProtectiveStop`, the arm at rest where it backed off to.
@@ -19,7 +22,7 @@ import mujoco
 import numpy as np
 import pinocchio as pin
 
-from ..cell import ArmInterface
+from ..cell import ArmInterface, MotionOutcome
 from ..ik import IKSolver
 from ..ik.analytic import AnalyticIK, select_closest
 from ..ik.settings import KeepoutSettings
@@ -31,12 +34,17 @@ from ..traj.settings import TrajSettings
 from ..traj.task_paths import transfer_path
 from ..traj.timing import SpeedZone, ruckig_joint_move, ruckig_path
 from .clearance import Carried, Obstacle, clears
+from .sight import MovingFrame, Sight, block_box_points
 
 __all__ = ["Motion", "MotionError", "ProtectiveStop"]
 
 #: The least distance (m) of the arm's links from the table and the box along the fallback
 #: transfer's joint move (its ends are at the safe height; the branches between may dip).
 _SWEEP_CLEARANCE = 0.02
+#: How far (rad, any joint) the encoders may read from the last commanded end configuration
+#: for a move to start from that configuration (a settled move reads within 1e-4 rad of it;
+#: a grasp or a push that moved the arm reads farther, and the move starts where it reads).
+_HOLD_TOL = 1e-3
 # how much higher than the higher of its ends a waypoint of a fallback joint move goes (m)
 _VIA_RISES = (0.10, 0.20)
 
@@ -135,15 +143,30 @@ class Motion:
         #: The blocks the supervisor knows of (:class:`Obstacle`), for transfers that try lower
         #: lifts (``traj.path.low_lifts``); None: every transfer uses ``bezier_lift``.
         self.obstacles: Callable[[], list[Obstacle]] | None = None
+        self._q_held: np.ndarray | None = None  # the last move's commanded end, if it ended
+        #: The camera as a moving arm uses it (:mod:`.sight`); None: no frame during a move.
+        self.sight: Sight | None = None
+        #: The frame the last move took of the block it was given to look at, if it took one.
+        self.seen: MovingFrame | None = None
 
     # -- queries -----------------------------------------------------------------------------
     def joint_positions(self) -> np.ndarray:
         """The measured joint positions (rad)."""
         return self.arm.joint_positions()
 
+    def start_q(self) -> np.ndarray:
+        """Where the next move starts (rad): the last move's commanded end configuration while
+        the encoders read within ``_HOLD_TOL`` of it (the servos hold it), else the measured
+        joint positions."""
+        q = self.arm.joint_positions()
+        held = self._q_held
+        if held is not None and float(np.max(np.abs(held - q))) <= _HOLD_TOL:
+            return held.copy()
+        return q
+
     def tcp_pose(self) -> pin.SE3:
-        """The tcp pose of the measured joint positions."""
-        return self.robot.fk(self.joint_positions())
+        """The tcp pose the next move starts from (:meth:`start_q`)."""
+        return self.robot.fk(self.start_q())
 
     def _goal_ok(self, q: np.ndarray) -> bool:
         k, m = self.keepout, self.goal_margin
@@ -215,8 +238,14 @@ class Motion:
         return self.goal_configuration(T, np.zeros(6)) is not None
 
     # -- moves -------------------------------------------------------------------------------
-    def _run(self, traj, gripper_width, kind: str, note: str = "", contact: bool = False):
-        out = self.arm.execute(traj, gripper_width, contact=contact)
+    def _run(
+        self, traj, gripper_width, kind: str, note: str = "", contact: bool = False, look_at=None
+    ):
+        self._q_held = None
+        self.seen = None
+        out = self._execute(traj, gripper_width, contact, look_at)
+        if not out.stopped:
+            self._q_held = np.array(traj.q[-1], dtype=float)
         self.motion_s += out.duration_s
         self.moves += 1
         self.max_tcp_err_mm = max(self.max_tcp_err_mm, out.max_tcp_err_mm)
@@ -233,12 +262,39 @@ class Motion:
             raise ProtectiveStop(f"protective stop in a {kind} move: {out.stopped}")
         return out
 
+    def _execute(self, traj, gripper_width, contact: bool, look_at) -> MotionOutcome:
+        """``traj`` executed; with ``look_at`` (class name, block pose) and a :attr:`sight`,
+        in two parts with a frame of that block between them, taken at the first sample from
+        which the arm is out of the camera's view of it (:attr:`seen`; see :mod:`.sight`)."""
+        k = None
+        if look_at is not None and self.sight is not None:
+            w = self.arm.gripper_width() if gripper_width is None else gripper_width
+            k = self.sight.first_clear(
+                traj.q, max(w, self.arm.gripper_width()), block_box_points(*look_at)
+            )
+        if k is None:
+            return self.arm.execute(traj, gripper_width, contact=contact)
+        head, tail = traj.split(k)
+        a = self.arm.execute(head, gripper_width, contact=contact)
+        if a.stopped:
+            return a
+        frame = self.sight.snap()
+        q, w = self.arm.joint_positions(), self.arm.gripper_width()
+        self.seen = MovingFrame(frame, q, w, look_at[0], look_at[1], tail.duration)
+        b = self.arm.execute(tail, gripper_width, contact=contact)
+        return MotionOutcome(
+            a.duration_s + b.duration_s,
+            max(a.max_tcp_err_mm, b.max_tcp_err_mm),
+            max(a.max_torque_ratio, b.max_torque_ratio),
+            b.stopped,
+        )
+
     def _convert(self, path, speed: float = 1.0, end_zone: tuple[float, float] | None = None):
         """``path`` to joints from the arm's configuration and timed (limits x ``speed``; the
         last ``end_zone[0]`` m at most ``end_zone[1]`` m/s: :meth:`SpeedZone.last`; a
         transfer's landing line is vertical at the target's orientation, so along it s is
         the tcp's height above the target)."""
-        q0 = self.arm.joint_positions()
+        q0 = self.start_q()
         try:
             jp = to_joint_path(path, self.solver, q0, self.traj.path)
         except PathInfeasible as exc:
@@ -269,11 +325,14 @@ class Motion:
         gripper_width: float | None = None,
         speed: float = 1.0,
         contact: bool = False,
+        look_at: tuple[str, pin.SE3] | None = None,
     ):
         """Straight line (slerp orientation) from the current tcp pose to ``T``; ``speed``
         scales the joint velocity limits (acceleration by its square, jerk by its cube: the
         same motion, slower in time), e.g. for a push; ``contact``: the fingers push
-        something on purpose (see :meth:`ArmInterface.execute`)."""
+        something on purpose (see :meth:`ArmInterface.execute`); ``look_at`` (class name,
+        block pose): a block the camera is to see on the way, once the arm is out of its
+        view (:attr:`seen`; a move away from a block just let go of)."""
         T0 = self.tcp_pose()
         if (
             np.linalg.norm(T0.translation - T.translation) < 1e-4
@@ -281,7 +340,7 @@ class Motion:
         ):
             return None
         traj = self._convert(LinePath(T0, T), speed)
-        return self._run(traj, gripper_width, "line", contact=contact)
+        return self._run(traj, gripper_width, "line", contact=contact, look_at=look_at)
 
     def _limit_margin(self, q: np.ndarray) -> float:
         lim = self.robot.limits
@@ -572,15 +631,18 @@ class Motion:
 
     def joint_move(self, q1: np.ndarray, gripper_width: float | None = None, note: str = ""):
         """Jerk-limited joint move to ``q1`` (rad)."""
-        q0 = self.arm.joint_positions()
+        q0 = self.start_q()
         if np.max(np.abs(q1 - q0)) < 1e-6:
             return None
         traj = ruckig_joint_move(q0, q1, self.limits, self.traj.ruckig.control_rate_hz)
         return self._run(traj, gripper_width, "joint", note)
 
     def gripper(self, width: float) -> float:
-        """Move the gripper to ``width`` (m); its time counts as motion."""
+        """Move the gripper to ``width`` (m); its time counts as motion (an arm that charges
+        compute before each command, :class:`~qpcastle.supervisor.clock.ClockedArm`, tells
+        the gripper's own time as ``gripper_s``)."""
+        self.seen = None
         t0 = self.arm.time()
         w = self.arm.move_gripper(width)
-        self.motion_s += self.arm.time() - t0
+        self.motion_s += getattr(self.arm, "gripper_s", self.arm.time() - t0)
         return w

@@ -58,6 +58,21 @@ class JointTrajectory:
             return np.zeros_like(self.qdd)
         return np.gradient(self.qdd, self.t, axis=0)
 
+    def split(self, k: int) -> tuple[JointTrajectory, JointTrajectory]:
+        """The samples up to ``k`` and those after it (its times from 0), for a move run in
+        two parts without a stop: at the control rate, the first part's last tick leads
+        into the second part's first sample (0 < ``k`` < K - 1)."""
+        n = self.t.size
+        if not 0 < k < n - 1:
+            raise ValueError(f"split: k must lie in (0, {n - 1}), got {k}")
+
+        def part(sl: slice) -> JointTrajectory:
+            T = None if self.T_world_tcp is None else self.T_world_tcp[sl]
+            t = self.t[sl]
+            return JointTrajectory(t - t[0], self.q[sl], self.qd[sl], self.qdd[sl], T, self.meta)
+
+        return part(slice(0, k + 1)), part(slice(k + 1, n))
+
     def save_npz(self, path: str | Path) -> Path:
         """Write the trajectory to ``path`` (.npz) atomically."""
         import json

@@ -57,10 +57,14 @@ def grip(ctx: SkillContext, width: float, across_studs: bool = False) -> float:
     return reported
 
 
-def release_and_retreat(ctx: SkillContext, width: float, up: float) -> None:
-    """Open ``release_margin`` wider than ``width`` (m) and move ``up`` (m) straight up."""
+def release_and_retreat(
+    ctx: SkillContext, width: float, up: float, look_at: tuple[str, pin.SE3] | None = None
+) -> None:
+    """Open ``release_margin`` wider than ``width`` (m) and move ``up`` (m) straight up
+    (``look_at``: the block let go of (class, pose), seen on the way once the arm is out of
+    the camera's view: :meth:`Motion.line <qpcastle.supervisor.motion.Motion.line>`)."""
     ctx.motion.gripper(min(ctx.open_width, width + ctx.s.release_margin))
-    ctx.motion.line(lifted(ctx.motion.tcp_pose(), up))
+    ctx.motion.line(lifted(ctx.motion.tcp_pose(), up), look_at=look_at)
 
 
 def check_empty(ctx: SkillContext) -> None:

@@ -103,5 +103,6 @@ def execute_place(ctx: SkillContext, plan: PlacePlan) -> SkillResult:
     if abs(now - held.width) > ctx.s.grasp_width_tol:
         release_and_retreat(ctx, held.width, ctx.s.retreat_height)
         raise SkillError(f"block lost on the way (gripper reports {now * 1e3:.1f} mm)")
-    release_and_retreat(ctx, held.width, ctx.s.retreat_height)
-    return finished(ctx, t0, T * held.T_tcp_block)
+    T_block = T * held.T_tcp_block
+    release_and_retreat(ctx, held.width, ctx.s.retreat_height, (held.class_name, T_block))
+    return finished(ctx, t0, T_block)

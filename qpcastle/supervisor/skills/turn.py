@@ -268,7 +268,7 @@ def execute_turn(ctx: SkillContext, plan: TurnPlan) -> SkillResult:
     T_up = turned_up(ctx, T, x, theta, obs)
     # Checked again from where the arm is now (the plan's check started from the IK's
     # pre-grasp configuration): a lift that fails midway drops the block half turned.
-    if not ctx.motion.lines_followable(ctx.motion.joint_positions(), [T_up]):
+    if not ctx.motion.lines_followable(ctx.motion.start_q(), [T_up]):
         ctx.motion.line(T_pre)
         raise SkillError("the turn's lift is not followable from the grasp")
     reported = _take(ctx, turn, T_pre)
@@ -284,5 +284,7 @@ def execute_turn(ctx: SkillContext, plan: TurnPlan) -> SkillResult:
     # speed the fingers leaving a long block stood on its end tip it over.  A block on a
     # face it rests on stays as it is put.
     slow = turn.face.startswith("end") or turn.face == "unstable"
-    ctx.motion.line(back, speed=ctx.s.backoff_speed if slow else 1.0)
-    return finished(ctx, t0, T_down * T_tcp_block)
+    T_block = T_down * T_tcp_block  # seen on the way back, once the arm is out of view
+    speed = ctx.s.backoff_speed if slow else 1.0
+    ctx.motion.line(back, speed=speed, look_at=(obs.class_name, T_block))
+    return finished(ctx, t0, T_block)

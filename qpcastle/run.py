@@ -330,6 +330,7 @@ def _run(cfg, opts, out: Path, report_path: Path, rep: RunReport, wall0: float):
         rep.kpis = {
             "perception_s": result.perception_s,
             "perception_overlapped_s": result.perception_overlapped_s,
+            "planning_hidden_s": result.planning_hidden_s,
             "planning_s": result.planning_s,
             "motion_s": result.motion_s,
             "total_sim_s": result.total_sim_s,
@@ -347,6 +348,7 @@ def _run(cfg, opts, out: Path, report_path: Path, rep: RunReport, wall0: float):
         rep.kpis = {
             "perception_s": sup.perception_s,
             "perception_overlapped_s": sup.perception_overlapped_s,
+            "planning_hidden_s": sup.planning_hidden_s,
             "planning_s": sup.planning_s,
             "motion_s": sup.motion.motion_s,
             "total_sim_s": arm.time(),

@@ -63,6 +63,7 @@ class TaskResult:
     total_sim_s: float
     wall_s: float
     perception_overlapped_s: float = 0.0
+    planning_hidden_s: float = 0.0
 
     @property
     def success(self) -> bool:
@@ -160,6 +161,10 @@ class Supervisor:
     def perception_overlapped_s(self) -> float:
         return self.c.clock.overlapped_s
 
+    @property
+    def planning_hidden_s(self) -> float:
+        return self.c.clock.planning_hidden_s
+
     def run(self) -> TaskResult:
         """Run the task to its end (or until interrupted: KeyboardInterrupt propagates after
         the outcomes so far are kept in :attr:`outcomes`)."""
@@ -198,6 +203,7 @@ class Supervisor:
             c.arm.time() - t0,
             time.perf_counter() - wall0,
             c.clock.overlapped_s,
+            c.clock.planning_hidden_s,
         )
 
     def _run_targets(self, chosen: dict[int, BlockObservation], look_again: bool) -> None:

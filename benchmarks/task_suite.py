@@ -113,12 +113,14 @@ def run_one(
     config: str | None = None,
     design: str | None = None,
     out: str | None = None,
+    record: str | None = None,
 ) -> dict:
     """One run in a worker; never raises (an exception becomes a failed run).  ``faults``:
     names of faults injected into the simulation; ``config``: the run configuration
     (default ``config/<task>.yaml``); ``design``: a design file the castle builds instead of
     the configuration's; ``out``: the run's folder (default one under ``out_root`` named
-    after the task, solver, seed and faults)."""
+    after the task, solver, seed and faults); ``record``: a folder for the run's Rerun
+    recording (``<task>-<ik>-<seed>.rrd``; None: none)."""
     t0 = time.perf_counter()
     row: dict = {"task": task, "ik": ik, "seed": seed}
     try:
@@ -136,6 +138,7 @@ def run_one(
                 planning_s=planning_s,
                 faults=tuple(faults),
                 design=design,
+                record=None if record is None else f"{record}/{task}-{ik}-{seed}.rrd",
             )
         )
     except Exception as exc:  # noqa: BLE001 - recorded, the sweep goes on
@@ -423,6 +426,12 @@ def main(argv: list[str] | None = None) -> int:
         "compute (0: none; default: measured)",
     )
     p.add_argument(
+        "--record",
+        metavar="DIR",
+        default=None,
+        help="write a Rerun recording of every run to DIR/<task>-<ik>-<seed>.rrd",
+    )
+    p.add_argument(
         "--config",
         action="append",
         default=[],
@@ -488,7 +497,19 @@ def main(argv: list[str] | None = None) -> int:
     # then short ones, and no worker idles while the other finishes a castle
     jobs.sort(key=lambda j: -TASKS.index(j[0]))
     work = [
-        (t, ik, s, out_root, args.perception_s, args.planning_s, (), configs.get(t))
+        (
+            t,
+            ik,
+            s,
+            out_root,
+            args.perception_s,
+            args.planning_s,
+            (),
+            configs.get(t),
+            None,
+            None,
+            None if args.record is None else str(Path(args.record).resolve()),
+        )
         for t, ik, s in jobs
     ]
     try:

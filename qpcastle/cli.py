@@ -181,6 +181,7 @@ def _cmd_run(args) -> int:
         out=args.out,
         video=not args.no_video,
         viewer=args.viewer,
+        record=args.record,
         quiet=args.quiet,
         perception_s=args.perception_s,
         planning_s=args.planning_s,
@@ -265,6 +266,11 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("--out", help="output folder (default: runs/<config>-seed<seed>)")
     run.add_argument("--no-video", action="store_true", help="no MP4 video or PNG snapshot")
     run.add_argument("--viewer", action="store_true", help="open the MuJoCo viewer (a display)")
+    run.add_argument(
+        "--record",
+        metavar="PATH.rrd",
+        help="write a Rerun recording of the run (open it with: rerun PATH.rrd)",
+    )
     run.add_argument("--quiet", action="store_true", help="no progress lines")
     run.add_argument(
         "--design",

@@ -42,6 +42,7 @@ class RunOptions:
     planning_s: float | None = None  # fixed planning charge per arm command (s)
     faults: tuple[str, ...] = ()  # faults injected (qpcastle.model.faults), with their defaults
     design: str | None = None  # a design file for the castle task (task.design_file)
+    record: str | None = None  # a Rerun recording (.rrd) of the run (qpcastle.record)
 
 
 def _out_dir(opts: RunOptions, cfg: RunConfig | None) -> Path:
@@ -283,9 +284,19 @@ def _run(cfg, opts, out: Path, report_path: Path, rep: RunReport, wall0: float):
         wrist = SimCamera(world, noise=noise, seed=cfg.seed + 1, wrist=True)
     monitor = ContactMonitor(world)
     monitor.attach(arm.executor)
+    # What crosses the cell's interfaces, for the recording and the video's overlay: the
+    # supervisor is given tapped interfaces and knows nothing of them.
+    from .record import Tap, TappedArm, TappedCamera
+
+    tap = Tap(arm.time)
+    recording = _open_recording(opts, world, tap, arm.executor)
     recorder = None
     if opts.video:
-        recorder = VideoRecorder(world)
+        from .record import VideoOverlay
+
+        overlay = VideoOverlay()
+        tap.sinks.append(overlay)
+        recorder = VideoRecorder(world, overlay=overlay)
         recorder.attach(arm.executor)
     if targets is not None:
         score_targets = [(t.class_name, t.T_world_block) for t in targets]
@@ -304,16 +315,21 @@ def _run(cfg, opts, out: Path, report_path: Path, rep: RunReport, wall0: float):
     viewer = _open_viewer(world, arm, opts.viewer)
     vision = VisionService(robot, workcell, detector, cfg.perception.settings, classifier)
     _warm_up(vision, camera)
+    if tap.sinks:
+        _tap_vision(vision, tap)
     log = EventLog(out / "events.jsonl", arm.time, quiet=opts.quiet)
-    motion = motion_for(arm)
+    cell_arm, cell_camera = (
+        (TappedArm(arm, tap), TappedCamera(camera, tap)) if tap.sinks else (arm, camera)
+    )
+    motion = motion_for(cell_arm)
     # Every move in the event log (not on the progress lines): which one lagged, or stopped.
     motion.on_move = lambda kind, detail: log("MOVE", kind, detail, progress=False)
     sup = Supervisor(
         cfg.task,
         cfg.supervisor,
         workcell,
-        arm,
-        camera,
+        cell_arm,
+        cell_camera,
         motion,
         vision,
         targets,
@@ -322,6 +338,8 @@ def _run(cfg, opts, out: Path, report_path: Path, rep: RunReport, wall0: float):
         world.gripper.open_width,
         wrist,
     )
+    if tap.sinks:
+        log.sinks.append(_event_sink(tap, sup))
     status, message = "failed", ""
     try:
         result = sup.run()
@@ -370,12 +388,22 @@ def _run(cfg, opts, out: Path, report_path: Path, rep: RunReport, wall0: float):
         message = "the supervisor's camera accepted every placement; ground truth did not"
     rep.status, rep.message = status, message
     files = {"events": str(out / "events.jsonl")}
+    if recording is not None:
+        recording.kpis(arm.time(), rep.kpis)
+        files["recording"] = str(recording.close())
     if recorder is not None:
         snap = recorder.snapshot(out / "final.png")
         files["snapshot"] = str(snap)
         mp4 = recorder.write_mp4(out / "video.mp4")
         if mp4 is not None:
             files["video"] = str(mp4)
+            rep.video = {
+                "width": recorder.width,
+                "height": recorder.height,
+                "fps": recorder.fps,
+                "frames": recorder.n_frames,
+                "seconds": world.time - recorder.t0,
+            }
         recorder.close()
     if viewer is not None:
         viewer.close()
@@ -387,6 +415,47 @@ def _run(cfg, opts, out: Path, report_path: Path, rep: RunReport, wall0: float):
     rep.write(report_path)
     rep.files["report"] = str(report_path)
     return rep, 0 if status == "success" else 1
+
+
+def _open_recording(opts: RunOptions, world, tap, executor):
+    """The run's Rerun recording (``--record``), fed by ``tap`` and the executor's ticks;
+    None without ``--record``.  Raises ConfigError if rerun-sdk is not installed."""
+    if not opts.record:
+        return None
+    from .record import RecordingUnavailable, RunRecording
+
+    try:
+        recording = RunRecording(opts.record, world)
+    except RecordingUnavailable as exc:
+        raise ConfigError(opts.config, "--record", str(exc)) from None
+    tap.sinks.append(recording)
+    recording.attach(executor)
+    return recording
+
+
+def _tap_vision(vision, tap) -> None:
+    """The vision service's detector and its points and segments, told to ``tap``."""
+    from .record import TappedDetector
+
+    if vision.detector is not None:
+        vision.detector = TappedDetector(vision.detector, tap)
+    vision.listeners.append(tap)
+
+
+def _event_sink(tap, sup):
+    """An event-log sink that tells ``tap`` each event, and, with each state (not each
+    move), the supervisor's belief (the blocks it tracks) and its targets."""
+
+    def sink(ev: dict) -> None:
+        tap.emit("event", ev=ev)
+        if ev["state"] in ("MOVE", "TRANSITION", "FRAME"):
+            return
+        blocks = [(o.class_name, o.T_world_block) for o in sup.world.observations]
+        book = sup.c.book
+        targets = [] if book is None else [(t.class_name, t.T_world_block) for t in book.targets]
+        tap.emit("beliefs", blocks=blocks, targets=targets)
+
+    return sink
 
 
 def load_weights(path, cls):

@@ -84,8 +84,10 @@ def test_cell_imports_only_the_trajectory():
 @pytest.mark.parametrize(
     ("package", "forbidden"),
     [
-        ("qpcastle.supervisor", ("qpcastle.sim", "qpcastle.eval")),
-        ("qpcastle.sim", ("qpcastle.supervisor", "qpcastle.eval")),
+        ("qpcastle.supervisor", ("qpcastle.sim", "qpcastle.eval", "qpcastle.record")),
+        ("qpcastle.sim", ("qpcastle.supervisor", "qpcastle.eval", "qpcastle.record")),
+        ("qpcastle.record", ("qpcastle.supervisor", "qpcastle.eval")),
+        ("qpcastle.perception", ("qpcastle.supervisor", "qpcastle.record")),
     ],
 )
 def test_forbidden_arrows(package, forbidden):
@@ -114,3 +116,14 @@ def test_sim_camera_frames_carry_no_ground_truth(robot):
     assert (frame.intrinsics.width, frame.intrinsics.height) == (64, 48)
     assert frame.time == world.time
     assert np.isfinite(frame.depth).any()
+
+
+def test_the_architecture_page_draws_the_state_machine_the_supervisor_runs():
+    """docs/architecture.md holds the graph `python -m qpcastle graph` draws from the table
+    the supervisor runs (regenerate the page's block when the table changes)."""
+    from pathlib import Path
+
+    from qpcastle.supervisor.states import mermaid
+
+    page = (Path(__file__).parents[1] / "docs" / "architecture.md").read_text()
+    assert "```mermaid\n" + mermaid() + "```" in page

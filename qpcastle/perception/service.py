@@ -152,6 +152,10 @@ class VisionService:
         settings: :class:`VisionSettings`.
         classifier: the detector's second stage (:class:`ClassLike`), whose class
             distribution of each box is the registration's prior; None: a uniform prior.
+
+    ``listeners``: objects told what a request saw, for recordings: ``on_points(frame,
+    points)`` the world points after the workcell and self filters, ``on_segments(frame,
+    segments)`` the point sets (world, m) read as blocks.
     """
 
     def __init__(
@@ -168,6 +172,7 @@ class VisionService:
         self.classifier = classifier
         self.settings = settings if settings is not None else VisionSettings()
         self.self_filter = SelfFilter(robot)
+        self.listeners: list = []
 
     def points(self, frame, q_arm=None, gripper_width=None) -> tuple[np.ndarray, np.ndarray]:
         """World points (N, 3) that may belong to blocks, and their pixels (N, 2) (row, col)."""
@@ -180,6 +185,8 @@ class VisionService:
         if q_arm is not None and len(pts):
             keep = self.self_filter.keep_mask(pts, q_arm, gripper_width)
             pts, px = pts[keep], px[keep]
+        for listener in self.listeners:
+            listener.on_points(frame, pts)
         return pts, px
 
     def class_priors(self, frame, boxes) -> list[dict[str, float] | None]:
@@ -290,6 +297,8 @@ class VisionService:
         cut_off = [pts[seg[0]].mean(axis=0) for seg, keep in pairs if not keep]
         unboxed = {sum(kept[:k]) for k in unboxed if kept[k]}
         segments = [seg for seg, keep in pairs if keep]
+        for listener in self.listeners:
+            listener.on_segments(frame, [pts[seg[0]] for seg in segments])
         # touching blocks of different colours are different blocks (perception/colour_split.py)
         rgb = getattr(frame, "rgb", None)
         split: set[int] = set()  # the segments that are parts of a segment split by colour

@@ -10,6 +10,7 @@ Nothing here hands out ground truth: the supervisor gets encoder values and came
 from __future__ import annotations
 
 import os
+import shutil
 import tempfile
 from collections.abc import Callable
 from pathlib import Path
@@ -121,11 +122,22 @@ class VideoRecorder:
     """Frames of a free overview camera every 1 / ``fps`` s of simulated time, then an MP4.
 
     Attach with :meth:`attach` (a tick callback of the executor).  The overview looks at the
-    table and the final stand from the front right.
+    table and the final stand from the front right, framed on both.  ``overlay(image, t)``,
+    if given, draws on each frame (a caption, an inset) before it is kept.  Frames are
+    encoded as they come (mp4v, to a temporary file), not held in memory: an eight-block
+    castle is some 900 frames of 2.8 MB at 1280 x 720.
     """
 
-    def __init__(self, world: World, width: int = 640, height: int = 400, fps: float = 10.0):
+    def __init__(
+        self,
+        world: World,
+        width: int = 1280,
+        height: int = 720,
+        fps: float = 10.0,
+        overlay: Callable[[np.ndarray, float], np.ndarray] | None = None,
+    ):
         self.world = world
+        self.overlay = overlay
         self.fps = float(fps)
         self.width, self.height = int(width), int(height)
         m = world.model
@@ -135,13 +147,16 @@ class VideoRecorder:
         self._renderer = mujoco.Renderer(m, self.height, self.width)
         cam = mujoco.MjvCamera()
         cam.type = mujoco.mjtCamera.mjCAMERA_FREE
-        cam.lookat[:] = (0.66, 0.52, 0.93)
-        cam.distance = 1.15
-        cam.azimuth = 212.0
-        cam.elevation = -30.0
+        cam.lookat[:] = (0.55, 0.44, 0.88)  # the table's centre: the blocks and the build
+        cam.distance = 1.32
+        cam.azimuth = 200.0
+        cam.elevation = -45.0
         self.view = cam
-        self.frames: list[np.ndarray] = []
-        self._next_t = world.time
+        #: frames written so far
+        self.n_frames = 0
+        self._writer = None
+        self._tmp: str | None = None
+        self._next_t = self.t0 = world.time  # the simulated time its first frame shows (s)
         self._quality = RenderQuality()
 
     def attach(self, executor: Executor) -> None:
@@ -149,8 +164,22 @@ class VideoRecorder:
 
     def _on_tick(self) -> None:
         if self.world.time + 1e-9 >= self._next_t:
-            self.frames.append(self.render())
+            img = self.render()
+            if self.overlay is not None:
+                img = self.overlay(img, self.world.time)
+            self._write(img)
             self._next_t += 1.0 / self.fps
+
+    def _write(self, img: np.ndarray) -> None:
+        import cv2
+
+        if self._writer is None:
+            fd, self._tmp = tempfile.mkstemp(suffix=".mp4", prefix="qpcastle-video-")
+            os.close(fd)
+            fourcc = cv2.VideoWriter_fourcc(*"mp4v")
+            self._writer = cv2.VideoWriter(self._tmp, fourcc, self.fps, (self.width, self.height))
+        self._writer.write(cv2.cvtColor(img, cv2.COLOR_RGB2BGR))
+        self.n_frames += 1
 
     def render(self) -> np.ndarray:
         """The overview image (H, W, 3) uint8 of the current state."""
@@ -170,27 +199,28 @@ class VideoRecorder:
         return path
 
     def write_mp4(self, path: str | Path) -> Path | None:
-        """Write the recorded frames as an MP4 (mp4v), atomically; None without frames."""
-        import cv2
-
-        if not self.frames:
+        """Finish the video and move it to ``path`` (atomically: copied beside it, then
+        renamed); None without frames."""
+        if self._writer is None or self._tmp is None:
             return None
+        self._writer.release()
+        self._writer = None
         path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
         fd, tmp = tempfile.mkstemp(suffix=".mp4", dir=path.parent)
         os.close(fd)
-        writer = cv2.VideoWriter(
-            tmp, cv2.VideoWriter_fourcc(*"mp4v"), self.fps, (self.width, self.height)
-        )
-        try:
-            for f in self.frames:
-                writer.write(cv2.cvtColor(f, cv2.COLOR_RGB2BGR))
-        finally:
-            writer.release()
+        shutil.move(self._tmp, tmp)
+        self._tmp = None
         os.replace(tmp, path)
         return path
 
     def close(self) -> None:
+        if self._writer is not None:
+            self._writer.release()
+            self._writer = None
+        if self._tmp is not None and os.path.exists(self._tmp):
+            os.unlink(self._tmp)
+        self._tmp = None
         self._renderer.close()
 
 

@@ -74,7 +74,9 @@ class RunReport:
     ``motion_s`` (moving arm and gripper), ``total_sim_s`` (the whole run on the robot's
     clock), ``wall_s``; ``score`` is filled by the evaluation (ground truth), outside the
     supervisor, and so are ``faults`` (the faults injected into a simulated run: per fault
-    its trigger, how often it fired, and each firing's time and what it did)."""
+    its trigger, how often it fired, and each firing's time and what it did).  ``video``:
+    the overview video's ``width`` and ``height`` (px), ``fps``, ``frames`` and the simulated
+    ``seconds`` it covers (empty without one)."""
 
     status: Status
     task: str
@@ -88,6 +90,7 @@ class RunReport:
     message: str = ""
     files: dict[str, str] = field(default_factory=dict)
     faults: list[dict[str, Any]] = field(default_factory=list)
+    video: dict[str, float] = field(default_factory=dict)
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -99,7 +102,8 @@ class RunReport:
 class EventLog:
     """JSONL events (``t`` robot clock s, ``wall`` s since start, ``state``, ``block``,
     ``detail``) and a progress line per state on stderr (``quiet`` to silence; events logged
-    with ``progress=False``, such as every move, go to the file only)."""
+    with ``progress=False``, such as every move, go to the file only).  ``sinks``: callables
+    given every event (dict) as it is logged (a recording's text log)."""
 
     def __init__(self, path: str | Path | None, clock, quiet: bool = False):
         self.path = Path(path) if path is not None else None
@@ -107,6 +111,7 @@ class EventLog:
         self.quiet = quiet
         self._wall0 = time.perf_counter()
         self.events: list[dict] = []
+        self.sinks: list = []
         if self.path is not None:
             self.path.parent.mkdir(parents=True, exist_ok=True)
             self._f = open(self.path, "w")  # noqa: SIM115 - closed in close()
@@ -124,6 +129,8 @@ class EventLog:
             "detail": detail,
         }
         self.events.append(ev)
+        for sink in self.sinks:
+            sink(ev)
         if self._f is not None:
             self._f.write(json.dumps(ev) + "\n")
             self._f.flush()

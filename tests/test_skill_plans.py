@@ -7,13 +7,13 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 import pytest
+from motion_helpers import qp_motion
 
-from qpcastle.ik import load_ik_settings, make_solver
 from qpcastle.model import RobotModel
 from qpcastle.model.blocks import BLOCK_CLASSES
 from qpcastle.perception.types import BlockObservation
 from qpcastle.sim.world import World
-from qpcastle.supervisor.motion import Motion, ProtectiveStop
+from qpcastle.supervisor.motion import ProtectiveStop
 from qpcastle.supervisor.skills import (
     Missed,
     PickPlan,
@@ -30,8 +30,6 @@ from qpcastle.supervisor.skills import (
     reorientation_plans,
 )
 from qpcastle.supervisor.skills.geometry import centre_xy
-from qpcastle.traj import KinematicLimits
-from qpcastle.traj.settings import load_traj_settings
 
 ROBOT = RobotModel()
 TABLE = ROBOT.workcell.table
@@ -62,15 +60,7 @@ class _StillArm:
 
 @pytest.fixture(scope="module")
 def ctx() -> Skills:
-    ik = load_ik_settings()
-    motion = Motion(
-        ROBOT,
-        _StillArm(),
-        make_solver("qp", ROBOT, ik),
-        KinematicLimits.from_robot(ROBOT),
-        load_traj_settings(),
-        ik.keepout,
-    )
+    motion = qp_motion(ROBOT, _StillArm())
     return Skills(motion, ROBOT.workcell, SkillSettings(), 0.085)
 
 

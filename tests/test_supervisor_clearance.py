@@ -6,19 +6,16 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 import pytest
+from motion_helpers import qp_motion
 
-from qpcastle.ik import load_ik_settings, make_solver
 from qpcastle.model import RobotModel
 from qpcastle.model.blocks import BLOCK_CLASSES
 from qpcastle.perception.types import BlockObservation
 from qpcastle.sim import World
 from qpcastle.sim.robot_io import SimArm
 from qpcastle.supervisor.clearance import Carried, Obstacle, clears, shared_volume
-from qpcastle.supervisor.motion import Motion
 from qpcastle.supervisor.world import distinct
-from qpcastle.traj import KinematicLimits
 from qpcastle.traj.paths import grasp_pose
-from qpcastle.traj.settings import load_traj_settings
 from qpcastle.traj.task_paths import transfer_path
 
 ROBOT = RobotModel()
@@ -75,15 +72,7 @@ def test_the_pads_must_pass_above_a_tower_top_not_beside_it():
 
 @pytest.fixture(scope="module")
 def motion():
-    ik = load_ik_settings()
-    return Motion(
-        ROBOT,
-        SimArm(World(ROBOT)),
-        make_solver("qp", ROBOT, ik),
-        KinematicLimits.from_robot(ROBOT),
-        load_traj_settings(),
-        ik.keepout,
-    )
+    return qp_motion(ROBOT, SimArm(World(ROBOT)))
 
 
 @pytest.mark.parametrize("tower_height", [0.0, 0.075, 0.1125])

@@ -7,8 +7,8 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 import pytest
+from motion_helpers import qp_motion
 
-from qpcastle.ik import load_ik_settings, make_solver
 from qpcastle.model import RobotModel
 from qpcastle.model.blocks import BLOCK_CLASSES
 from qpcastle.model.mjcf import quat_wxyz
@@ -17,11 +17,8 @@ from qpcastle.sim import Scene, SceneBlock
 from qpcastle.sim.robot_io import SimArm, SimCamera
 from qpcastle.sim.scenes import resting_pose, scene_world, settle
 from qpcastle.sim.truth import block_poses
-from qpcastle.supervisor.motion import Motion
 from qpcastle.supervisor.sight import MovingFrame, Sight
 from qpcastle.supervisor.verify import measure_block
-from qpcastle.traj import KinematicLimits
-from qpcastle.traj.settings import load_traj_settings
 
 ROBOT = RobotModel()
 Z0 = ROBOT.workcell.table.top_z
@@ -38,15 +35,7 @@ def cell():
     scene = Scene("towers", None, (SceneBlock(CLS, "upright", p, quat_wxyz(R)),), settled=False)
     world = scene_world(scene, ROBOT, drop_height=0.001)
     settle(world)
-    ik = load_ik_settings()
-    motion = Motion(
-        ROBOT,
-        SimArm(world),
-        make_solver("qp", ROBOT, ik),
-        KinematicLimits.from_robot(ROBOT),
-        load_traj_settings(),
-        ik.keepout,
-    )
+    motion = qp_motion(ROBOT, SimArm(world))
     (T_block,) = block_poses(world).values()
     R_tcp = pin.utils.rotate("z", yaw) @ pin.utils.rotate("x", np.pi)
     T_grasp = pin.SE3(R_tcp, np.r_[xy, Z0 + 0.030])

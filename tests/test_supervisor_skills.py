@@ -7,8 +7,8 @@ import numpy as np
 import pinocchio as pin
 import pytest
 import yaml
+from motion_helpers import qp_motion
 
-from qpcastle.ik import load_ik_settings, make_solver
 from qpcastle.model import RobotModel
 from qpcastle.model.block_mesh import surface_points
 from qpcastle.model.blocks import BLOCK_CLASSES
@@ -27,7 +27,6 @@ from qpcastle.sim.scenes import (
 )
 from qpcastle.sim.truth import block_poses
 from qpcastle.supervisor.clearance import Obstacle
-from qpcastle.supervisor.motion import Motion
 from qpcastle.supervisor.skills import (
     Missed,
     SkillError,
@@ -46,7 +45,6 @@ from qpcastle.supervisor.skills.geometry import above_table, lifted
 from qpcastle.supervisor.skills.grip import within_reach
 from qpcastle.supervisor.skills.pick import both_ways, grasp_plans
 from qpcastle.supervisor.skills.turn import put_down, turned_up
-from qpcastle.traj import KinematicLimits
 from qpcastle.traj.settings import load_traj_settings
 
 ROBOT = RobotModel()
@@ -66,15 +64,7 @@ def test_askew_angle_from_the_reported_width(deg):
 
 def _skills(world: World | None = None) -> Skills:
     world = World(ROBOT) if world is None else world
-    ik = load_ik_settings()
-    motion = Motion(
-        ROBOT,
-        SimArm(world),
-        make_solver("qp", ROBOT, ik),
-        KinematicLimits.from_robot(ROBOT),
-        load_traj_settings(),
-        ik.keepout,
-    )
+    motion = qp_motion(ROBOT, SimArm(world))
     return Skills(motion, ROBOT.workcell, SkillSettings(), world.gripper.open_width)
 
 

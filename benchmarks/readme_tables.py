@@ -352,6 +352,11 @@ def tables(results: Path) -> str:
             "castle_leaning",
         ),
         ("The castle of all eleven classes (`config/castle11.yaml`)", "castle11"),
+        (
+            "The four tasks after the speed work (pipelined planning, frames on the move; "
+            "20 seeds; the same development seeds before it: `task_suite_speed_dev_before.json`)",
+            "task_suite_speed",
+        ),
     ):
         d, h = _load(results / f"{stem}_dev.json"), _load(results / f"{stem}_heldout.json")
         if d or h:

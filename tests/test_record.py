@@ -67,6 +67,32 @@ def test_a_recorded_run_reads_back_with_every_entity(recorded):
     assert "sim" in {c.name for c in schema.index_columns()}
 
 
+def _positions(store, entity: str) -> np.ndarray:
+    """The recorded positions (N, 3) (m) of ``entity``'s transform over time."""
+    out = []
+    for chunk in store.stream().to_chunks():
+        if chunk.entity_path != entity or chunk.is_static:
+            continue
+        rb = chunk.to_record_batch()
+        col = rb.column(rb.schema.get_field_index("Transform3D:translation")).to_pylist()
+        out += [v[0] for v in col if v]
+    return np.array(out)
+
+
+def test_the_recording_moves_the_arm_and_the_block_it_placed(recorded):
+    """The flange travels the run's moves (sampled 25 times a simulated second) and the
+    block's body, picked up, ends at least 0.1 m from where it lay."""
+    rep, code, rrd = recorded
+    store = rr.chunk.RrdReader(rrd).store()
+    flange = _positions(store, "/world/sim/tool0")
+    assert len(flange) > 25 * 0.5 * rep.kpis["total_sim_s"]  # 25 samples a simulated second
+    assert np.linalg.norm(np.diff(flange, axis=0), axis=1).sum() > 0.5  # m travelled
+    (block,) = [p for p in store.schema().entity_paths() if p.count("/") == 3
+                and p.startswith("/world/sim/block_")]  # fmt: skip
+    b = _positions(store, block)
+    assert np.linalg.norm(b[-1] - b[0]) > 0.1  # picked up and placed elsewhere
+
+
 def test_the_video_is_1280_by_720_with_one_frame_per_period(recorded):
     rep, code, rrd = recorded
     v = rep.video

@@ -39,6 +39,8 @@ __all__ = ["RecordingUnavailable", "RunRecording", "class_colour"]
 _CLASSES = list(BLOCK_CLASSES)
 # at most this many points of a cloud are recorded (a random subset, the same seed each time)
 _MAX_POINTS = 20000
+# body poses and joint positions are sent this many samples at a time
+_TICKS_PER_SEND = 250
 
 
 class RecordingUnavailable(RuntimeError):
@@ -91,6 +93,7 @@ class RunRecording:
         self.world = world
         self.period = 1.0 / float(fps)
         self._next_t = -1.0
+        self._ticks: list[tuple] = []
         self.rec = rr.RecordingStream(application, recording_id=str(uuid.uuid4()))
         self.rec.save(self._tmp)
         self.rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
@@ -108,6 +111,7 @@ class RunRecording:
 
     def close(self) -> Path:
         """Finish the file and move it to ``path``."""
+        self._send_ticks()
         self.rec.flush()
         self.rec.disconnect()
         os.replace(self._tmp, self.path)
@@ -138,11 +142,20 @@ class RunRecording:
                     translation=m.geom_pos[g].tolist(), quaternion=_xyzw(m.geom_quat[g])
                 )
                 self._log(None, ge, pose, shape, static=True)
-            if b > 0 and (m.body_jntnum[b] > 0 or m.body_mocapid[b] >= 0):
+            if b > 0 and self._moves(b):
                 moving.append((b, entity))
-            elif b > 0:  # fixed to its parent: its pose once
+            elif b > 0:  # welded to the world: its pose once
                 self._log_body(None, b, entity, static=True)
         return moving
+
+    def _moves(self, b: int) -> bool:
+        """Whether body ``b`` or one of its ancestors has a joint (or is a mocap body)."""
+        m = self.world.model
+        while b > 0:
+            if m.body_jntnum[b] > 0 or m.body_mocapid[b] >= 0:
+                return True
+            b = int(m.body_parentid[b])
+        return False
 
     def _shape(self, g: int):
         rr, m = self.rr, self.world.model
@@ -187,15 +200,37 @@ class RunRecording:
         executor.tick_callbacks.append(self._on_tick)
 
     def _on_tick(self) -> None:
+        """Every ``1 / fps`` s of simulated time: the moving bodies' poses and the joint
+        positions, kept and sent as columns ``_TICKS_PER_SEND`` samples at a time (one
+        call per entity, not one per sample: a castle is some 2,000 samples of 20 bodies)."""
         t = self.world.time
         if t + 1e-9 < self._next_t:
             return
         self._next_t = t + self.period
-        for b, entity in self._bodies:
-            self._log_body(t, b, entity)
-        q = self.world.arm_qpos()
-        for j, v in enumerate(q):
-            self._log(None, f"arm/q/joint{j + 1}", self.rr.Scalars([float(v)]))
+        d = self.world.data
+        ids = [b for b, _ in self._bodies]
+        self._ticks.append((t, d.xpos[ids].copy(), d.xquat[ids].copy(), self.world.arm_qpos()))
+        if len(self._ticks) >= _TICKS_PER_SEND:
+            self._send_ticks()
+
+    def _send_ticks(self) -> None:
+        if not self._ticks:
+            return
+        rr = self.rr
+        times = [tk[0] for tk in self._ticks]
+        index = [rr.TimeColumn("sim", duration=times)]
+        pos = np.stack([tk[1] for tk in self._ticks])  # (T, B, 3)
+        quat = np.stack([tk[2] for tk in self._ticks])[..., [1, 2, 3, 0]]  # wxyz -> xyzw
+        for k, (_, entity) in enumerate(self._bodies):
+            cols = rr.Transform3D.columns(translation=pos[:, k], quaternion=quat[:, k])
+            self.rec.send_columns(entity, index, cols)
+            self.entities.add(entity)
+        q = np.stack([tk[3] for tk in self._ticks])
+        for j in range(q.shape[1]):
+            entity = f"arm/q/joint{j + 1}"
+            self.rec.send_columns(entity, index, rr.Scalars.columns(scalars=q[:, j]))
+            self.entities.add(entity)
+        self._ticks = []
 
     # -- the camera and the perception (sinks of qpcastle.record.taps.Tap) ------------------
     def on_frame(self, t: float, frame) -> None:

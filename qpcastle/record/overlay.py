@@ -1,5 +1,6 @@
 """The run video's overlay: a caption with the supervisor's state and block, and the robot
-camera's last frame with the detector's boxes as an inset (bottom left, over the floor).
+camera's last frame with the detector's boxes as an inset (bottom right, over the floor,
+away from the build).
 
 :class:`VideoOverlay` is a sink of :class:`~qpcastle.record.taps.Tap` (it keeps the last event,
 frame and boxes) and the ``overlay`` of :class:`~qpcastle.sim.robot_io.VideoRecorder` (it draws
@@ -23,7 +24,7 @@ class VideoOverlay:
         inset_fraction: the inset's width as a fraction of the video's.
     """
 
-    def __init__(self, inset_fraction: float = 0.34):
+    def __init__(self, inset_fraction: float = 0.3):
         self.inset_fraction = float(inset_fraction)
         self.caption = ""
         self._t = 0.0
@@ -51,7 +52,7 @@ class VideoOverlay:
         self._inset = img
 
     def __call__(self, img: np.ndarray, t: float) -> np.ndarray:
-        """``img`` (H, W, 3) with the caption (top) and the inset (bottom left) drawn, at
+        """``img`` (H, W, 3) with the caption (top) and the inset (bottom right) drawn, at
         simulated time ``t`` (s)."""
         out = np.ascontiguousarray(img).copy()
         h, w = out.shape[:2]
@@ -65,7 +66,7 @@ class VideoOverlay:
             iw = int(self.inset_fraction * w)
             ih = int(iw * self._inset.shape[0] / self._inset.shape[1])
             small = cv2.resize(self._inset, (iw, ih), interpolation=cv2.INTER_AREA)
-            y0, x0 = h - ih - 10, 10
+            y0, x0 = h - ih - 10, w - iw - 10
             cv2.rectangle(out, (x0 - 2, y0 - 2), (x0 + iw + 1, y0 + ih + 1), (255, 255, 255), 2)
             out[y0 : y0 + ih, x0 : x0 + iw] = small
         return out

@@ -122,8 +122,9 @@ class VideoRecorder:
     """Frames of a free overview camera every 1 / ``fps`` s of simulated time, then an MP4.
 
     Attach with :meth:`attach` (a tick callback of the executor).  The overview looks at the
-    table and the final stand from the front right, framed on both.  ``overlay(image, t)``,
-    if given, draws on each frame (a caption, an inset) before it is kept.  Frames are
+    table from the side of the final stand, framed on the table and the build.
+    ``overlay(image, t)``, if given, draws on each frame (a caption, an inset) before it is
+    kept.  Frames are
     encoded as they come (mp4v, to a temporary file), not held in memory: an eight-block
     castle is some 900 frames of 2.8 MB at 1280 x 720.
     """
@@ -147,10 +148,12 @@ class VideoRecorder:
         self._renderer = mujoco.Renderer(m, self.height, self.width)
         cam = mujoco.MjvCamera()
         cam.type = mujoco.mjtCamera.mjCAMERA_FREE
-        cam.lookat[:] = (0.55, 0.44, 0.88)  # the table's centre: the blocks and the build
-        cam.distance = 1.32
-        cam.azimuth = 200.0
-        cam.elevation = -45.0
+        # the whole table from the side of the final stand: the build in front, broadside,
+        # the blocks on the table behind it, the box at the back
+        cam.lookat[:] = (0.60, 0.48, 0.88)
+        cam.distance = 1.35
+        cam.azimuth = 270.0
+        cam.elevation = -40.0
         self.view = cam
         #: frames written so far
         self.n_frames = 0

@@ -346,10 +346,7 @@ def _run(cfg, opts, out: Path, report_path: Path, rep: RunReport, wall0: float):
         status = "success" if result.success else "failed"
         rep.blocks = result.blocks
         rep.kpis = {
-            "perception_s": result.perception_s,
-            "perception_overlapped_s": result.perception_overlapped_s,
-            "planning_hidden_s": result.planning_hidden_s,
-            "planning_s": result.planning_s,
+            **result.clock,
             "motion_s": result.motion_s,
             "total_sim_s": result.total_sim_s,
             "wall_s": time.perf_counter() - wall0,
@@ -364,10 +361,7 @@ def _run(cfg, opts, out: Path, report_path: Path, rep: RunReport, wall0: float):
             status, message = "failed", f"stopped: {type(exc).__name__}: {exc}"[:400]
         rep.blocks = sup.outcomes or [BlockOutcome(-1, "", "")]
         rep.kpis = {
-            "perception_s": sup.perception_s,
-            "perception_overlapped_s": sup.perception_overlapped_s,
-            "planning_hidden_s": sup.planning_hidden_s,
-            "planning_s": sup.planning_s,
+            **sup.clock_kpis,
             "motion_s": sup.motion.motion_s,
             "total_sim_s": arm.time(),
             "wall_s": time.perf_counter() - wall0,
@@ -443,12 +437,12 @@ def _tap_vision(vision, tap) -> None:
 
 
 def _event_sink(tap, sup):
-    """An event-log sink that tells ``tap`` each event, and, with each state (not each
-    move), the supervisor's belief (the blocks it tracks) and its targets."""
+    """An event-log sink that tells ``tap`` each event, and, with each progress line (a
+    state, not a move), the supervisor's belief (the blocks it tracks) and its targets."""
 
-    def sink(ev: dict) -> None:
-        tap.emit("event", ev=ev)
-        if ev["state"] in ("MOVE", "TRANSITION", "FRAME"):
+    def sink(ev: dict, progress: bool) -> None:
+        tap.emit("event", ev=ev, progress=progress)
+        if not progress:
             return
         blocks = [(o.class_name, o.T_world_block) for o in sup.world.observations]
         book = sup.c.book

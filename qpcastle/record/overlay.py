@@ -30,10 +30,11 @@ class VideoOverlay:
         self._t = 0.0
         self._inset: np.ndarray | None = None  # the last camera frame with its boxes drawn
 
-    def on_event(self, t: float, ev: dict) -> None:
-        state, block, detail = ev.get("state", ""), ev.get("block", ""), ev.get("detail", "")
-        if state in ("MOVE", "TRANSITION", "FRAME"):
+    def on_event(self, t: float, ev: dict, progress: bool = True) -> None:
+        """The caption: the last event that is a progress line (a state, not a move)."""
+        if not progress:
             return
+        state, block, detail = ev.get("state", ""), ev.get("block", ""), ev.get("detail", "")
         self.caption = f"{state}  {block}  {detail}".strip()
         self._t = t
 

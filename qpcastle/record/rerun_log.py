@@ -19,7 +19,7 @@ Entities (world frame, m; z up):
   (s) at its end.
 
 The file is written to a temporary name beside ``path`` and renamed on :meth:`close` (never
-half-written); :meth:`abort` removes it.
+half-written).
 """
 
 from __future__ import annotations
@@ -98,8 +98,6 @@ class RunRecording:
         self.rec.save(self._tmp)
         self.rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
         self._rng = np.random.default_rng(0)
-        #: the entity paths logged so far
-        self.entities: set[str] = set()
         self._bodies = self._log_geometry()
 
     # -- plumbing ----------------------------------------------------------------------------
@@ -107,7 +105,6 @@ class RunRecording:
         if t is not None:
             self.rec.set_time("sim", duration=float(t))
         self.rec.log(entity, *archetypes, static=static)
-        self.entities.add(entity)
 
     def close(self) -> Path:
         """Finish the file and move it to ``path``."""
@@ -116,12 +113,6 @@ class RunRecording:
         self.rec.disconnect()
         os.replace(self._tmp, self.path)
         return self.path
-
-    def abort(self) -> None:
-        """Drop the recording (nothing is left at ``path``)."""
-        self.rec.disconnect()
-        if self._tmp.exists():
-            self._tmp.unlink()
 
     # -- the world ---------------------------------------------------------------------------
     def _log_geometry(self) -> list[tuple[int, str]]:
@@ -224,12 +215,10 @@ class RunRecording:
         for k, (_, entity) in enumerate(self._bodies):
             cols = rr.Transform3D.columns(translation=pos[:, k], quaternion=quat[:, k])
             self.rec.send_columns(entity, index, cols)
-            self.entities.add(entity)
         q = np.stack([tk[3] for tk in self._ticks])
         for j in range(q.shape[1]):
             entity = f"arm/q/joint{j + 1}"
             self.rec.send_columns(entity, index, rr.Scalars.columns(scalars=q[:, j]))
-            self.entities.add(entity)
         self._ticks = []
 
     # -- the camera and the perception (sinks of qpcastle.record.taps.Tap) ------------------
@@ -285,10 +274,15 @@ class RunRecording:
             rr.Boxes2D(array=arr, array_format=rr.Box2DFormat.XYXY, labels=labels, colors=colours),
         )
 
+    def _subsample(self, points: np.ndarray, *per_point: np.ndarray):
+        """``points`` (and arrays of a value per point), at most ``_MAX_POINTS`` of them."""
+        if len(points) <= _MAX_POINTS:
+            return (points, *per_point)
+        keep = self._rng.choice(len(points), _MAX_POINTS, replace=False)
+        return (points[keep], *(a[keep] for a in per_point))
+
     def on_points(self, t: float, frame, points) -> None:
-        p = np.asarray(points, dtype=float).reshape(-1, 3)
-        if len(p) > _MAX_POINTS:
-            p = p[self._rng.choice(len(p), _MAX_POINTS, replace=False)]
+        (p,) = self._subsample(np.asarray(points, dtype=float).reshape(-1, 3))
         self._log(t, "world/cloud", self.rr.Points3D(p, radii=0.0015, colors=[200, 200, 200]))
 
     def on_segments(self, t: float, frame, segments) -> None:
@@ -297,10 +291,7 @@ class RunRecording:
             self._log(t, "world/segments", self.rr.Clear(recursive=False))
             return
         ids = np.concatenate([np.full(len(s), k) for k, s in enumerate(pts)])
-        allp = np.concatenate(pts)
-        if len(allp) > _MAX_POINTS:
-            keep = self._rng.choice(len(allp), _MAX_POINTS, replace=False)
-            allp, ids = allp[keep], ids[keep]
+        allp, ids = self._subsample(np.concatenate(pts), ids)
         self._log(t, "world/segments", self.rr.Points3D(allp, radii=0.002, class_ids=ids))
 
     # -- the arm's plans and moves -----------------------------------------------------------
@@ -315,7 +306,7 @@ class RunRecording:
         self._log(None, "arm/torque_ratio", self.rr.Scalars([float(outcome.max_torque_ratio)]))
 
     # -- the supervisor ----------------------------------------------------------------------
-    def on_event(self, t: float, ev: dict) -> None:
+    def on_event(self, t: float, ev: dict, progress: bool = True) -> None:
         text = " ".join(str(ev.get(k, "")) for k in ("state", "block", "detail")).strip()
         level = "WARN" if ev.get("state") in ("RETRY", "RECOVER", "FAILED") else "INFO"
         self._log(t, "log/events", self.rr.TextLog(text, level=level))

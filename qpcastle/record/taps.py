@@ -64,17 +64,12 @@ class TappedCamera:
 
 class TappedArm:
     """An :class:`~qpcastle.cell.ArmInterface` whose trajectories are emitted before they run
-    (``plan``) and with their outcome after (``moved``)."""
+    (``plan``) and with their outcome after (``moved``); the rest of the interface is the
+    arm's own."""
 
     def __init__(self, arm, tap: Tap):
         self._arm = arm
         self._tap = tap
-
-    def joint_positions(self):
-        return self._arm.joint_positions()
-
-    def gripper_width(self) -> float:
-        return self._arm.gripper_width()
 
     def execute(self, traj, gripper_width=None, contact: bool = False):
         self._tap.emit("plan", traj=traj)
@@ -82,14 +77,8 @@ class TappedArm:
         self._tap.emit("moved", outcome=out)
         return out
 
-    def move_gripper(self, width: float) -> float:
-        return self._arm.move_gripper(width)
-
-    def wait(self, seconds: float) -> None:
-        self._arm.wait(seconds)
-
-    def time(self) -> float:
-        return self._arm.time()
+    def __getattr__(self, name):  # joint_positions, gripper_width, move_gripper, wait, time
+        return getattr(self._arm, name)
 
 
 class TappedDetector:

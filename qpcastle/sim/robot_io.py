@@ -124,9 +124,8 @@ class VideoRecorder:
     Attach with :meth:`attach` (a tick callback of the executor).  The overview looks at the
     table from the side of the final stand, framed on the table and the build.
     ``overlay(image, t)``, if given, draws on each frame (a caption, an inset) before it is
-    kept.  Frames are
-    encoded as they come (mp4v, to a temporary file), not held in memory: an eight-block
-    castle is some 900 frames of 2.8 MB at 1280 x 720.
+    kept.  Frames are encoded as they come (mp4v, to a temporary file), not held in memory:
+    an eight-block castle is some 900 frames of 2.8 MB at 1280 x 720.
     """
 
     def __init__(

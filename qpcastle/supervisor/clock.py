@@ -107,11 +107,9 @@ class RobotClock:
         return out
 
     def capture(self, camera):
-        """A frame from ``camera``: one frame period is waited for it; the render's own
-        compute is left out of the planning measured since the arm last acted."""
-        w0 = time.perf_counter()
-        frame = camera.capture()
-        self._mark += time.perf_counter() - w0
+        """A frame from ``camera`` with the arm at rest: :meth:`snap`, and one frame period
+        waited for it."""
+        frame = self.snap(camera)
         self.arm.wait(self.frame_period_s)
         self.moved(self.frame_period_s)
         return frame
@@ -123,6 +121,16 @@ class RobotClock:
         frame = camera.capture()
         self._mark += time.perf_counter() - w0
         return frame
+
+    def kpis(self) -> dict[str, float]:
+        """What the clock charged and hid (s): ``perception_s``, ``perception_overlapped_s``,
+        ``planning_s``, ``planning_hidden_s``."""
+        return {
+            "perception_s": self.perception_s,
+            "perception_overlapped_s": self.overlapped_s,
+            "planning_s": self.planning_s,
+            "planning_hidden_s": self.planning_hidden_s,
+        }
 
     def moved(self, duration_s: float) -> None:
         """``duration_s`` (s) of the robot's clock went by (a trajectory ran, or the arm

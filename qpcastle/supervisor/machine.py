@@ -54,16 +54,14 @@ __all__ = ["Supervisor", "TaskResult"]
 
 @dataclass
 class TaskResult:
-    """Outcome of :meth:`Supervisor.run`: per-target outcomes and KPIs (s)."""
+    """Outcome of :meth:`Supervisor.run`: per-target outcomes and KPIs (s); ``clock``: what
+    the robot's clock charged and hid (:meth:`RobotClock.kpis`)."""
 
     blocks: list[BlockOutcome]
-    perception_s: float
-    planning_s: float
     motion_s: float
     total_sim_s: float
     wall_s: float
-    perception_overlapped_s: float = 0.0
-    planning_hidden_s: float = 0.0
+    clock: dict[str, float]
 
     @property
     def success(self) -> bool:
@@ -150,20 +148,9 @@ class Supervisor:
         return [p.outcome() for p in self.c.book] if self.c.book is not None else []
 
     @property
-    def perception_s(self) -> float:
-        return self.c.clock.perception_s
-
-    @property
-    def planning_s(self) -> float:
-        return self.c.clock.planning_s
-
-    @property
-    def perception_overlapped_s(self) -> float:
-        return self.c.clock.overlapped_s
-
-    @property
-    def planning_hidden_s(self) -> float:
-        return self.c.clock.planning_hidden_s
+    def clock_kpis(self) -> dict[str, float]:
+        """What the robot's clock has charged and hidden so far (:meth:`RobotClock.kpis`)."""
+        return self.c.clock.kpis()
 
     def run(self) -> TaskResult:
         """Run the task to its end (or until interrupted: KeyboardInterrupt propagates after
@@ -197,13 +184,10 @@ class Supervisor:
         c.log("END")
         return TaskResult(
             self.outcomes,
-            c.clock.perception_s,
-            c.clock.planning_s,
             c.motion.motion_s,
             c.arm.time() - t0,
             time.perf_counter() - wall0,
-            c.clock.overlapped_s,
-            c.clock.planning_hidden_s,
+            c.clock.kpis(),
         )
 
     def _run_targets(self, chosen: dict[int, BlockObservation], look_again: bool) -> None:

@@ -268,10 +268,8 @@ class Motion:
         which the arm is out of the camera's view of it (:attr:`seen`; see :mod:`.sight`)."""
         k = None
         if look_at is not None and self.sight is not None:
-            w = self.arm.gripper_width() if gripper_width is None else gripper_width
-            k = self.sight.first_clear(
-                traj.q, max(w, self.arm.gripper_width()), block_box_points(*look_at)
-            )
+            w = self._opening(gripper_width)
+            k = self.sight.first_clear(traj.q, w, block_box_points(*look_at))
         if k is None:
             return self.arm.execute(traj, gripper_width, contact=contact)
         head, tail = traj.split(k)
@@ -609,10 +607,14 @@ class Motion:
                 f"table or the box{note}"
             )
 
+    def _opening(self, gripper_width: float | None) -> float:
+        """How wide (m) the gripper is during a move that opens it to ``gripper_width`` on
+        the way (None: as it is), at its widest: that, or as it is if wider."""
+        return max(gripper_width or 0.0, self.arm.gripper_width())
+
     def _open_gripper(self, gripper_width: float | None) -> Carried:
-        """The empty gripper as a transfer carries it: opened to ``gripper_width`` on the way,
-        or as it is if wider."""
-        return Carried.gripper(max(gripper_width or 0.0, self.arm.gripper_width()))
+        """The empty gripper as a transfer carries it (:meth:`_opening`)."""
+        return Carried.gripper(self._opening(gripper_width))
 
     def home(self, q_home: np.ndarray, gripper_width: float | None = None):
         """Straight up to the safe height if below it, then a joint move to ``q_home`` (this

@@ -103,7 +103,8 @@ class EventLog:
     """JSONL events (``t`` robot clock s, ``wall`` s since start, ``state``, ``block``,
     ``detail``) and a progress line per state on stderr (``quiet`` to silence; events logged
     with ``progress=False``, such as every move, go to the file only).  ``sinks``: callables
-    given every event (dict) as it is logged (a recording's text log)."""
+    given every event (dict) and its ``progress`` flag as it is logged (a recording's text
+    log, the video's caption)."""
 
     def __init__(self, path: str | Path | None, clock, quiet: bool = False):
         self.path = Path(path) if path is not None else None
@@ -130,7 +131,7 @@ class EventLog:
         }
         self.events.append(ev)
         for sink in self.sinks:
-            sink(ev)
+            sink(ev, progress)
         if self._f is not None:
             self._f.write(json.dumps(ev) + "\n")
             self._f.flush()
